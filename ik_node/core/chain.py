@@ -1,0 +1,281 @@
+"""
+Serial kinematic chains: joints with fixed origins, unit axes and limits, plus a tool.
+
+Frames follow URDF: ``child = parent @ origin @ motion(q)``, with ``origin`` a fixed
+homogeneous transform (xyz + rpy) and ``motion`` a rotation about, or a translation
+along, the joint axis. Fixed joints are folded into the origin of the next movable joint
+(or into the tool transform after the last one), so a chain holds movable joints only.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from ik_node.core.errors import ChainError
+from ik_node.core.rotations import skew
+
+__all__ = ['Chain', 'JOINT_TYPES', 'Joint', 'link_vector_chain', 'planar_chain', 'translation']
+
+JOINT_TYPES = ('revolute', 'continuous', 'prismatic')
+
+
+def translation(x, y, z):
+    """
+    Return the homogeneous transform of a pure translation.
+
+    :param x: offset along x in [m]
+    :param y: offset along y in [m]
+    :param z: offset along z in [m]
+    :return: (4, 4) transform
+    """
+    transform = np.eye(4)
+    transform[:3, 3] = (x, y, z)
+    return transform
+
+
+@dataclass(frozen=True, eq=False)
+class Joint:
+    """
+    One movable joint of a serial chain.
+
+    :param name: joint name, as published in ``sensor_msgs/JointState``
+    :param joint_type: one of ``JOINT_TYPES``
+    :param origin: (4, 4) transform from the parent frame to the joint frame at q = 0
+    :param axis: (3,) unit axis in the joint frame
+    :param lower: lower limit in [rad] or [m]; ``-inf`` for a continuous joint
+    :param upper: upper limit in [rad] or [m]; ``inf`` for a continuous joint
+    """
+
+    name: str
+    joint_type: str
+    origin: np.ndarray
+    axis: np.ndarray
+    lower: float = -math.inf
+    upper: float = math.inf
+
+
+class Chain:
+    """
+    A serial chain from a base frame to a tool frame, ready for the kinematics kernel.
+
+    The constructor validates every joint and precomputes, per joint, the four constant
+    matrices whose weighted sum is the joint's local transform (see ``local_basis``), so
+    that forward kinematics needs no per-joint Python branching.
+    """
+
+    def __init__(self, joints, tool=None, base_frame='base_link', tip_frame='tool',
+                 planar=False):
+        """
+        Validate the joints and build the chain.
+
+        :param joints: sequence of ``Joint``, base to tip
+        :param tool: (4, 4) transform from the last joint frame to the tool frame
+        :param base_frame: name of the frame goals and answers are expressed in
+        :param tip_frame: name of the tool frame
+        :param planar: True when every joint moves in the base x-y plane, so goals are 2-D
+        :raises ChainError: no joint, a bad type, axis, origin or limit
+        """
+        self.joints = tuple(joints)
+        if not self.joints:
+            raise ChainError(f'chain {base_frame!r} -> {tip_frame!r} has no movable joint')
+        self.tool = np.eye(4) if tool is None else np.asarray(tool, dtype=float)
+        _check_transform(self.tool, f'tool transform of chain ending at {tip_frame!r}')
+        self.base_frame = base_frame
+        self.tip_frame = tip_frame
+        self.planar = bool(planar)
+        names = [joint.name for joint in self.joints]
+        if len(set(names)) != len(names):
+            raise ChainError(f'joint names are not unique: {names}')
+        for joint in self.joints:
+            _check_joint(joint)
+        self.joint_names = tuple(names)
+        self.lower = np.array([joint.lower for joint in self.joints], dtype=float)
+        self.upper = np.array([joint.upper for joint in self.joints], dtype=float)
+        self.limited = np.isfinite(self.lower) & np.isfinite(self.upper)
+        self.revolute = np.array([j.joint_type != 'prismatic' for j in self.joints])
+        self.axes = np.array([joint.axis for joint in self.joints])
+        self._build_kernel_constants()
+
+    def _build_kernel_constants(self):
+        """
+        Precompute the per-joint constants of the kinematics kernel.
+
+        A revolute joint's local transform is, by Rodrigues' formula,
+        origin @ (I + sin q K + (1 - cos q) K^2) with K the axis' cross-product matrix: a
+        constant plus cos q and sin q times two more constants. A prismatic joint's is
+        origin + q * origin[:, :3] @ axis. Storing these lets one matrix product build
+        every local transform of every goal, with no per-joint branching.
+        """
+        dof = self.dof
+        self.local_constant = np.zeros((dof, 4, 4))
+        self.local_trig = np.zeros((dof, 2, 16))
+        self.local_slide = np.zeros((dof, 4, 4))
+        self.axis_cross_t = np.zeros((dof, 3, 3))
+        self.linear_axis = np.zeros((dof, 1, 3))
+        self.angular_axis = np.zeros((dof, 3))
+        for index, joint in enumerate(self.joints):
+            origin = np.asarray(joint.origin, dtype=float)
+            if joint.joint_type == 'prismatic':
+                self.local_constant[index] = origin
+                self.local_slide[index, :3, 3] = origin[:3, :3] @ joint.axis
+                self.linear_axis[index, 0] = joint.axis
+                continue
+            k = skew(joint.axis)
+            versine_term = np.zeros((4, 4))
+            versine_term[:3, :3] = origin[:3, :3] @ (k @ k)
+            sine_term = np.zeros((4, 4))
+            sine_term[:3, :3] = origin[:3, :3] @ k
+            self.local_constant[index] = origin + versine_term
+            self.local_trig[index, 0] = -versine_term.reshape(16)
+            self.local_trig[index, 1] = sine_term.reshape(16)
+            self.axis_cross_t[index] = k.T
+            self.angular_axis[index] = joint.axis
+        self.has_prismatic = not self.revolute.all()
+
+    @property
+    def dof(self):
+        """Return the number of movable joints."""
+        return len(self.joints)
+
+    @property
+    def goal_size(self):
+        """Return the length of a position goal: 2 for planar chains, else 3."""
+        return 2 if self.planar else 3
+
+    def middle_configuration(self):
+        """
+        Return the middle of each joint's range, 0 for unlimited joints.
+
+        :return: (dof,) joint positions in [rad] or [m]
+        """
+        middle = 0.5 * (np.where(self.limited, self.lower, 0.0) + np.where(self.limited, self.upper, 0.0))
+        return middle
+
+    def random_configurations(self, rng, count):
+        """
+        Draw configurations uniformly within limits; unlimited joints in [-pi, pi).
+
+        :param rng: ``numpy.random.Generator``
+        :param count: number of configurations
+        :return: (count, dof) joint positions in [rad] or [m]
+        """
+        low = np.where(self.limited, self.lower, -math.pi)
+        high = np.where(self.limited, self.upper, math.pi)
+        return low + rng.random((count, self.dof)) * (high - low)
+
+    def within_limits(self, positions, slack=1e-9):
+        """
+        Tell which configurations lie within every joint limit.
+
+        :param positions: (..., dof) joint positions
+        :param slack: tolerance on each limit in [rad] or [m]
+        :return: (...) boolean array
+        """
+        q = np.asarray(positions, dtype=float)
+        return np.all((q >= self.lower - slack) & (q <= self.upper + slack), axis=-1)
+
+    def __repr__(self):
+        """Return a one-line description of the chain."""
+        return (f'Chain({self.base_frame!r} -> {self.tip_frame!r}, '
+                f'joints={list(self.joint_names)})')
+
+
+def _check_transform(transform, what):
+    if transform.shape != (4, 4) or not np.all(np.isfinite(transform)):
+        raise ChainError(f'{what} must be a finite 4x4 transform, got {transform!r}')
+
+
+def _check_joint(joint):
+    if joint.joint_type not in JOINT_TYPES:
+        raise ChainError(f'joint {joint.name!r} has type {joint.joint_type!r}; '
+                         f'movable types are {", ".join(JOINT_TYPES)}')
+    _check_transform(np.asarray(joint.origin, dtype=float), f'origin of joint {joint.name!r}')
+    axis = np.asarray(joint.axis, dtype=float)
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or abs(np.linalg.norm(axis) - 1) > 1e-9:
+        raise ChainError(f'joint {joint.name!r} needs a unit axis, got {joint.axis!r}')
+    if math.isnan(joint.lower) or math.isnan(joint.upper):
+        raise ChainError(f'joint {joint.name!r} has a NaN limit: '
+                         f'lower={joint.lower}, upper={joint.upper}')
+    if joint.lower > joint.upper:
+        raise ChainError(f'joint {joint.name!r} has lower limit {joint.lower} above '
+                         f'upper limit {joint.upper}')
+
+
+def link_vector_chain(link_vectors, joint_names=None, lower=None, upper=None,
+                      base_frame='base_link', tip_frame='tool'):
+    """
+    Build the lecture's general planar chain from link vectors t_i = [x_i, y_i].
+
+    Joint 1 sits at the base; joint i + 1 sits at the tip of link vector t_i expressed in
+    frame i; the tool point is the tip of the last link. Every joint turns about z.
+
+    :param link_vectors: (n, 2) link vectors in [m]
+    :param joint_names: n names; default ``joint1 .. jointn``
+    :param lower: n lower limits in [rad]; default unlimited
+    :param upper: n upper limits in [rad]; default unlimited
+    :param base_frame: name of the base frame
+    :param tip_frame: name of the tool frame
+    :return: planar ``Chain``
+    :raises ChainError: empty, NaN or wrongly shaped vectors, names or limits
+    """
+    vectors = np.asarray(link_vectors, dtype=float)
+    if vectors.ndim != 2 or vectors.shape[1] != 2 or len(vectors) == 0:
+        raise ChainError(f'link vectors must be a non-empty list of [x, y], got {link_vectors!r}')
+    if not np.all(np.isfinite(vectors)):
+        raise ChainError(f'link vectors must be finite, got {vectors.tolist()}')
+    count = len(vectors)
+    names = _names_or_default(joint_names, count)
+    lows = _limits_or_default(lower, count, -math.inf, 'lower')
+    highs = _limits_or_default(upper, count, math.inf, 'upper')
+    origins = [np.eye(4)] + [translation(x, y, 0.0) for x, y in vectors[:-1]]
+    joints = [
+        Joint(name, 'revolute' if np.isfinite(lo) or np.isfinite(hi) else 'continuous',
+              origin, np.array([0.0, 0.0, 1.0]), lo, hi)
+        for name, origin, lo, hi in zip(names, origins, lows, highs)
+    ]
+    return Chain(joints, translation(vectors[-1, 0], vectors[-1, 1], 0.0), base_frame,
+                 tip_frame, planar=True)
+
+
+def planar_chain(link_lengths, joint_names=None, lower=None, upper=None,
+                 base_frame='base_link', tip_frame='tool'):
+    """
+    Build the lecture's planar chain: link i of length l_i along the x axis of frame i.
+
+    :param link_lengths: n link lengths in [m], each finite and >= 0
+    :param joint_names: n names; default ``joint1 .. jointn``
+    :param lower: n lower limits in [rad]; default unlimited
+    :param upper: n upper limits in [rad]; default unlimited
+    :param base_frame: name of the base frame
+    :param tip_frame: name of the tool frame
+    :return: planar ``Chain``
+    :raises ChainError: empty, NaN or negative lengths, bad names or limits
+    """
+    lengths = np.asarray(link_lengths, dtype=float).reshape(-1)
+    if len(lengths) == 0:
+        raise ChainError('link_lengths is empty: a planar chain needs at least one link')
+    if not np.all(np.isfinite(lengths)) or np.any(lengths < 0.0):
+        raise ChainError(f'link lengths must be finite and >= 0 m, got {lengths.tolist()}')
+    vectors = np.stack([lengths, np.zeros_like(lengths)], axis=1)
+    return link_vector_chain(vectors, joint_names, lower, upper, base_frame, tip_frame)
+
+
+def _names_or_default(joint_names, count):
+    if joint_names is None or len(joint_names) == 0:
+        return [f'joint{i + 1}' for i in range(count)]
+    names = list(joint_names)
+    if len(names) != count:
+        raise ChainError(f'{count} links need {count} joint names, got {len(names)}: {names}')
+    if any(not isinstance(name, str) or not name for name in names):
+        raise ChainError(f'joint names must be non-empty strings, got {names}')
+    return names
+
+
+def _limits_or_default(limits, count, default, which):
+    if limits is None or len(limits) == 0:
+        return [default] * count
+    values = [float(value) for value in limits]
+    if len(values) != count:
+        raise ChainError(f'{count} joints need {count} {which} limits, got {len(values)}')
+    return values

@@ -1,0 +1,468 @@
+"""
+The Newton IK solver of the lecture, with a choice of Jacobian inverse, limits and restarts.
+
+One engine serves single goals and batches: every iterate of every goal in a batch is
+advanced by the same vectorized arithmetic, goals leave the batch as they finish, and a
+single solve is a batch of one. So a batch gives exactly the answers of one-at-a-time
+solves, and the time per goal falls with batch size.
+
+Each goal runs attempts. An attempt iterates ``theta <- clip(theta + J^-1 (g - e))`` until
+the goal is met, ``max_iterations`` run out, or the error stops falling (stalls); a
+failed attempt restarts from the next of a fixed, seeded list of random in-limit
+configurations (the KDL-RR idea behind TRAC-IK), until the restart or time budget is
+spent. The answer is the best configuration seen over all attempts.
+"""
+
+from dataclasses import dataclass
+import time
+
+import numpy as np
+
+from ik_node.core.errors import GoalError
+from ik_node.core.kinematics import tool_and_jacobian_columns
+from ik_node.core.rotations import quaternion_to_matrix, rotation_error
+from ik_node.core.settings import SolverSettings
+
+try:
+    # The gufunc behind numpy.linalg.solve, without its Python wrapper: the wrapper costs
+    # three times the solve itself for the 6x6 systems here, on every iteration. Present
+    # in numpy 1.x and 2.x; the public function is the fallback.
+    from numpy.linalg._umath_linalg import solve as _solve
+except ImportError:  # pragma: no cover
+    _solve = np.linalg.solve
+
+__all__ = ['BatchResult', 'IKResult', 'REASONS', 'Solver']
+
+#: Why a solve ended, with words for people.
+REASONS = {
+    'converged': 'converged',
+    'iteration_limit': 'no solution: iteration limit reached on the last attempt',
+    'stalled': 'no solution: every attempt stalled (goal unreachable or blocked by limits)',
+    'time_budget': 'no solution within the time budget',
+}
+
+# An attempt has stalled once its cost has not fallen by this fraction for this many
+# iterations: the Newton step then circles a local minimum or presses against a limit.
+_STALL_ITERATIONS = 8
+_PROGRESS_FRACTION = 1e-3
+# Restarts start this many at a time: in a single solve, one numpy call costs about the
+# same for one row as for eight, so a group of restarts costs about one.
+_RESTART_GROUP = 8
+# lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
+# E damps less far from the goal, which saved about a fifth of the iterations on the
+# Panda and UR5 in the benchmark's goals without losing any solve.
+_ERROR_DAMPING = 0.1
+
+
+@dataclass(frozen=True, eq=False)
+class IKResult:
+    """
+    The outcome of one IK solve: a value, never an exception.
+
+    :param positions: (dof,) joint positions in [rad] or [m], the best found
+    :param converged: True when both tolerances are met
+    :param reason: a key of ``REASONS``
+    :param iterations: Newton iterations over all attempts
+    :param restarts: restarts used
+    :param position_error: distance from the goal position in [m]
+    :param orientation_error: angle from the goal orientation in [rad]; 0 for position goals
+    """
+
+    positions: np.ndarray
+    converged: bool
+    reason: str
+    iterations: int
+    restarts: int
+    position_error: float
+    orientation_error: float
+
+    @property
+    def message(self):
+        """Return the reason in words."""
+        return REASONS[self.reason]
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """
+    The outcomes of a batch solve, one row per goal, in goal order.
+
+    :param positions: (count, dof) joint positions
+    :param converged: (count,) booleans
+    :param reasons: (count,) keys of ``REASONS``
+    :param iterations: (count,) Newton iterations
+    :param restarts: (count,) restarts used
+    :param position_error: (count,) position errors in [m]
+    :param orientation_error: (count,) orientation errors in [rad]
+    """
+
+    positions: np.ndarray
+    converged: np.ndarray
+    reasons: np.ndarray
+    iterations: np.ndarray
+    restarts: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+
+    def __len__(self):
+        """Return the number of goals."""
+        return len(self.converged)
+
+    def __getitem__(self, index):
+        """Return goal ``index`` as an ``IKResult``."""
+        return IKResult(self.positions[index].copy(), bool(self.converged[index]),
+                        str(self.reasons[index]), int(self.iterations[index]),
+                        int(self.restarts[index]), float(self.position_error[index]),
+                        float(self.orientation_error[index]))
+
+
+class Solver:
+    """Solve IK goals for one chain with one set of settings."""
+
+    def __init__(self, chain, settings=None):
+        """
+        Bind a chain and settings, and draw the seeded restart configurations.
+
+        :param chain: ``Chain``
+        :param settings: ``SolverSettings``; default ``SolverSettings()``
+        """
+        self.chain = chain
+        self.settings = SolverSettings() if settings is None else settings
+        rng = np.random.default_rng(self.settings.random_seed)
+        self.restart_configurations = chain.random_configurations(rng, self.settings.max_restarts)
+        if self.settings.respect_limits:
+            self._lower, self._upper = chain.lower, chain.upper
+        else:
+            self._lower = np.full(chain.dof, -np.inf)
+            self._upper = np.full(chain.dof, np.inf)
+        self._step = getattr(self, f'_step_{self.settings.method}')
+
+    def solve(self, position, orientation=None, seed=None):
+        """
+        Solve one goal.
+
+        :param position: goal position in [m]: (2,) for planar chains, else (3,)
+        :param orientation: optional goal quaternion (x, y, z, w); need not be normalized
+        :param seed: (dof,) start configuration; default the middle of the joint ranges
+        :return: ``IKResult``
+        :raises GoalError: a goal or seed of the wrong size, NaN or inf, a zero quaternion
+        """
+        positions = np.asarray(position, dtype=float)[None]
+        orientations = None if orientation is None else np.asarray(orientation, dtype=float)[None]
+        seeds = None if seed is None else np.asarray(seed, dtype=float)[None]
+        return self.solve_batch(positions, orientations, seeds)[0]
+
+    def solve_batch(self, positions, orientations=None, seeds=None):
+        """
+        Solve many goals in one vectorized run; answers equal one-at-a-time solves.
+
+        :param positions: (count, 2) or (count, 3) goal positions in [m]
+        :param orientations: optional (count, 4) goal quaternions (x, y, z, w)
+        :param seeds: optional (count, dof) start configurations, or (dof,) for all goals
+        :return: ``BatchResult``; the time budget is ``timeout`` per goal for the batch
+        :raises GoalError: see ``solve``; the message names the offending goal's row
+        """
+        start = time.perf_counter()
+        goal_positions, goal_rotations = self._check_goals(positions, orientations)
+        count = len(goal_positions)
+        initial = self._check_seeds(seeds, count)
+        deadline = start + self.settings.timeout * max(count, 1)
+        return self._run(goal_positions, goal_rotations, initial, deadline)
+
+    def _check_goals(self, positions, orientations):
+        size = self.chain.goal_size
+        goal_positions = np.asarray(positions, dtype=float)
+        if goal_positions.ndim != 2 or goal_positions.shape[1] != size:
+            kind = 'planar' if self.chain.planar else 'spatial'
+            raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape '
+                            f'{goal_positions.shape[1:] if goal_positions.ndim == 2 else goal_positions.shape}')
+        _require_finite(goal_positions, 'goal position')
+        if orientations is None:
+            return goal_positions, None
+        if self.chain.planar:
+            raise GoalError('a planar chain takes position goals only, got an orientation')
+        quaternions = np.asarray(orientations, dtype=float)
+        if quaternions.shape != (len(goal_positions), 4):
+            raise GoalError(f'orientations must be one quaternion (x, y, z, w) per goal, shape '
+                            f'({len(goal_positions)}, 4); got {quaternions.shape}')
+        _require_finite(quaternions, 'goal orientation')
+        norms = np.linalg.norm(quaternions, axis=1)
+        if np.any(norms < 1e-9):
+            row = int(np.argmin(norms))
+            raise GoalError(f'goal {row} has a zero quaternion {quaternions[row].tolist()}')
+        return goal_positions, quaternion_to_matrix(quaternions / norms[:, None])
+
+    def _check_seeds(self, seeds, count):
+        dof = self.chain.dof
+        if seeds is None:
+            return np.tile(self.chain.middle_configuration(), (count, 1))
+        initial = np.asarray(seeds, dtype=float)
+        if initial.ndim == 1:
+            initial = np.tile(initial, (count, 1))
+        if initial.shape != (count, dof):
+            raise GoalError(f'seeds must have {dof} joint positions per goal '
+                            f'({", ".join(self.chain.joint_names)}), got shape {initial.shape}')
+        _require_finite(initial, 'seed')
+        # A seed a little outside the limits (a measured joint state) is clipped, not refused.
+        return np.clip(initial, self._lower, self._upper)
+
+    def _run(self, goal_positions, goal_rotations, initial, deadline):
+        """
+        Advance every goal's attempts in lockstep until each goal is solved or out of budget.
+
+        Rows are attempts: a goal starts with one row (its seed); when all of a goal's rows
+        have ended unsolved, the next ``_RESTART_GROUP`` restart configurations start
+        together, so in single solves, where numpy's per-call cost dominates, a group of
+        restarts costs about one. The first row to converge wins, ties going to the lower
+        restart index; the order of rows in memory never changes an answer.
+        """
+        settings = self.settings
+        count = len(initial)
+        out = BatchResult(initial.copy(), np.zeros(count, bool),
+                          np.full(count, 'iteration_limit', dtype=object), np.zeros(count, int),
+                          np.zeros(count, int), np.zeros(count), np.zeros(count))
+        goal_best = np.full(count, np.inf)
+        goal_exhausted = np.zeros(count, bool)
+        next_restart = np.zeros(count, int)
+        work = np.zeros(count, int)
+        live = np.ones(count, int)
+        rows = _Rows(np.arange(count), np.full(count, -1), initial.copy())
+        unfinished = count
+        fresh = 0
+        while rows.goal.size:
+            tool, columns = tool_and_jacobian_columns(self.chain, rows.q)
+            residual, jacobian_t, position_error, orientation_error = self._residual(
+                tool, columns, goal_positions[rows.goal],
+                None if goal_rotations is None else goal_rotations[rows.goal])
+            cost = 0.5 * _dot_rows(residual, residual)
+            rows.remember_best(cost, position_error, orientation_error)
+            converged = position_error < settings.position_tolerance
+            if goal_rotations is not None:
+                converged &= orientation_error < settings.orientation_tolerance
+            exhausted = rows.attempt_iterations >= settings.max_iterations
+            ended = converged | exhausted | rows.stalled(cost)
+            timed_out = time.perf_counter() > deadline
+            if timed_out:
+                ended[:] = True
+            if np.count_nonzero(ended):
+                solved = np.zeros(count, bool)
+                # With one row per unfinished goal (no restart group in flight), rows and
+                # goals correspond one to one and the per-goal reductions are plain indexing.
+                one_row_each = rows.goal.size == unfinished
+                if np.count_nonzero(converged):
+                    winners = np.flatnonzero(converged)
+                    if not one_row_each:
+                        winners = _first_per_goal(winners, rows.goal, rows.restart)
+                    goals = rows.goal[winners]
+                    solved[goals] = True
+                    out.positions[goals] = rows.q[winners]
+                    out.converged[goals] = True
+                    out.reasons[goals] = 'converged'
+                    out.position_error[goals] = position_error[winners]
+                    out.orientation_error[goals] = orientation_error[winners]
+                dead = np.flatnonzero(ended & ~solved[rows.goal])
+                if dead.size:
+                    best = dead if one_row_each else _first_per_goal(
+                        dead, rows.goal, rows.restart, rows.best_cost)
+                    goals = rows.goal[best]
+                    better = rows.best_cost[best] < goal_best[goals]
+                    goals, best = goals[better], best[better]
+                    goal_best[goals] = rows.best_cost[best]
+                    out.positions[goals] = rows.best_q[best]
+                    out.position_error[goals] = rows.best_position_error[best]
+                    out.orientation_error[goals] = rows.best_orientation_error[best]
+                    np.subtract.at(live, rows.goal[dead], 1)
+                    np.logical_or.at(goal_exhausted, rows.goal[dead], exhausted[dead])
+                emptied = rows.goal[dead] if one_row_each else np.unique(rows.goal[dead])
+                emptied = emptied[live[emptied] == 0]
+                removed = ended | solved[rows.goal]
+                np.add.at(work, rows.goal[removed], rows.attempt_iterations[removed])
+                unfinished -= int(np.count_nonzero(solved))
+                out.iterations[solved] = work[solved]
+                out.restarts[solved] = next_restart[solved]
+                rows = rows.select(~removed)
+                fresh = 0
+                if emptied.size:
+                    spare = settings.max_restarts - next_restart[emptied]
+                    restart = (spare > 0) & (not timed_out)
+                    finished = emptied[~restart]
+                    unfinished -= finished.size
+                    out.iterations[finished] = work[finished]
+                    out.restarts[finished] = next_restart[finished]
+                    out.reasons[finished] = 'time_budget' if timed_out else np.where(
+                        goal_exhausted[finished], 'iteration_limit', 'stalled')
+                    if restart.any():
+                        goals = emptied[restart]
+                        sizes = np.minimum(spare[restart], _RESTART_GROUP)
+                        new_goal = np.repeat(goals, sizes)
+                        offsets = np.arange(new_goal.size) - np.repeat(np.cumsum(sizes) - sizes,
+                                                                        sizes)
+                        new_restart = next_restart[new_goal] + offsets
+                        next_restart[goals] += sizes
+                        live[goals] = sizes
+                        goal_exhausted[goals] = False
+                        fresh = new_goal.size
+                        rows = rows.extend(new_goal, new_restart,
+                                           self.restart_configurations[new_restart])
+                if not rows.goal.size:
+                    break
+                stepping = slice(0, rows.goal.size - fresh)
+                kept = ~removed
+                jacobian_t, residual, cost = jacobian_t[kept], residual[kept], cost[kept]
+            else:
+                stepping = slice(None)
+            delta = self._step(jacobian_t, residual, cost)
+            q_now = rows.q[stepping]
+            if self.settings.respect_limits:
+                delta = self._respect_active_limits(q_now, jacobian_t, residual, cost, delta)
+            largest = np.maximum.reduce(np.abs(delta), axis=1)
+            scale = np.minimum(1.0, settings.max_joint_step / np.maximum(largest, 1e-300))
+            rows.q[stepping] = np.minimum(np.maximum(q_now + delta * scale[:, None], self._lower),
+                                          self._upper)
+            rows.attempt_iterations[stepping] += 1
+        return out
+
+    def _respect_active_limits(self, q, jacobian_t, residual, cost, delta):
+        """
+        Re-solve the step without the joints that sit on a limit and are pushed past it.
+
+        Clipping alone would leave such a step pointing where the arm cannot go; taking
+        the blocked joints out of the Jacobian gives the best step of the free joints
+        (an active-set step), which lifts first-attempt success on arms with tight limits.
+        """
+        blocked = ((q <= self._lower) & (delta < 0.0)) | ((q >= self._upper) & (delta > 0.0))
+        if not np.count_nonzero(blocked):
+            return delta
+        return self._step(np.where(blocked[:, :, None], 0.0, jacobian_t), residual, cost)
+
+    def _residual(self, tool, columns, goal_p, goal_r):
+        """
+        Return the residual g - e, J^T in the same rows, and both errors per goal.
+
+        Planar chains use rows x, y; position goals rows x, y, z; pose goals add the
+        rotation vector, weighted by ``orientation_weight``.
+        """
+        size = self.chain.goal_size
+        position_residual = goal_p - tool[:, :size, 3]
+        position_error = np.sqrt(_dot_rows(position_residual, position_residual))
+        if goal_r is None:
+            return (position_residual, columns[..., :size], position_error,
+                    np.zeros(len(goal_p)))
+        rotation_residual = rotation_error(tool[:, :3, :3], goal_r)
+        orientation_error = np.sqrt(_dot_rows(rotation_residual, rotation_residual))
+        weight = self.settings.orientation_weight
+        residual = np.concatenate([position_residual, weight * rotation_residual], axis=1)
+        jacobian_t = columns.copy()
+        jacobian_t[..., 3:] *= weight
+        return residual, jacobian_t, position_error, orientation_error
+
+    def _damped_step(self, jacobian_t, residual, damping_squared):
+        """Return J^T (J J^T + lambda^2 I)^-1 e, solved in the small task space."""
+        gram = np.swapaxes(jacobian_t, 1, 2) @ jacobian_t
+        size = gram.shape[1]
+        gram.reshape(len(gram), size * size)[:, ::size + 1] += damping_squared[:, None]
+        return (jacobian_t @ _solve(gram, residual[..., None]))[..., 0]
+
+    def _step_lm(self, jacobian_t, residual, cost):
+        # Sugihara (2011): damping that shrinks with the error keeps Newton's quadratic
+        # convergence near a solution and stays bounded at singularities.
+        return self._damped_step(jacobian_t, residual, _ERROR_DAMPING * cost + self.settings.damping ** 2)
+
+    def _step_dls(self, jacobian_t, residual, cost):
+        damping_squared = np.full(len(residual), self.settings.damping ** 2)
+        return self._damped_step(jacobian_t, residual, damping_squared)
+
+    def _step_pinv(self, jacobian_t, residual, cost):
+        return (np.linalg.pinv(np.swapaxes(jacobian_t, 1, 2)) @ residual[..., None])[..., 0]
+
+    def _step_svd(self, jacobian_t, residual, cost):
+        left, singular, right_t = np.linalg.svd(np.swapaxes(jacobian_t, 1, 2),
+                                                full_matrices=False)
+        cutoff = self.settings.singular_value_cutoff * singular[:, :1]
+        inverse = np.where(singular > cutoff, 1.0 / np.where(singular > 0.0, singular, 1.0), 0.0)
+        projected = (residual[:, None, :] @ left)[:, 0, :] * inverse
+        return (projected[:, None, :] @ right_t)[:, 0, :]
+
+    def _step_transpose(self, jacobian_t, residual, cost):
+        # Buss (2004): alpha = <e, J J^T e> / |J J^T e|^2 is the best step along J^T e.
+        gradient = (jacobian_t @ residual[..., None])[..., 0]
+        image = (gradient[:, None, :] @ jacobian_t)[:, 0, :]
+        denominator = _dot_rows(image, image)
+        alpha = _dot_rows(residual, image) / np.where(denominator > 0.0, denominator, np.inf)
+        return gradient * alpha[:, None]
+
+
+class _Rows:
+    """The attempts in flight: which goal and restart each is, its iterate and its best."""
+
+    def __init__(self, goal, restart, q):
+        self.goal = goal
+        self.restart = restart
+        self.q = q
+        size = len(goal)
+        self.attempt_iterations = np.zeros(size, int)
+        self.since_progress = np.zeros(size, int)
+        self.attempt_best = np.full(size, np.inf)
+        self.best_cost = np.full(size, np.inf)
+        self.best_q = q.copy()
+        self.best_position_error = np.zeros(size)
+        self.best_orientation_error = np.zeros(size)
+
+    _FIELDS = ('goal', 'restart', 'q', 'attempt_iterations', 'since_progress', 'attempt_best',
+               'best_cost', 'best_q', 'best_position_error', 'best_orientation_error')
+
+    def remember_best(self, cost, position_error, orientation_error):
+        """Keep each row's lowest-cost iterate: the answer if the goal is never met."""
+        better = cost < self.best_cost
+        np.copyto(self.best_cost, cost, where=better)
+        np.copyto(self.best_q, self.q, where=better[:, None])
+        np.copyto(self.best_position_error, position_error, where=better)
+        np.copyto(self.best_orientation_error, orientation_error, where=better)
+
+    def stalled(self, cost):
+        """Tell which rows have made no real progress for ``_STALL_ITERATIONS``."""
+        progress = cost < self.attempt_best * (1.0 - _PROGRESS_FRACTION)
+        np.minimum(self.attempt_best, cost, out=self.attempt_best)
+        self.since_progress += 1
+        self.since_progress[progress] = 0
+        return self.since_progress >= _STALL_ITERATIONS
+
+    def select(self, keep):
+        """Return the rows where ``keep`` is True."""
+        chosen = _Rows.__new__(_Rows)
+        for name in self._FIELDS:
+            setattr(chosen, name, getattr(self, name)[keep])
+        return chosen
+
+    def extend(self, goal, restart, q):
+        """Return these rows followed by new attempts starting at ``q``."""
+        new = _Rows(goal, restart, q)
+        joined = _Rows.__new__(_Rows)
+        for name in self._FIELDS:
+            setattr(joined, name, np.concatenate([getattr(self, name), getattr(new, name)]))
+        return joined
+
+
+def _first_per_goal(candidates, goal, restart, cost=None):
+    """
+    Return, for each goal among ``candidates``, its row with the lowest (cost,) restart.
+
+    Sorting on goal, then cost, then restart index makes the choice independent of the
+    order rows happen to be stored in, so batch answers equal single answers.
+    """
+    keys = (restart[candidates],) if cost is None else (restart[candidates], cost[candidates])
+    ordered = candidates[np.lexsort(keys + (goal[candidates],))]
+    first = np.unique(goal[ordered], return_index=True)[1]
+    return ordered[first]
+
+
+def _dot_rows(a, b):
+    """Return the row-wise dot products of two (count, size) arrays."""
+    return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
+
+
+def _require_finite(array, what):
+    bad = ~np.all(np.isfinite(array), axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise GoalError(f'{what} {row} is not finite: {array[row].tolist()}')
