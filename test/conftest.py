@@ -44,3 +44,98 @@ def any_chain(request):
 def rng():
     """A generator with a fixed seed, so every random case is reproducible."""
     return np.random.default_rng(20091)
+
+
+# --- ROS: keep DDS on loopback and on a domain of this run's own -------------------------
+import os  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+os.environ.setdefault('PYTHONUNBUFFERED', '1')
+
+EXAMPLES = Path(__file__).resolve().parent.parent / 'msg_examples'
+
+
+def ik_node_executable():
+    """Return the console script the package installs, next to this interpreter."""
+    candidate = Path(sys.executable).with_name('ik_node')
+    if not candidate.exists():
+        pytest.skip('the ik_node console script is not installed (run: pip install -e .)')
+    return str(candidate)
+
+
+class NodeProcess:
+    """An ik_node started through its console script, as a user would start it."""
+
+    def __init__(self, *ros_args, namespace=None):
+        command = [ik_node_executable(), '--ros-args', *ros_args]
+        if namespace:
+            command += ['-r', f'__ns:={namespace}']
+        # A file, not a pipe: a node that logs a lot can never block on a full pipe.
+        self.log = tempfile.TemporaryFile(mode='w+')
+        self.process = subprocess.Popen(command, stdout=self.log, stderr=subprocess.STDOUT,
+                                        text=True)
+
+    def alive(self):
+        """Tell whether the process still runs."""
+        return self.process.poll() is None
+
+    def stop(self):
+        """Stop it with SIGINT, as Ctrl-C would; return its exit code and output."""
+        if self.alive():
+            self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        self.log.seek(0)
+        return self.process.returncode, self.log.read()
+
+
+@pytest.fixture(scope='session')
+def ros_node():
+    """An rclpy node of the test's own, for clients, publishers and subscriptions."""
+    rclpy = pytest.importorskip('rclpy')
+    rclpy.init()
+    node = rclpy.create_node(f'ik_node_test_{os.getpid()}')
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def spin_until(node, predicate, timeout):
+    """Spin ``node`` until ``predicate()`` holds or ``timeout`` seconds pass; return it."""
+    import rclpy
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return predicate()
+
+
+@pytest.fixture
+def start_node(ros_node):
+    """Start ik_node processes with the given ROS arguments; stop them after the test."""
+    started = []
+
+    def start(*ros_args, namespace=None):
+        from ik_node.client import IKClient
+        process = NodeProcess(*ros_args, namespace=namespace)
+        started.append(process)
+        client = IKClient(ros_node, namespace or '')
+        if not spin_until(ros_node, lambda: client.connected() or not process.alive(), 30.0):
+            code, output = process.stop()
+            pytest.fail(f'ik_node did not come up (exit {code}):\n{output}')
+        if not process.alive():
+            code, output = process.stop()
+            pytest.fail(f'ik_node exited with {code}:\n{output}')
+        return process, client
+
+    yield start
+    for process in started:
+        process.stop()

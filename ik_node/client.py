@@ -1,0 +1,273 @@
+"""
+Service-style IK requests over the node's topics, and the ``ik_request`` command.
+
+common_interfaces has no IK service type and this package cannot hold a custom one, so a
+request is a goal with a fresh, unique stamp, and its answer is the ``status`` (and, when
+solved, the ``solution``) that carries the same stamp. ``IKClient`` hides that: its
+``solve`` returns the matched answer or raises ``IKRequestTimeout``, with any number of
+requests in flight.
+"""
+
+import argparse
+from dataclasses import dataclass
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped
+import rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+
+from ik_node.conversions import stamp_key, status_values, time_from_nanoseconds
+
+__all__ = ['IKAnswer', 'IKClient', 'IKRequestTimeout', 'main']
+
+_LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
+                DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}
+
+
+class IKRequestTimeout(TimeoutError):
+    """No answer carrying the request's stamp arrived in time."""
+
+
+@dataclass(frozen=True)
+class IKAnswer:
+    """
+    The node's answer to one request.
+
+    :param status: the ``DiagnosticStatus`` carrying the request's stamp
+    :param solution: the matching ``JointState``, or None when none was published
+    """
+
+    status: DiagnosticStatus
+    solution: JointState = None
+
+    @property
+    def converged(self):
+        """Tell whether the goal was met."""
+        return self.values.get('converged') == 'true'
+
+    @property
+    def values(self):
+        """Return the status key/value pairs as a dict."""
+        return status_values(self.status)
+
+    @property
+    def positions(self):
+        """Return the solution as {joint name: position}, empty without a solution."""
+        if self.solution is None:
+            return {}
+        return dict(zip(self.solution.name, self.solution.position))
+
+
+class _Pending:
+    def __init__(self):
+        self.future = Future()
+        self.status = None
+        self.solution = None
+
+
+class IKClient:
+    """Send goals to an ``ik_node`` and match its answers to them by stamp."""
+
+    def __init__(self, node, namespace='', spin=True):
+        """
+        Create the goal publishers and answer subscriptions on ``node``.
+
+        :param node: an rclpy ``Node``
+        :param namespace: namespace of the ik_node to talk to, e.g. ``/arm``; default the
+            node's own namespace (relative topic names)
+        :param spin: True: ``solve`` spins ``node`` while it waits, as
+            ``rclpy.spin_until_future_complete`` does; False: another thread spins it
+            (a ``MultiThreadedExecutor``, say) and ``solve`` only waits
+        """
+        self._node = node
+        self._spin = spin
+        prefix = namespace.rstrip('/') + '/' if namespace else ''
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self._point_publisher = node.create_publisher(PointStamped, prefix + 'goal', qos)
+        self._pose_publisher = node.create_publisher(PoseStamped, prefix + 'goal_pose', qos)
+        self._subscriptions = (
+            node.create_subscription(DiagnosticStatus, prefix + 'status', self._on_status, qos),
+            node.create_subscription(JointState, prefix + 'solution', self._on_solution, qos))
+        self._pending = {}
+        self._lock = threading.Lock()
+        self._last_stamp = 0
+
+    def _fresh_stamp(self):
+        with self._lock:
+            now = self._node.get_clock().now().nanoseconds
+            self._last_stamp = max(now, self._last_stamp + 1)
+            return time_from_nanoseconds(self._last_stamp)
+
+    def connected(self, pose=False):
+        """Tell whether a node is subscribed to the goal topic and answering on ours."""
+        publisher = self._pose_publisher if pose else self._point_publisher
+        return publisher.get_subscription_count() > 0 and all(
+            subscription.get_publisher_count() > 0 for subscription in self._subscriptions)
+
+    def solve_async(self, position, orientation=None, frame_id=''):
+        """
+        Send one goal and return a ``Future`` completed with its ``IKAnswer``.
+
+        :param position: (x, y) or (x, y, z) in [m]; z = 0 for planar chains
+        :param orientation: optional quaternion (x, y, z, w): makes it a pose goal
+        :param frame_id: frame of the goal; empty means the chain's base frame
+        :return: ``rclpy.task.Future``
+        """
+        xyz = [float(v) for v in position] + [0.0] * (3 - len(position))
+        stamp = self._fresh_stamp()
+        pending = _Pending()
+        with self._lock:
+            self._pending[stamp_key(stamp)] = pending
+        if orientation is None:
+            message = PointStamped()
+            message.point.x, message.point.y, message.point.z = xyz
+            publisher = self._point_publisher
+        else:
+            message = PoseStamped()
+            message.pose.position.x, message.pose.position.y, message.pose.position.z = xyz
+            q = message.pose.orientation
+            q.x, q.y, q.z, q.w = (float(v) for v in orientation)
+            publisher = self._pose_publisher
+        message.header.stamp = stamp
+        message.header.frame_id = frame_id
+        pending.future.key = stamp_key(stamp)
+        publisher.publish(message)
+        return pending.future
+
+    def solve(self, position, orientation=None, timeout=5.0, frame_id=''):
+        """
+        Send one goal and wait for its answer.
+
+        :param position: (x, y) or (x, y, z) in [m]
+        :param orientation: optional quaternion (x, y, z, w)
+        :param timeout: seconds to wait, discovery included
+        :param frame_id: frame of the goal; empty means the chain's base frame
+        :return: ``IKAnswer``
+        :raises IKRequestTimeout: no node answered in time
+        """
+        deadline = time.monotonic() + timeout
+        pose = orientation is not None
+        while not self.connected(pose):
+            if time.monotonic() >= deadline:
+                raise IKRequestTimeout(f'no ik_node found on {self._point_publisher.topic_name} '
+                                       f'within {timeout} s')
+            self._wait(None, min(0.05, deadline - time.monotonic()))
+        future = self.solve_async(position, orientation, frame_id)
+        self._wait(future, max(deadline - time.monotonic(), 0.0))
+        if not future.done():
+            with self._lock:
+                self._pending.pop(future.key, None)
+            future.cancel()
+            raise IKRequestTimeout(f'no answer to goal {list(position)} (stamp {future.key}) '
+                                   f'within {timeout} s')
+        return future.result()
+
+    def _wait(self, future, seconds):
+        if self._spin:
+            if future is None:
+                rclpy.spin_once(self._node, timeout_sec=seconds)
+            else:
+                rclpy.spin_until_future_complete(self._node, future, timeout_sec=seconds)
+            return
+        # Another thread spins the node: just wait for the callbacks to complete it.
+        if future is None:
+            time.sleep(seconds)
+            return
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        done.wait(seconds)
+
+    def _on_status(self, status):
+        key = status_values(status).get('goal_stamp')
+        with self._lock:
+            pending = self._pending.get(key)
+            if pending is None:
+                return
+            pending.status = status
+            finished = self._finished(pending)
+            if finished:
+                del self._pending[key]
+        if finished:
+            pending.future.set_result(IKAnswer(pending.status, pending.solution))
+
+    def _on_solution(self, solution):
+        key = stamp_key(solution.header.stamp)
+        with self._lock:
+            pending = self._pending.get(key)
+            if pending is None:
+                return
+            pending.solution = solution
+            finished = self._finished(pending)
+            if finished:
+                del self._pending[key]
+        if finished:
+            pending.future.set_result(IKAnswer(pending.status, pending.solution))
+
+    @staticmethod
+    def _finished(pending):
+        # A converged goal always has a solution; wait for it however the two topics
+        # interleave. An unmet or invalid goal is answered by its status alone.
+        if pending.status is None:
+            return False
+        converged = status_values(pending.status).get('converged') == 'true'
+        return pending.solution is not None or not converged
+
+
+def _answer_document(answer):
+    values = answer.values
+    document = {
+        'converged': answer.converged,
+        'level': _LEVEL_NAMES.get(answer.status.level, str(answer.status.level)),
+        'message': answer.status.message,
+    }
+    if answer.solution is not None:
+        document['frame_id'] = answer.solution.header.frame_id
+        document['joints'] = {name: float(value) for name, value in answer.positions.items()}
+    document['status'] = {key: value for key, value in values.items()}
+    return document
+
+
+def main(args=None):
+    """
+    Run ``ik_request X Y [Z [QX QY QZ QW]]``: print the answer as YAML.
+
+    :param args: command line; default ``sys.argv``
+    :return: 0 when the goal was met, 1 when not (or invalid), 3 on timeout
+    """
+    import yaml
+    argv = remove_ros_args(sys.argv if args is None else args)
+    parser = argparse.ArgumentParser(
+        prog='ik_request',
+        description='Ask a running ik_node for one solution: 2 numbers (planar x y), 3 '
+                    '(x y z) or 7 (x y z qx qy qz qw, a pose goal).')
+    parser.add_argument('numbers', nargs='+', type=float, metavar='N')
+    parser.add_argument('--timeout', type=float, default=5.0, help='seconds (default 5)')
+    parser.add_argument('--frame', default='', help='goal frame (default: the base frame)')
+    parser.add_argument('--namespace', default='', help='namespace of the ik_node')
+    arguments = parser.parse_args(argv[1:])
+    if len(arguments.numbers) not in (2, 3, 7):
+        parser.error(f'give 2, 3 or 7 numbers, got {len(arguments.numbers)}')
+    position, orientation = arguments.numbers[:3], (
+        arguments.numbers[3:] if len(arguments.numbers) == 7 else None)
+    rclpy.init(args=args)
+    node = rclpy.create_node('ik_request')
+    try:
+        answer = IKClient(node, arguments.namespace).solve(
+            position, orientation, arguments.timeout, arguments.frame)
+    except IKRequestTimeout as error:
+        print(f'ik_request: error: {error}', file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    sys.stdout.write(yaml.safe_dump(_answer_document(answer), sort_keys=False))
+    return 0 if answer.converged else 1

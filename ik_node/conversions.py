@@ -1,0 +1,180 @@
+"""
+Messages <-> numpy: the only module that knows ROS message types.
+
+Goals arrive as ``PointStamped`` or ``PoseStamped`` and leave as arrays the core takes;
+results leave as ``JointState``, ``DiagnosticStatus`` and ``MarkerArray``. Every check a
+goal must pass before it reaches the solver is here, each raising ``GoalError`` with
+words a person can act on.
+"""
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+import numpy as np
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ik_node.core import GoalError, joint_frames
+
+__all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
+           'markers', 'stamp_key', 'stamp_is_zero']
+
+
+def stamp_key(stamp):
+    """
+    Return a stamp as ``sec.nanosec`` with nine digits of nanoseconds: the request key.
+
+    :param stamp: ``builtin_interfaces/Time``
+    :return: str
+    """
+    return f'{stamp.sec}.{stamp.nanosec:09d}'
+
+
+def stamp_is_zero(stamp):
+    """Tell whether a stamp was left unset."""
+    return stamp.sec == 0 and stamp.nanosec == 0
+
+
+def _check_frame(header, chain):
+    if header.frame_id not in ('', chain.base_frame):
+        raise GoalError(f'goal frame {header.frame_id!r} is not the chain\'s base frame '
+                        f'{chain.base_frame!r} (ik_node does no TF lookup); send goals in '
+                        f'{chain.base_frame!r} or with an empty frame_id')
+
+
+def _finite(values, what):
+    if not all(math.isfinite(v) for v in values):
+        raise GoalError(f'{what} has a NaN or inf: {list(values)}')
+
+
+def goal_from_point(message, chain):
+    """
+    Return the goal position of a ``PointStamped`` for ``chain``.
+
+    :param message: ``geometry_msgs/PointStamped``
+    :param chain: ``Chain``
+    :return: (2,) array for a planar chain, else (3,), in [m]
+    :raises GoalError: wrong frame, NaN or inf, or a nonzero z for a planar chain
+    """
+    _check_frame(message.header, chain)
+    point = message.point
+    values = (point.x, point.y, point.z)
+    _finite(values, 'goal point')
+    if chain.planar:
+        if point.z != 0.0:
+            raise GoalError(f'the chain is planar (x-y plane): goal z must be 0, got {point.z}')
+        return np.array(values[:2])
+    return np.array(values)
+
+
+def goal_from_pose(message, chain):
+    """
+    Return the goal position and quaternion of a ``PoseStamped``.
+
+    :param message: ``geometry_msgs/PoseStamped``
+    :param chain: ``Chain``
+    :return: ((3,) position in [m], (4,) quaternion x, y, z, w normalized)
+    :raises GoalError: wrong frame, NaN or inf, zero quaternion, or a planar chain
+    """
+    _check_frame(message.header, chain)
+    if chain.planar:
+        raise GoalError('the chain is planar: send position goals on "goal" '
+                        '(PointStamped), not poses')
+    position, orientation = message.pose.position, message.pose.orientation
+    xyz = (position.x, position.y, position.z)
+    quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
+    _finite(xyz, 'goal position')
+    _finite(quaternion, 'goal orientation')
+    norm = math.sqrt(sum(v * v for v in quaternion))
+    if norm < 1e-9:
+        raise GoalError('goal orientation is a zero quaternion; the identity is '
+                        '(x, y, z, w) = (0, 0, 0, 1)')
+    return np.array(xyz), np.array(quaternion) / norm
+
+
+def joint_state(chain, positions, stamp):
+    """
+    Return a ``JointState`` of the chain's joints.
+
+    :param chain: ``Chain``
+    :param positions: (dof,) joint positions in [rad] or [m]
+    :param stamp: ``builtin_interfaces/Time`` of the goal answered
+    :return: ``sensor_msgs/JointState``
+    """
+    message = JointState()
+    message.header.stamp = stamp
+    message.header.frame_id = chain.base_frame
+    message.name = list(chain.joint_names)
+    message.position = [float(v) for v in positions]
+    return message
+
+
+_LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+           'error': DiagnosticStatus.ERROR}
+
+
+def diagnostic_status(name, level, message, stamp, values):
+    """
+    Return a ``DiagnosticStatus`` for one goal.
+
+    :param name: the node's fully qualified name
+    :param level: 'ok', 'warn' or 'error'
+    :param message: the outcome in words
+    :param stamp: the goal's stamp, reported as ``goal_stamp``
+    :param values: further key -> value pairs; values are turned into strings
+    :return: ``diagnostic_msgs/DiagnosticStatus``
+    """
+    status = DiagnosticStatus(level=_LEVELS[level], name=name, message=message)
+    status.values = [KeyValue(key='goal_stamp', value=stamp_key(stamp))] + [
+        KeyValue(key=key, value=_text(value)) for key, value in values.items()]
+    return status
+
+
+def _text(value):
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def status_values(status):
+    """Return a ``DiagnosticStatus``'s values as a dict."""
+    return {pair.key: pair.value for pair in status.values}
+
+
+def markers(chain, positions, goal_position, stamp, namespace='ik_node'):
+    """
+    Return the solved chain as a line strip through the joint origins, and the goal.
+
+    :param chain: ``Chain``
+    :param positions: (dof,) solution
+    :param goal_position: (2,) or (3,) goal in [m]
+    :param stamp: stamp of the markers
+    :param namespace: marker namespace
+    :return: ``visualization_msgs/MarkerArray`` with the chain (id 0) and goal (id 1)
+    """
+    frames, tool = joint_frames(chain, np.asarray(positions, dtype=float))
+    points = np.vstack([np.zeros(3), frames[:, :3, 3], tool[:3, 3]])
+    strip = Marker(ns=namespace, id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
+    strip.header.frame_id = chain.base_frame
+    strip.header.stamp = stamp
+    strip.pose.orientation.w = 1.0
+    strip.scale.x = 0.02
+    strip.color.r, strip.color.g, strip.color.b, strip.color.a = 0.1, 0.6, 1.0, 1.0
+    strip.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
+    goal = Marker(ns=namespace, id=1, type=Marker.SPHERE, action=Marker.ADD)
+    goal.header = strip.header
+    goal_xyz = list(goal_position) + [0.0] * (3 - len(goal_position))
+    goal.pose.position = Point(x=float(goal_xyz[0]), y=float(goal_xyz[1]), z=float(goal_xyz[2]))
+    goal.pose.orientation.w = 1.0
+    goal.scale.x = goal.scale.y = goal.scale.z = 0.05
+    goal.color.r, goal.color.g, goal.color.b, goal.color.a = 1.0, 0.3, 0.1, 1.0
+    return MarkerArray(markers=[strip, goal])
+
+
+def time_from_nanoseconds(nanoseconds):
+    """Return a ``builtin_interfaces/Time`` from integer nanoseconds."""
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)

@@ -1,0 +1,210 @@
+"""
+The ROS 2 node ``ik_node``: goals in on ``goal``/``goal_pose``, answers out on ``solution``.
+
+The node is glue: parameters -> ``Config`` (``params``), message -> goal array
+(``conversions``), solve (``core``), result -> messages (``conversions``). Every goal,
+good or bad, is answered on ``status`` with the goal's stamp, which is how a requester
+matches an answer to its request.
+"""
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
+                                 joint_state, markers, stamp_is_zero)
+from ik_node.core import GoalError, IKError
+from ik_node.params import build_config, PARAMETERS
+
+__all__ = ['IKNode', 'main', 'QUEUE_DEPTH']
+
+#: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
+#: flood costs bounded memory and the node always works on the newest goals.
+QUEUE_DEPTH = 100
+
+_TYPES = {
+    'string': ParameterType.PARAMETER_STRING,
+    'double': ParameterType.PARAMETER_DOUBLE,
+    'integer': ParameterType.PARAMETER_INTEGER,
+    'bool': ParameterType.PARAMETER_BOOL,
+    'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'string_array': ParameterType.PARAMETER_STRING_ARRAY,
+}
+_EMPTY_ARRAY_TYPES = {'double_array': Parameter.Type.DOUBLE_ARRAY,
+                      'string_array': Parameter.Type.STRING_ARRAY}
+
+
+def _descriptor(spec):
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    descriptor = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind],
+                                     description=spec.description + unit)
+    if spec.kind == 'double' and spec.minimum is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    if spec.kind == 'integer' and spec.minimum is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    return descriptor
+
+
+class IKNode(Node):
+    """Serve Newton IK solutions for one chain, rebuilt whole when a parameter changes."""
+
+    def __init__(self, **kwargs):
+        """
+        Declare every parameter, build the chain and solver, and open the topics.
+
+        :raises IKError: the parameters do not describe a usable chain
+        :raises ParameterException: a parameter override has the wrong type or range
+        """
+        super().__init__('ik_node', **kwargs)
+        for spec in PARAMETERS:
+            default = spec.default
+            if default == [] and spec.kind in _EMPTY_ARRAY_TYPES:
+                # rclpy cannot infer a type from [], so declare the type itself.
+                default = _EMPTY_ARRAY_TYPES[spec.kind]
+            self.declare_parameter(spec.name, default, _descriptor(spec))
+        self._config = build_config(self._parameter_values())
+        self._previous_solution = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        goal_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+                              reliability=ReliabilityPolicy.RELIABLE)
+        self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
+        self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
+        self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
+        self.create_subscription(PointStamped, 'goal', self._on_point_goal, goal_qos)
+        self.create_subscription(PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
+        self._status_name = self.get_fully_qualified_name()
+        self.get_logger().info(f'serving {self._describe(self._config)}')
+
+    def _parameter_values(self):
+        values = {}
+        for spec in PARAMETERS:
+            try:
+                values[spec.name] = self.get_parameter(spec.name).value
+            except ParameterUninitializedException:
+                values[spec.name] = None  # an array declared by type only: empty
+        return values
+
+    @staticmethod
+    def _describe(config):
+        chain = config.chain
+        kind = 'planar' if chain.planar else 'spatial'
+        return (f'{kind} chain {chain.base_frame} -> {chain.tip_frame} with {chain.dof} '
+                f'joints ({", ".join(chain.joint_names)}), method {config.settings.method}')
+
+    def _on_set_parameters(self, parameters):
+        """Build a whole new configuration from the candidate values; swap it in or refuse."""
+        values = self._parameter_values()
+        values.update({parameter.name: parameter.value for parameter in parameters})
+        try:
+            config = build_config(values)
+        except IKError as error:
+            self.get_logger().warn(f'parameter change refused: {error}')
+            return SetParametersResult(successful=False, reason=str(error))
+        if config.chain.joint_names != self._config.chain.joint_names or \
+                config.chain.base_frame != self._config.chain.base_frame:
+            self._previous_solution = None
+        self._config = config
+        self.get_logger().info(f'now serving {self._describe(config)}')
+        return SetParametersResult(successful=True)
+
+    def _on_point_goal(self, message):
+        config = self._config
+        stamp = self._answer_stamp(message.header.stamp)
+        try:
+            position = goal_from_point(message, config.chain)
+        except GoalError as error:
+            self._refuse(config, stamp, error)
+            return
+        self._solve(config, stamp, position, None)
+
+    def _on_pose_goal(self, message):
+        config = self._config
+        stamp = self._answer_stamp(message.header.stamp)
+        try:
+            position, orientation = goal_from_pose(message, config.chain)
+        except GoalError as error:
+            self._refuse(config, stamp, error)
+            return
+        self._solve(config, stamp, position, orientation)
+
+    def _answer_stamp(self, stamp):
+        return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
+
+    def _seed(self, config):
+        if config.warm_start and self._previous_solution is not None and \
+                len(self._previous_solution) == config.chain.dof:
+            return self._previous_solution
+        return config.initial_positions
+
+    def _solve(self, config, stamp, position, orientation):
+        start = time.perf_counter()
+        result = config.solver.solve(position, orientation, self._seed(config))
+        solve_time_ms = (time.perf_counter() - start) * 1e3
+        if result.converged:
+            self._previous_solution = result.positions
+        if result.converged or config.publish_unconverged:
+            self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
+        if result.converged:
+            level, words = 'ok', f'converged in {result.iterations} iterations'
+        else:
+            level = 'warn'
+            words = (f'{result.message}; closest position error {result.position_error:.3g} m'
+                     + (f', orientation error {result.orientation_error:.3g} rad'
+                        if orientation is not None else ''))
+            self.get_logger().warn(f'goal {position.tolist()} not met: {words}',
+                                   throttle_duration_sec=1.0)
+        self._status_publisher.publish(diagnostic_status(
+            self._status_name, level, words, stamp, {
+                'converged': result.converged, 'reason': result.reason,
+                'iterations': result.iterations, 'restarts': result.restarts,
+                'position_error': result.position_error,
+                'orientation_error': result.orientation_error,
+                'method': config.settings.method, 'solve_time_ms': solve_time_ms}))
+        if self._marker_publisher.get_subscription_count() > 0:
+            self._marker_publisher.publish(markers(config.chain, result.positions, position,
+                                                   stamp))
+
+    def _refuse(self, config, stamp, error):
+        self.get_logger().warn(f'goal refused: {error}', throttle_duration_sec=1.0)
+        self._status_publisher.publish(diagnostic_status(
+            self._status_name, 'error', f'invalid goal: {error}', stamp, {
+                'converged': False, 'reason': 'invalid_goal', 'iterations': 0, 'restarts': 0,
+                'position_error': float('nan'), 'orientation_error': float('nan'),
+                'method': config.settings.method, 'solve_time_ms': 0.0}))
+
+
+def main(args=None):
+    """
+    Run the node until shut down; return the exit status.
+
+    :param args: command-line arguments for rclpy; default ``sys.argv``
+    :return: 0 after a clean shutdown, 1 when the parameters describe no usable chain
+    """
+    rclpy.init(args=args)
+    try:
+        node = IKNode()
+    except (IKError, ParameterException) as error:
+        rclpy.logging.get_logger('ik_node').error(f'cannot start: {error}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

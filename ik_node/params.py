@@ -1,0 +1,335 @@
+"""
+The one table of ik_node's parameters, and the builder that turns values into a solver.
+
+The node declares its ROS parameters from ``PARAMETERS``, the offline command reads the
+same names from a ROS 2 parameter file, and the README's table is rendered from it, so a
+name, default, unit or range lives in exactly one place. ``build_config`` validates a
+complete set of values and returns a ready ``Config``, or raises an ``IKError`` whose
+message a person can act on; nothing here imports ROS.
+"""
+
+import array
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
+                          planar_chain, Solver, SolverSettings)
+
+__all__ = ['build_config', 'Config', 'defaults', 'markdown_table', 'ParameterError',
+           'PARAMETERS', 'ParameterSpec', 'read_parameter_file', 'resolve_path']
+
+
+class ParameterError(IKError):
+    """A parameter value is of the wrong type, unknown, or inconsistent with the others."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """
+    One parameter: its name, type, default, unit, range and meaning.
+
+    :param name: parameter name
+    :param kind: 'string', 'double', 'integer', 'bool', 'double_array' or 'string_array'
+    :param default: default value; an empty list for an unset array
+    :param unit: unit in words, '' when it has none
+    :param description: what it means, for ``ros2 param describe`` and the README
+    :param minimum: smallest allowed value of a scalar, inclusive
+    :param maximum: largest allowed value of a scalar, inclusive
+    :param node_only: True when only the node reads it (not the offline command)
+    """
+
+    name: str
+    kind: str
+    default: object
+    unit: str
+    description: str
+    minimum: float = None
+    maximum: float = None
+    node_only: bool = False
+
+
+_METHOD_WORDS = ', '.join(METHODS)
+
+PARAMETERS = (
+    ParameterSpec('link_lengths', 'double_array', [1.0, 1.0, 1.0], 'm',
+                  'Planar chain (the lecture\'s): one revolute joint about z per link, link i '
+                  'along x of frame i. Used when neither robot_description nor urdf_file '
+                  'is set.'),
+    ParameterSpec('joint_names', 'string_array', [], '',
+                  'Names of the planar chain\'s joints; empty means joint1 .. jointN.'),
+    ParameterSpec('lower_limits', 'double_array', [], 'rad',
+                  'Lower joint limits of the planar chain; empty means unlimited.'),
+    ParameterSpec('upper_limits', 'double_array', [], 'rad',
+                  'Upper joint limits of the planar chain; empty means unlimited.'),
+    ParameterSpec('robot_description', 'string', '', '',
+                  'URDF XML of the robot; the chain runs from base_link to tip_link.'),
+    ParameterSpec('urdf_file', 'string', '', '',
+                  'Path of a URDF file, or package://<package>/<path>; used when '
+                  'robot_description is empty.'),
+    ParameterSpec('base_link', 'string', 'base_link', '',
+                  'Frame goals and answers are expressed in; for URDF chains, the chain\'s '
+                  'first link.'),
+    ParameterSpec('tip_link', 'string', '', '',
+                  'Tool link of a URDF chain (required there); for planar chains, the name '
+                  'of the tool frame (default "tool").'),
+    ParameterSpec('method', 'string', 'lm', '',
+                  f'Jacobian inverse of the Newton step: {_METHOD_WORDS}.'),
+    ParameterSpec('position_tolerance', 'double', 1e-5, 'm',
+                  'A goal is met when the tool is closer than this to it.', 1e-9, 1.0),
+    ParameterSpec('orientation_tolerance', 'double', 1e-4, 'rad',
+                  'Pose goals: the orientation is met when its error angle is below this.',
+                  1e-9, math.pi),
+    ParameterSpec('orientation_weight', 'double', 0.5, 'm/rad',
+                  'Weight of orientation error against position error in the Newton step.',
+                  1e-6, 100.0),
+    ParameterSpec('max_iterations', 'integer', 100, '',
+                  'Newton iterations per attempt; every restart gets a fresh budget.', 1, 100000),
+    ParameterSpec('damping', 'double', 1e-3, 'm',
+                  'dls: lambda in J^T (J J^T + lambda^2 I)^-1; lm: lambda^2 = E/10 + damping^2.',
+                  1e-9, 10.0),
+    ParameterSpec('singular_value_cutoff', 'double', 1e-6, '',
+                  'svd: singular values below this fraction of the largest are dropped.',
+                  0.0, 0.5),
+    ParameterSpec('max_joint_step', 'double', 1.0, 'rad or m',
+                  'Largest change of any joint in one iteration; the step is scaled to it.',
+                  1e-4, 10.0),
+    ParameterSpec('max_restarts', 'integer', 100, '',
+                  'Restarts from seeded random in-limit configurations after a failed attempt.',
+                  0, 100000),
+    ParameterSpec('timeout', 'double', 0.05, 's',
+                  'Time budget of one solve; the best configuration so far is returned then.',
+                  1e-4, 60.0),
+    ParameterSpec('random_seed', 'integer', 0, '',
+                  'Seed of the restart configurations: equal seeds give equal answers.',
+                  0, 2 ** 31 - 1),
+    ParameterSpec('respect_limits', 'bool', True, '',
+                  'Keep every answer within the joint limits.'),
+    ParameterSpec('initial_positions', 'double_array', [], 'rad or m',
+                  'Seed of the first goal (and of every goal without warm_start); empty '
+                  'means the middle of each joint\'s range.'),
+    ParameterSpec('warm_start', 'bool', True, '',
+                  'Start each goal from the previous solution, so a stream of nearby goals '
+                  'gives a continuous joint path.', node_only=True),
+    ParameterSpec('publish_unconverged', 'bool', False, '',
+                  'Also publish the closest configuration of goals that were not met.',
+                  node_only=True),
+)
+
+_BY_NAME = {spec.name: spec for spec in PARAMETERS}
+
+
+def defaults():
+    """Return a dict of every parameter's default value."""
+    return {spec.name: spec.default for spec in PARAMETERS}
+
+
+@dataclass(frozen=True, eq=False)
+class Config:
+    """
+    Everything the node or the offline command needs, built from one set of values.
+
+    :param values: the parameter values it was built from
+    :param chain: the kinematic chain
+    :param solver: a ``Solver`` bound to the chain and settings
+    :param initial_positions: (dof,) seed of the first goal
+    :param warm_start: whether each goal starts from the previous solution
+    :param publish_unconverged: whether unconverged answers are published
+    """
+
+    values: dict
+    chain: Chain
+    solver: Solver
+    initial_positions: np.ndarray
+    warm_start: bool
+    publish_unconverged: bool
+
+    @property
+    def settings(self):
+        """Return the solver settings."""
+        return self.solver.settings
+
+
+def build_config(values, base_dir=None):
+    """
+    Validate a complete or partial set of parameter values and build a ``Config``.
+
+    :param values: dict of parameter name -> value; missing names take their default
+    :param base_dir: directory that relative ``urdf_file`` paths are resolved against;
+        default the working directory
+    :return: ``Config``
+    :raises IKError: ``ParameterError`` for unknown names, wrong types or inconsistent
+        values; ``ChainError``, ``URDFError`` or ``SettingsError`` from the core
+    """
+    unknown = sorted(set(values) - set(_BY_NAME))
+    if unknown:
+        raise ParameterError(f'unknown parameter {unknown[0]!r}; known parameters are: '
+                             f'{", ".join(_BY_NAME)}')
+    merged = defaults()
+    merged.update({name: _coerce(_BY_NAME[name], value) for name, value in values.items()})
+    for spec in PARAMETERS:
+        _check_range(spec, merged[spec.name])
+    chain = _build_chain(merged, base_dir)
+    settings = SolverSettings(**{name: merged[name] for name in SolverSettings.field_names()})
+    solver = Solver(chain, settings)
+    initial = merged['initial_positions']
+    if initial:
+        if len(initial) != chain.dof:
+            raise ParameterError(f'initial_positions has {len(initial)} values but the chain '
+                                 f'has {chain.dof} joints ({", ".join(chain.joint_names)})')
+        initial_positions = np.array(initial, dtype=float)
+        if not np.all(np.isfinite(initial_positions)):
+            raise ParameterError(f'initial_positions must be finite, got {initial}')
+    else:
+        initial_positions = chain.middle_configuration()
+    return Config(merged, chain, solver, initial_positions, merged['warm_start'],
+                  merged['publish_unconverged'])
+
+
+def _build_chain(values, base_dir):
+    description, urdf_file = values['robot_description'], values['urdf_file']
+    base, tip = values['base_link'], values['tip_link']
+    if description and urdf_file:
+        raise ParameterError('set robot_description or urdf_file, not both')
+    if description or urdf_file:
+        if not tip:
+            raise ParameterError('tip_link must name the tool link of the URDF chain; set '
+                                 'the URDF, base_link and tip_link together (ros2 param load, '
+                                 'or SetParametersAtomically)')
+        if description:
+            return chain_from_urdf(description, base, tip)
+        return chain_from_urdf_file(resolve_path(urdf_file, base_dir), base, tip)
+    if not base:
+        raise ParameterError('base_link must not be empty')
+    return planar_chain(values['link_lengths'], values['joint_names'] or None,
+                        values['lower_limits'] or None, values['upper_limits'] or None,
+                        base_frame=base, tip_frame=tip or 'tool')
+
+
+def resolve_path(path, base_dir=None):
+    """
+    Turn a ``urdf_file`` value into a file path.
+
+    ``package://<package>/<rest>`` resolves through the ament index when ROS is there,
+    and, for ik_node itself, to this source tree, so the example parameter files work
+    from a checkout too. ``file://`` is stripped; other relative paths are taken from
+    ``base_dir``.
+
+    :param path: the parameter value
+    :param base_dir: directory for relative paths; default the working directory
+    :return: ``Path``
+    """
+    if path.startswith('file://'):
+        path = path[len('file://'):]
+    if path.startswith('package://'):
+        package, _, rest = path[len('package://'):].partition('/')
+        return _package_directory(package) / rest
+    candidate = Path(os.path.expanduser(path))
+    if not candidate.is_absolute() and base_dir is not None:
+        candidate = Path(base_dir) / candidate
+    return candidate
+
+
+def _package_directory(package):
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(package))
+    except (ImportError, LookupError, OSError):
+        # No ROS here, no ament index, or not installed in it.
+        pass
+    if package == 'ik_node':
+        return Path(__file__).resolve().parent.parent
+    raise ParameterError(f'package {package!r} of a package:// path is not installed')
+
+
+def _coerce(spec, value):
+    """Return ``value`` as ``spec``'s type, or raise a ParameterError naming both."""
+    kind = spec.kind
+    if value is None and kind.endswith('_array'):
+        return []
+    try:
+        if kind == 'string' and isinstance(value, str):
+            return value
+        if kind == 'bool' and isinstance(value, bool):
+            return value
+        if kind == 'integer' and isinstance(value, int) and not isinstance(value, bool):
+            return int(value)
+        if kind == 'double' and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if kind == 'double_array' and _is_list(value) and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return [float(v) for v in value]
+        if kind == 'string_array' and _is_list(value) and all(isinstance(v, str) for v in value):
+            return list(value)
+    except (TypeError, ValueError):
+        pass
+    raise ParameterError(f'parameter {spec.name!r} must be a {kind.replace("_", " ")}, '
+                         f'got {value!r}')
+
+
+def _is_list(value):
+    # rclpy hands double arrays over as array.array('d').
+    return isinstance(value, (list, tuple, array.array)) or (
+        isinstance(value, np.ndarray) and value.ndim == 1)
+
+
+def _check_range(spec, value):
+    if spec.minimum is None:
+        return
+    if not (spec.minimum <= value <= spec.maximum):
+        unit = f' {spec.unit}' if spec.unit else ''
+        raise ParameterError(f'parameter {spec.name!r} must be within [{spec.minimum}, '
+                             f'{spec.maximum}]{unit}, got {value!r}')
+
+
+def read_parameter_file(path, node_name='ik_node'):
+    """
+    Read a ROS 2 parameter file (``<node>: ros__parameters: {...}``) without ROS.
+
+    :param path: YAML file path
+    :param node_name: node whose section to read; ``/**`` sections apply too
+    :return: dict of parameter values
+    :raises ParameterError: unreadable file, bad YAML, or no section for the node
+    """
+    import yaml
+    try:
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+    except OSError as error:
+        raise ParameterError(f'cannot read parameter file {str(path)!r}: '
+                             f'{error.strerror}') from None
+    except yaml.YAMLError as error:
+        raise ParameterError(f'parameter file {str(path)!r} is not valid YAML: '
+                             f'{error}') from None
+    if not isinstance(document, dict):
+        raise ParameterError(f'parameter file {str(path)!r} must map node names to '
+                             f'ros__parameters')
+    values = {}
+    found = False
+    for key, section in document.items():
+        if str(key).lstrip('/').split('/')[-1] in (node_name, '**') or key == '/**':
+            if not isinstance(section, dict) or 'ros__parameters' not in section:
+                raise ParameterError(f'section {key!r} of {str(path)!r} has no '
+                                     f'ros__parameters')
+            values.update(section['ros__parameters'] or {})
+            found = True
+    if not found:
+        raise ParameterError(f'parameter file {str(path)!r} has no section for node '
+                             f'{node_name!r} (sections: {", ".join(map(str, document))})')
+    return values
+
+
+def markdown_table():
+    """Return the parameter table as Markdown, as the README shows it."""
+    lines = ['| parameter | type | default | unit | range | meaning |',
+             '| --- | --- | --- | --- | --- | --- |']
+    for spec in PARAMETERS:
+        default = 'true' if spec.default is True else 'false' if spec.default is False else (
+            f'`{spec.default!r}`' if spec.default not in ('', []) else '(empty)')
+        span = '' if spec.minimum is None else f'{spec.minimum:g} .. {spec.maximum:g}'
+        lines.append(f'| `{spec.name}` | {spec.kind.replace("_", " ")} | {default} | '
+                     f'{spec.unit} | {span} | {spec.description} |')
+    return '\n'.join(lines)

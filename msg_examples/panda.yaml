@@ -1,0 +1,10 @@
+# Franka Panda, base panda_link0 to the hand; full pose goals on goal_pose.
+ik_node:
+  ros__parameters:
+    urdf_file: package://ik_node/robots/panda.urdf
+    base_link: panda_link0
+    tip_link: panda_hand
+    method: lm
+    position_tolerance: 1.0e-5
+    orientation_tolerance: 1.0e-4
+    timeout: 0.05

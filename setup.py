@@ -1,0 +1,38 @@
+"""Install ik_node as an ament_python package (colcon) or a plain Python package (pip)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'ik_node'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml', 'README.md']),
+        (f'share/{PACKAGE}/msg_examples', sorted(glob('msg_examples/*'))),
+        (f'share/{PACKAGE}/robots', sorted(glob('robots/*'))),
+    ],
+    # ROS packages come from rosdep (package.xml) or, off a ROS machine, from the
+    # ros-jazzy-* wheels that dev.sh installs; only what pip alone can satisfy is here.
+    install_requires=['setuptools', 'numpy', 'PyYAML'],
+    extras_require={
+        'test': ['pytest', 'hypothesis'],
+        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib'],
+    },
+    zip_safe=True,
+    maintainer='ik_node developers',
+    maintainer_email='dev@ik-node.invalid',
+    description='Newton inverse kinematics for serial arms, served over ROS 2.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'ik_node = ik_node.node:main',
+            'ik_request = ik_node.client:main',
+        ],
+    },
+)

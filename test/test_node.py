@@ -1,0 +1,275 @@
+"""The node as a user runs it: its console script in a process of its own, over real DDS."""
+
+import math
+import subprocess
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped
+import numpy as np
+import pytest
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_quaternion,
+                          METHODS, planar_chain, rotation_error, quaternion_to_matrix)
+
+from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
+
+pytestmark = pytest.mark.ros
+
+DEFAULT_CHAIN = planar_chain([1.0, 1.0, 1.0])
+
+
+def _reached(chain, answer):
+    assert answer.solution is not None, answer.status
+    assert list(answer.solution.name) == list(chain.joint_names)
+    return forward_kinematics(chain, np.array(answer.solution.position))
+
+
+def _set_parameters(node, parameters, atomically=False, timeout=10.0):
+    service = SetParametersAtomically if atomically else SetParameters
+    name = 'set_parameters_atomically' if atomically else 'set_parameters'
+    client = node.create_client(service, f'/ik_node/{name}')
+    try:
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(service.Request(
+            parameters=[p.to_parameter_msg() for p in parameters]))
+        assert spin_until(node, future.done, timeout)
+        response = future.result()
+        return [response.result] if atomically else response.results
+    finally:
+        node.destroy_client(client)
+
+
+def test_default_chain_answers_reachable_goals(start_node, ros_node):
+    _, client = start_node()
+    for goal in ([1.2, 0.8], [2.0, 1.0], [-1.5, 0.5], [0.0, 2.9]):
+        answer = client.solve(goal, timeout=10.0)
+        assert answer.converged, answer.status
+        assert answer.status.level == DiagnosticStatus.OK
+        assert answer.solution.header.frame_id == 'base_link'
+        tool = _reached(DEFAULT_CHAIN, answer)
+        assert np.linalg.norm(tool[:2, 3] - goal) < 1e-5
+        values = answer.values
+        for key in ('goal_stamp', 'converged', 'iterations', 'position_error',
+                    'orientation_error', 'method', 'solve_time_ms'):
+            assert key in values
+        assert values['method'] == 'lm'
+        assert answer.status.name == '/ik_node'
+        assert float(values['position_error']) < 1e-5
+
+
+def test_zero_stamped_goal_is_answered_with_the_node_clock(start_node, ros_node):
+    start_node()
+    answers = []
+    ros_node.create_subscription(JointState, 'solution', answers.append, 10)
+    publisher = ros_node.create_publisher(PointStamped, 'goal', 10)
+    assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10)
+    message = PointStamped()
+    message.point.x, message.point.y = 1.0, 1.0
+    publisher.publish(message)
+    assert spin_until(ros_node, lambda: answers, 10)
+    assert answers[0].header.stamp.sec > 0
+    assert answers[0].header.frame_id == 'base_link'
+
+
+def test_markers_show_the_chain_and_the_goal(start_node, ros_node):
+    _, client = start_node()
+    arrays = []
+    subscription = ros_node.create_subscription(MarkerArray, 'markers', arrays.append, 10)
+    try:
+        assert spin_until(ros_node, lambda: subscription.get_publisher_count() > 0, 10)
+        answer = client.solve([1.2, 0.8], timeout=10.0)
+        assert answer.converged
+        assert spin_until(ros_node, lambda: arrays, 10)
+        strip, goal = arrays[-1].markers
+        # Base, three joint origins, tool: five points ending on the goal.
+        assert len(strip.points) == 5
+        assert math.isclose(strip.points[-1].x, 1.2, abs_tol=1e-5)
+        assert math.isclose(strip.points[-1].y, 0.8, abs_tol=1e-5)
+        assert (goal.pose.position.x, goal.pose.position.y) == (1.2, 0.8)
+    finally:
+        ros_node.destroy_subscription(subscription)
+
+
+@pytest.mark.parametrize('goal, frame, fragment', [
+    ([math.nan, 1.0], '', 'NaN or inf'),
+    ([math.inf, 1.0], '', 'NaN or inf'),
+    ([1.0, 1.0], 'world', "goal frame 'world' is not the chain's base frame 'base_link'"),
+    ([1.0, 1.0, 0.5], '', 'goal z must be 0'),
+])
+def test_invalid_goals_get_an_error_status_and_the_node_keeps_serving(
+        start_node, goal, frame, fragment):
+    process, client = start_node()
+    answer = client.solve(goal, timeout=10.0, frame_id=frame)
+    assert answer.status.level == DiagnosticStatus.ERROR
+    assert fragment in answer.status.message
+    assert answer.solution is None
+    assert answer.values['reason'] == 'invalid_goal'
+    assert client.solve([1.2, 0.8], timeout=10.0).converged
+    assert process.alive()
+
+
+def test_pose_goal_on_a_planar_chain_is_refused(start_node):
+    _, client = start_node()
+    answer = client.solve([1.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], timeout=10.0)
+    assert answer.status.level == DiagnosticStatus.ERROR
+    assert 'planar' in answer.status.message
+
+
+def test_unreachable_goal_gets_a_warning_and_no_solution_unless_asked(start_node, ros_node):
+    _, client = start_node()
+    answer = client.solve([5.0, 0.0], timeout=10.0)
+    assert answer.status.level == DiagnosticStatus.WARN
+    assert not answer.converged and answer.solution is None
+    assert float(answer.values['position_error']) == pytest.approx(2.0, abs=0.05)
+    results = _set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])
+    assert results[0].successful
+    answer = client.solve([5.0, 0.0], timeout=10.0)
+    assert not answer.converged and answer.solution is not None
+    assert np.linalg.norm(_reached(DEFAULT_CHAIN, answer)[:2, 3]) == pytest.approx(3.0, abs=0.05)
+
+
+@pytest.mark.parametrize('method', METHODS)
+def test_every_method_serves_the_panda(start_node, ros_node, method, rng):
+    # The transpose method converges linearly: it gets the patience it needs.
+    _, client = start_node('--params-file', str(EXAMPLES / 'panda.yaml'),
+                           '-p', f'method:={method}', '-p', 'timeout:=5.0',
+                           '-p', 'max_iterations:=5000')
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    targets = chain.random_configurations(rng, 3)
+    for target in targets:
+        tool = forward_kinematics(chain, target)
+        if method == 'transpose':
+            # The transpose method is for positions: it crawls on full poses.
+            answer = client.solve(tool[:3, 3], timeout=20.0)
+        else:
+            answer = client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]),
+                                  timeout=20.0)
+        assert answer.converged, answer.status
+        assert answer.values['method'] == method
+        reached = _reached(chain, answer)
+        assert np.linalg.norm(reached[:3, 3] - tool[:3, 3]) < 1e-5
+        if method != 'transpose':
+            angle = np.linalg.norm(rotation_error(reached[:3, :3], tool[:3, :3]))
+            assert angle < 1e-4
+        assert chain.within_limits(np.array(answer.solution.position))
+
+
+def test_warm_start_gives_a_continuous_path_along_a_line(start_node, rng):
+    _, client = start_node('--params-file', str(EXAMPLES / 'panda.yaml'))
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    down = quaternion_to_matrix(np.array([1.0, 0.0, 0.0, 0.0]))
+    path = []
+    for y in np.linspace(-0.2, 0.2, 41):
+        position = np.array([0.45, y, 0.4])
+        answer = client.solve(position, matrix_to_quaternion(down), timeout=10.0)
+        assert answer.converged, answer.status
+        path.append(np.array(answer.solution.position))
+    steps = np.abs(np.diff(np.array(path), axis=0)).max(axis=1)
+    # 1 cm apart in space: no joint may jump, as a restart to another branch would.
+    assert steps.max() < 0.1, steps
+
+
+def test_runtime_parameter_changes_are_accepted_or_refused_whole(start_node, ros_node):
+    _, client = start_node()
+    accepted = _set_parameters(ros_node, [Parameter('link_lengths', value=[2.0, 2.0])])
+    assert accepted[0].successful, accepted[0].reason
+    answer = client.solve([3.0, 1.0], timeout=10.0)
+    assert answer.converged
+    assert np.linalg.norm(_reached(planar_chain([2.0, 2.0]), answer)[:2, 3] - [3.0, 1.0]) < 1e-5
+    refusals = {
+        'method': ('newton', 'unknown method'),
+        'link_lengths': ([1.0, -1.0], '>= 0'),
+        'urdf_file': ('/nonexistent/robot.urdf', 'tip_link must name the tool link'),
+        'initial_positions': ([0.0, 0.0, 0.0], '3 values but the chain has 2 joints'),
+    }
+    for name, (value, fragment) in refusals.items():
+        result = _set_parameters(ros_node, [Parameter(name, value=value)])[0]
+        assert not result.successful, name
+        assert fragment in result.reason, result.reason
+    missing = _set_parameters(ros_node, [Parameter('urdf_file', value='/nonexistent.urdf'),
+                                         Parameter('tip_link', value='tool0')],
+                              atomically=True)[0]
+    assert not missing.successful and 'cannot read URDF file' in missing.reason
+    # Out of the declared range: rclpy refuses it before the node sees it.
+    result = _set_parameters(ros_node, [Parameter('position_tolerance', value=-1.0)])[0]
+    assert not result.successful
+    # The 2-link chain still serves, unchanged.
+    answer = client.solve([3.0, 1.0], timeout=10.0)
+    assert answer.converged and len(answer.solution.position) == 2
+    assert answer.values['method'] == 'lm'
+
+
+def test_chain_swaps_from_planar_to_panda_at_runtime(start_node, ros_node):
+    _, client = start_node()
+    panda = [Parameter('robot_description', value=PANDA_URDF.read_text()),
+             Parameter('base_link', value='panda_link0'),
+             Parameter('tip_link', value='panda_hand')]
+    # One at a time, the URDF alone has no tip link: refused, saying how to do it.
+    alone = _set_parameters(ros_node, panda[:1])[0]
+    assert not alone.successful and 'together' in alone.reason
+    result = _set_parameters(ros_node, panda, atomically=True)[0]
+    assert result.successful, result.reason
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    tool = forward_kinematics(chain, chain.middle_configuration() + 0.2)
+    assert spin_until(ros_node, lambda: client.connected(pose=True), 10)
+    answer = client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]), timeout=10.0,
+                          frame_id='panda_link0')
+    assert answer.converged, answer.status
+    assert len(answer.solution.name) == 7
+    # A half-done change (a tip that is not in the URDF) is refused whole.
+    result = _set_parameters(ros_node, [Parameter('tip_link', value='no_such_link')])[0]
+    assert not result.successful and "'no_such_link' is not a link" in result.reason
+    assert client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]),
+                        timeout=10.0).converged
+
+
+def test_a_flood_of_goals_is_survived(start_node, ros_node):
+    process, client = start_node()
+    statuses = []
+    subscription = ros_node.create_subscription(DiagnosticStatus, 'status', statuses.append, 100)
+    publisher = ros_node.create_publisher(PointStamped, 'goal', 100)
+    pose_publisher = ros_node.create_publisher(PoseStamped, 'goal_pose', 100)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10)
+        message = PointStamped()
+        for index in range(3000):
+            # Unreachable, NaN and good goals mixed: the slowest and the invalid.
+            message.point.x = (5.0, math.nan, 1.0)[index % 3]
+            message.point.y = 0.5
+            publisher.publish(message)
+            if index % 100 == 0:
+                pose_publisher.publish(PoseStamped())
+        spin_until(ros_node, lambda: False, 2.0)
+        assert process.alive()
+        assert 0 < len(statuses) <= 3030
+        assert client.solve([1.2, 0.8], timeout=60.0).converged
+    finally:
+        ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(publisher)
+        ros_node.destroy_publisher(pose_publisher)
+
+
+def test_namespaced_node_serves_relative_topics(start_node, ros_node):
+    _, client = start_node(namespace='/arm')
+    answer = client.solve([1.2, 0.8], timeout=10.0)
+    assert answer.converged and answer.status.name == '/arm/ik_node'
+
+
+@pytest.mark.parametrize('args, fragment', [
+    (['-p', 'link_lengths:=[1.0, -1.0]'], '>= 0'),
+    (['-p', 'method:=newton'], 'unknown method'),
+    (['-p', 'timeout:=1'], "'timeout'"),
+    (['-p', 'urdf_file:=/nonexistent.urdf', '-p', 'tip_link:=tool0'], 'cannot read URDF'),
+])
+def test_bad_chain_at_start_up_is_one_clear_line(args, fragment):
+    completed = subprocess.run([ik_node_executable(), '--ros-args', *args], capture_output=True,
+                               text=True, timeout=60)
+    assert completed.returncode == 1
+    output = completed.stdout + completed.stderr
+    assert 'Traceback' not in output
+    errors = [line for line in output.splitlines() if 'cannot start' in line]
+    assert len(errors) == 1 and fragment in errors[0], output
