@@ -9,7 +9,7 @@ PACKAGE = 'ik_node'
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=find_packages(exclude=['test', 'bench']),
+    packages=find_packages(exclude=['test', 'bench', 'bench.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml', 'README.md']),
@@ -17,10 +17,13 @@ setup(
         (f'share/{PACKAGE}/robots', sorted(glob('robots/*'))),
     ],
     # ROS packages come from rosdep (package.xml) or, off a ROS machine, from the
-    # ros-jazzy-* wheels that dev.sh installs; only what pip alone can satisfy is here.
+    # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
     install_requires=['setuptools', 'numpy', 'PyYAML'],
     extras_require={
-        'test': ['pytest', 'hypothesis'],
+        'run': [],
+        'test': ['pytest', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
+                 'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
+                 'flake8-quotes', 'pydocstyle'],
         'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib'],
     },
     zip_safe=True,

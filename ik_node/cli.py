@@ -11,10 +11,9 @@ import csv
 from pathlib import Path
 import sys
 
-import numpy as np
-
 from ik_node.core import IKError, METHODS
 from ik_node.params import build_config, read_parameter_file
+import numpy as np
 
 __all__ = ['main']
 

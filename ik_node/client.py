@@ -16,13 +16,12 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
+from ik_node.conversions import stamp_key, status_values, time_from_nanoseconds
 import rclpy
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
-
-from ik_node.conversions import stamp_key, status_values, time_from_nanoseconds
 
 __all__ = ['IKAnswer', 'IKClient', 'IKRequestTimeout', 'main']
 
@@ -230,7 +229,7 @@ def _answer_document(answer):
     if answer.solution is not None:
         document['frame_id'] = answer.solution.header.frame_id
         document['joints'] = {name: float(value) for name, value in answer.positions.items()}
-    document['status'] = {key: value for key, value in values.items()}
+    document['status'] = dict(values)
     return document
 
 

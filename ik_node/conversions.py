@@ -12,11 +12,10 @@ import math
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
+from ik_node.core import GoalError, joint_frames
 import numpy as np
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
-
-from ik_node.core import GoalError, joint_frames
 
 __all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
            'markers', 'stamp_key', 'stamp_is_zero']
@@ -39,7 +38,7 @@ def stamp_is_zero(stamp):
 
 def _check_frame(header, chain):
     if header.frame_id not in ('', chain.base_frame):
-        raise GoalError(f'goal frame {header.frame_id!r} is not the chain\'s base frame '
+        raise GoalError(f"goal frame {header.frame_id!r} is not the chain's base frame "
                         f'{chain.base_frame!r} (ik_node does no TF lookup); send goals in '
                         f'{chain.base_frame!r} or with an empty frame_id')
 

@@ -11,6 +11,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
+from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
+                                 joint_state, markers, stamp_is_zero)
+from ik_node.core import GoalError, IKError
+from ik_node.params import build_config, PARAMETERS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -21,11 +25,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
-
-from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
-                                 joint_state, markers, stamp_is_zero)
-from ik_node.core import GoalError, IKError
-from ik_node.params import build_config, PARAMETERS
 
 __all__ = ['IKNode', 'main', 'QUEUE_DEPTH']
 

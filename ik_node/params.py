@@ -14,10 +14,9 @@ import math
 import os
 from pathlib import Path
 
-import numpy as np
-
 from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
                           planar_chain, Solver, SolverSettings)
+import numpy as np
 
 __all__ = ['build_config', 'Config', 'defaults', 'markdown_table', 'ParameterError',
            'PARAMETERS', 'ParameterSpec', 'read_parameter_file', 'resolve_path']
@@ -56,11 +55,11 @@ _METHOD_WORDS = ', '.join(METHODS)
 
 PARAMETERS = (
     ParameterSpec('link_lengths', 'double_array', [1.0, 1.0, 1.0], 'm',
-                  'Planar chain (the lecture\'s): one revolute joint about z per link, link i '
+                  "Planar chain (the lecture's): one revolute joint about z per link, link i "
                   'along x of frame i. Used when neither robot_description nor urdf_file '
                   'is set.'),
     ParameterSpec('joint_names', 'string_array', [], '',
-                  'Names of the planar chain\'s joints; empty means joint1 .. jointN.'),
+                  "Names of the planar chain's joints; empty means joint1 .. jointN."),
     ParameterSpec('lower_limits', 'double_array', [], 'rad',
                   'Lower joint limits of the planar chain; empty means unlimited.'),
     ParameterSpec('upper_limits', 'double_array', [], 'rad',
@@ -71,7 +70,7 @@ PARAMETERS = (
                   'Path of a URDF file, or package://<package>/<path>; used when '
                   'robot_description is empty.'),
     ParameterSpec('base_link', 'string', 'base_link', '',
-                  'Frame goals and answers are expressed in; for URDF chains, the chain\'s '
+                  "Frame goals and answers are expressed in; for URDF chains, the chain's "
                   'first link.'),
     ParameterSpec('tip_link', 'string', '', '',
                   'Tool link of a URDF chain (required there); for planar chains, the name '
@@ -110,7 +109,7 @@ PARAMETERS = (
                   'Keep every answer within the joint limits.'),
     ParameterSpec('initial_positions', 'double_array', [], 'rad or m',
                   'Seed of the first goal (and of every goal without warm_start); empty '
-                  'means the middle of each joint\'s range.'),
+                  "means the middle of each joint's range."),
     ParameterSpec('warm_start', 'bool', True, '',
                   'Start each goal from the previous solution, so a stream of nearby goals '
                   'gives a continuous joint path.', node_only=True),

@@ -1,11 +1,16 @@
 """Shared fixtures: the test chains, built from files next to this one."""
 
+import os
 from pathlib import Path
-
-import numpy as np
-import pytest
+import signal
+import subprocess
+import sys
+import tempfile
+import time
 
 from ik_node.core import chain_from_urdf_file, link_vector_chain, planar_chain
+import numpy as np
+import pytest
 
 ROBOTS = Path(__file__).resolve().parent.parent / 'robots'
 PANDA_URDF = ROBOTS / 'panda.urdf'
@@ -42,18 +47,11 @@ def any_chain(request):
 
 @pytest.fixture
 def rng():
-    """A generator with a fixed seed, so every random case is reproducible."""
+    """Return a generator with a fixed seed, so every random case is reproducible."""
     return np.random.default_rng(20091)
 
 
 # --- ROS: keep DDS on loopback and on a domain of this run's own -------------------------
-import os  # noqa: E402
-import signal  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 os.environ.setdefault('PYTHONUNBUFFERED', '1')
@@ -100,7 +98,7 @@ class NodeProcess:
 
 @pytest.fixture(scope='session')
 def ros_node():
-    """An rclpy node of the test's own, for clients, publishers and subscriptions."""
+    """Yield an rclpy node of the test's own, for clients, publishers and subscriptions."""
     rclpy = pytest.importorskip('rclpy')
     rclpy.init()
     node = rclpy.create_node(f'ik_node_test_{os.getpid()}')

@@ -2,10 +2,9 @@
 
 import math
 
+from ik_node.core import Chain, ChainError, Joint, link_vector_chain, planar_chain
 import numpy as np
 import pytest
-
-from ik_node.core import Chain, ChainError, Joint, link_vector_chain, planar_chain
 
 
 def test_planar_chain_frames_follow_the_lecture():
@@ -67,7 +66,7 @@ def test_bad_names_and_limits_are_refused():
 
 
 def test_joint_validation_names_the_joint():
-    good = dict(origin=np.eye(4), axis=np.array([0.0, 0.0, 1.0]))
+    good = {'origin': np.eye(4), 'axis': np.array([0.0, 0.0, 1.0])}
     with pytest.raises(ChainError, match='no movable joint'):
         Chain([])
     with pytest.raises(ChainError, match="'j' has type 'floating'"):

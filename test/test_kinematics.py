@@ -2,14 +2,12 @@
 
 import math
 
-import numpy as np
-import pytest
-
+from conftest import ALL_CHAINS, build_chain
 from ik_node.core import (chain_from_urdf, forward_kinematics, jacobian, joint_frames,
                           kinematics, planar_chain)
 from ik_node.core.rotations import skew
-
-from conftest import ALL_CHAINS, build_chain
+import numpy as np
+import pytest
 from test_urdf import SMALL
 
 

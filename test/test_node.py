@@ -3,19 +3,17 @@
 import math
 import subprocess
 
+from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
+from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_quaternion,
+                          METHODS, planar_chain, quaternion_to_matrix, rotation_error)
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
-
-from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_quaternion,
-                          METHODS, planar_chain, rotation_error, quaternion_to_matrix)
-
-from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -160,7 +158,6 @@ def test_every_method_serves_the_panda(start_node, ros_node, method, rng):
 
 def test_warm_start_gives_a_continuous_path_along_a_line(start_node, rng):
     _, client = start_node('--params-file', str(EXAMPLES / 'panda.yaml'))
-    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
     down = quaternion_to_matrix(np.array([1.0, 0.0, 0.0, 0.0]))
     path = []
     for y in np.linspace(-0.2, 0.2, 41):

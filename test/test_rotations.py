@@ -2,10 +2,9 @@
 
 import math
 
-import numpy as np
-
 from ik_node.core import matrix_to_quaternion, quaternion_to_matrix, rotation_error
 from ik_node.core.rotations import axis_angle_to_matrix, rpy_to_matrix
+import numpy as np
 
 
 def _random_quaternions(rng, count):

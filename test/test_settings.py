@@ -1,8 +1,7 @@
 """Solver settings: defaults are valid, every bad value is named."""
 
-import pytest
-
 from ik_node.core import METHODS, SettingsError, SolverSettings
+import pytest
 
 
 def test_defaults_are_valid_and_lm_is_the_default():

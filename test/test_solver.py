@@ -2,17 +2,15 @@
 
 import math
 
+from conftest import build_chain, PLANAR_CHAINS, SPATIAL_CHAINS
+from ik_node.core import (forward_kinematics, GoalError, matrix_to_quaternion, METHODS,
+                          planar_chain, REASONS, rotation_error, Solver, SolverSettings)
 import numpy as np
 import pytest
 
-from ik_node.core import (forward_kinematics, GoalError, matrix_to_quaternion, METHODS,
-                          planar_chain, REASONS, rotation_error, Solver, SolverSettings)
-
-from conftest import build_chain, PLANAR_CHAINS, SPATIAL_CHAINS
-
 # The plain Newton and transpose iterations converge slowly or not at all from far away;
 # they get more iterations here and are held to the same accuracy.
-PATIENT = dict(max_iterations=2000, timeout=5.0)
+PATIENT = {'max_iterations': 2000, 'timeout': 5.0}
 
 
 def _goals(chain, rng, count):
@@ -179,8 +177,8 @@ def test_results_are_reproducible_and_batch_equals_single(rng):
     seeds = chain.random_configurations(rng, 40)
     solver = Solver(chain, SolverSettings(timeout=10.0))
     batch = solver.solve_batch(positions, orientations, seeds)
-    again = Solver(chain, SolverSettings(timeout=10.0)).solve_batch(positions, orientations,
-                                                                     seeds)
+    again = Solver(chain, SolverSettings(timeout=10.0)).solve_batch(
+        positions, orientations, seeds)
     assert np.array_equal(batch.positions, again.positions)
     for index in range(40):
         single = solver.solve(positions[index], orientations[index], seeds[index])

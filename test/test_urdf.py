@@ -2,12 +2,10 @@
 
 import math
 
+from conftest import PANDA_URDF, UR5_URDF
+from ik_node.core import chain_from_urdf, chain_from_urdf_file, forward_kinematics, URDFError
 import numpy as np
 import pytest
-
-from ik_node.core import chain_from_urdf, chain_from_urdf_file, forward_kinematics, URDFError
-
-from conftest import PANDA_URDF, UR5_URDF
 
 
 def test_panda_chain_skips_fingers_and_reads_limits():
@@ -42,7 +40,7 @@ def test_panda_zero_pose_reaches_its_published_flange_height():
     assert np.allclose(tool[:3, 3], [0.088, 0.0, 0.333 + 0.316 + 0.384 - 0.107], atol=1e-9)
 
 
-SMALL = '''<robot name="r">
+SMALL = """<robot name="r">
   <link name="a"/><link name="b"/><link name="c"/><link name="d"/>
   <joint name="j1" type="revolute"><parent link="a"/><child link="b"/>
     <origin xyz="0 0 1" rpy="0 0 0"/><axis xyz="0 0 1"/>
@@ -52,7 +50,7 @@ SMALL = '''<robot name="r">
   <joint name="f" type="fixed"><parent link="c"/><child link="d"/>
     <origin xyz="0 0 0.25"/></joint>
   <transmission name="t"><joint name="j1"/></transmission>
-</robot>'''
+</robot>"""
 
 
 def test_small_urdf_with_prismatic_and_fixed_tool():

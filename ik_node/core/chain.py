@@ -10,10 +10,9 @@ along, the joint axis. Fixed joints are folded into the origin of the next movab
 from dataclasses import dataclass
 import math
 
-import numpy as np
-
 from ik_node.core.errors import ChainError
 from ik_node.core.rotations import skew
+import numpy as np
 
 __all__ = ['Chain', 'JOINT_TYPES', 'Joint', 'link_vector_chain', 'planar_chain', 'translation']
 
@@ -149,8 +148,8 @@ class Chain:
 
         :return: (dof,) joint positions in [rad] or [m]
         """
-        middle = 0.5 * (np.where(self.limited, self.lower, 0.0) + np.where(self.limited, self.upper, 0.0))
-        return middle
+        lower = np.where(self.limited, self.lower, 0.0)
+        return 0.5 * (lower + np.where(self.limited, self.upper, 0.0))
 
     def random_configurations(self, rng, count):
         """

@@ -109,7 +109,8 @@ def matrix_to_quaternion(matrix):
         np.stack([s02, s12, r * r, d10], axis=-1),
         np.stack([d21, d02, d10, r * r], axis=-1),
     ], axis=-2)
-    quaternion = np.take_along_axis(options, best[..., None, None], -2)[..., 0, :] / (2.0 * r[..., None])
+    chosen = np.take_along_axis(options, best[..., None, None], -2)[..., 0, :]
+    quaternion = chosen / (2.0 * r[..., None])
     quaternion *= np.where(quaternion[..., 3:] < 0.0, -1.0, 1.0)
     return quaternion / np.linalg.norm(quaternion, axis=-1, keepdims=True)
 

@@ -59,7 +59,8 @@ class SolverSettings:
             _require_positive(name, getattr(self, name))
         value = self.singular_value_cutoff
         if not _is_number(value) or not math.isfinite(value) or value < 0.0:
-            raise SettingsError(f'singular_value_cutoff must be a finite number >= 0, got {value!r}')
+            raise SettingsError(f'singular_value_cutoff must be a finite number >= 0, '
+                                f'got {value!r}')
         if self.singular_value_cutoff >= 1.0:
             raise SettingsError('singular_value_cutoff must be below 1 (a fraction of the '
                                 f'largest singular value), got {self.singular_value_cutoff!r}')

@@ -16,12 +16,11 @@ spent. The answer is the best configuration seen over all attempts.
 from dataclasses import dataclass
 import time
 
-import numpy as np
-
 from ik_node.core.errors import GoalError
 from ik_node.core.kinematics import tool_and_jacobian_columns
 from ik_node.core.rotations import quaternion_to_matrix, rotation_error
 from ik_node.core.settings import SolverSettings
+import numpy as np
 
 try:
     # The gufunc behind numpy.linalg.solve, without its Python wrapper: the wrapper costs
@@ -174,8 +173,8 @@ class Solver:
         goal_positions = np.asarray(positions, dtype=float)
         if goal_positions.ndim != 2 or goal_positions.shape[1] != size:
             kind = 'planar' if self.chain.planar else 'spatial'
-            raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape '
-                            f'{goal_positions.shape[1:] if goal_positions.ndim == 2 else goal_positions.shape}')
+            shape = goal_positions.shape[1:] if goal_positions.ndim == 2 else goal_positions.shape
+            raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape {shape}')
         _require_finite(goal_positions, 'goal position')
         if orientations is None:
             return goal_positions, None
@@ -295,8 +294,8 @@ class Solver:
                         goals = emptied[restart]
                         sizes = np.minimum(spare[restart], _RESTART_GROUP)
                         new_goal = np.repeat(goals, sizes)
-                        offsets = np.arange(new_goal.size) - np.repeat(np.cumsum(sizes) - sizes,
-                                                                        sizes)
+                        group_starts = np.repeat(np.cumsum(sizes) - sizes, sizes)
+                        offsets = np.arange(new_goal.size) - group_starts
                         new_restart = next_restart[new_goal] + offsets
                         next_restart[goals] += sizes
                         live[goals] = sizes
@@ -366,7 +365,8 @@ class Solver:
     def _step_lm(self, jacobian_t, residual, cost):
         # Sugihara (2011): damping that shrinks with the error keeps Newton's quadratic
         # convergence near a solution and stays bounded at singularities.
-        return self._damped_step(jacobian_t, residual, _ERROR_DAMPING * cost + self.settings.damping ** 2)
+        damping_squared = _ERROR_DAMPING * cost + self.settings.damping ** 2
+        return self._damped_step(jacobian_t, residual, damping_squared)
 
     def _step_dls(self, jacobian_t, residual, cost):
         damping_squared = np.full(len(residual), self.settings.damping ** 2)

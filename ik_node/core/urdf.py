@@ -9,11 +9,10 @@ so branches such as gripper fingers are ignored.
 import math
 import xml.etree.ElementTree as ElementTree
 
-import numpy as np
-
 from ik_node.core.chain import Chain, Joint
 from ik_node.core.errors import URDFError
 from ik_node.core.rotations import rpy_to_matrix
+import numpy as np
 
 __all__ = ['chain_from_urdf', 'chain_from_urdf_file', 'urdf_links']
 

@@ -1,0 +1,123 @@
+"""The offline solve command end to end on files: answers, batch sizes, bad input."""
+
+import csv
+import io
+from pathlib import Path
+import subprocess
+import sys
+
+from conftest import EXAMPLES, PANDA_URDF
+from ik_node.cli import main
+from ik_node.core import chain_from_urdf_file, forward_kinematics, matrix_to_quaternion
+import numpy as np
+import pytest
+
+
+def _run(*args):
+    """Run the command as a user would: python -m ik_node."""
+    return subprocess.run([sys.executable, '-m', 'ik_node', *map(str, args)],
+                          capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).parent)
+
+
+def _rows(text):
+    return list(csv.DictReader(io.StringIO(text)))
+
+
+def _write_panda_goals(path, rng, count):
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    tool = forward_kinematics(chain, chain.random_configurations(rng, count))
+    goals = np.hstack([tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3])])
+    with open(path, 'w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(['x', 'y', 'z', 'qx', 'qy', 'qz', 'qw'])
+        writer.writerows(goals.tolist())
+    return chain, goals
+
+
+def test_planar_example_file(tmp_path):
+    out = tmp_path / 'out.csv'
+    done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals',
+                EXAMPLES / 'goals_planar3.csv', '--out', out)
+    assert done.returncode == 0, done.stderr
+    rows = _rows(out.read_text())
+    assert list(rows[0]) == ['converged', 'iterations', 'position_error', 'orientation_error',
+                             'joint1', 'joint2', 'joint3']
+    assert [row['converged'] for row in rows] == ['true'] * 4 + ['false']
+    assert float(rows[4]['position_error']) == pytest.approx(2.0, abs=0.05)
+
+
+def test_panda_pose_file_with_seeds_and_every_batch_size(tmp_path, rng):
+    goals_path = tmp_path / 'goals.csv'
+    chain, goals = _write_panda_goals(goals_path, rng, 30)
+    seeds_path = tmp_path / 'seeds.csv'
+    seeds = chain.random_configurations(rng, 30)
+    with open(seeds_path, 'w', newline='') as stream:
+        writer = csv.writer(stream)
+        # Columns in another order than the chain's: matched by name.
+        names = list(reversed(chain.joint_names))
+        writer.writerow(names)
+        writer.writerows(seeds[:, ::-1].tolist())
+    outputs = []
+    for batch_size in (1, 7, 4096):
+        done = _run('solve', '--params', EXAMPLES / 'panda.yaml', '--goals', goals_path,
+                    '--seeds', seeds_path, '--batch-size', batch_size)
+        assert done.returncode == 0, done.stderr
+        outputs.append(done.stdout)
+    assert outputs[0] == outputs[1] == outputs[2]
+    rows = _rows(outputs[0])
+    assert len(rows) == 30 and all(row['converged'] == 'true' for row in rows)
+    answers = np.array([[float(row[name]) for name in chain.joint_names] for row in rows])
+    reached = forward_kinematics(chain, answers)
+    assert np.abs(reached[:, :3, 3] - goals[:, :3]).max() < 1e-5
+    assert chain.within_limits(answers).all()
+
+
+def test_method_override_and_position_goals(tmp_path):
+    goals = tmp_path / 'g.csv'
+    goals.write_text('x,y,z\n0.4,0.1,0.5\n0.3,-0.2,0.6\n')
+    done = _run('solve', '--params', EXAMPLES / 'ur5.yaml', '--goals', goals,
+                '--method', 'svd')
+    assert done.returncode == 0, done.stderr
+    assert all(row['converged'] == 'true' for row in _rows(done.stdout))
+
+
+@pytest.mark.parametrize('goals_text, params, fragment', [
+    ('x,y\n1,1\n', 'missing.yaml', 'cannot read parameter file'),
+    ('a,b\n1,1\n', 'planar3.yaml', 'header a,b does not fit this chain; expected x,y'),
+    ('x,y\n1,nan\n', 'planar3.yaml', 'data row 1 is not finite'),
+    ('x,y\n1,1\n2,oops\n', 'planar3.yaml', 'data row 2 must hold 2 numbers'),
+    ('x,y,z\n1,1,1\n', 'planar3.yaml', 'expected x,y'),
+])
+def test_bad_input_is_one_line_and_a_nonzero_exit(tmp_path, goals_text, params, fragment):
+    goals = tmp_path / 'g.csv'
+    goals.write_text(goals_text)
+    params_path = EXAMPLES / params if params != 'missing.yaml' else tmp_path / params
+    done = _run('solve', '--params', params_path, '--goals', goals)
+    assert done.returncode == 2
+    assert 'Traceback' not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], done.stderr
+
+
+def test_unknown_link_and_method_and_missing_goals(tmp_path, capsys):
+    params = tmp_path / 'p.yaml'
+    params.write_text('ik_node:\n  ros__parameters:\n    urdf_file: package://ik_node/robots/'
+                      'panda.urdf\n    base_link: panda_link0\n    tip_link: gripper\n')
+    goals = tmp_path / 'g.csv'
+    goals.write_text('x,y,z\n0.4,0.1,0.5\n')
+    assert main(['solve', '--params', str(params), '--goals', str(goals)]) == 2
+    assert "tip_link 'gripper' is not a link" in capsys.readouterr().err
+    assert main(['solve', '--params', str(EXAMPLES / 'planar3.yaml'), '--goals',
+                 str(tmp_path / 'none.csv')]) == 2
+    assert 'No such file or directory' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(['solve', '--params', str(params), '--goals', str(goals), '--method', 'newton'])
+
+
+def test_seed_file_without_a_joint_column(tmp_path):
+    seeds = tmp_path / 's.csv'
+    seeds.write_text('joint1,joint2\n0,0\n')
+    done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals',
+                EXAMPLES / 'goals_planar3.csv', '--seeds', seeds)
+    assert done.returncode == 2 and 'lacks joint column(s) joint3' in done.stderr
