@@ -116,6 +116,29 @@ def spin_until(node, predicate, timeout):
     return predicate()
 
 
+def _probe(client, process, timeout=30.0):
+    """
+    Wait until this very node answers a request, not just until a publisher matches.
+
+    A node stopped by the previous test can linger in DDS discovery for a while, so a
+    matched subscription does not prove that the new node hears us. A goal in a frame
+    no chain has is answered at once with an ERROR status: that round trip does.
+    """
+    from ik_node.client import IKRequestTimeout
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.alive():
+        for pose in (False, True):
+            try:
+                client.solve([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0] if pose else None,
+                             timeout=1.0, frame_id='__probe__')
+            except IKRequestTimeout:
+                break
+        else:
+            return
+    code, output = process.stop()
+    pytest.fail(f'ik_node did not answer a probe (exit {code}):\n{output}')
+
+
 @pytest.fixture
 def start_node(ros_node):
     """Start ik_node processes with the given ROS arguments; stop them after the test."""
@@ -132,6 +155,7 @@ def start_node(ros_node):
         if not process.alive():
             code, output = process.stop()
             pytest.fail(f'ik_node exited with {code}:\n{output}')
+        _probe(client, process)
         return process, client
 
     yield start
