@@ -17,8 +17,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import stamp_key, status_values, time_from_nanoseconds
+from ik_node.node import topic_qos
 import rclpy
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
@@ -87,8 +87,7 @@ class IKClient:
         self._node = node
         self._spin = spin
         prefix = namespace.rstrip('/') + '/' if namespace else ''
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE)
+        qos = topic_qos()
         self._point_publisher = node.create_publisher(PointStamped, prefix + 'goal', qos)
         self._pose_publisher = node.create_publisher(PoseStamped, prefix + 'goal_pose', qos)
         self._subscriptions = (
@@ -211,12 +210,12 @@ class IKClient:
 
     @staticmethod
     def _finished(pending):
-        # A converged goal always has a solution; wait for it however the two topics
-        # interleave. An unmet or invalid goal is answered by its status alone.
+        # The status says whether a solution was published too; wait for it however
+        # the two topics interleave.
         if pending.status is None:
             return False
-        converged = status_values(pending.status).get('converged') == 'true'
-        return pending.solution is not None or not converged
+        published = status_values(pending.status).get('solution_published') == 'true'
+        return pending.solution is not None or not published
 
 
 def _answer_document(answer):

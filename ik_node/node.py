@@ -26,11 +26,17 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['IKNode', 'main', 'QUEUE_DEPTH']
+__all__ = ['IKNode', 'main', 'QUEUE_DEPTH', 'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
 QUEUE_DEPTH = 100
+
+
+def topic_qos():
+    """Return the QoS of the goal and answer topics: reliable, keep last ``QUEUE_DEPTH``."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
 
 _TYPES = {
     'string': ParameterType.PARAMETER_STRING,
@@ -77,8 +83,7 @@ class IKNode(Node):
         self._config = build_config(self._parameter_values())
         self._previous_solution = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        goal_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
-                              reliability=ReliabilityPolicy.RELIABLE)
+        goal_qos = topic_qos()
         self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
         self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
         self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
@@ -154,7 +159,8 @@ class IKNode(Node):
         solve_time_ms = (time.perf_counter() - start) * 1e3
         if result.converged:
             self._previous_solution = result.positions
-        if result.converged or config.publish_unconverged:
+        published = result.converged or config.publish_unconverged
+        if published:
             self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
         if result.converged:
             level, words = 'ok', f'converged in {result.iterations} iterations'
@@ -168,6 +174,7 @@ class IKNode(Node):
         self._status_publisher.publish(diagnostic_status(
             self._status_name, level, words, stamp, {
                 'converged': result.converged, 'reason': result.reason,
+                'solution_published': published,
                 'iterations': result.iterations, 'restarts': result.restarts,
                 'position_error': result.position_error,
                 'orientation_error': result.orientation_error,
@@ -180,7 +187,8 @@ class IKNode(Node):
         self.get_logger().warn(f'goal refused: {error}', throttle_duration_sec=1.0)
         self._status_publisher.publish(diagnostic_status(
             self._status_name, 'error', f'invalid goal: {error}', stamp, {
-                'converged': False, 'reason': 'invalid_goal', 'iterations': 0, 'restarts': 0,
+                'converged': False, 'reason': 'invalid_goal', 'solution_published': False,
+                'iterations': 0, 'restarts': 0,
                 'position_error': float('nan'), 'orientation_error': float('nan'),
                 'method': config.settings.method, 'solve_time_ms': 0.0}))
 

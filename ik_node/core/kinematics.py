@@ -87,7 +87,7 @@ def jacobian(chain, positions):
     return kinematics(chain, positions)[1]
 
 
-def tool_and_jacobian_columns(chain, q):
+def tool_and_jacobian_columns(chain, q, angular_weight=1.0):
     """
     Return the tool frames and the Jacobians stored column by column.
 
@@ -95,6 +95,7 @@ def tool_and_jacobian_columns(chain, q):
 
     :param chain: ``Chain``
     :param q: (count, dof) joint positions
+    :param angular_weight: factor on the angular rows, the solver's orientation weight
     :return: (tool, columns): (count, 4, 4) tool frames and (count, dof, 6) Jacobian
         columns, each column (linear x, y, z, angular x, y, z)
     """
@@ -107,6 +108,7 @@ def tool_and_jacobian_columns(chain, q):
     np.matmul(lever @ rotations, chain.axis_cross_t, out=local[:, :, :1])
     if chain.has_prismatic:
         local[:, :, :1] += chain.linear_axis
-    local[:, :, 1] = chain.angular_axis
+    local[:, :, 1] = chain.angular_axis if angular_weight == 1.0 else \
+        angular_weight * chain.angular_axis
     columns = local @ np.swapaxes(rotations, -1, -2)
     return tool, columns.reshape(len(q), chain.dof, 6)

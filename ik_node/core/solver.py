@@ -44,8 +44,9 @@ REASONS = {
 # iterations: the Newton step then circles a local minimum or presses against a limit.
 _STALL_ITERATIONS = 8
 _PROGRESS_FRACTION = 1e-3
-# Restarts start this many at a time: in a single solve, one numpy call costs about the
-# same for one row as for eight, so a group of restarts costs about one.
+# Restarts start in groups of this many, doubling with every group: in a single solve
+# one numpy call costs about the same for one row as for eight, so a group of restarts
+# costs about one, and a hopeless goal is given up after few rounds.
 _RESTART_GROUP = 8
 # lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
 # E damps less far from the goal, which saved about a fifth of the iterations on the
@@ -129,8 +130,17 @@ class Solver:
         self.settings = SolverSettings() if settings is None else settings
         rng = np.random.default_rng(self.settings.random_seed)
         self.restart_configurations = chain.random_configurations(rng, self.settings.max_restarts)
+        # A revolute joint whose range spans a full turn can reach every angle within its
+        # limits: past a limit it is turned back by 2 pi (the same pose) instead of
+        # clipped, which would pin it there. This lifts first-attempt success on the UR5
+        # (+-2 pi) from about half to the unconstrained rate.
+        span = chain.upper - chain.lower
+        self._wrapped = chain.revolute & np.isfinite(span) & (span >= 2 * np.pi) & \
+            self.settings.respect_limits
+        self._any_wrapped = bool(self._wrapped.any())
         if self.settings.respect_limits:
-            self._lower, self._upper = chain.lower, chain.upper
+            self._lower = np.where(self._wrapped, -np.inf, chain.lower)
+            self._upper = np.where(self._wrapped, np.inf, chain.upper)
         else:
             self._lower = np.full(chain.dof, -np.inf)
             self._upper = np.full(chain.dof, np.inf)
@@ -203,7 +213,17 @@ class Solver:
                             f'({", ".join(self.chain.joint_names)}), got shape {initial.shape}')
         _require_finite(initial, 'seed')
         # A seed a little outside the limits (a measured joint state) is clipped, not refused.
-        return np.clip(initial, self._lower, self._upper)
+        return self._project(initial)
+
+    def _project(self, q):
+        """Return q within limits: clipped, or turned by 2 pi for full-turn joints."""
+        q = np.minimum(np.maximum(q, self._lower), self._upper)
+        if self._any_wrapped:
+            lower, upper = self.chain.lower, self.chain.upper
+            outside = self._wrapped & ((q < lower) | (q > upper))
+            if np.count_nonzero(outside):
+                q = np.where(outside, lower + np.mod(q - lower, 2 * np.pi), q)
+        return q
 
     def _run(self, goal_positions, goal_rotations, initial, deadline):
         """
@@ -223,6 +243,7 @@ class Solver:
         goal_best = np.full(count, np.inf)
         goal_exhausted = np.zeros(count, bool)
         next_restart = np.zeros(count, int)
+        groups = np.zeros(count, int)
         work = np.zeros(count, int)
         live = np.ones(count, int)
         rows = _Rows(np.arange(count), np.full(count, -1), initial.copy())
@@ -292,7 +313,8 @@ class Solver:
                         goal_exhausted[finished], 'iteration_limit', 'stalled')
                     if restart.any():
                         goals = emptied[restart]
-                        sizes = np.minimum(spare[restart], _RESTART_GROUP)
+                        sizes = np.minimum(spare[restart], _RESTART_GROUP << groups[goals])
+                        groups[goals] += 1
                         new_goal = np.repeat(goals, sizes)
                         group_starts = np.repeat(np.cumsum(sizes) - sizes, sizes)
                         offsets = np.arange(new_goal.size) - group_starts
@@ -316,8 +338,7 @@ class Solver:
                 delta = self._respect_active_limits(q_now, jacobian_t, residual, cost, delta)
             largest = np.maximum.reduce(np.abs(delta), axis=1)
             scale = np.minimum(1.0, settings.max_joint_step / np.maximum(largest, 1e-300))
-            rows.q[stepping] = np.minimum(np.maximum(q_now + delta * scale[:, None], self._lower),
-                                          self._upper)
+            rows.q[stepping] = self._project(q_now + delta * scale[:, None])
             rows.attempt_iterations[stepping] += 1
         return out
 
