@@ -82,7 +82,8 @@ class _Client:
     def spin(self, seconds):
         deadline = time.perf_counter() + seconds
         while time.perf_counter() < deadline:
-            self.executor.spin_once(timeout_sec=max(0.0, min(0.01, deadline - time.perf_counter())))
+            remaining = deadline - time.perf_counter()
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.01, remaining)))
 
 
 def _offer(client, goals, rate, seconds):

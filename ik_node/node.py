@@ -38,6 +38,7 @@ def topic_qos():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE)
 
+
 _TYPES = {
     'string': ParameterType.PARAMETER_STRING,
     'double': ParameterType.PARAMETER_DOUBLE,
