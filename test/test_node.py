@@ -10,7 +10,7 @@ from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_qu
                           METHODS, planar_chain, quaternion_to_matrix, rotation_error)
 import numpy as np
 import pytest
-from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
@@ -168,6 +168,24 @@ def test_warm_start_gives_a_continuous_path_along_a_line(start_node, rng):
     steps = np.abs(np.diff(np.array(path), axis=0)).max(axis=1)
     # 1 cm apart in space: no joint may jump, as a restart to another branch would.
     assert steps.max() < 0.1, steps
+
+
+def test_parameters_describe_themselves_with_units_and_ranges(start_node, ros_node):
+    start_node()
+    client = ros_node.create_client(DescribeParameters, '/ik_node/describe_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(DescribeParameters.Request(
+            names=['damping', 'max_restarts', 'link_lengths', 'method']))
+        assert spin_until(ros_node, future.done, 10)
+        damping, restarts, lengths, method = future.result().descriptors
+    finally:
+        ros_node.destroy_client(client)
+    assert '[m]' in damping.description
+    assert damping.floating_point_range[0].from_value == pytest.approx(1e-9)
+    assert restarts.integer_range[0].to_value == 100000
+    assert '[m]' in lengths.description and 'planar' in lengths.description.lower()
+    assert 'lm, dls, pinv, svd, transpose' in method.description
 
 
 def test_runtime_parameter_changes_are_accepted_or_refused_whole(start_node, ros_node):

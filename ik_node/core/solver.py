@@ -6,9 +6,9 @@ advanced by the same vectorized arithmetic, goals leave the batch as they finish
 single solve is a batch of one. So a batch gives exactly the answers of one-at-a-time
 solves, and the time per goal falls with batch size.
 
-Each goal runs attempts. An attempt iterates ``theta <- clip(theta + J^-1 (g - e))`` until
-the goal is met, ``max_iterations`` run out, or the error stops falling (stalls); a
-failed attempt restarts from the next of a fixed, seeded list of random in-limit
+Each goal runs attempts. An attempt iterates ``theta <- limits(theta + J^-1 (g - e))``
+until the goal is met, ``max_iterations`` run out, or the error stops falling (stalls);
+a failed attempt restarts from the next of a fixed, seeded list of random in-limit
 configurations (the KDL-RR idea behind TRAC-IK), until the restart or time budget is
 spent. The answer is the best configuration seen over all attempts.
 """
@@ -45,8 +45,8 @@ REASONS = {
 _STALL_ITERATIONS = 8
 _PROGRESS_FRACTION = 1e-3
 # Restarts start in groups of this many, doubling with every group: in a single solve
-# one numpy call costs about the same for one row as for eight, so a group of restarts
-# costs about one, and a hopeless goal is given up after few rounds.
+# numpy's per-call cost dominates, so an iteration of eight rows costs about 1.6 times
+# one row's, and a hopeless goal is given up after few rounds.
 _RESTART_GROUP = 8
 # lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
 # E damps less far from the goal, which saved about a fifth of the iterations on the
@@ -230,10 +230,11 @@ class Solver:
         Advance every goal's attempts in lockstep until each goal is solved or out of budget.
 
         Rows are attempts: a goal starts with one row (its seed); when all of a goal's rows
-        have ended unsolved, the next ``_RESTART_GROUP`` restart configurations start
-        together, so in single solves, where numpy's per-call cost dominates, a group of
-        restarts costs about one. The first row to converge wins, ties going to the lower
-        restart index; the order of rows in memory never changes an answer.
+        have ended unsolved, its next group of restart configurations starts together
+        (``_RESTART_GROUP``, then twice as many each time), so in single solves, where
+        numpy's per-call cost dominates, a group of restarts costs little more than one.
+        The first row to converge wins, ties going to the lower restart index; the order
+        of rows in memory never changes an answer.
         """
         settings = self.settings
         count = len(initial)
