@@ -4,7 +4,8 @@ import math
 
 from conftest import build_chain, PLANAR_CHAINS, SPATIAL_CHAINS
 from ik_node.core import (forward_kinematics, GoalError, matrix_to_quaternion, METHODS,
-                          planar_chain, REASONS, rotation_error, Solver, SolverSettings)
+                          planar_chain, quaternion_to_matrix, REASONS, rotation_error, Solver,
+                          SolverSettings)
 import numpy as np
 import pytest
 
@@ -30,15 +31,10 @@ def _check_answer(chain, result, position, orientation, settings):
     assert np.linalg.norm(tool[:chain.goal_size, 3] - position) < settings.position_tolerance
     assert result.position_error < settings.position_tolerance
     if orientation is not None:
-        goal = forward_kinematics(chain, np.zeros(chain.dof))[:3, :3] * 0 + _matrix(orientation)
+        goal = quaternion_to_matrix(np.asarray(orientation))
         angle = np.linalg.norm(rotation_error(tool[:3, :3][None], goal[None])[0])
         assert angle < settings.orientation_tolerance
     assert np.all(np.isfinite(result.positions))
-
-
-def _matrix(quaternion):
-    from ik_node.core import quaternion_to_matrix
-    return quaternion_to_matrix(np.asarray(quaternion))
 
 
 @pytest.mark.parametrize('method', METHODS)
@@ -64,6 +60,18 @@ def test_spatial_round_trip(name, method, pose, rng):
         orientation = orientations[index] if pose else None
         result = solver.solve(position, orientation)
         _check_answer(chain, result, position, orientation, settings)
+
+
+def test_transpose_reaches_full_poses_on_the_panda_given_patience(rng):
+    """Linear convergence: full poses take thousands of iterations (see bench/)."""
+    chain = build_chain('panda')
+    settings = SolverSettings(method='transpose', max_iterations=20000, max_restarts=20,
+                              timeout=30.0)
+    solver = Solver(chain, settings)
+    positions, orientations = _goals(chain, rng, 4)
+    for position, orientation in zip(positions, orientations):
+        _check_answer(chain, solver.solve(position, orientation), position, orientation,
+                      settings)
 
 
 @pytest.mark.parametrize('name', SPATIAL_CHAINS)
@@ -117,7 +125,7 @@ def test_stretched_planar_arm_is_no_trap(method):
 def test_transpose_at_the_stretched_pose_fails_cleanly():
     """Along the straight arm J^T e = 0: the transpose method cannot move, but says so."""
     chain = planar_chain([1.0, 1.0, 1.0])
-    settings = SolverSettings(method='transpose', max_restarts=0, max_iterations=50)
+    settings = SolverSettings(method='transpose', max_restarts=0, max_iterations=500)
     result = Solver(chain, settings).solve([2.5, 0.0], seed=np.zeros(3))
     assert not result.converged and result.reason == 'stalled'
     assert np.array_equal(result.positions, np.zeros(3))

@@ -42,7 +42,10 @@ REASONS = {
 
 # An attempt has stalled once its cost has not fallen by this fraction for this many
 # iterations: the Newton step then circles a local minimum or presses against a limit.
+# The transpose method is gradient descent, whose steady but slow progress needs a
+# longer look before it counts as stalled.
 _STALL_ITERATIONS = 8
+_STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION = 1e-3
 # Restarts start in groups of this many, doubling with every group: in a single solve
 # numpy's per-call cost dominates, so an iteration of eight rows costs about 1.6 times
@@ -145,6 +148,8 @@ class Solver:
             self._lower = np.full(chain.dof, -np.inf)
             self._upper = np.full(chain.dof, np.inf)
         self._step = getattr(self, f'_step_{self.settings.method}')
+        self._stall_iterations = _STALL_ITERATIONS_TRANSPOSE if \
+            self.settings.method == 'transpose' else _STALL_ITERATIONS
 
     def solve(self, position, orientation=None, seed=None):
         """
@@ -195,7 +200,7 @@ class Solver:
             raise GoalError(f'orientations must be one quaternion (x, y, z, w) per goal, shape '
                             f'({len(goal_positions)}, 4); got {quaternions.shape}')
         _require_finite(quaternions, 'goal orientation')
-        norms = np.linalg.norm(quaternions, axis=1)
+        norms = np.sqrt(_dot_rows(quaternions, quaternions))
         if np.any(norms < 1e-9):
             row = int(np.argmin(norms))
             raise GoalError(f'goal {row} has a zero quaternion {quaternions[row].tolist()}')
@@ -261,7 +266,7 @@ class Solver:
             if goal_rotations is not None:
                 converged &= orientation_error < settings.orientation_tolerance
             exhausted = rows.attempt_iterations >= settings.max_iterations
-            ended = converged | exhausted | rows.stalled(cost)
+            ended = converged | exhausted | rows.stalled(cost, self._stall_iterations)
             timed_out = time.perf_counter() > deadline
             if timed_out:
                 ended[:] = True
@@ -441,13 +446,13 @@ class _Rows:
         np.copyto(self.best_position_error, position_error, where=better)
         np.copyto(self.best_orientation_error, orientation_error, where=better)
 
-    def stalled(self, cost):
-        """Tell which rows have made no real progress for ``_STALL_ITERATIONS``."""
+    def stalled(self, cost, window):
+        """Tell which rows have made no real progress for ``window`` iterations."""
         progress = cost < self.attempt_best * (1.0 - _PROGRESS_FRACTION)
         np.minimum(self.attempt_best, cost, out=self.attempt_best)
         self.since_progress += 1
         self.since_progress[progress] = 0
-        return self.since_progress >= _STALL_ITERATIONS
+        return self.since_progress >= window
 
     def select(self, keep):
         """Return the rows where ``keep`` is True."""
@@ -484,7 +489,10 @@ def _dot_rows(a, b):
 
 
 def _require_finite(array, what):
-    bad = ~np.all(np.isfinite(array), axis=1)
+    finite = np.isfinite(array)
+    if finite.all():
+        return
+    bad = ~np.all(finite, axis=1)
     if bad.any():
         row = int(np.argmax(bad))
         raise GoalError(f'{what} {row} is not finite: {array[row].tolist()}')
