@@ -15,6 +15,7 @@ from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_p
                                  joint_state, markers, stamp_is_zero)
 from ik_node.core import GoalError, IKError
 from ik_node.params import build_config, PARAMETERS
+import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -88,8 +89,10 @@ class IKNode(Node):
         self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
         self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
         self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
-        self.create_subscription(PointStamped, 'goal', self._on_point_goal, goal_qos)
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
+        self._point_subscription = self.create_subscription(
+            PointStamped, 'goal', self._on_point_goal, goal_qos)
+        self._pose_subscription = self.create_subscription(
+            PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
         self._status_name = self.get_fully_qualified_name()
         self.get_logger().info(f'serving {self._describe(self._config)}')
 
@@ -126,24 +129,25 @@ class IKNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_point_goal(self, message):
-        config = self._config
-        stamp = self._answer_stamp(message.header.stamp)
-        try:
-            position = goal_from_point(message, config.chain)
-        except GoalError as error:
-            self._refuse(config, stamp, error)
-            return
-        self._solve(config, stamp, position, None)
+        self._serve(self._point_subscription, message, _parse_point)
 
     def _on_pose_goal(self, message):
+        self._serve(self._pose_subscription, message, goal_from_pose)
+
+    def _serve(self, subscription, first, parse):
+        """Answer a goal, and every goal queued behind it, in one batch solve."""
         config = self._config
-        stamp = self._answer_stamp(message.header.stamp)
-        try:
-            position, orientation = goal_from_pose(message, config.chain)
-        except GoalError as error:
-            self._refuse(config, stamp, error)
-            return
-        self._solve(config, stamp, position, orientation)
+        goals = []
+        for message in _drain(subscription, first):
+            stamp = self._answer_stamp(message.header.stamp)
+            try:
+                position, orientation = parse(message, config.chain)
+            except GoalError as error:
+                self._refuse(config, stamp, error)
+                continue
+            goals.append((stamp, position, orientation))
+        if goals:
+            self._solve(config, goals)
 
     def _answer_stamp(self, stamp):
         return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
@@ -154,12 +158,26 @@ class IKNode(Node):
             return self._previous_solution
         return config.initial_positions
 
-    def _solve(self, config, stamp, position, orientation):
+    def _solve(self, config, goals):
+        pose = goals[0][2] is not None
+        positions = np.array([position for _, position, _ in goals])
+        orientations = np.array([orientation for _, _, orientation in goals]) if pose else None
         start = time.perf_counter()
-        result = config.solver.solve(position, orientation, self._seed(config))
-        solve_time_ms = (time.perf_counter() - start) * 1e3
-        if result.converged:
-            self._previous_solution = result.positions
+        results = config.solver.solve_batch(positions, orientations, self._seed(config))
+        # A batch's time is shared out: each goal reports its part of it.
+        solve_time_ms = (time.perf_counter() - start) * 1e3 / len(goals)
+        for index, (stamp, position, _) in enumerate(goals):
+            self._answer(config, stamp, position, pose, results[index], solve_time_ms,
+                         len(goals))
+        solved = np.flatnonzero(results.converged)
+        if solved.size:
+            self._previous_solution = results.positions[solved[-1]].copy()
+        if self._marker_publisher.get_subscription_count() > 0:
+            stamp, position, _ = goals[-1]
+            self._marker_publisher.publish(markers(config.chain, results.positions[-1],
+                                                   position, stamp))
+
+    def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size):
         published = result.converged or config.publish_unconverged
         if published:
             self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
@@ -169,7 +187,7 @@ class IKNode(Node):
             level = 'warn'
             words = (f'{result.message}; closest position error {result.position_error:.3g} m'
                      + (f', orientation error {result.orientation_error:.3g} rad'
-                        if orientation is not None else ''))
+                        if pose else ''))
             self.get_logger().warn(f'goal {position.tolist()} not met: {words}',
                                    throttle_duration_sec=1.0)
         self._status_publisher.publish(diagnostic_status(
@@ -179,10 +197,8 @@ class IKNode(Node):
                 'iterations': result.iterations, 'restarts': result.restarts,
                 'position_error': result.position_error,
                 'orientation_error': result.orientation_error,
-                'method': config.settings.method, 'solve_time_ms': solve_time_ms}))
-        if self._marker_publisher.get_subscription_count() > 0:
-            self._marker_publisher.publish(markers(config.chain, result.positions, position,
-                                                   stamp))
+                'method': config.settings.method, 'solve_time_ms': solve_time_ms,
+                'batch_size': batch_size}))
 
     def _refuse(self, config, stamp, error):
         self.get_logger().warn(f'goal refused: {error}', throttle_duration_sec=1.0)
@@ -192,6 +208,35 @@ class IKNode(Node):
                 'iterations': 0, 'restarts': 0,
                 'position_error': float('nan'), 'orientation_error': float('nan'),
                 'method': config.settings.method, 'solve_time_ms': 0.0}))
+
+
+def _parse_point(message, chain):
+    return goal_from_point(message, chain), None
+
+
+def _drain(subscription, first):
+    """
+    Return ``first`` and every goal already queued behind it, up to ``QUEUE_DEPTH``.
+
+    The executor hands over one message per callback, and its per-message cost, not the
+    solver, is what limits a Python node's rate; taking the backlog here, in one go,
+    lets a busy node answer it with one batch solve. This reads the subscription the way
+    rclpy's executor itself does; should that internal call ever go, goals are simply
+    answered one per callback again.
+    """
+    messages = [first]
+    handle = subscription.handle
+    take = getattr(handle, 'take_message', None)
+    while take is not None and len(messages) < QUEUE_DEPTH:
+        try:
+            with handle:
+                taken = take(subscription.msg_type, subscription.raw)
+        except Exception:  # noqa: B902 - an internal API: never let it stop the node
+            break
+        if taken is None:
+            break
+        messages.append(taken[0])
+    return messages
 
 
 def main(args=None):

@@ -6,6 +6,7 @@ import subprocess
 from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
+from ik_node.conversions import stamp_key, status_values
 from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_quaternion,
                           METHODS, planar_chain, quaternion_to_matrix, rotation_error)
 import numpy as np
@@ -266,6 +267,38 @@ def test_a_flood_of_goals_is_survived(start_node, ros_node):
         ros_node.destroy_subscription(subscription)
         ros_node.destroy_publisher(publisher)
         ros_node.destroy_publisher(pose_publisher)
+
+
+def test_a_burst_is_answered_in_batches_each_goal_with_its_own_answer(start_node, ros_node):
+    start_node()
+    solutions, statuses = {}, []
+    sub_solutions = ros_node.create_subscription(
+        JointState, 'solution', lambda m: solutions.setdefault(stamp_key(m.header.stamp), m),
+        100)
+    sub_statuses = ros_node.create_subscription(DiagnosticStatus, 'status', statuses.append,
+                                                100)
+    publisher = ros_node.create_publisher(PointStamped, 'goal', 100)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0 and
+                          sub_solutions.get_publisher_count() > 0, 10)
+        goals = {}
+        for index in range(80):
+            message = PointStamped()
+            message.header.stamp.sec, message.header.stamp.nanosec = 1000, index + 1
+            angle = 0.05 * index
+            message.point.x, message.point.y = 1.5 + 0.8 * math.cos(angle), 0.8 * math.sin(angle)
+            goals[stamp_key(message.header.stamp)] = (message.point.x, message.point.y)
+            publisher.publish(message)
+        assert spin_until(ros_node, lambda: len(solutions) == 80, 20), len(solutions)
+        for key, goal in goals.items():
+            reached = forward_kinematics(DEFAULT_CHAIN, np.array(solutions[key].position))
+            assert np.linalg.norm(reached[:2, 3] - goal) < 1e-5
+        sizes = [int(status_values(status).get('batch_size', 1)) for status in statuses]
+        assert sum(sizes) >= 80 and max(sizes) > 1, sizes
+    finally:
+        ros_node.destroy_subscription(sub_solutions)
+        ros_node.destroy_subscription(sub_statuses)
+        ros_node.destroy_publisher(publisher)
 
 
 def test_namespaced_node_serves_relative_topics(start_node, ros_node):

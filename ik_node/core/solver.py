@@ -161,10 +161,62 @@ class Solver:
         :return: ``IKResult``
         :raises GoalError: a goal or seed of the wrong size, NaN or inf, a zero quaternion
         """
+        start = time.perf_counter()
         positions = np.asarray(position, dtype=float)[None]
         orientations = None if orientation is None else np.asarray(orientation, dtype=float)[None]
         seeds = None if seed is None else np.asarray(seed, dtype=float)[None]
-        return self.solve_batch(positions, orientations, seeds)[0]
+        goal_positions, goal_rotations = self._check_goals(positions, orientations)
+        initial = self._check_seeds(seeds, 1)
+        deadline = start + self.settings.timeout
+        first = self._first_attempt(goal_positions, goal_rotations, initial, deadline)
+        if isinstance(first, IKResult):
+            return first
+        return self._run(goal_positions, goal_rotations, initial, deadline, first)[0]
+
+    def _first_attempt(self, goal_p, goal_r, q, deadline):
+        """
+        Run a single goal's attempt from its seed, keeping the books in plain Python.
+
+        This is the engine's arithmetic on the same (1, ...) arrays, so it takes exactly
+        the steps ``_run`` takes for that row; only the bookkeeping, which dominates a
+        single solve that converges in a few iterations (a warm-started stream), is
+        cheaper. It returns the ``IKResult`` when the solve ends with this attempt, or
+        the failed attempt's state for ``_run`` to carry on from with restarts.
+        """
+        settings = self.settings
+        best_cost = attempt_best = np.inf
+        best = None
+        since_progress = iterations = 0
+        while True:
+            tool, columns = tool_and_jacobian_columns(self.chain, q)
+            residual, jacobian_t, position_error, orientation_error = self._residual(
+                tool, columns, goal_p, goal_r)
+            cost = 0.5 * _dot_rows(residual, residual)
+            errors = (float(position_error[0]), float(orientation_error[0]))
+            value = float(cost[0])
+            if value < best_cost:
+                best_cost, best = value, (q[0].copy(), errors)
+            if errors[0] < settings.position_tolerance and (
+                    goal_r is None or errors[1] < settings.orientation_tolerance):
+                return IKResult(q[0].copy(), True, 'converged', iterations, 0, *errors)
+            progress = value < attempt_best * (1.0 - _PROGRESS_FRACTION)
+            attempt_best = min(attempt_best, value)
+            since_progress = 0 if progress else since_progress + 1
+            exhausted = iterations >= settings.max_iterations
+            timed_out = time.perf_counter() > deadline
+            if exhausted or since_progress >= self._stall_iterations or timed_out:
+                if settings.max_restarts > 0 and not timed_out:
+                    return _FailedAttempt(best_cost, best[0], best[1], iterations)
+                reason = 'time_budget' if timed_out else (
+                    'iteration_limit' if exhausted else 'stalled')
+                return IKResult(best[0], False, reason, iterations, 0, *best[1])
+            delta = self._step(jacobian_t, residual, cost)
+            if settings.respect_limits:
+                delta = self._respect_active_limits(q, jacobian_t, residual, cost, delta)
+            largest = np.maximum.reduce(np.abs(delta), axis=1)
+            scale = np.minimum(1.0, settings.max_joint_step / np.maximum(largest, 1e-300))
+            q = self._project(q + delta * scale[:, None])
+            iterations += 1
 
     def solve_batch(self, positions, orientations=None, seeds=None):
         """
@@ -230,9 +282,12 @@ class Solver:
                 q = np.where(outside, lower + np.mod(q - lower, 2 * np.pi), q)
         return q
 
-    def _run(self, goal_positions, goal_rotations, initial, deadline):
+    def _run(self, goal_positions, goal_rotations, initial, deadline, failed_seed=None):
         """
         Advance every goal's attempts in lockstep until each goal is solved or out of budget.
+
+        ``failed_seed``, from ``_first_attempt`` for a single goal, starts the run where
+        that attempt ended: with the goal's first restart group.
 
         Rows are attempts: a goal starts with one row (its seed); when all of a goal's rows
         have ended unsolved, its next group of restart configurations starts together
@@ -253,6 +308,16 @@ class Solver:
         work = np.zeros(count, int)
         live = np.ones(count, int)
         rows = _Rows(np.arange(count), np.full(count, -1), initial.copy())
+        if failed_seed is not None:
+            # As if the seed's row had just ended unsolved: its books, then the first group.
+            goal_best[0] = failed_seed.best_cost
+            out.positions[0] = failed_seed.best_q
+            out.position_error[0], out.orientation_error[0] = failed_seed.best_errors
+            work[0] = failed_seed.iterations
+            size = min(settings.max_restarts, _RESTART_GROUP)
+            rows = _Rows(np.zeros(size, int), np.arange(size),
+                         self.restart_configurations[:size].copy())
+            next_restart[0], groups[0], live[0] = size, 1, size
         unfinished = count
         fresh = 0
         while rows.goal.size:
@@ -417,6 +482,16 @@ class Solver:
         denominator = _dot_rows(image, image)
         alpha = _dot_rows(residual, image) / np.where(denominator > 0.0, denominator, np.inf)
         return gradient * alpha[:, None]
+
+
+@dataclass(frozen=True)
+class _FailedAttempt:
+    """What ``_run`` needs of a single goal's failed first attempt to carry on."""
+
+    best_cost: float
+    best_q: np.ndarray
+    best_errors: tuple
+    iterations: int
 
 
 class _Rows:
