@@ -119,13 +119,24 @@ def rotation_error(current, goal):
     """
     Return the rotation vector that turns ``current`` into ``goal``, in the base frame.
 
+    :param current: (..., 3, 3) current rotations
+    :param goal: (..., 3, 3) goal rotations
+    :return: (..., 3) rotation vectors in [rad]; see ``rotation_error_and_angle``
+    """
+    return rotation_error_and_angle(current, goal)[0]
+
+
+def rotation_error_and_angle(current, goal):
+    """
+    Return the rotation vector that turns ``current`` into ``goal``, in the base frame.
+
     This is log(goal @ current^T): its direction is the axis, its norm the angle in
     [0, pi]. It stays well defined at 180 degrees, where the skew-part formula used by
     many solvers vanishes and leaves a spurious stationary point.
 
     :param current: (..., 3, 3) current rotations
     :param goal: (..., 3, 3) goal rotations
-    :return: (..., 3) rotation vectors in [rad]
+    :return: ((..., 3) rotation vectors, (...) their angles), both in [rad]
     """
     delta = goal @ np.swapaxes(current, -1, -2)
     flat = delta.reshape(delta.shape[:-2] + (9,))
@@ -143,4 +154,4 @@ def rotation_error(current, goal):
         axis = np.take_along_axis(symmetric, column[:, None, None], -1)[..., 0]
         axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
         vector[near_half_turn] = axis * angle[near_half_turn][:, None]
-    return vector
+    return vector, angle

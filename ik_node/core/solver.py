@@ -18,7 +18,7 @@ import time
 
 from ik_node.core.errors import GoalError
 from ik_node.core.kinematics import tool_and_jacobian_columns
-from ik_node.core.rotations import quaternion_to_matrix, rotation_error
+from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
 from ik_node.core.settings import SolverSettings
 import numpy as np
 
@@ -421,7 +421,10 @@ class Solver:
         the blocked joints out of the Jacobian gives the best step of the free joints
         (an active-set step), which lifts first-attempt success on arms with tight limits.
         """
-        blocked = ((q <= self._lower) & (delta < 0.0)) | ((q >= self._upper) & (delta > 0.0))
+        at_lower, at_upper = q <= self._lower, q >= self._upper
+        if not np.count_nonzero(at_lower | at_upper):
+            return delta
+        blocked = (at_lower & (delta < 0.0)) | (at_upper & (delta > 0.0))
         if not np.count_nonzero(blocked):
             return delta
         return self._step(np.where(blocked[:, :, None], 0.0, jacobian_t), residual, cost)
@@ -439,8 +442,7 @@ class Solver:
         if goal_r is None:
             return (position_residual, columns[..., :size], position_error,
                     np.zeros(len(goal_p)))
-        rotation_residual = rotation_error(tool[:, :3, :3], goal_r)
-        orientation_error = np.sqrt(_dot_rows(rotation_residual, rotation_residual))
+        rotation_residual, orientation_error = rotation_error_and_angle(tool[:, :3, :3], goal_r)
         weight = self.settings.orientation_weight
         residual = np.concatenate([position_residual, weight * rotation_residual], axis=1)
         jacobian_t = columns.copy()
