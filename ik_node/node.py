@@ -160,21 +160,24 @@ class IKNode(Node):
 
     def _solve(self, config, goals):
         pose = goals[0][2] is not None
-        positions = np.array([position for _, position, _ in goals])
-        orientations = np.array([orientation for _, _, orientation in goals]) if pose else None
+        seed = self._seed(config)
         start = time.perf_counter()
-        results = config.solver.solve_batch(positions, orientations, self._seed(config))
+        if len(goals) == 1:
+            results = [config.solver.solve(goals[0][1], goals[0][2], seed)]
+        else:
+            batch = config.solver.solve_batch(
+                np.array([position for _, position, _ in goals]),
+                np.array([orientation for _, _, orientation in goals]) if pose else None, seed)
+            results = [batch[index] for index in range(len(goals))]
         # A batch's time is shared out: each goal reports its part of it.
         solve_time_ms = (time.perf_counter() - start) * 1e3 / len(goals)
-        for index, (stamp, position, _) in enumerate(goals):
-            self._answer(config, stamp, position, pose, results[index], solve_time_ms,
-                         len(goals))
-        solved = np.flatnonzero(results.converged)
-        if solved.size:
-            self._previous_solution = results.positions[solved[-1]].copy()
+        for (stamp, position, _), result in zip(goals, results):
+            self._answer(config, stamp, position, pose, result, solve_time_ms, len(goals))
+            if result.converged:
+                self._previous_solution = result.positions
         if self._marker_publisher.get_subscription_count() > 0:
             stamp, position, _ = goals[-1]
-            self._marker_publisher.publish(markers(config.chain, results.positions[-1],
+            self._marker_publisher.publish(markers(config.chain, results[-1].positions,
                                                    position, stamp))
 
     def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size):
