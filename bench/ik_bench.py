@@ -121,10 +121,9 @@ def convergence_plot(bench_chain, goals, path):
         axes.semilogy(range(1, len(trace) + 1), np.maximum(trace, 1e-16), label=method,
                       marker='.')
     axes.axhline(1e-5, color='grey', linestyle=':', label='tolerance')
-    axes.set_xlabel('Newton iteration (one attempt, no restart)')
-    axes.set_ylabel('position error [m] + orientation error [rad]')
-    axes.set_title(f'{bench_chain.name}: the goal lm needs most iterations for '
-                   f'(#{hardest}), seeded from the middle of the ranges')
+    axes.set_xlabel('Newton iteration (one attempt from the middle seed, no restart)')
+    axes.set_ylabel('best iterate: position [m] + orientation [rad] error')
+    axes.set_title(f'{bench_chain.name} goal #{hardest}, the hardest for lm of the first 200')
     axes.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=110)
