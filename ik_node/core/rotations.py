@@ -7,9 +7,11 @@ dimensions.
 
 import numpy as np
 
-# Entries (2,1), (0,2), (1,0) and (1,2), (2,0), (0,1) of a flattened 3x3 matrix.
-_SKEW_PLUS = np.array([7, 2, 3])
-_SKEW_MINUS = np.array([5, 6, 1])
+# Maps a row-major flattened 3x3 matrix M to ((M - M^T) / 2 as a vector, trace(M) / 2).
+_LOG_PARTS = np.zeros((9, 4))
+_LOG_PARTS[[7, 2, 3], [0, 1, 2]] = 0.5
+_LOG_PARTS[[5, 6, 1], [0, 1, 2]] = -0.5
+_LOG_PARTS[[0, 4, 8], 3] = 0.5
 
 __all__ = ['matrix_to_quaternion', 'quaternion_to_matrix', 'rotation_error', 'rpy_to_matrix']
 
@@ -139,10 +141,11 @@ def rotation_error_and_angle(current, goal):
     :return: ((..., 3) rotation vectors, (...) their angles), both in [rad]
     """
     delta = goal @ np.swapaxes(current, -1, -2)
-    flat = delta.reshape(delta.shape[:-2] + (9,))
-    skew_part = (flat[..., _SKEW_PLUS] - flat[..., _SKEW_MINUS]) * 0.5
+    # One product gives the skew part (delta - delta^T) / 2 and (trace - 1) / 2.
+    parts = delta.reshape(delta.shape[:-2] + (9,)) @ _LOG_PARTS
+    skew_part = parts[..., :3]
     sine = np.sqrt((skew_part[..., None, :] @ skew_part[..., :, None])[..., 0, 0])
-    cosine = (np.add.reduce(flat[..., ::4], axis=-1) - 1.0) * 0.5
+    cosine = parts[..., 3] - 0.5
     angle = np.arctan2(sine, cosine)
     # Where sin(angle) is 0 the skew part is 0 too, so any finite scale gives 0 there.
     vector = skew_part * (angle / np.maximum(sine, 1e-300))[..., None]

@@ -188,10 +188,8 @@ class Solver:
         best = None
         since_progress = iterations = 0
         while True:
-            tool, columns = tool_and_jacobian_columns(self.chain, q)
-            residual, jacobian_t, position_error, orientation_error = self._residual(
-                tool, columns, goal_p, goal_r)
-            cost = 0.5 * _dot_rows(residual, residual)
+            residual, jacobian_t, cost, position_error, orientation_error = self._evaluate(
+                q, goal_p, goal_r)
             errors = (float(position_error[0]), float(orientation_error[0]))
             value = float(cost[0])
             if value < best_cost:
@@ -321,11 +319,9 @@ class Solver:
         unfinished = count
         fresh = 0
         while rows.goal.size:
-            tool, columns = tool_and_jacobian_columns(self.chain, rows.q)
-            residual, jacobian_t, position_error, orientation_error = self._residual(
-                tool, columns, goal_positions[rows.goal],
+            residual, jacobian_t, cost, position_error, orientation_error = self._evaluate(
+                rows.q, goal_positions[rows.goal],
                 None if goal_rotations is None else goal_rotations[rows.goal])
-            cost = 0.5 * _dot_rows(residual, residual)
             rows.remember_best(cost, position_error, orientation_error)
             converged = position_error < settings.position_tolerance
             if goal_rotations is not None:
@@ -429,25 +425,27 @@ class Solver:
             return delta
         return self._step(np.where(blocked[:, :, None], 0.0, jacobian_t), residual, cost)
 
-    def _residual(self, tool, columns, goal_p, goal_r):
+    def _evaluate(self, q, goal_p, goal_r):
         """
-        Return the residual g - e, J^T in the same rows, and both errors per goal.
+        Return the residual g - e, J^T in the same rows, the cost |g - e|^2 / 2, and both errors.
 
         Planar chains use rows x, y; position goals rows x, y, z; pose goals add the
-        rotation vector, weighted by ``orientation_weight``.
+        rotation vector, weighted by ``orientation_weight`` like J's angular rows.
         """
+        weight = self.settings.orientation_weight
+        tool, columns = tool_and_jacobian_columns(self.chain, q,
+                                                  1.0 if goal_r is None else weight)
         size = self.chain.goal_size
         position_residual = goal_p - tool[:, :size, 3]
-        position_error = np.sqrt(_dot_rows(position_residual, position_residual))
+        squared = _dot_rows(position_residual, position_residual)
+        position_error = np.sqrt(squared)
         if goal_r is None:
-            return (position_residual, columns[..., :size], position_error,
+            return (position_residual, columns[..., :size], 0.5 * squared, position_error,
                     np.zeros(len(goal_p)))
         rotation_residual, orientation_error = rotation_error_and_angle(tool[:, :3, :3], goal_r)
-        weight = self.settings.orientation_weight
         residual = np.concatenate([position_residual, weight * rotation_residual], axis=1)
-        jacobian_t = columns.copy()
-        jacobian_t[..., 3:] *= weight
-        return residual, jacobian_t, position_error, orientation_error
+        cost = 0.5 * (squared + (weight * orientation_error) ** 2)
+        return residual, columns, cost, position_error, orientation_error
 
     def _damped_step(self, jacobian_t, residual, damping_squared):
         """Return J^T (J J^T + lambda^2 I)^-1 e, solved in the small task space."""
