@@ -10,10 +10,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import diagnostic_status, joint_state
 from ik_node.core import planar_chain
-from ik_node.node import topic_qos
+from ik_node.node import spin_until_shutdown, topic_qos
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -42,14 +41,7 @@ class EchoNode(Node):
 def main():
     """Spin the echo node until interrupted."""
     rclpy.init()
-    node = EchoNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_shutdown(EchoNode())
 
 
 if __name__ == '__main__':

@@ -183,25 +183,18 @@ class IKClient:
         done.wait(seconds)
 
     def _on_status(self, status):
-        key = status_values(status).get('goal_stamp')
-        with self._lock:
-            pending = self._pending.get(key)
-            if pending is None:
-                return
-            pending.status = status
-            finished = self._finished(pending)
-            if finished:
-                del self._pending[key]
-        if finished:
-            pending.future.set_result(IKAnswer(pending.status, pending.solution))
+        self._record(status_values(status).get('goal_stamp'), 'status', status)
 
     def _on_solution(self, solution):
-        key = stamp_key(solution.header.stamp)
+        self._record(stamp_key(solution.header.stamp), 'solution', solution)
+
+    def _record(self, key, field, message):
+        """File one half of an answer; complete the request's future once it is whole."""
         with self._lock:
             pending = self._pending.get(key)
             if pending is None:
-                return
-            pending.solution = solution
+                return  # another client's request, or one that timed out
+            setattr(pending, field, message)
             finished = self._finished(pending)
             if finished:
                 del self._pending[key]

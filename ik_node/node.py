@@ -27,7 +27,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['IKNode', 'main', 'QUEUE_DEPTH', 'topic_qos']
+__all__ = ['IKNode', 'main', 'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
@@ -256,6 +256,12 @@ def main(args=None):
         rclpy.logging.get_logger('ik_node').error(f'cannot start: {error}')
         rclpy.try_shutdown()
         return 1
+    spin_until_shutdown(node)
+    return 0
+
+
+def spin_until_shutdown(node):
+    """Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down."""
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -263,4 +269,3 @@ def main(args=None):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
