@@ -115,6 +115,38 @@ def test_unknown_link_and_method_and_missing_goals(tmp_path, capsys):
         main(['solve', '--params', str(params), '--goals', str(goals), '--method', 'newton'])
 
 
+def test_progress_bar_only_on_a_terminal(tmp_path):
+    import os
+    import pty
+    main_fd, terminal = pty.openpty()
+    try:
+        done = subprocess.run([sys.executable, '-m', 'ik_node', 'solve', '--params',
+                               str(EXAMPLES / 'planar3.yaml'), '--goals',
+                               str(EXAMPLES / 'goals_planar3.csv'), '--out',
+                               str(tmp_path / 'o.csv')], stderr=terminal, timeout=120)
+        os.close(terminal)
+        terminal = None
+        shown = b''
+        while True:
+            try:
+                chunk = os.read(main_fd, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            shown += chunk
+    finally:
+        if terminal is not None:
+            os.close(terminal)
+        os.close(main_fd)
+    assert done.returncode == 0
+    assert b'5/5 goals' in shown
+    # Without a terminal (as in every other test here) stderr stays empty.
+    quiet = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals',
+                 EXAMPLES / 'goals_planar3.csv', '--out', tmp_path / 'o2.csv')
+    assert quiet.returncode == 0 and quiet.stderr == ''
+
+
 def test_seed_file_without_a_joint_column(tmp_path):
     seeds = tmp_path / 's.csv'
     seeds.write_text('joint1,joint2\n0,0\n')

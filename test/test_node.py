@@ -11,6 +11,7 @@ from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_qu
                           METHODS, planar_chain, quaternion_to_matrix, rotation_error)
 import numpy as np
 import pytest
+import yaml
 from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -58,6 +59,41 @@ def test_default_chain_answers_reachable_goals(start_node, ros_node):
         assert values['method'] == 'lm'
         assert answer.status.name == '/ik_node'
         assert float(values['position_error']) < 1e-5
+
+
+def _message_from_example(message, name):
+    """Fill ``message`` from a msg_examples YAML file, as ``ros2 topic pub`` would."""
+    def fill(target, values):
+        for key, value in values.items():
+            if isinstance(value, dict):
+                fill(getattr(target, key), value)
+            else:
+                setattr(target, key, type(getattr(target, key))(value))
+    fill(message, yaml.safe_load((EXAMPLES / name).read_text()))
+    return message
+
+
+@pytest.mark.parametrize('params, topic, example, level', [
+    (None, 'goal', 'goal_planar3.yaml', DiagnosticStatus.OK),
+    (None, 'goal', 'goal_unreachable.yaml', DiagnosticStatus.WARN),
+    ('panda.yaml', 'goal_pose', 'goal_pose_panda.yaml', DiagnosticStatus.OK),
+    ('ur5.yaml', 'goal_pose', 'goal_pose_ur5.yaml', DiagnosticStatus.OK),
+])
+def test_example_goal_messages_are_answered(start_node, ros_node, params, topic, example, level):
+    start_node(*(['--params-file', str(EXAMPLES / params)] if params else []))
+    statuses = []
+    subscription = ros_node.create_subscription(DiagnosticStatus, 'status', statuses.append, 10)
+    message_type = PointStamped if topic == 'goal' else PoseStamped
+    publisher = ros_node.create_publisher(message_type, topic, 10)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0 and
+                          subscription.get_publisher_count() > 0, 10)
+        publisher.publish(_message_from_example(message_type(), example))
+        assert spin_until(ros_node, lambda: statuses, 10)
+        assert statuses[0].level == level, statuses[0].message
+    finally:
+        ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(publisher)
 
 
 def test_zero_stamped_goal_is_answered_with_the_node_clock(start_node, ros_node):
