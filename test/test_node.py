@@ -11,11 +11,11 @@ from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_qu
                           METHODS, planar_chain, quaternion_to_matrix, rotation_error)
 import numpy as np
 import pytest
-import yaml
 from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
+import yaml
 
 pytestmark = pytest.mark.ros
 
