@@ -58,11 +58,14 @@ def main(argv=None):
         if arguments.batch_size < 1:
             raise CommandError(f'--batch-size must be at least 1, got {arguments.batch_size}')
         return _solve(arguments)
-    except (CommandError, IKError, OSError) as error:
-        message = error.strerror + f': {error.filename}' if isinstance(error, OSError) and \
-            error.filename else str(error)
-        print(f'ik_node solve: error: {message}', file=sys.stderr)
-        return 2
+    except OSError as error:
+        message = f'{error.strerror}: {error.filename}' if error.filename else str(error)
+    except UnicodeDecodeError as error:
+        message = f'an input file is not UTF-8 text ({error.reason})'
+    except (CommandError, IKError, csv.Error) as error:
+        message = str(error)
+    print(f'ik_node solve: error: {message}', file=sys.stderr)
+    return 2
 
 
 def _solve(arguments):

@@ -147,6 +147,14 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     assert quiet.returncode == 0 and quiet.stderr == ''
 
 
+def test_binary_goal_file_is_one_line_too(tmp_path):
+    goals = tmp_path / 'g.csv'
+    goals.write_bytes(b'x,y\n\xff\xfe\x00\x01\n')
+    done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals', goals)
+    assert done.returncode == 2 and 'Traceback' not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
 def test_seed_file_without_a_joint_column(tmp_path):
     seeds = tmp_path / 's.csv'
     seeds.write_text('joint1,joint2\n0,0\n')
