@@ -196,8 +196,8 @@ def _build_chain(values, base_dir):
     if description or urdf_file:
         if not tip:
             raise ParameterError('tip_link must name the tool link of the URDF chain; set '
-                                 'the URDF, base_link and tip_link together (ros2 param load, '
-                                 'or SetParametersAtomically)')
+                                 'the URDF, base_link and tip_link together '
+                                 '(SetParametersAtomically), or base_link and tip_link first')
         if description:
             return chain_from_urdf(description, base, tip)
         return chain_from_urdf_file(resolve_path(urdf_file, base_dir), base, tip)

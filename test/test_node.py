@@ -279,6 +279,18 @@ def test_chain_swaps_from_planar_to_panda_at_runtime(start_node, ros_node):
                         timeout=10.0).converged
 
 
+def test_chain_swaps_one_parameter_at_a_time_in_the_documented_order(start_node, ros_node):
+    _, client = start_node()
+    for name, value in (('base_link', 'panda_link0'), ('tip_link', 'panda_hand'),
+                        ('urdf_file', str(PANDA_URDF))):
+        result = _set_parameters(ros_node, [Parameter(name, value=value)])[0]
+        assert result.successful, (name, result.reason)
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    tool = forward_kinematics(chain, chain.middle_configuration() - 0.2)
+    answer = client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]), timeout=10.0)
+    assert answer.converged and len(answer.solution.name) == 7
+
+
 def test_a_flood_of_goals_is_survived(start_node, ros_node):
     process, client = start_node()
     statuses = []
