@@ -246,6 +246,10 @@ def test_runtime_parameter_changes_are_accepted_or_refused_whole(start_node, ros
                                          Parameter('tip_link', value='tool0')],
                               atomically=True)[0]
     assert not missing.successful and 'cannot read URDF file' in missing.reason
+    malformed = _set_parameters(ros_node, [Parameter('robot_description', value='<robot><link'),
+                                           Parameter('tip_link', value='tool0')],
+                                atomically=True)[0]
+    assert not malformed.successful and 'malformed URDF XML' in malformed.reason
     # Out of the declared range: rclpy refuses it before the node sees it.
     result = _set_parameters(ros_node, [Parameter('position_tolerance', value=-1.0)])[0]
     assert not result.successful
