@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
-           'markers', 'stamp_key', 'stamp_is_zero']
+           'markers', 'stamp_is_zero', 'stamp_key', 'status_values', 'time_from_nanoseconds']
 
 
 def stamp_key(stamp):

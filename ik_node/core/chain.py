@@ -93,7 +93,6 @@ class Chain:
         self.upper = np.array([joint.upper for joint in self.joints], dtype=float)
         self.limited = np.isfinite(self.lower) & np.isfinite(self.upper)
         self.revolute = np.array([j.joint_type != 'prismatic' for j in self.joints])
-        self.axes = np.array([joint.axis for joint in self.joints])
         self._build_kernel_constants()
 
     def _build_kernel_constants(self):

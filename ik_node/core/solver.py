@@ -214,12 +214,7 @@ class Solver:
                 reason = 'time_budget' if timed_out else (
                     'iteration_limit' if exhausted else 'stalled')
                 return IKResult(best[0], False, reason, iterations, 0, *best[1])
-            delta = self._step(jacobian_t, residual, cost)
-            if settings.respect_limits:
-                delta = self._respect_active_limits(q, jacobian_t, residual, cost, delta)
-            largest = np.maximum.reduce(np.abs(delta), axis=1)
-            scale = np.minimum(1.0, settings.max_joint_step / np.maximum(largest, 1e-300))
-            q = self._project(q + delta * scale[:, None])
+            q = self._advance(q, jacobian_t, residual, cost)
             iterations += 1
 
     def solve_batch(self, positions, orientations=None, seeds=None):
@@ -405,15 +400,18 @@ class Solver:
                 jacobian_t, residual, cost = jacobian_t[kept], residual[kept], cost[kept]
             else:
                 stepping = slice(None)
-            delta = self._step(jacobian_t, residual, cost)
-            q_now = rows.q[stepping]
-            if self.settings.respect_limits:
-                delta = self._respect_active_limits(q_now, jacobian_t, residual, cost, delta)
-            largest = np.maximum.reduce(np.abs(delta), axis=1)
-            scale = np.minimum(1.0, settings.max_joint_step / np.maximum(largest, 1e-300))
-            rows.q[stepping] = self._project(q_now + delta * scale[:, None])
+            rows.q[stepping] = self._advance(rows.q[stepping], jacobian_t, residual, cost)
             rows.attempt_iterations[stepping] += 1
         return out
+
+    def _advance(self, q, jacobian_t, residual, cost):
+        """Return q after one Newton step: inverted, limit-aware, bounded, within limits."""
+        delta = self._step(jacobian_t, residual, cost)
+        if self.settings.respect_limits:
+            delta = self._respect_active_limits(q, jacobian_t, residual, cost, delta)
+        largest = np.maximum.reduce(np.abs(delta), axis=1)
+        scale = np.minimum(1.0, self.settings.max_joint_step / np.maximum(largest, 1e-300))
+        return self._project(q + delta * scale[:, None])
 
     def _respect_active_limits(self, q, jacobian_t, residual, cost, delta):
         """
