@@ -8,10 +8,13 @@ long the file is and the answers are the same whatever the batch size.
 
 import argparse
 import csv
+import os
 from pathlib import Path
+import stat
 import sys
 
 from ik_node.core import IKError, METHODS
+from ik_node.core.limits import MAX_BATCH_SIZE, parse_decimal, shorten, shorten_text
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
 
@@ -55,8 +58,9 @@ def main(argv=None):
     """
     arguments = _parser().parse_args(argv)
     try:
-        if arguments.batch_size < 1:
-            raise CommandError(f'--batch-size must be at least 1, got {arguments.batch_size}')
+        if not 1 <= arguments.batch_size <= MAX_BATCH_SIZE:
+            raise CommandError(f'--batch-size must be within 1 .. {MAX_BATCH_SIZE}, got '
+                               f'{arguments.batch_size}')
         return _solve(arguments)
     except OSError as error:
         message = f'{error.strerror}: {error.filename}' if error.filename else str(error)
@@ -74,20 +78,21 @@ def _solve(arguments):
         values['method'] = arguments.method
     config = build_config(values, base_dir=arguments.params.resolve().parent)
     chain = config.chain
-    with open(arguments.goals, newline='', encoding='utf-8') as goals_file:
+    _refuse_overwriting_inputs(arguments)
+    # utf-8-sig: a byte order mark (as some spreadsheets write) is not part of the header.
+    with open(arguments.goals, newline='', encoding='utf-8-sig') as goals_file:
         goals = csv.reader(goals_file)
         header = [name.strip() for name in next(goals, [])]
         pose = _check_goal_header(header, chain, arguments.goals)
-        seeds_file = open(arguments.seeds, newline='', encoding='utf-8') if arguments.seeds \
-            else None
-        out_file = open(arguments.out, 'w', newline='', encoding='utf-8') if arguments.out \
-            else sys.stdout
+        seeds_file = open(arguments.seeds, newline='', encoding='utf-8-sig') \
+            if arguments.seeds else None
+        out_file = _Output(arguments.out) if arguments.out else sys.stdout
         try:
             seeds = _seed_reader(seeds_file, chain, arguments.seeds) if seeds_file else None
             writer = csv.writer(out_file, lineterminator='\n')
             writer.writerow(['converged', 'iterations', 'position_error', 'orientation_error',
                              *chain.joint_names])
-            progress = _Progress(arguments.goals) if sys.stderr.isatty() else None
+            progress = _Progress.for_file(arguments.goals) if sys.stderr.isatty() else None
             line = 1
             for rows in _batches(goals, arguments.batch_size):
                 goal_array = _numbers(rows, len(header), arguments.goals, line)
@@ -114,14 +119,46 @@ def _solve(arguments):
     return 0
 
 
+def _refuse_overwriting_inputs(arguments):
+    """Refuse an ``--out`` that names an input: opening it for writing would empty it."""
+    if not arguments.out or not arguments.out.exists():
+        return
+    for option, path in (('--goals', arguments.goals), ('--seeds', arguments.seeds),
+                         ('--params', arguments.params)):
+        if path is not None and path.exists() and os.path.samefile(arguments.out, path):
+            raise CommandError(f'--out {shorten_text(str(arguments.out))} is the {option} file; '
+                               f'writing the answers there would destroy it')
+
+
+class _Output:
+    """The ``--out`` file: a write error names the file, which the OS error does not."""
+
+    def __init__(self, path):
+        self.path = path
+        self.stream = open(path, 'w', newline='', encoding='utf-8')
+
+    def write(self, text):
+        try:
+            return self.stream.write(text)
+        except OSError as error:
+            raise OSError(error.errno, error.strerror, str(self.path)) from None
+
+    def close(self):
+        try:
+            self.stream.close()
+        except OSError as error:
+            raise OSError(error.errno, error.strerror, str(self.path)) from None
+
+
 def _check_goal_header(header, chain, path):
     if chain.planar:
         expected = [_POSITION_HEADERS[2]]
     else:
         expected = [_POSITION_HEADERS[3], _POSE_HEADER]
     if header not in expected:
-        raise CommandError(f'{path}: header {",".join(header) or "(empty)"} does not fit this '
-                           f'chain; expected {" or ".join(",".join(e) for e in expected)}')
+        raise CommandError(f'{path}: header {shorten_text(",".join(header)) or "(empty)"} does '
+                           f'not fit this chain; expected '
+                           f'{" or ".join(",".join(e) for e in expected)}')
     return header == _POSE_HEADER
 
 
@@ -139,25 +176,22 @@ def _batches(reader, size):
 
 
 def _numbers(rows, width, path, first_line):
-    try:
-        array = np.array([[float(cell) for cell in row] for row in rows])
-    except ValueError:
-        array = None
-    if array is None or array.ndim != 2 or array.shape[1] != width:
-        for offset, row in enumerate(rows):
-            try:
-                if len(row) != width:
-                    raise ValueError
-                [float(cell) for cell in row]
-            except ValueError:
-                raise CommandError(f'{path}: data row {first_line + offset} must hold {width} '
-                                   f'numbers, got {",".join(row)!r}') from None
-    bad = ~np.all(np.isfinite(array), axis=1)
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise CommandError(f'{path}: data row {first_line + row} is not finite: '
-                           f'{",".join(rows[row])}')
+    array = np.empty((len(rows), width))
+    for offset, row in enumerate(rows):
+        values = [parse_decimal(cell) for cell in row]
+        if len(values) == width and None not in values:
+            array[offset] = values
+            continue
+        if len(values) == width and any(_is_nan_or_inf(cell) for cell in row):
+            raise CommandError(f'{path}: data row {first_line + offset} is not finite: '
+                               f'{shorten_text(",".join(row))}')
+        raise CommandError(f'{path}: data row {first_line + offset} must hold {width} '
+                           f'numbers (plain decimals), got {shorten(",".join(row))}')
     return array
+
+
+def _is_nan_or_inf(cell):
+    return cell.strip().lower().lstrip('+-') in ('nan', 'inf', 'infinity')
 
 
 def _seed_reader(stream, chain, path):
@@ -165,8 +199,9 @@ def _seed_reader(stream, chain, path):
     header = [name.strip() for name in next(reader, [])]
     missing = [name for name in chain.joint_names if name not in header]
     if missing:
-        raise CommandError(f'{path}: header lacks joint column(s) {", ".join(missing)}; '
-                           f'the chain\'s joints are {", ".join(chain.joint_names)}')
+        raise CommandError(f'{path}: header lacks joint column(s) '
+                           f'{shorten_text(", ".join(missing))}; the chain\'s joints are '
+                           f'{shorten_text(", ".join(chain.joint_names))}')
     columns = [header.index(name) for name in chain.joint_names]
     rows = (row for row in reader if row and any(cell.strip() for cell in row))
 
@@ -177,6 +212,9 @@ def _seed_reader(stream, chain, path):
             if row is None:
                 raise CommandError(f'{path}: has fewer seed rows than there are goals '
                                    f'(ran out at goal {first_line + len(chunk)})')
+            if len(row) != len(header):
+                raise CommandError(f'{path}: seed row {first_line + len(chunk)} has '
+                                   f'{len(row)} cells for {len(header)} columns')
             chunk.append(row)
         return _numbers([[row[c] for c in columns] for row in chunk], chain.dof, path,
                         first_line)
@@ -186,9 +224,16 @@ def _seed_reader(stream, chain, path):
 class _Progress:
     """A one-line progress bar on stderr, for terminals only."""
 
-    def __init__(self, path):
+    def __init__(self, total):
+        self.total = max(total, 1)
+
+    @classmethod
+    def for_file(cls, path):
+        """Return a bar for a regular goals file; a pipe has no length to show."""
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return None
         with open(path, 'rb') as stream:
-            self.total = max(sum(1 for _ in stream) - 1, 1)
+            return cls(sum(1 for _ in stream) - 1)
 
     def update(self, done):
         width = 30

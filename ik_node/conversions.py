@@ -13,6 +13,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from ik_node.core import GoalError, joint_frames
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
+from ik_node.core.solver import normalize_quaternions
 import numpy as np
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
@@ -38,14 +40,17 @@ def stamp_is_zero(stamp):
 
 def _check_frame(header, chain):
     if header.frame_id not in ('', chain.base_frame):
-        raise GoalError(f"goal frame {header.frame_id!r} is not the chain's base frame "
-                        f'{chain.base_frame!r} (ik_node does no TF lookup); send goals in '
-                        f'{chain.base_frame!r} or with an empty frame_id')
+        raise GoalError(f"goal frame {shorten(header.frame_id)} is not the chain's base frame "
+                        f'{shorten(chain.base_frame)} (ik_node does no TF lookup); send goals '
+                        f'in {shorten(chain.base_frame)} or with an empty frame_id')
 
 
-def _finite(values, what):
+def _finite(values, what, magnitude=math.inf):
     if not all(math.isfinite(v) for v in values):
         raise GoalError(f'{what} has a NaN or inf: {list(values)}')
+    if any(abs(v) > magnitude for v in values):
+        raise GoalError(f'{what} {list(values)} is out of range: coordinates are limited to '
+                        f'+-{magnitude:g} m')
 
 
 def goal_from_point(message, chain):
@@ -60,7 +65,7 @@ def goal_from_point(message, chain):
     _check_frame(message.header, chain)
     point = message.point
     values = (point.x, point.y, point.z)
-    _finite(values, 'goal point')
+    _finite(values, 'goal point', MAX_GOAL_MAGNITUDE)
     if chain.planar:
         if point.z != 0.0:
             raise GoalError(f'the chain is planar (x-y plane): goal z must be 0, got {point.z}')
@@ -84,13 +89,12 @@ def goal_from_pose(message, chain):
     position, orientation = message.pose.position, message.pose.orientation
     xyz = (position.x, position.y, position.z)
     quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
-    _finite(xyz, 'goal position')
+    _finite(xyz, 'goal position', MAX_GOAL_MAGNITUDE)
     _finite(quaternion, 'goal orientation')
-    norm = math.sqrt(sum(v * v for v in quaternion))
-    if norm < 1e-9:
+    if not any(quaternion):
         raise GoalError('goal orientation is a zero quaternion; the identity is '
                         '(x, y, z, w) = (0, 0, 0, 1)')
-    return np.array(xyz), np.array(quaternion) / norm
+    return np.array(xyz), normalize_quaternions(np.array([quaternion]))[0]
 
 
 def joint_state(chain, positions, stamp):

@@ -8,19 +8,22 @@ matches an answer to its request.
 """
 
 import time
+import traceback
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
                                  joint_state, markers, stamp_is_zero)
 from ik_node.core import GoalError, IKError
+from ik_node.core.limits import shorten_text
 from ik_node.params import build_config, PARAMETERS
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -84,15 +87,20 @@ class IKNode(Node):
             self.declare_parameter(spec.name, default, _descriptor(spec))
         self._config = build_config(self._parameter_values())
         self._previous_solution = None
+        self._reported_failures = set()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         goal_qos = topic_qos()
         self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
         self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
         self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
+        # Goals are served one callback at a time, in order (warm starts follow the
+        # stream), in a group of their own: the parameter services stay in the default
+        # group, so a multi-threaded executor answers them during a long solve.
+        goals = MutuallyExclusiveCallbackGroup()
         self._point_subscription = self.create_subscription(
-            PointStamped, 'goal', self._on_point_goal, goal_qos)
+            PointStamped, 'goal', self._on_point_goal, goal_qos, callback_group=goals)
         self._pose_subscription = self.create_subscription(
-            PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
+            PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos, callback_group=goals)
         self._status_name = self.get_fully_qualified_name()
         self.get_logger().info(f'serving {self._describe(self._config)}')
 
@@ -109,13 +117,38 @@ class IKNode(Node):
     def _describe(config):
         chain = config.chain
         kind = 'planar' if chain.planar else 'spatial'
-        return (f'{kind} chain {chain.base_frame} -> {chain.tip_frame} with {chain.dof} '
-                f'joints ({", ".join(chain.joint_names)}), method {config.settings.method}')
+        return (f'{kind} chain {shorten_text(chain.base_frame)} -> '
+                f'{shorten_text(chain.tip_frame)} with {chain.dof} joints '
+                f'({shorten_text(", ".join(chain.joint_names))}), method '
+                f'{config.settings.method}')
+
+    def _report_failure(self, where):
+        """Log an unexpected exception: with its traceback the first time it is seen."""
+        text = traceback.format_exc()
+        key = (where, text.strip().splitlines()[-1][:200])
+        if key in self._reported_failures:
+            self.get_logger().error(f'{where} failed again: {key[1]}', throttle_duration_sec=1.0)
+        else:
+            self._reported_failures.add(key)
+            self.get_logger().error(f'{where} failed; the node keeps serving. {text}')
+        return key[1]
 
     def _on_set_parameters(self, parameters):
         """Build a whole new configuration from the candidate values; swap it in or refuse."""
+        try:
+            return self._set_parameters(parameters)
+        except Exception:  # noqa: B902 - the boundary: a bug refuses the change, nothing more
+            reason = self._report_failure('a parameter change')
+            return SetParametersResult(successful=False,
+                                       reason=f'internal error, change refused: {reason}')
+
+    def _set_parameters(self, parameters):
+        owned = [parameter for parameter in parameters if parameter.name in _OWNED]
+        if not owned:
+            # use_sim_time and whatever else rclpy declares are rclpy's to check.
+            return SetParametersResult(successful=True)
         values = self._parameter_values()
-        values.update({parameter.name: parameter.value for parameter in parameters})
+        values.update({parameter.name: parameter.value for parameter in owned})
         try:
             config = build_config(values)
         except IKError as error:
@@ -138,16 +171,24 @@ class IKNode(Node):
         """Answer a goal, and every goal queued behind it, in one batch solve."""
         config = self._config
         goals = []
-        for message in _drain(subscription, first):
-            stamp = self._answer_stamp(message.header.stamp)
-            try:
-                position, orientation = parse(message, config.chain)
-            except GoalError as error:
-                self._refuse(config, stamp, error)
-                continue
-            goals.append((stamp, position, orientation))
-        if goals:
-            self._solve(config, goals)
+        messages = [first]
+        try:
+            messages = _drain(subscription, first)
+            for message in messages:
+                stamp = self._answer_stamp(message.header.stamp)
+                try:
+                    position, orientation = parse(message, config.chain)
+                except GoalError as error:
+                    self._refuse(config, stamp, f'invalid goal: {error}', 'invalid_goal')
+                    continue
+                goals.append((stamp, position, orientation))
+            if goals:
+                self._solve(config, goals)
+        except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
+            reason = self._report_failure('serving a goal')
+            for stamp, _, _ in goals or [(self._answer_stamp(m.header.stamp), 0, 0)
+                                         for m in messages]:
+                self._refuse(config, stamp, f'internal error: {reason}', 'internal_error')
 
     def _answer_stamp(self, stamp):
         return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
@@ -203,14 +244,17 @@ class IKNode(Node):
                 'method': config.settings.method, 'solve_time_ms': solve_time_ms,
                 'batch_size': batch_size}))
 
-    def _refuse(self, config, stamp, error):
-        self.get_logger().warn(f'goal refused: {error}', throttle_duration_sec=1.0)
+    def _refuse(self, config, stamp, words, reason):
+        self.get_logger().warn(f'goal refused: {words}', throttle_duration_sec=1.0)
         self._status_publisher.publish(diagnostic_status(
-            self._status_name, 'error', f'invalid goal: {error}', stamp, {
-                'converged': False, 'reason': 'invalid_goal', 'solution_published': False,
+            self._status_name, 'error', words, stamp, {
+                'converged': False, 'reason': reason, 'solution_published': False,
                 'iterations': 0, 'restarts': 0,
                 'position_error': float('nan'), 'orientation_error': float('nan'),
                 'method': config.settings.method, 'solve_time_ms': 0.0}))
+
+
+_OWNED = frozenset(spec.name for spec in PARAMETERS)
 
 
 def _parse_point(message, chain):
@@ -261,9 +305,14 @@ def main(args=None):
 
 
 def spin_until_shutdown(node):
-    """Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down."""
+    """
+    Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down.
+
+    Two threads: one serves goals, the other parameter services and the rest, so a
+    parameter call is answered while a goal is solved (the solver releases the GIL).
+    """
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, MultiThreadedExecutor(num_threads=2))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
                           planar_chain, Solver, SolverSettings)
+from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
 import numpy as np
 
 __all__ = ['build_config', 'Config', 'defaults', 'markdown_table', 'ParameterError',
@@ -163,9 +164,9 @@ def build_config(values, base_dir=None):
     :raises IKError: ``ParameterError`` for unknown names, wrong types or inconsistent
         values; ``ChainError``, ``URDFError`` or ``SettingsError`` from the core
     """
-    unknown = sorted(set(values) - set(_BY_NAME))
+    unknown = sorted(set(values) - set(_BY_NAME), key=str)
     if unknown:
-        raise ParameterError(f'unknown parameter {unknown[0]!r}; known parameters are: '
+        raise ParameterError(f'unknown parameter {shorten(unknown[0])}; known parameters are: '
                              f'{", ".join(_BY_NAME)}')
     merged = defaults()
     merged.update({name: _coerce(_BY_NAME[name], value) for name, value in values.items()})
@@ -178,10 +179,11 @@ def build_config(values, base_dir=None):
     if initial:
         if len(initial) != chain.dof:
             raise ParameterError(f'initial_positions has {len(initial)} values but the chain '
-                                 f'has {chain.dof} joints ({", ".join(chain.joint_names)})')
+                                 f'has {chain.dof} joints '
+                                 f'({shorten(", ".join(chain.joint_names))})')
         initial_positions = np.array(initial, dtype=float)
         if not np.all(np.isfinite(initial_positions)):
-            raise ParameterError(f'initial_positions must be finite, got {initial}')
+            raise ParameterError(f'initial_positions must be finite, got {shorten(initial)}')
     else:
         initial_positions = chain.middle_configuration()
     return Config(merged, chain, solver, initial_positions, merged['warm_start'],
@@ -249,6 +251,17 @@ def _coerce(spec, value):
     kind = spec.kind
     if value is None and kind.endswith('_array'):
         return []
+    if kind.endswith('_array') and _is_list(value) and len(value) > MAX_JOINTS:
+        raise ParameterError(f'parameter {spec.name!r} has {len(value)} entries; a chain has '
+                             f'at most {MAX_JOINTS} joints')
+    if kind == 'string' and isinstance(value, str) and len(value) > MAX_FILE_BYTES:
+        raise ParameterError(f'parameter {spec.name!r} is {len(value)} characters long; the '
+                             f'limit is {MAX_FILE_BYTES}')
+    if kind == 'double' and isinstance(value, int) and not isinstance(value, bool):
+        # ROS refuses an integer for a double parameter; so does the offline command, so
+        # a file that works offline works in the node.
+        raise ParameterError(f'parameter {spec.name!r} must be a double: write '
+                             f'{float(value)!r}, not {value!r}')
     try:
         if kind == 'string' and isinstance(value, str):
             return value
@@ -256,8 +269,8 @@ def _coerce(spec, value):
             return value
         if kind == 'integer' and isinstance(value, int) and not isinstance(value, bool):
             return int(value)
-        if kind == 'double' and isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
+        if kind == 'double' and isinstance(value, float):
+            return value
         if kind == 'double_array' and _is_list(value) and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             return [float(v) for v in value]
@@ -266,7 +279,7 @@ def _coerce(spec, value):
     except (TypeError, ValueError):
         pass
     raise ParameterError(f'parameter {spec.name!r} must be a {kind.replace("_", " ")}, '
-                         f'got {value!r}')
+                         f'got {shorten(value)}')
 
 
 def _is_list(value):
@@ -291,34 +304,50 @@ def read_parameter_file(path, node_name='ik_node'):
     :param path: YAML file path
     :param node_name: node whose section to read; ``/**`` sections apply too
     :return: dict of parameter values
-    :raises ParameterError: unreadable file, bad YAML, or no section for the node
+    :raises ParameterError: not a regular file, unreadable, over ``MAX_FILE_BYTES``, bad
+        YAML or a YAML alias, or no section for the node
     """
     import yaml
+    text = read_text_file(path, 'parameter file', ParameterError)
+    name = shorten(str(path))
     try:
-        with open(path, encoding='utf-8') as stream:
-            document = yaml.safe_load(stream)
-    except OSError as error:
-        raise ParameterError(f'cannot read parameter file {str(path)!r}: '
-                             f'{error.strerror}') from None
+        document = yaml.load(text, Loader=_loader_without_aliases(yaml))
     except yaml.YAMLError as error:
-        raise ParameterError(f'parameter file {str(path)!r} is not valid YAML: '
-                             f'{error}') from None
+        raise ParameterError(f'parameter file {name} is not valid YAML: '
+                             f'{shorten(str(error), 300)}') from None
     if not isinstance(document, dict):
-        raise ParameterError(f'parameter file {str(path)!r} must map node names to '
-                             f'ros__parameters')
+        raise ParameterError(f'parameter file {name} must map node names to ros__parameters')
     values = {}
     found = False
     for key, section in document.items():
         if str(key).lstrip('/').split('/')[-1] in (node_name, '**') or key == '/**':
-            if not isinstance(section, dict) or 'ros__parameters' not in section:
-                raise ParameterError(f'section {key!r} of {str(path)!r} has no '
-                                     f'ros__parameters')
-            values.update(section['ros__parameters'] or {})
+            parameters = section.get('ros__parameters') if isinstance(section, dict) else None
+            if not isinstance(parameters, dict) and parameters is not None:
+                raise ParameterError(f'section {shorten(key)} of {name} needs '
+                                     f'ros__parameters: a mapping of names to values')
+            values.update(parameters or {})
             found = True
     if not found:
-        raise ParameterError(f'parameter file {str(path)!r} has no section for node '
-                             f'{node_name!r} (sections: {", ".join(map(str, document))})')
+        raise ParameterError(f'parameter file {name} has no section for node '
+                             f'{node_name!r} (sections: {shorten(", ".join(map(str, document)))})')
     return values
+
+
+def _loader_without_aliases(yaml):
+    """
+    Return a safe YAML loader that refuses aliases (``*name``).
+
+    ROS 2 parameter files have no use for them, and a few nested aliases (a "billion
+    laughs" file) expand to more values than memory holds.
+    """
+    class Loader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                mark = self.peek_event().start_mark
+                raise yaml.YAMLError(f'a YAML alias at line {mark.line + 1}: aliases are not '
+                                     f'supported in parameter files')
+            return super().compose_node(parent, index)
+    return Loader
 
 
 def markdown_table():

@@ -2,6 +2,7 @@
 
 import math
 import subprocess
+import time
 
 from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -373,3 +374,55 @@ def test_bad_chain_at_start_up_is_one_clear_line(args, fragment):
     assert 'Traceback' not in output
     errors = [line for line in output.splitlines() if 'cannot start' in line]
     assert len(errors) == 1 and fragment in errors[0], output
+
+
+# --- hostile input: nothing a message or parameter holds may stop the node ---------------
+
+def test_messages_that_used_to_kill_the_node_get_error_statuses(start_node, ros_node):
+    process, client = start_node('-p', f'robot_description:={PANDA_URDF.read_text()}',
+                                 '-p', 'base_link:=panda_link0', '-p', 'tip_link:=panda_hand')
+    far = client.solve([1e300, 0.0, 0.0], timeout=10.0)
+    assert far.status.level == DiagnosticStatus.ERROR and 'out of range' in far.status.message
+    far_pose = client.solve([1e300, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0], timeout=10.0)
+    assert far_pose.status.level == DiagnosticStatus.ERROR
+    # A quaternion whose norm overflows means its direction: a half turn about x.
+    huge = client.solve([0.3, 0.0, 0.5], [1e200, 0.0, 0.0, 0.0], timeout=10.0)
+    assert huge.status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+    if huge.converged:
+        chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+        reached = _reached(chain, huge)[:3, :3]
+        goal = quaternion_to_matrix(np.array([1.0, 0.0, 0.0, 0.0]))
+        assert np.linalg.norm(rotation_error(reached[None], goal[None])[0]) < 1e-4
+    long_frame = client.solve([0.3, 0.0, 0.5], timeout=10.0, frame_id='f' * 1_000_000)
+    assert long_frame.status.level == DiagnosticStatus.ERROR
+    assert len(long_frame.status.message) < 1000
+    assert process.alive()
+    assert client.solve([0.3, 0.1, 0.5], timeout=10.0).converged
+
+
+def test_hostile_chains_are_refused_and_the_old_chain_serves(start_node, ros_node):
+    process, client = start_node()
+    cycle = ('<robot name="r"><link name="a"/><link name="b"/><link name="c"/>'
+             '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/></joint>'
+             '<joint name="j2" type="continuous"><parent link="b"/><child link="a"/></joint>'
+             '</robot>')
+    nameless = ('<robot name="r"><link name="a"/><link name="b"/><link name="c"/>'
+                '<joint type="continuous"><parent link="a"/><child link="b"/></joint></robot>')
+    for description, fragment in ((cycle, 'form a cycle'), (nameless, 'has no name')):
+        start = time.monotonic()
+        result = _set_parameters(ros_node, [Parameter('robot_description', value=description),
+                                            Parameter('base_link', value='c'),
+                                            Parameter('tip_link', value='b')],
+                                 atomically=True)[0]
+        assert not result.successful and fragment in result.reason, result.reason
+        assert time.monotonic() - start < 5.0
+    start = time.monotonic()
+    result = _set_parameters(ros_node, [Parameter('link_lengths', value=[0.1] * 1_000_000)],
+                             timeout=30.0)[0]
+    assert not result.successful and 'at most 1000 joints' in result.reason
+    assert time.monotonic() - start < 10.0
+    assert _set_parameters(ros_node, [Parameter('use_sim_time', value=True)])[0].successful
+    assert process.alive()
+    answer = client.solve([1.2, 0.8], timeout=10.0)
+    assert answer.converged and len(answer.solution.position) == 3
+

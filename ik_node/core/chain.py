@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import math
 
 from ik_node.core.errors import ChainError
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, MAX_JOINTS, shorten
 from ik_node.core.rotations import skew
 import numpy as np
 
@@ -73,19 +74,27 @@ class Chain:
         :param base_frame: name of the frame goals and answers are expressed in
         :param tip_frame: name of the tool frame
         :param planar: True when every joint moves in the base x-y plane, so goals are 2-D
-        :raises ChainError: no joint, a bad type, axis, origin or limit
+        :raises ChainError: no joint or more than ``MAX_JOINTS``, a bad name, type, axis,
+            origin or limit
         """
         self.joints = tuple(joints)
         if not self.joints:
-            raise ChainError(f'chain {base_frame!r} -> {tip_frame!r} has no movable joint')
+            raise ChainError(f'chain {shorten(base_frame)} -> {shorten(tip_frame)} has no '
+                             f'movable joint')
+        if len(self.joints) > MAX_JOINTS:
+            raise ChainError(f'chain {shorten(base_frame)} -> {shorten(tip_frame)} has '
+                             f'{len(self.joints)} movable joints; the limit is {MAX_JOINTS}')
         self.tool = np.eye(4) if tool is None else np.asarray(tool, dtype=float)
-        _check_transform(self.tool, f'tool transform of chain ending at {tip_frame!r}')
+        _check_transform(self.tool, f'tool transform of chain ending at {shorten(tip_frame)}')
         self.base_frame = base_frame
         self.tip_frame = tip_frame
         self.planar = bool(planar)
         names = [joint.name for joint in self.joints]
+        if any(not isinstance(name, str) or not name for name in names):
+            raise ChainError(f'joint names must be non-empty strings, got {shorten(names)}')
         if len(set(names)) != len(names):
-            raise ChainError(f'joint names are not unique: {names}')
+            repeated = sorted({name for name in names if names.count(name) > 1})
+            raise ChainError(f'joint names are not unique: {shorten(repeated)} repeat')
         for joint in self.joints:
             _check_joint(joint)
         self.joint_names = tuple(names)
@@ -181,22 +190,30 @@ class Chain:
 
 def _check_transform(transform, what):
     if transform.shape != (4, 4) or not np.all(np.isfinite(transform)):
-        raise ChainError(f'{what} must be a finite 4x4 transform, got {transform!r}')
+        raise ChainError(f'{what} must be a finite 4x4 transform, got {shorten(transform)}')
+    if np.max(np.abs(transform[:3, 3])) > MAX_GOAL_MAGNITUDE:
+        raise ChainError(f'{what} moves {np.max(np.abs(transform[:3, 3])):g} m; offsets are '
+                         f'limited to {MAX_GOAL_MAGNITUDE:g} m')
 
 
 def _check_joint(joint):
+    name = shorten(joint.name)
     if joint.joint_type not in JOINT_TYPES:
-        raise ChainError(f'joint {joint.name!r} has type {joint.joint_type!r}; '
+        raise ChainError(f'joint {name} has type {shorten(joint.joint_type)}; '
                          f'movable types are {", ".join(JOINT_TYPES)}')
-    _check_transform(np.asarray(joint.origin, dtype=float), f'origin of joint {joint.name!r}')
+    _check_transform(np.asarray(joint.origin, dtype=float), f'origin of joint {name}')
     axis = np.asarray(joint.axis, dtype=float)
     if axis.shape != (3,) or not np.all(np.isfinite(axis)) or abs(np.linalg.norm(axis) - 1) > 1e-9:
-        raise ChainError(f'joint {joint.name!r} needs a unit axis, got {joint.axis!r}')
+        raise ChainError(f'joint {name} needs a unit axis, got {shorten(joint.axis)}')
     if math.isnan(joint.lower) or math.isnan(joint.upper):
-        raise ChainError(f'joint {joint.name!r} has a NaN limit: '
+        raise ChainError(f'joint {name} has a NaN limit: '
                          f'lower={joint.lower}, upper={joint.upper}')
+    if max(abs(joint.lower), abs(joint.upper)) > MAX_GOAL_MAGNITUDE and \
+            math.isfinite(joint.lower) and math.isfinite(joint.upper):
+        raise ChainError(f'joint {name} has limits [{joint.lower:g}, {joint.upper:g}]; finite '
+                         f'limits must be within +-{MAX_GOAL_MAGNITUDE:g}')
     if joint.lower > joint.upper:
-        raise ChainError(f'joint {joint.name!r} has lower limit {joint.lower} above '
+        raise ChainError(f'joint {name} has lower limit {joint.lower} above '
                          f'upper limit {joint.upper}')
 
 
@@ -219,9 +236,13 @@ def link_vector_chain(link_vectors, joint_names=None, lower=None, upper=None,
     """
     vectors = np.asarray(link_vectors, dtype=float)
     if vectors.ndim != 2 or vectors.shape[1] != 2 or len(vectors) == 0:
-        raise ChainError(f'link vectors must be a non-empty list of [x, y], got {link_vectors!r}')
-    if not np.all(np.isfinite(vectors)):
-        raise ChainError(f'link vectors must be finite, got {vectors.tolist()}')
+        raise ChainError(f'link vectors must be a non-empty list of [x, y], got '
+                         f'{shorten(link_vectors)}')
+    if len(vectors) > MAX_JOINTS:
+        raise ChainError(f'a chain of {len(vectors)} links is over the limit of {MAX_JOINTS}')
+    if not np.all(np.isfinite(vectors)) or np.max(np.abs(vectors)) > MAX_GOAL_MAGNITUDE:
+        raise ChainError(f'link vectors must be finite and within +-{MAX_GOAL_MAGNITUDE:g} m, '
+                         f'got {shorten(vectors.tolist())}')
     count = len(vectors)
     names = _names_or_default(joint_names, count)
     lows = _limits_or_default(lower, count, -math.inf, 'lower')
@@ -253,8 +274,12 @@ def planar_chain(link_lengths, joint_names=None, lower=None, upper=None,
     lengths = np.asarray(link_lengths, dtype=float).reshape(-1)
     if len(lengths) == 0:
         raise ChainError('link_lengths is empty: a planar chain needs at least one link')
-    if not np.all(np.isfinite(lengths)) or np.any(lengths < 0.0):
-        raise ChainError(f'link lengths must be finite and >= 0 m, got {lengths.tolist()}')
+    if len(lengths) > MAX_JOINTS:
+        raise ChainError(f'link_lengths has {len(lengths)} links; the limit is {MAX_JOINTS}')
+    if not np.all(np.isfinite(lengths)) or np.any(lengths < 0.0) or \
+            np.max(lengths) > MAX_GOAL_MAGNITUDE:
+        raise ChainError(f'link lengths must be finite, >= 0 m and <= {MAX_GOAL_MAGNITUDE:g} m, '
+                         f'got {shorten(lengths.tolist())}')
     vectors = np.stack([lengths, np.zeros_like(lengths)], axis=1)
     return link_vector_chain(vectors, joint_names, lower, upper, base_frame, tip_frame)
 
@@ -264,9 +289,10 @@ def _names_or_default(joint_names, count):
         return [f'joint{i + 1}' for i in range(count)]
     names = list(joint_names)
     if len(names) != count:
-        raise ChainError(f'{count} links need {count} joint names, got {len(names)}: {names}')
+        raise ChainError(f'{count} links need {count} joint names, got {len(names)}: '
+                         f'{shorten(names)}')
     if any(not isinstance(name, str) or not name for name in names):
-        raise ChainError(f'joint names must be non-empty strings, got {names}')
+        raise ChainError(f'joint names must be non-empty strings, got {shorten(names)}')
     return names
 
 

@@ -18,6 +18,7 @@ import time
 
 from ik_node.core.errors import GoalError
 from ik_node.core.kinematics import tool_and_jacobian_columns
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
 from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
 from ik_node.core.settings import SolverSettings
 import numpy as np
@@ -30,7 +31,7 @@ try:
 except ImportError:  # pragma: no cover
     _solve = np.linalg.solve
 
-__all__ = ['BatchResult', 'IKResult', 'REASONS', 'Solver']
+__all__ = ['BatchResult', 'IKResult', 'normalize_quaternions', 'REASONS', 'Solver']
 
 #: Why a solve ended, with words for people.
 REASONS = {
@@ -241,7 +242,7 @@ class Solver:
             kind = 'planar' if self.chain.planar else 'spatial'
             shape = goal_positions.shape[1:] if goal_positions.ndim == 2 else goal_positions.shape
             raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape {shape}')
-        _require_finite(goal_positions, 'goal position')
+        _require_finite(goal_positions, 'goal position', MAX_GOAL_MAGNITUDE)
         if orientations is None:
             return goal_positions, None
         if self.chain.planar:
@@ -251,11 +252,7 @@ class Solver:
             raise GoalError(f'orientations must be one quaternion (x, y, z, w) per goal, shape '
                             f'({len(goal_positions)}, 4); got {quaternions.shape}')
         _require_finite(quaternions, 'goal orientation')
-        norms = np.sqrt(_dot_rows(quaternions, quaternions))
-        if np.any(norms < 1e-9):
-            row = int(np.argmin(norms))
-            raise GoalError(f'goal {row} has a zero quaternion {quaternions[row].tolist()}')
-        return goal_positions, quaternion_to_matrix(quaternions / norms[:, None])
+        return goal_positions, quaternion_to_matrix(normalize_quaternions(quaternions))
 
     def _check_seeds(self, seeds, count):
         dof = self.chain.dof
@@ -267,7 +264,7 @@ class Solver:
         if initial.shape != (count, dof):
             raise GoalError(f'seeds must have {dof} joint positions per goal '
                             f'({", ".join(self.chain.joint_names)}), got shape {initial.shape}')
-        _require_finite(initial, 'seed')
+        _require_finite(initial, 'seed', MAX_GOAL_MAGNITUDE)
         # A seed a little outside the limits (a measured joint state) is clipped, not refused.
         return self._project(initial)
 
@@ -567,11 +564,33 @@ def _dot_rows(a, b):
     return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
 
 
-def _require_finite(array, what):
-    finite = np.isfinite(array)
-    if finite.all():
-        return
-    bad = ~np.all(finite, axis=1)
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise GoalError(f'{what} {row} is not finite: {array[row].tolist()}')
+def normalize_quaternions(quaternions):
+    """
+    Return unit quaternions, whatever the size of the finite input.
+
+    Dividing by the largest component first keeps the norm from overflowing (a component
+    of 1e200) or underflowing (1e-200), so such a quaternion means its direction.
+
+    :param quaternions: (count, 4) finite quaternions (x, y, z, w)
+    :return: (count, 4) unit quaternions
+    :raises GoalError: a quaternion whose components are all 0
+    """
+    largest = np.max(np.abs(quaternions), axis=1)
+    if np.any(largest == 0.0):
+        row = int(np.argmin(largest))
+        raise GoalError(f'goal {row} has a zero quaternion; the identity is (x, y, z, w) = '
+                        f'(0, 0, 0, 1)')
+    scaled = quaternions / largest[:, None]
+    return scaled / np.sqrt(_dot_rows(scaled, scaled))[:, None]
+
+
+def _require_finite(array, what, magnitude=np.inf):
+    finite = np.all(np.isfinite(array), axis=1)
+    if not finite.all():
+        row = int(np.argmin(finite))
+        raise GoalError(f'{what} {row} is not finite: {shorten(array[row].tolist())}')
+    small = np.all(np.abs(array) <= magnitude, axis=1)
+    if not small.all():
+        row = int(np.argmin(small))
+        raise GoalError(f'{what} {row} is out of range: {shorten(array[row].tolist())}; '
+                        f'coordinates are limited to +-{magnitude:g}')

@@ -11,6 +11,8 @@ import xml.etree.ElementTree as ElementTree
 
 from ik_node.core.chain import Chain, Joint
 from ik_node.core.errors import URDFError
+from ik_node.core.limits import (MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, parse_decimal,
+                                 read_text_file, shorten, shorten_text)
 from ik_node.core.rotations import rpy_to_matrix
 import numpy as np
 
@@ -27,17 +29,16 @@ def chain_from_urdf_file(path, base_link, tip_link):
     :param base_link: name of the link goals are expressed in
     :param tip_link: name of the tool link
     :return: ``Chain``
-    :raises URDFError: unreadable file, malformed XML, or no such chain
+    :raises URDFError: not a regular file, unreadable, over ``MAX_FILE_BYTES``, malformed
+        XML, or no such chain
     """
-    try:
-        with open(path, encoding='utf-8') as stream:
-            text = stream.read()
-    except OSError as error:
-        raise URDFError(f'cannot read URDF file {str(path)!r}: {error.strerror}') from None
-    return chain_from_urdf(text, base_link, tip_link)
+    return chain_from_urdf(read_text_file(path, 'URDF file', URDFError), base_link, tip_link)
 
 
 def _parse(text):
+    if len(text) > MAX_FILE_BYTES:
+        raise URDFError(f'URDF text of {len(text)} characters is larger than the limit of '
+                        f'{MAX_FILE_BYTES}')
     try:
         root = ElementTree.fromstring(text)
     except ElementTree.ParseError as error:
@@ -72,25 +73,40 @@ def chain_from_urdf(text, base_link, tip_link):
     root = _parse(text)
     links = {link.get('name') for link in root.findall('link')}
     joint_to_child = {}
-    for element in root.findall('joint'):
-        parent, child = element.find('parent'), element.find('child')
-        if parent is None or child is None:
-            raise URDFError(f'joint {element.get("name")!r} lacks a <parent> or <child> link')
-        links.update((parent.get('link'), child.get('link')))
-        joint_to_child[child.get('link')] = element
+    for index, element in enumerate(root.findall('joint')):
+        name = element.get('name')
+        if not name:
+            raise URDFError(f'joint number {index + 1} of the URDF has no name')
+        ends = [element.find(end) for end in ('parent', 'child')]
+        if any(end is None or not end.get('link') for end in ends):
+            raise URDFError(f'joint {shorten(name)} needs <parent link="..."/> and '
+                            f'<child link="..."/>')
+        parent, child = (end.get('link') for end in ends)
+        if child in joint_to_child:
+            raise URDFError(f'link {shorten(child)} is the child of two joints, '
+                            f'{shorten(joint_to_child[child].get("name"))} and {shorten(name)}: '
+                            f'a URDF is a tree')
+        links.update((parent, child))
+        joint_to_child[child] = element
     for which, name in (('base_link', base_link), ('tip_link', tip_link)):
         if name not in links:
-            raise URDFError(f'{which} {name!r} is not a link of this URDF; links are: '
-                            f'{", ".join(sorted(str(link) for link in links))}')
+            raise URDFError(f'{which} {shorten(name)} is not a link of this URDF; links are: '
+                            f'{shorten_text(", ".join(sorted(str(link) for link in links)))}')
     path = []
     link = tip_link
+    seen = {link}
     while link != base_link:
         element = joint_to_child.get(link)
         if element is None:
-            raise URDFError(f'tip_link {tip_link!r} does not descend from base_link '
-                            f'{base_link!r}: the path up from the tip ends at root {link!r}')
+            raise URDFError(f'tip_link {shorten(tip_link)} does not descend from base_link '
+                            f'{shorten(base_link)}: the path up from the tip ends at root '
+                            f'{shorten(link)}')
         path.append(element)
         link = element.find('parent').get('link')
+        if link in seen:
+            raise URDFError(f'the joints above tip_link {shorten(tip_link)} form a cycle '
+                            f'through link {shorten(link)}: a URDF is a tree')
+        seen.add(link)
     path.reverse()
 
     joints = []
@@ -102,25 +118,26 @@ def chain_from_urdf(text, base_link, tip_link):
         if joint_type == 'fixed':
             continue
         if joint_type not in _MOVABLE:
-            raise URDFError(f'joint {name!r} has type {joint_type!r}, which a serial IK chain '
-                            f'cannot hold (movable types: revolute, continuous, prismatic)')
+            raise URDFError(f'joint {shorten(name)} has type {shorten(joint_type)}, which a '
+                            f'serial IK chain cannot hold (movable types: revolute, '
+                            f'continuous, prismatic)')
         lower, upper = _limits(element, name, joint_type)
         joints.append(Joint(name, joint_type, pending, _axis(element, name), lower, upper))
         pending = np.eye(4)
     if not joints:
-        raise URDFError(f'no movable joint between base_link {base_link!r} and tip_link '
-                        f'{tip_link!r}')
+        raise URDFError(f'no movable joint between base_link {shorten(base_link)} and '
+                        f'tip_link {shorten(tip_link)}')
     return Chain(joints, pending, base_link, tip_link, planar=False)
 
 
-def _floats(text, count, what):
-    try:
-        values = [float(item) for item in text.split()]
-    except ValueError:
-        values = []
-    if len(values) != count or not all(math.isfinite(value) for value in values):
-        raise URDFError(f'{what} must be {count} finite numbers, got {text!r}')
-    return values
+def _floats(text, count, what, magnitude=math.inf):
+    items = text.split(maxsplit=count)
+    values = [parse_decimal(item) for item in items] if len(items) == count else []
+    if len(values) == count and all(
+            value is not None and abs(value) <= magnitude for value in values):
+        return values
+    bound = '' if magnitude == math.inf else f' of magnitude at most {magnitude:g}'
+    raise URDFError(f'{what} must be {count} finite numbers{bound}, got {shorten(text)}')
 
 
 def _origin(element, name):
@@ -128,8 +145,10 @@ def _origin(element, name):
     transform = np.eye(4)
     if origin is None:
         return transform
-    xyz = _floats(origin.get('xyz', '0 0 0'), 3, f'origin xyz of joint {name!r}')
-    rpy = _floats(origin.get('rpy', '0 0 0'), 3, f'origin rpy of joint {name!r}')
+    xyz = _floats(origin.get('xyz', '0 0 0'), 3, f'origin xyz of joint {shorten(name)}',
+                  MAX_GOAL_MAGNITUDE)
+    rpy = _floats(origin.get('rpy', '0 0 0'), 3, f'origin rpy of joint {shorten(name)}',
+                  MAX_GOAL_MAGNITUDE)
     transform[:3, :3] = rpy_to_matrix(*rpy)
     transform[:3, 3] = xyz
     return transform
@@ -138,10 +157,10 @@ def _origin(element, name):
 def _axis(element, name):
     axis_element = element.find('axis')
     text = '1 0 0' if axis_element is None else axis_element.get('xyz', '1 0 0')
-    axis = np.array(_floats(text, 3, f'axis of joint {name!r}'))
+    axis = np.array(_floats(text, 3, f'axis of joint {shorten(name)}', MAX_GOAL_MAGNITUDE))
     norm = np.linalg.norm(axis)
     if norm < 1e-12:
-        raise URDFError(f'joint {name!r} has a zero axis {text!r}')
+        raise URDFError(f'joint {shorten(name)} has a zero axis {shorten(text)}')
     return axis / norm
 
 
@@ -150,9 +169,12 @@ def _limits(element, name, joint_type):
         return -math.inf, math.inf
     limit = element.find('limit')
     if limit is None:
-        raise URDFError(f'{joint_type} joint {name!r} has no <limit> element')
-    lower = _floats(limit.get('lower', '0'), 1, f'lower limit of joint {name!r}')[0]
-    upper = _floats(limit.get('upper', '0'), 1, f'upper limit of joint {name!r}')[0]
+        raise URDFError(f'{joint_type} joint {shorten(name)} has no <limit> element')
+    lower = _floats(limit.get('lower', '0'), 1, f'lower limit of joint {shorten(name)}',
+                    MAX_GOAL_MAGNITUDE)[0]
+    upper = _floats(limit.get('upper', '0'), 1, f'upper limit of joint {shorten(name)}',
+                    MAX_GOAL_MAGNITUDE)[0]
     if lower > upper:
-        raise URDFError(f'joint {name!r} has lower limit {lower} above upper limit {upper}')
+        raise URDFError(f'joint {shorten(name)} has lower limit {lower} above upper limit '
+                        f'{upper}')
     return lower, upper
