@@ -18,10 +18,11 @@ setup(
     ],
     # ROS packages come from rosdep (package.xml) or, off a ROS machine, from the
     # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
-    install_requires=['setuptools', 'numpy', 'PyYAML'],
+    # numba compiles the solver's kernel (ik_node/core/kernel.py).
+    install_requires=['setuptools', 'numpy', 'PyYAML', 'numba'],
     extras_require={
         'run': [],
-        'test': ['pytest', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
+        'test': ['pytest', 'hypothesis', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
                  'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
                  'flake8-quotes', 'pydocstyle'],
         'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib'],

@@ -16,6 +16,7 @@ from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_p
                                  joint_state, markers, stamp_is_zero)
 from ik_node.core import GoalError, IKError
 from ik_node.core.limits import shorten_text
+from ik_node.core.solver import warm_up
 from ik_node.params import build_config, PARAMETERS
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -86,6 +87,11 @@ class IKNode(Node):
                 default = _EMPTY_ARRAY_TYPES[spec.kind]
             self.declare_parameter(spec.name, default, _descriptor(spec))
         self._config = build_config(self._parameter_values())
+        # Compile the solver's kernels, or load them from numba's cache, before the goal
+        # topics open: the first goal is answered as fast as the hundredth.
+        start = time.perf_counter()
+        warm_up()
+        self.get_logger().info(f'solver kernels ready in {time.perf_counter() - start:.2f} s')
         self._previous_solution = None
         self._reported_failures = set()
         self.add_on_set_parameters_callback(self._on_set_parameters)

@@ -426,3 +426,22 @@ def test_hostile_chains_are_refused_and_the_old_chain_serves(start_node, ros_nod
     answer = client.solve([1.2, 0.8], timeout=10.0)
     assert answer.converged and len(answer.solution.position) == 3
 
+
+def test_parameter_calls_are_answered_during_a_long_solve(start_node, ros_node):
+    _, client = start_node()
+    # A 1000-link arm 1 m long, a goal 5 m away, restarts without end: a 10 s solve.
+    long_solve = [Parameter('link_lengths', value=[0.001] * 1000),
+                  Parameter('timeout', value=10.0), Parameter('max_restarts', value=100000),
+                  Parameter('max_iterations', value=100000)]
+    assert _set_parameters(ros_node, long_solve, atomically=True)[0].successful
+    future = client.solve_async([5.0, 0.0])
+    spin_until(ros_node, lambda: False, 1.0)
+    start = time.monotonic()
+    result = _set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])[0]
+    answered_in = time.monotonic() - start
+    assert result.successful, result.reason
+    assert spin_until(ros_node, future.done, 30.0)
+    answer = future.result()
+    assert not answer.converged
+    assert float(answer.values['solve_time_ms']) > 5000.0, answer.values
+    assert answered_in < 0.5, answered_in

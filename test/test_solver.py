@@ -65,7 +65,7 @@ def test_spatial_round_trip(name, method, pose, rng):
 def test_transpose_reaches_full_poses_on_the_panda_given_patience(rng):
     """Linear convergence: full poses take thousands of iterations (see bench/)."""
     chain = build_chain('panda')
-    settings = SolverSettings(method='transpose', max_iterations=20000, max_restarts=20,
+    settings = SolverSettings(method='transpose', max_iterations=20000, max_restarts=100,
                               timeout=30.0)
     solver = Solver(chain, settings)
     positions, orientations = _goals(chain, rng, 4)

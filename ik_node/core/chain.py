@@ -12,7 +12,6 @@ import math
 
 from ik_node.core.errors import ChainError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, MAX_JOINTS, shorten
-from ik_node.core.rotations import skew
 import numpy as np
 
 __all__ = ['Chain', 'JOINT_TYPES', 'Joint', 'link_vector_chain', 'planar_chain', 'translation']
@@ -59,9 +58,8 @@ class Chain:
     """
     A serial chain from a base frame to a tool frame, ready for the kinematics kernel.
 
-    The constructor validates every joint and precomputes, per joint, the four constant
-    matrices whose weighted sum is the joint's local transform (see ``local_basis``), so
-    that forward kinematics needs no per-joint Python branching.
+    The constructor validates every joint and stores the chain as the few contiguous
+    arrays the compiled kinematics kernel reads.
     """
 
     def __init__(self, joints, tool=None, base_frame='base_link', tip_frame='tool',
@@ -105,40 +103,13 @@ class Chain:
         self._build_kernel_constants()
 
     def _build_kernel_constants(self):
-        """
-        Precompute the per-joint constants of the kinematics kernel.
-
-        A revolute joint's local transform is, by Rodrigues' formula,
-        origin @ (I + sin q K + (1 - cos q) K^2) with K the axis' cross-product matrix: a
-        constant plus cos q and sin q times two more constants. A prismatic joint's is
-        origin + q * origin[:, :3] @ axis. Storing these lets one matrix product build
-        every local transform of every goal, with no per-joint branching.
-        """
-        dof = self.dof
-        self.local_constant = np.zeros((dof, 4, 4))
-        self.local_trig = np.zeros((dof, 2, 16))
-        self.local_slide = np.zeros((dof, 4, 4))
-        self.axis_cross_t = np.zeros((dof, 3, 3))
-        self.linear_axis = np.zeros((dof, 1, 3))
-        self.angular_axis = np.zeros((dof, 3))
-        for index, joint in enumerate(self.joints):
-            origin = np.asarray(joint.origin, dtype=float)
-            if joint.joint_type == 'prismatic':
-                self.local_constant[index] = origin
-                self.local_slide[index, :3, 3] = origin[:3, :3] @ joint.axis
-                self.linear_axis[index, 0] = joint.axis
-                continue
-            k = skew(joint.axis)
-            versine_term = np.zeros((4, 4))
-            versine_term[:3, :3] = origin[:3, :3] @ (k @ k)
-            sine_term = np.zeros((4, 4))
-            sine_term[:3, :3] = origin[:3, :3] @ k
-            self.local_constant[index] = origin + versine_term
-            self.local_trig[index, 0] = -versine_term.reshape(16)
-            self.local_trig[index, 1] = sine_term.reshape(16)
-            self.axis_cross_t[index] = k.T
-            self.angular_axis[index] = joint.axis
-        self.has_prismatic = not self.revolute.all()
+        """Store the joints as the contiguous arrays the compiled kernel reads."""
+        self.origins = np.ascontiguousarray([joint.origin for joint in self.joints], dtype=float)
+        self.axes = np.ascontiguousarray([joint.axis for joint in self.joints], dtype=float)
+        self.prismatic = ~self.revolute
+        self.tool = np.ascontiguousarray(self.tool)
+        #: (origins, axes, prismatic, tool): the chain as ``kernel`` functions take it
+        self.kernel_arrays = (self.origins, self.axes, self.prismatic, self.tool)
 
     @property
     def dof(self):

@@ -1,0 +1,694 @@
+"""
+The compiled arithmetic of ik_node: forward kinematics, the Jacobian, the Newton steps.
+
+Every function here is plain loops over small arrays, compiled by numba in nopython
+mode, so that one goal's whole solve -- every iteration, restart and time check -- runs
+without touching the interpreter. ``solver.py`` validates input and builds the arrays;
+these functions trust them. No Python objects, strings or exceptions live here: a solve
+reports a status code, which the Python layer turns into a reason.
+
+The lecture's notation (Erleben 2009) survives in the names: ``forward_kinematics``
+builds the prefix products T_1 ... T_i (eq. 2-4) and ``jacobian`` reads each column
+from them (eq. 17-25, O(n)); ``solve_goal`` is Newton's method
+``theta <- theta + J^-1 (g - e)`` with a choice of what J^-1 means.
+
+With ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python (slowly), for
+debugging; only the clock then comes from ``time.monotonic``.
+"""
+
+import ctypes
+import math
+import time
+
+from numba import config, njit, prange
+import numpy as np
+
+__all__ = ['chain_frames', 'chain_kinematics', 'cholesky_solve', 'CONVERGED',
+           'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS', 'ITERATION_LIMIT',
+           'jacobian', 'log_map', 'monotonic_seconds', 'newton_step', 'project',
+           'REAL_SETTINGS', 'restart_configuration', 'singular_value_decomposition',
+           'solve_goal', 'solve_goals', 'solve_goals_parallel', 'STALLED', 'TIME_BUDGET']
+
+# How a solve ended.
+CONVERGED, ITERATION_LIMIT, STALLED, TIME_BUDGET = 0, 1, 2, 3
+# What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
+PLANAR, POSITION, POSE = 0, 1, 2
+GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
+_GOAL_ROWS = (2, 3, 6)
+# The methods, in the order of settings.METHODS.
+LM, DLS, PINV, SVD, TRANSPOSE = 0, 1, 2, 3, 4
+
+# Layout of the two settings arrays a solve takes.
+REAL_SETTINGS = ('position_tolerance', 'orientation_tolerance', 'orientation_weight',
+                 'damping', 'singular_value_cutoff', 'max_joint_step', 'timeout')
+INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed')
+
+# An attempt has stalled once its cost has not fallen by this fraction for this many
+# iterations: the Newton step then circles a local minimum or presses against a limit.
+# 5 iterations without 1 % progress gives up early with no solve lost in the benchmark;
+# the transpose method is gradient descent, whose slow, steady progress needs a longer
+# and more lenient look.
+_STALL_ITERATIONS = 5
+_PROGRESS_FRACTION = 1e-2
+_STALL_ITERATIONS_TRANSPOSE = 64
+_PROGRESS_FRACTION_TRANSPOSE = 1e-3
+# lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
+# E damps less far from the goal, which saves about a fifth of the iterations.
+_ERROR_DAMPING = 0.1
+# pinv drops singular values below this fraction of the largest (numpy's pinv default).
+_PINV_CUTOFF = 1e-15
+_JACOBI_SWEEPS = 40
+_TWO_PI = 2.0 * math.pi
+
+# --- the clock --------------------------------------------------------------------------
+# nopython mode has no time.perf_counter. CLOCK_MONOTONIC from libc's clock_gettime is
+# called by name, so the call survives numba's on-disk cache (a ctypes pointer would be
+# an address, stale in the next process).
+
+if config.DISABLE_JIT:
+    def monotonic_seconds():
+        """Return CLOCK_MONOTONIC in [s]."""
+        return time.monotonic()
+else:
+    from llvmlite import binding as _llvm, ir as _ir
+    from numba import types as _types
+    from numba.core import cgutils as _cgutils
+    from numba.extending import intrinsic as _intrinsic
+
+    _llvm.add_symbol('clock_gettime',
+                     ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value)
+    _CLOCK_MONOTONIC = 1  # Linux
+
+    @_intrinsic
+    def _monotonic_nanoseconds(typing_context):
+        def codegen(context, builder, signature, arguments):
+            int64, int32 = _ir.IntType(64), _ir.IntType(32)
+            timespec = _ir.LiteralStructType([int64, int64])
+            function = _cgutils.get_or_insert_function(
+                builder.module, _ir.FunctionType(int32, [int32, timespec.as_pointer()]),
+                'clock_gettime')
+            spec = _cgutils.alloca_once(builder, timespec)
+            builder.call(function, [_ir.Constant(int32, _CLOCK_MONOTONIC), spec])
+            seconds = builder.load(_cgutils.gep_inbounds(builder, spec, 0, 0))
+            nanoseconds = builder.load(_cgutils.gep_inbounds(builder, spec, 0, 1))
+            return builder.add(builder.mul(seconds, _ir.Constant(int64, 1_000_000_000)),
+                               nanoseconds)
+        return _types.int64(), codegen
+
+    @njit(cache=True, nogil=True)
+    def monotonic_seconds():
+        """Return CLOCK_MONOTONIC in [s]."""
+        return _monotonic_nanoseconds() * 1e-9
+
+
+# --- kinematics -------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def local_transform(origin, axis, prismatic, q, out):
+    """
+    Write T_i = origin @ motion(q): the joint's transform from its parent frame.
+
+    :param origin: (4, 4) fixed transform of the joint at q = 0
+    :param axis: (3,) unit axis in the joint frame
+    :param prismatic: True for a sliding joint, False for a turning one
+    :param q: joint position in [rad] or [m]
+    :param out: (4, 4) result
+    """
+    if prismatic:
+        for row in range(4):
+            for column in range(4):
+                out[row, column] = origin[row, column]
+        for row in range(3):
+            out[row, 3] += q * (origin[row, 0] * axis[0] + origin[row, 1] * axis[1]
+                                + origin[row, 2] * axis[2])
+        return
+    # Rodrigues: R = cos q I + sin q [a]x + (1 - cos q) a a^T.
+    cosine, sine = math.cos(q), math.sin(q)
+    versine = 1.0 - cosine
+    x, y, z = axis[0], axis[1], axis[2]
+    xy, xz, yz = versine * x * y, versine * x * z, versine * y * z
+    m00, m01, m02 = cosine + versine * x * x, xy - sine * z, xz + sine * y
+    m10, m11, m12 = xy + sine * z, cosine + versine * y * y, yz - sine * x
+    m20, m21, m22 = xz - sine * y, yz + sine * x, cosine + versine * z * z
+    for row in range(3):
+        o0, o1, o2 = origin[row, 0], origin[row, 1], origin[row, 2]
+        out[row, 0] = o0 * m00 + o1 * m10 + o2 * m20
+        out[row, 1] = o0 * m01 + o1 * m11 + o2 * m21
+        out[row, 2] = o0 * m02 + o1 * m12 + o2 * m22
+        out[row, 3] = origin[row, 3]
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, nogil=True)
+def compose(left, right, out):
+    """Write the product of two homogeneous transforms (last rows 0 0 0 1) into ``out``."""
+    for row in range(3):
+        a0, a1, a2, a3 = left[row, 0], left[row, 1], left[row, 2], left[row, 3]
+        for column in range(4):
+            out[row, column] = (a0 * right[0, column] + a1 * right[1, column]
+                                + a2 * right[2, column])
+        out[row, 3] += a3
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, nogil=True)
+def forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local):
+    """
+    Write the prefix products A_{i+1} = T_1 ... T_i and the tool frame (eq. 2-4).
+
+    :param origins: (n, 4, 4) joint origins
+    :param axes: (n, 3) unit joint axes
+    :param prismatic: (n,) True for sliding joints
+    :param tool: (4, 4) transform from the last joint frame to the tool
+    :param q: (n,) joint positions in [rad] or [m]
+    :param frames: (n, 4, 4) result: joint i's frame in the base frame, after its motion
+    :param tip: (4, 4) result: the tool frame in the base frame
+    :param local: (4, 4) scratch
+    """
+    local_transform(origins[0], axes[0], prismatic[0], q[0], frames[0])
+    for index in range(1, len(q)):
+        local_transform(origins[index], axes[index], prismatic[index], q[index], local)
+        compose(frames[index - 1], local, frames[index])
+    compose(frames[len(q) - 1], tool, tip)
+
+
+@njit(cache=True, nogil=True)
+def jacobian(axes, prismatic, frames, tip, kind, angular_weight, out):
+    """
+    Write the Jacobian's rows for a goal of ``kind``, one column per joint, in O(n).
+
+    Column i of the lecture's A_i (dT_i/dtheta_i) B_i e is z_i x (e - o_i) for a turning
+    joint and z_i for a sliding one, with z_i = R_i a_i and o_i read off the prefix
+    product A_{i+1} (``frames[i]``); the angular rows are z_i, or 0 for a slide.
+
+    :param axes: (n, 3) unit joint axes
+    :param prismatic: (n,) True for sliding joints
+    :param frames: (n, 4, 4) joint frames from ``forward_kinematics``
+    :param tip: (4, 4) tool frame
+    :param kind: PLANAR (rows x, y), POSITION (x, y, z) or POSE (x, y, z, rx, ry, rz)
+    :param angular_weight: factor on the angular rows, in [m/rad]
+    :param out: (2, n), (3, n) or (6, n) result
+    """
+    for index in range(len(axes)):
+        frame = frames[index]
+        a0, a1, a2 = axes[index, 0], axes[index, 1], axes[index, 2]
+        zx = frame[0, 0] * a0 + frame[0, 1] * a1 + frame[0, 2] * a2
+        zy = frame[1, 0] * a0 + frame[1, 1] * a1 + frame[1, 2] * a2
+        zz = frame[2, 0] * a0 + frame[2, 1] * a1 + frame[2, 2] * a2
+        if prismatic[index]:
+            lx, ly, lz = zx, zy, zz
+            wx, wy, wz = 0.0, 0.0, 0.0
+        else:
+            dx, dy, dz = tip[0, 3] - frame[0, 3], tip[1, 3] - frame[1, 3], tip[2, 3] - frame[2, 3]
+            lx, ly, lz = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+            wx, wy, wz = zx, zy, zz
+        out[0, index] = lx
+        out[1, index] = ly
+        if kind != PLANAR:
+            out[2, index] = lz
+        if kind == POSE:
+            out[3, index] = angular_weight * wx
+            out[4, index] = angular_weight * wy
+            out[5, index] = angular_weight * wz
+
+
+@njit(cache=True, nogil=True)
+def log_map(goal, tip, out):
+    """
+    Write log(G R^T), the rotation vector from the tool's rotation R to the goal's G.
+
+    Its direction is the axis, its norm the angle in [0, pi]. At 180 degrees, where the
+    skew part vanishes, the axis is read from G R^T + I = 2 a a^T instead.
+
+    :param goal: (3, 3) goal rotation
+    :param tip: (4, 4) tool frame (its rotation block is used)
+    :param out: (3,) result in [rad]
+    :return: the angle in [rad]
+    """
+    delta = np.empty((3, 3))
+    for row in range(3):
+        for column in range(3):
+            delta[row, column] = (goal[row, 0] * tip[column, 0] + goal[row, 1] * tip[column, 1]
+                                  + goal[row, 2] * tip[column, 2])
+    sx = 0.5 * (delta[2, 1] - delta[1, 2])
+    sy = 0.5 * (delta[0, 2] - delta[2, 0])
+    sz = 0.5 * (delta[1, 0] - delta[0, 1])
+    sine = math.sqrt(sx * sx + sy * sy + sz * sz)
+    cosine = 0.5 * (delta[0, 0] + delta[1, 1] + delta[2, 2] - 1.0)
+    angle = math.atan2(sine, cosine)
+    if sine < 1e-6 and cosine < 0.0:
+        best, best_norm = 0, -1.0
+        for column in range(3):
+            norm = 0.0
+            for row in range(3):
+                value = delta[row, column] + (1.0 if row == column else 0.0)
+                norm += value * value
+            if norm > best_norm:
+                best, best_norm = column, norm
+        scale = angle / math.sqrt(best_norm)
+        for row in range(3):
+            out[row] = (delta[row, best] + (1.0 if row == best else 0.0)) * scale
+        return angle
+    scale = angle / max(sine, 1e-300)
+    out[0], out[1], out[2] = sx * scale, sy * scale, sz * scale
+    return angle
+
+
+@njit(cache=True, nogil=True)
+def chain_frames(origins, axes, prismatic, tool, positions, frames, tips):
+    """Write the joint and tool frames of every row of ``positions`` (count, n)."""
+    local = np.empty((4, 4))
+    for row in range(len(positions)):
+        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames[row],
+                           tips[row], local)
+
+
+@njit(cache=True, nogil=True)
+def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians):
+    """Write the tool frame and the (6, n) geometric Jacobian of every row of ``positions``."""
+    frames = np.empty((positions.shape[1], 4, 4))
+    local = np.empty((4, 4))
+    for row in range(len(positions)):
+        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tips[row],
+                           local)
+        jacobian(axes, prismatic, frames, tips[row], POSE, 1.0, jacobians[row])
+
+
+# --- factorizations ---------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def cholesky_solve(matrix, right, factor, out):
+    """
+    Solve ``matrix @ out = right`` for a symmetric positive definite (m, m) ``matrix``.
+
+    :param matrix: (m, m) symmetric matrix
+    :param right: (m,) right-hand side
+    :param factor: (m, m) scratch for the lower Cholesky factor
+    :param out: (m,) result
+    :return: False when ``matrix`` is not numerically positive definite (out undefined)
+    """
+    size = len(right)
+    for row in range(size):
+        for column in range(row + 1):
+            total = matrix[row, column]
+            for k in range(column):
+                total -= factor[row, k] * factor[column, k]
+            if row == column:
+                if not total > 1e-300:
+                    return False
+                factor[row, row] = math.sqrt(total)
+            else:
+                factor[row, column] = total / factor[column, column]
+    for row in range(size):
+        total = right[row]
+        for k in range(row):
+            total -= factor[row, k] * out[k]
+        out[row] = total / factor[row, row]
+    for row in range(size - 1, -1, -1):
+        total = out[row]
+        for k in range(row + 1, size):
+            total -= factor[k, row] * out[k]
+        out[row] = total / factor[row, row]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def singular_value_decomposition(matrix, columns, rotations, singular):
+    """
+    Factor a short, wide (m, n) ``matrix`` as V diag(s) (W / s)^T by one-sided Jacobi.
+
+    Plane rotations V make the m columns of W = matrix^T V orthogonal (Hestenes 1958);
+    then matrix = V W^T, the column norms of W are the singular values and W / s the
+    right singular vectors. It works on the n-long columns of J^T, so its cost is
+    O(m^2 n) per sweep, and it is accurate for singular matrices too.
+
+    :param matrix: (m, n) matrix, m small (the goal rows)
+    :param columns: (n, m) result W
+    :param rotations: (m, m) result V, orthogonal: the left singular vectors
+    :param singular: (m,) result s: the singular values, unsorted
+    """
+    rows, length = matrix.shape
+    for i in range(length):
+        for j in range(rows):
+            columns[i, j] = matrix[j, i]
+    for i in range(rows):
+        for j in range(rows):
+            rotations[i, j] = 1.0 if i == j else 0.0
+    for _ in range(_JACOBI_SWEEPS):
+        rotated = False
+        for p in range(rows - 1):
+            for r in range(p + 1, rows):
+                alpha = beta = gamma = 0.0
+                for i in range(length):
+                    alpha += columns[i, p] * columns[i, p]
+                    beta += columns[i, r] * columns[i, r]
+                    gamma += columns[i, p] * columns[i, r]
+                if gamma == 0.0 or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                tangent = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                cosine = 1.0 / math.sqrt(1.0 + tangent * tangent)
+                sine = cosine * tangent
+                for i in range(length):
+                    wp, wr = columns[i, p], columns[i, r]
+                    columns[i, p] = cosine * wp - sine * wr
+                    columns[i, r] = sine * wp + cosine * wr
+                for i in range(rows):
+                    vp, vr = rotations[i, p], rotations[i, r]
+                    rotations[i, p] = cosine * vp - sine * vr
+                    rotations[i, r] = sine * vp + cosine * vr
+        if not rotated:
+            break
+    for j in range(rows):
+        total = 0.0
+        for i in range(length):
+            total += columns[i, j] * columns[i, j]
+        singular[j] = math.sqrt(total)
+
+
+# --- the steps of the five inverses -----------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _svd_step(jacobian_rows, residual, cutoff, damping_squared, work, delta):
+    """
+    Write delta = W diag(f(s)) V^T r from the SVD, with f(s) = 1/(s^2 + lambda^2).
+
+    Singular values at or below ``cutoff`` count as 0 (their direction is dropped).
+    """
+    columns, rotations, singular = work[0], work[1], work[2]
+    singular_value_decomposition(jacobian_rows, columns, rotations, singular)
+    largest = 0.0
+    for j in range(len(singular)):
+        largest = max(largest, singular[j])
+    delta[:] = 0.0
+    for j in range(len(singular)):
+        if not singular[j] > cutoff * largest or singular[j] == 0.0:
+            continue
+        projection = 0.0
+        for i in range(len(residual)):
+            projection += rotations[i, j] * residual[i]
+        factor = projection / (singular[j] * singular[j] + damping_squared)
+        for i in range(len(delta)):
+            delta[i] += columns[i, j] * factor
+
+
+@njit(cache=True, nogil=True)
+def _damped_step(jacobian_rows, residual, damping_squared, work, delta):
+    """Write delta = J^T (J J^T + lambda^2 I)^-1 r, solved in the small task space."""
+    gram, factor, solution = work[3], work[4], work[5][:, 0]
+    rows, length = jacobian_rows.shape
+    for i in range(rows):
+        for j in range(i + 1):
+            total = 0.0
+            for k in range(length):
+                total += jacobian_rows[i, k] * jacobian_rows[j, k]
+            gram[i, j] = gram[j, i] = total
+        gram[i, i] += damping_squared
+    if not cholesky_solve(gram, residual, factor, solution):
+        # Too close to singular for Cholesky in floating point: the SVD is exact there.
+        _svd_step(jacobian_rows, residual, 0.0, damping_squared, work, delta)
+        return
+    for k in range(length):
+        total = 0.0
+        for i in range(rows):
+            total += jacobian_rows[i, k] * solution[i]
+        delta[k] = total
+
+
+@njit(cache=True, nogil=True)
+def _transpose_step(jacobian_rows, residual, delta):
+    """Write Buss' delta = alpha J^T r, alpha = <r, J J^T r> / |J J^T r|^2."""
+    rows, length = jacobian_rows.shape
+    for k in range(length):
+        total = 0.0
+        for i in range(rows):
+            total += jacobian_rows[i, k] * residual[i]
+        delta[k] = total
+    numerator = denominator = 0.0
+    for i in range(rows):
+        image = 0.0
+        for k in range(length):
+            image += jacobian_rows[i, k] * delta[k]
+        numerator += residual[i] * image
+        denominator += image * image
+    alpha = numerator / denominator if denominator > 0.0 else 0.0
+    for k in range(length):
+        delta[k] *= alpha
+
+
+@njit(cache=True, nogil=True)
+def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work, delta):
+    """
+    Write the step delta = J^-1 r of ``method`` (LM, DLS, PINV, SVD or TRANSPOSE).
+
+    :param method: method code
+    :param jacobian_rows: (m, n) Jacobian
+    :param residual: (m,) g - e
+    :param cost: |g - e|^2 / 2, for lm's damping
+    :param damping: the damping setting in [m]
+    :param cutoff: svd's singular value cutoff, a fraction of the largest
+    :param work: scratch arrays from ``_workspace``
+    :param delta: (n,) result in [rad] or [m]
+    """
+    if method == LM:
+        # Sugihara (2011): damping that shrinks with the error keeps Newton's quadratic
+        # convergence near a solution and stays bounded at singularities.
+        _damped_step(jacobian_rows, residual, _ERROR_DAMPING * cost + damping * damping,
+                     work, delta)
+    elif method == DLS:
+        _damped_step(jacobian_rows, residual, damping * damping, work, delta)
+    elif method == PINV:
+        _svd_step(jacobian_rows, residual, _PINV_CUTOFF, 0.0, work, delta)
+    elif method == SVD:
+        _svd_step(jacobian_rows, residual, cutoff, 0.0, work, delta)
+    else:
+        _transpose_step(jacobian_rows, residual, delta)
+
+
+# --- limits and restarts ----------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def project(q, lower, upper, wrapped, wrap_lower, wrap_upper):
+    """
+    Bring q within limits: clipped, or turned by 2 pi for full-turn joints.
+
+    A revolute joint whose range spans a full turn reaches every angle within it: past
+    a limit it is turned back by 2 pi (the same pose) instead of pinned there.
+    """
+    for j in range(len(q)):
+        value = min(max(q[j], lower[j]), upper[j])
+        if wrapped[j] and (value < wrap_lower[j] or value > wrap_upper[j]):
+            value = wrap_lower[j] + (value - wrap_lower[j]) % _TWO_PI
+        q[j] = value
+
+
+@njit(cache=True, nogil=True)
+def _mix32(value):
+    """Return a 32-bit hash of ``value`` (Wellons' lowbias32): counter-based randomness."""
+    value &= 0xFFFFFFFF
+    value ^= value >> 16
+    value = (value * 0x7FEB352D) & 0xFFFFFFFF
+    value ^= value >> 15
+    value = (value * 0x846CA68B) & 0xFFFFFFFF
+    value ^= value >> 16
+    return value
+
+
+@njit(cache=True, nogil=True)
+def restart_configuration(random_seed, restart, low, high, q):
+    """
+    Write restart number ``restart``'s configuration, uniform in [low, high) per joint.
+
+    A hash of (seed, restart, joint) rather than a stored table: the same numbers for a
+    goal whichever thread or batch solves it, and no memory for 10^5 restarts.
+    """
+    base = _mix32(_mix32(random_seed + 0x9E3779B9) ^ restart)
+    for j in range(len(q)):
+        uniform = _mix32(base + (j + 1) * 0x9E3779B9) / 4294967296.0
+        q[j] = low[j] + uniform * (high[j] - low[j])
+
+
+@njit(cache=True, nogil=True)
+def _release_blocked(q, lower, upper, delta, jacobian_rows):
+    """
+    Zero the Jacobian columns of joints on a limit that ``delta`` pushes past it.
+
+    :return: True when a column was zeroed, so the step must be solved again
+    """
+    blocked = False
+    for j in range(len(q)):
+        if (q[j] <= lower[j] and delta[j] < 0.0) or (q[j] >= upper[j] and delta[j] > 0.0):
+            blocked = True
+            for i in range(jacobian_rows.shape[0]):
+                jacobian_rows[i, j] = 0.0
+    return blocked
+
+
+# --- one goal's solve -------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, work, jacobian_rows,
+              residual):
+    """
+    Write J and the residual g - e at q; return (cost, position error, orientation error).
+
+    Pose goals add the rotation vector to the residual, weighted like J's angular rows;
+    the cost is |g - e|^2 / 2 over the weighted residual.
+    """
+    origins, axes, prismatic, tool = chain
+    frames, tip, local = work[6], work[7], work[8]
+    forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
+    jacobian(axes, prismatic, frames, tip, kind, weight, jacobian_rows)
+    squared = 0.0
+    for row in range(2 if kind == PLANAR else 3):
+        residual[row] = goal_position[row] - tip[row, 3]
+        squared += residual[row] * residual[row]
+    if kind != POSE:
+        return 0.5 * squared, math.sqrt(squared), 0.0
+    angle = log_map(goal_rotation, tip, residual[3:])
+    for row in range(3, 6):
+        residual[row] *= weight
+    return 0.5 * (squared + (weight * angle) ** 2), math.sqrt(squared), angle
+
+
+@njit(cache=True, nogil=True)
+def _workspace(rows, dof):
+    """Allocate one solve's working memory: once per goal, never per iteration."""
+    return (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
+            np.empty((rows, rows)), np.empty((rows, rows)), np.empty((rows, 1)),
+            np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)))
+
+
+@njit(cache=True, nogil=True)
+def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, integer, out):
+    """
+    Solve one goal by Newton's method with restarts; write the best configuration.
+
+    An attempt iterates q <- project(q + s J^-1 (g - e)), s scaling the step to
+    ``max_joint_step``, until the goal is met, ``max_iterations`` run out, the cost
+    stalls, or the time budget ends. Joints on a limit that the step pushes outward are
+    taken out of J and the step solved again (an active-set step). A failed attempt
+    restarts from the next seeded random configuration until ``max_restarts`` are used.
+    The answer is the converged configuration, else the lowest-cost one seen.
+
+    :param chain: (origins, axes, prismatic, tool) arrays of the chain
+    :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
+        sample_high): the clipping bounds, the full-turn joints and their limits, and the
+        range restarts are drawn from
+    :param goal_position: (3,) goal in [m]; z unused for PLANAR goals
+    :param goal_rotation: (3, 3) goal rotation; used for POSE goals only
+    :param kind: PLANAR, POSITION or POSE
+    :param seed: (n,) start configuration
+    :param real: float settings in the order of ``REAL_SETTINGS``
+    :param integer: integer settings in the order of ``INTEGER_SETTINGS``
+    :param out: (n,) result: the answer
+    :return: (status, iterations, restarts, position error [m], orientation error [rad])
+    """
+    lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high = limits
+    position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
+    damping, cutoff, max_joint_step, timeout = real[3], real[4], real[5], real[6]
+    method, max_iterations, max_restarts, random_seed = (integer[0], integer[1], integer[2],
+                                                         integer[3])
+    if method == TRANSPOSE:
+        window, fraction = _STALL_ITERATIONS_TRANSPOSE, _PROGRESS_FRACTION_TRANSPOSE
+    else:
+        window, fraction = _STALL_ITERATIONS, _PROGRESS_FRACTION
+    deadline = monotonic_seconds() + timeout
+    dof = len(seed)
+    rows = _GOAL_ROWS[kind]
+    work = _workspace(rows, dof)
+    jacobian_rows = np.empty((rows, dof))
+    residual = np.empty(rows)
+    delta = np.empty(dof)
+    q = seed.copy()
+    best_cost, best_position_error, best_orientation_error = np.inf, 0.0, 0.0
+    out[:] = seed
+    iterations = 0
+    restart = 0
+    while True:
+        project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+        attempt_best = np.inf
+        since_progress = 0
+        attempt_iterations = 0
+        while True:
+            cost, position_error, orientation_error = _evaluate(
+                chain, q, goal_position, goal_rotation, kind, weight, work, jacobian_rows,
+                residual)
+            if cost < best_cost:
+                best_cost = cost
+                best_position_error, best_orientation_error = position_error, orientation_error
+                out[:] = q
+            if position_error < position_tolerance and (
+                    kind != POSE or orientation_error < orientation_tolerance):
+                out[:] = q
+                return (CONVERGED, iterations + attempt_iterations, restart, position_error,
+                        orientation_error)
+            if cost < attempt_best * (1.0 - fraction):
+                since_progress = 0
+            else:
+                since_progress += 1
+            attempt_best = min(attempt_best, cost)
+            if attempt_iterations >= max_iterations:
+                status = ITERATION_LIMIT
+                break
+            if since_progress >= window or not math.isfinite(cost):
+                status = STALLED
+                break
+            if monotonic_seconds() > deadline:
+                status = TIME_BUDGET
+                break
+            newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work, delta)
+            if _release_blocked(q, lower, upper, delta, jacobian_rows):
+                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work,
+                            delta)
+            largest = 0.0
+            for j in range(dof):
+                largest = max(largest, abs(delta[j]))
+            scale = max_joint_step / largest if largest > max_joint_step else 1.0
+            for j in range(dof):
+                q[j] += scale * delta[j]
+            project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+            attempt_iterations += 1
+        iterations += attempt_iterations
+        if status == TIME_BUDGET or restart >= max_restarts:
+            return status, iterations, restart, best_position_error, best_orientation_error
+        restart += 1
+        restart_configuration(random_seed, restart, sample_low, sample_high, q)
+
+
+@njit(cache=True, nogil=True)
+def solve_goals(chain, limits, goal_positions, goal_rotations, kind, seeds, real, integer,
+                positions, status, counts, errors):
+    """
+    Solve goals one after another on this thread; see ``solve_goals_parallel``.
+
+    :param goal_positions: (count, 3) goals in [m]
+    :param goal_rotations: (count, 3, 3) goal rotations (POSE goals only)
+    :param seeds: (count, n) start configurations
+    :param positions: (count, n) result: answers
+    :param status: (count,) result: status codes
+    :param counts: (count, 2) result: iterations and restarts
+    :param errors: (count, 2) result: position [m] and orientation [rad] errors
+    """
+    for goal in range(len(seeds)):
+        outcome = solve_goal(chain, limits, goal_positions[goal], goal_rotations[goal], kind,
+                             seeds[goal], real, integer, positions[goal])
+        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
+        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def solve_goals_parallel(chain, limits, goal_positions, goal_rotations, kind, seeds, real,
+                         integer, positions, status, counts, errors):
+    """
+    Solve goals on every numba thread, with the arguments of ``solve_goals``.
+
+    Each goal is the same ``solve_goal`` call, so answers never depend on the number of
+    threads or on which goals share a batch.
+    """
+    for goal in prange(len(seeds)):
+        outcome = solve_goal(chain, limits, goal_positions[goal], goal_rotations[goal], kind,
+                             seeds[goal], real, integer, positions[goal])
+        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
+        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
