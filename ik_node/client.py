@@ -136,6 +136,7 @@ class IKClient:
         message.header.stamp = stamp
         message.header.frame_id = frame_id
         pending.future.key = stamp_key(stamp)
+        pending.future.resend = lambda: publisher.publish(message)
         publisher.publish(message)
         return pending.future
 
@@ -158,7 +159,16 @@ class IKClient:
                                        f'within {timeout} s')
             self._wait(None, min(0.05, deadline - time.monotonic()))
         future = self.solve_async(position, orientation, frame_id)
-        self._wait(future, max(deadline - time.monotonic(), 0.0))
+        # Discovery is not symmetric: we may see the node's answer topics before its
+        # publishers see us, and an answer sent then is lost. So the same goal (same
+        # stamp, answered at most once here) is sent again after 0.5 s, 1 s, 2 s, ...
+        interval = 0.5
+        while True:
+            self._wait(future, max(min(interval, deadline - time.monotonic()), 0.0))
+            if future.done() or time.monotonic() >= deadline:
+                break
+            future.resend()
+            interval *= 2.0
         if not future.done():
             with self._lock:
                 self._pending.pop(future.key, None)

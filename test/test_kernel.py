@@ -1,0 +1,307 @@
+"""
+The compiled kernel against straightforward references, on seeded random and singular cases.
+
+numpy's factorizations check the Cholesky and Jacobi SVD, numpy's rotation helpers the
+log map, and plain formulas every step; the solve tests check that answers never depend
+on batch size or thread count, and that the kernel runs as plain Python too.
+"""
+
+import math
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+from conftest import ALL_CHAINS, build_chain, SPATIAL_CHAINS
+from ik_node.core import (forward_kinematics, kernel, matrix_to_quaternion, METHODS, Solver,
+                          SolverSettings)
+from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
+import numba
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _workspace(rows, dof):
+    return kernel._workspace(rows, dof)
+
+
+def _random_rotation(rng):
+    quaternion = rng.normal(size=4)
+    return quaternion_to_matrix(quaternion / np.linalg.norm(quaternion))
+
+
+@pytest.mark.parametrize('size', [2, 3, 6])
+def test_cholesky_solve_matches_numpy(size, rng):
+    for _ in range(20):
+        a = rng.normal(size=(size, size + 3))
+        matrix = a @ a.T + 1e-3 * np.eye(size)
+        right = rng.normal(size=size)
+        out = np.empty(size)
+        assert kernel.cholesky_solve(matrix, right, np.empty((size, size)), out)
+        assert np.allclose(out, np.linalg.solve(matrix, right), rtol=1e-9, atol=1e-12)
+
+
+def test_cholesky_refuses_what_is_not_positive_definite():
+    out = np.empty(3)
+    singular = np.diag([1.0, 1.0, 0.0])
+    assert not kernel.cholesky_solve(singular, np.ones(3), np.empty((3, 3)), out)
+    indefinite = np.diag([1.0, -1.0, 1.0])
+    assert not kernel.cholesky_solve(indefinite, np.ones(3), np.empty((3, 3)), out)
+
+
+def _svd(matrix):
+    rows, length = matrix.shape
+    columns, rotations, singular = np.empty((length, rows)), np.empty((rows, rows)), np.empty(rows)
+    kernel.singular_value_decomposition(matrix, columns, rotations, singular)
+    return columns, rotations, singular
+
+
+@pytest.mark.parametrize('rows, length', [(2, 3), (3, 7), (6, 6), (6, 7), (6, 100), (6, 3)])
+@pytest.mark.parametrize('rank', ['full', 'deficient'])
+def test_jacobi_svd_matches_numpy(rows, length, rank, rng):
+    for _ in range(10):
+        matrix = rng.normal(size=(rows, length))
+        if rank == 'deficient':
+            # Two equal rows and one zero row: rank drops by two.
+            matrix[1] = matrix[0]
+            matrix[-1] = 0.0
+        columns, rotations, singular = _svd(matrix)
+        assert np.allclose(rotations.T @ rotations, np.eye(rows), atol=1e-12)
+        assert np.allclose(rotations @ columns.T, matrix, atol=1e-12)
+        expected = np.linalg.svd(matrix, compute_uv=False)
+        found = np.sort(singular)[::-1][:len(expected)]
+        assert np.allclose(found, expected, atol=1e-12)
+        gram = columns.T @ columns
+        assert np.allclose(gram - np.diag(np.diag(gram)), 0.0, atol=1e-12)
+
+
+def _reference_step(method, jac, residual, cost, settings):
+    if method in ('lm', 'dls'):
+        damping_squared = settings.damping ** 2 + (0.1 * cost if method == 'lm' else 0.0)
+        return jac.T @ np.linalg.solve(jac @ jac.T + damping_squared * np.eye(len(jac)), residual)
+    if method == 'pinv':
+        return np.linalg.pinv(jac, rcond=1e-15) @ residual
+    if method == 'svd':
+        return np.linalg.pinv(jac, rcond=settings.singular_value_cutoff) @ residual
+    gradient = jac.T @ residual
+    image = jac @ gradient
+    return gradient * (residual @ image) / (image @ image)
+
+
+@pytest.mark.parametrize('method', METHODS)
+@pytest.mark.parametrize('case', ['random', 'singular', 'wide'])
+def test_each_newton_step_matches_its_formula(method, case, rng):
+    settings = SolverSettings(method=method, damping=0.05)
+    for _ in range(10):
+        rows, length = (6, 7) if case != 'wide' else (6, 30)
+        jac = rng.normal(size=(rows, length))
+        if case == 'singular':
+            # A stretched arm: two rows dependent, as at a boundary of the workspace.
+            jac[2] = 2.0 * jac[1]
+        residual = rng.normal(size=rows)
+        cost = 0.5 * residual @ residual
+        delta = np.empty(length)
+        kernel.newton_step(METHODS.index(method), jac, residual, cost, settings.damping,
+                           settings.singular_value_cutoff, _workspace(rows, length), delta)
+        expected = _reference_step(method, jac, residual, cost, settings)
+        assert np.allclose(delta, expected, rtol=1e-7, atol=1e-9), (method, case)
+
+
+def test_damped_step_at_an_exactly_singular_jacobian_falls_back_to_the_svd():
+    jac = np.zeros((3, 4))
+    jac[0] = [1.0, 1.0, 0.0, 0.0]
+    residual = np.array([1.0, 2.0, 0.0])
+    delta = np.empty(4)
+    # damping 1e-9: J J^T + 1e-18 I is singular in floating point.
+    kernel.newton_step(METHODS.index('dls'), jac, residual, 0.0, 1e-9, 1e-6,
+                       _workspace(3, 4), delta)
+    assert np.all(np.isfinite(delta))
+    assert np.allclose(delta, np.linalg.pinv(jac) @ residual, atol=1e-9)
+
+
+def test_log_map_matches_the_numpy_reference(rng):
+    for _ in range(200):
+        goal, current = _random_rotation(rng), _random_rotation(rng)
+        tip = np.eye(4)
+        tip[:3, :3] = current
+        out = np.empty(3)
+        angle = kernel.log_map(goal, tip, out)
+        vector, expected_angle = rotation_error_and_angle(current, goal)
+        assert angle == pytest.approx(expected_angle, abs=1e-12)
+        assert np.allclose(out, vector, atol=1e-9)
+
+
+@pytest.mark.parametrize('axis', [[1.0, 0.0, 0.0], [0.0, 0.6, 0.8], [-1.0, 2.0, 2.0]])
+def test_log_map_at_a_half_turn(axis):
+    axis = np.array(axis) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    half_turn = np.eye(3) + 2.0 * k @ k
+    out = np.empty(3)
+    angle = kernel.log_map(half_turn, np.eye(4), out)
+    assert angle == pytest.approx(math.pi)
+    assert abs(abs(out @ axis) - math.pi) < 1e-9 and np.linalg.norm(out) == pytest.approx(math.pi)
+
+
+def test_project_clips_and_wraps_full_turn_joints():
+    q = np.array([5.0, -9.0, 7.5, 0.2])
+    lower = np.array([-1.0, -np.inf, -np.inf, -1.0])
+    upper = np.array([1.0, np.inf, np.inf, 1.0])
+    wrapped = np.array([False, True, True, False])
+    wrap_lower = np.array([-1.0, -2 * np.pi, -2 * np.pi, -1.0])
+    wrap_upper = np.array([1.0, 2 * np.pi, 2 * np.pi, 1.0])
+    kernel.project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+    assert q[0] == 1.0 and q[3] == 0.2
+    # Turned by whole turns into [lower, lower + 2 pi): the same angle, within limits.
+    assert q[1] == pytest.approx(-9.0 + 2 * np.pi) and q[2] == pytest.approx(7.5 - 4 * np.pi)
+
+
+def test_restart_configurations_are_uniform_within_range_and_reproducible():
+    low, high = np.array([-1.0, 0.0, -np.pi]), np.array([1.0, 0.04, np.pi])
+    draws = np.empty((5000, 3))
+    for restart in range(5000):
+        kernel.restart_configuration(7, restart + 1, low, high, draws[restart])
+    assert np.all(draws >= low) and np.all(draws < high)
+    fractions = (draws - low) / (high - low)
+    assert np.allclose(fractions.mean(axis=0), 0.5, atol=0.02)
+    assert np.allclose(np.histogram(fractions[:, 0], bins=10, range=(0, 1))[0] / 5000, 0.1,
+                       atol=0.02)
+    again = np.empty(3)
+    kernel.restart_configuration(7, 42, low, high, again)
+    assert np.array_equal(again, draws[41])
+    kernel.restart_configuration(8, 42, low, high, again)
+    assert not np.array_equal(again, draws[41])
+
+
+def test_the_kernel_clock_is_the_monotonic_clock():
+    before = time.monotonic()
+    now = kernel.monotonic_seconds()
+    after = time.monotonic()
+    assert before - 1e-3 <= now <= after + 1e-3
+
+
+def _goals(chain, rng, count):
+    q = chain.random_configurations(rng, count)
+    tool = forward_kinematics(chain, q)
+    orientations = None if chain.planar else matrix_to_quaternion(tool[:, :3, :3])
+    return tool[:, :chain.goal_size, 3], orientations
+
+
+def _assert_same(batch, singles):
+    for index, single in enumerate(singles):
+        assert np.array_equal(batch.positions[index], single.positions)
+        assert batch.converged[index] == single.converged
+        assert batch.reasons[index] == single.reason
+        assert batch.iterations[index] == single.iterations
+        assert batch.restarts[index] == single.restarts
+        assert batch.position_error[index] == single.position_error
+        assert batch.orientation_error[index] == single.orientation_error
+
+
+@pytest.mark.parametrize('method', METHODS)
+@pytest.mark.parametrize('name', ALL_CHAINS)
+def test_batch_equals_single_bit_for_bit_on_any_number_of_threads(name, method, rng):
+    chain = build_chain(name)
+    # A generous budget: answers may differ only when a time budget ends a solve.
+    settings = SolverSettings(method=method, max_iterations=300, max_restarts=3, timeout=10.0)
+    solver = Solver(chain, settings)
+    positions, orientations = _goals(chain, rng, 12)
+    positions[3] *= 10.0  # unreachable: ends by stalling, through every restart
+    seeds = chain.random_configurations(rng, 12)
+    singles = [solver.solve(positions[i], None if orientations is None else orientations[i],
+                            seeds[i]) for i in range(12)]
+    threads = numba.get_num_threads()
+    try:
+        for count in sorted({1, threads}):
+            numba.set_num_threads(count)
+            _assert_same(solver.solve_batch(positions, orientations, seeds), singles)
+    finally:
+        numba.set_num_threads(threads)
+    # Any split of the batch gives the same answers.
+    _assert_same(solver.solve_batch(positions[:5], None if orientations is None else
+                                    orientations[:5], seeds[:5]), singles[:5])
+
+
+@pytest.mark.parametrize('name', SPATIAL_CHAINS)
+def test_the_time_budget_ends_a_hopeless_solve(name):
+    chain = build_chain(name)
+    settings = SolverSettings(max_iterations=100000, max_restarts=100000, timeout=0.2)
+    start = time.monotonic()
+    result = Solver(chain, settings).solve([5.0, 5.0, 5.0], [0.0, 0.0, 0.0, 1.0])
+    elapsed = time.monotonic() - start
+    assert result.reason == 'time_budget' and not result.converged
+    assert 0.2 <= elapsed < 2.0
+    assert np.all(np.isfinite(result.positions)) and chain.within_limits(result.positions)
+
+
+def test_the_same_source_runs_as_plain_python():
+    script = (
+        'from ik_node.core import planar_chain, Solver\n'
+        'import numba, ik_node.core.kernel as k\n'
+        'assert numba.config.DISABLE_JIT and not hasattr(k.solve_goal, "signatures")\n'
+        'r = Solver(planar_chain([1.0, 1.0, 1.0])).solve([1.2, 0.8])\n'
+        'print(r.converged, *r.positions.tolist())\n')
+    done = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, 'NUMBA_DISABLE_JIT': '1'}, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    words = done.stdout.split()
+    compiled = Solver(build_chain('planar3')).solve([1.2, 0.8])
+    assert words[0] == 'True' and compiled.converged
+    assert np.allclose([float(w) for w in words[1:]], compiled.positions, atol=1e-9)
+
+
+_CACHE_PROBE = """
+import json, time
+start = time.perf_counter()
+from ik_node.core import kernel
+from ik_node.core.solver import warm_up
+warm_up()
+stats = kernel.solve_goals_parallel.stats
+print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_path,
+                  'hits': sum(stats.cache_hits.values()),
+                  'misses': sum(stats.cache_misses.values()), 'module': kernel.__file__}))
+"""
+
+
+def test_compiled_kernels_are_cached_when_the_package_is_read_only():
+    """As in an installed colcon workspace: numba falls back to the user's cache dir."""
+    import json
+    import shutil
+    import tempfile
+    top = Path(tempfile.mkdtemp(prefix='ik_node_read_only_'))
+    try:
+        site, home = top / 'site', top / 'home'
+        shutil.copytree(ROOT / 'ik_node', site / 'ik_node',
+                        ignore=shutil.ignore_patterns('__pycache__'))
+        home.mkdir()
+        env = {**os.environ, 'PYTHONPATH': str(site), 'HOME': str(home)}
+        env.pop('NUMBA_CACHE_DIR', None)
+        env.pop('XDG_CACHE_HOME', None)
+        command = [sys.executable, '-c', _CACHE_PROBE]
+        if os.geteuid() == 0:
+            # Root writes through permission bits: mount the package read-only instead,
+            # in a mount namespace of the child's own.
+            command = ['unshare', '--mount', 'sh', '-c',
+                       'mount --bind "$0" "$0" && mount -o remount,ro,bind "$0" && exec "$@"',
+                       str(site), *command]
+        else:
+            for path in [site, *site.rglob('*')]:
+                os.chmod(path, 0o555 if path.is_dir() else 0o444)
+        runs = []
+        for _ in range(2):
+            done = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                                  env=env, cwd=top)
+            assert done.returncode == 0, done.stderr
+            runs.append(json.loads(done.stdout.splitlines()[-1]))
+        assert all(run['module'].startswith(str(site)) for run in runs)
+        assert runs[0]['path'].startswith(str(home)), runs[0]
+        assert not list(site.rglob('__pycache__'))
+        assert runs[1]['hits'] >= 1 and runs[1]['misses'] == 0, runs[1]
+        print(f'first compile {runs[0]["seconds"]:.1f} s, cached load {runs[1]["seconds"]:.2f} s')
+    finally:
+        for path in [top, *top.rglob('*')]:
+            if path.is_dir():
+                os.chmod(path, 0o755)
+        shutil.rmtree(top, ignore_errors=True)
