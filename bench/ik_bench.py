@@ -9,15 +9,19 @@ sees the same goals and seeds in the same run. Compare ratios, not absolute time
 machines are shared.
 """
 
+import resource
 import time
 
 from bench.chains import bench_chains, check, make_goals
 from bench.peers import PEERS
-from ik_node.core import METHODS, Solver, SolverSettings
+from ik_node.core import METHODS, planar_chain, Solver, SolverSettings
+from ik_node.core.solver import warm_up
+import numba
 import numpy as np
 
 SEEDINGS = ('middle', 'random')
-BATCH_SIZES = (1, 100, 10000)
+BATCH_SIZES = (1, 100, 10000, 100000)
+CHAIN_LENGTHS = (3, 10, 30, 100)
 
 
 def _summary(name, seeding, successes, times, iterations=None):
@@ -54,32 +58,85 @@ def bench_peer(peer, bench_chain, goals, seeding):
     return _summary(peer.name, seeding, successes, times)
 
 
-def batch_throughput(bench_chain, goals_by_size):
-    """Return solves per second of ``lm`` batch solves at each size, with the success rate."""
+def batch_throughput(bench_chain, goals):
+    """
+    Return ``lm`` batch solves per second at each size, on one thread and on all cores.
+
+    Every size solves the first ``size`` goals of ``goals`` (random seeds); size 1 is a
+    loop of single solves. Success is judged by ``check``; the process's peak resident
+    memory is read after each run.
+    """
     solver = Solver(bench_chain.chain, SolverSettings())
-    rates = {}
-    for size, goals in goals_by_size.items():
-        orientations = goals.quaternions if bench_chain.pose_goals else None
-        seeds = goals.seeds['random']
-        if size == 1:
-            count = min(len(seeds), 300)
+    orientations = goals.quaternions if bench_chain.pose_goals else None
+    seeds = goals.seeds['random']
+    cores = numba.config.NUMBA_NUM_THREADS
+    rows = []
+    for size in BATCH_SIZES:
+        for threads in sorted({1, cores}):
+            if size == 1 and threads > 1:
+                continue
+            numba.set_num_threads(threads)
+            count = 2000 if size == 1 else size
             start = time.perf_counter()
-            results = [solver.solve_batch(goals.positions[i:i + 1],
-                                          None if orientations is None else
-                                          orientations[i:i + 1], seeds[i:i + 1])
-                       for i in range(count)]
+            if size == 1:
+                answers = [solver.solve(goals.positions[i], None if orientations is None
+                                        else orientations[i], seeds[i]).positions
+                           for i in range(count)]
+            else:
+                answers = solver.solve_batch(goals.positions[:count], None if orientations
+                                             is None else orientations[:count],
+                                             seeds[:count]).positions
             elapsed = time.perf_counter() - start
-            answers = [result.positions[0] for result in results]
-        else:
-            count = min(size, len(seeds))
+            success = np.mean([check(bench_chain, goals, i, answers[i]) for i in range(count)])
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            rows.append((size, threads, count / elapsed, float(success), peak))
+    numba.set_num_threads(cores)
+    return rows
+
+
+def iteration_cost(lengths=CHAIN_LENGTHS, goals=200):
+    """
+    Return microseconds per Newton iteration (lm, one thread) on planar chains.
+
+    Each chain is 1 m long and chases unreachable goals 2 m away, so every solve runs
+    attempts and restarts until its iteration budget, never converging early: the time
+    per iteration includes FK, the Jacobian, the step and the restart bookkeeping.
+    """
+    numba.set_num_threads(1)
+    rows = []
+    for length in lengths:
+        chain = planar_chain([1.0 / length] * length)
+        solver = Solver(chain, SolverSettings(max_restarts=50, timeout=10.0))
+        angles = np.linspace(0.0, 2 * np.pi, goals, endpoint=False)
+        targets = 2.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        best = np.inf
+        for _ in range(3):
             start = time.perf_counter()
-            result = solver.solve_batch(goals.positions[:count], None if orientations is None
-                                        else orientations[:count], seeds[:count])
-            elapsed = time.perf_counter() - start
-            answers = result.positions
-        success = np.mean([check(bench_chain, goals, i, answers[i]) for i in range(count)])
-        rates[size] = (count / elapsed, float(success))
-    return rates
+            result = solver.solve_batch(targets)
+            best = min(best, time.perf_counter() - start)
+        rows.append((length, best / result.iterations.sum() * 1e6))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return rows
+
+
+def compile_times():
+    """Return (first compile, cached load) of the kernels in [s], each in a fresh process."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+    cache = tempfile.mkdtemp(prefix='ik_node_bench_cache_')
+    script = ('import time; t = time.perf_counter(); from ik_node.core.solver import warm_up; '
+              'warm_up(); print(time.perf_counter() - t)')
+    try:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        times = [float(subprocess.run([sys.executable, '-c', script], env=env, check=True,
+                                      capture_output=True, text=True).stdout)
+                 for _ in range(2)]
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+    return times
 
 
 def convergence_trace(bench_chain, goals, index, method, iterations=60):
@@ -143,7 +200,8 @@ def _format_table(rows):
 
 
 def run(count=1000, plot_path=None, log=print):
-    """Run the whole solver benchmark; return its Markdown section."""
+    """Run the whole solver benchmark; return its Markdown section and the raw rows."""
+    warm_up()
     sections = []
     summary = {}
     for bench_chain in bench_chains():
@@ -162,19 +220,76 @@ def run(count=1000, plot_path=None, log=print):
                     log(f'  {rows[-1]["solver"]} {seeding}: {100 * rows[-1]["success"]:.1f} %,'
                         f' {rows[-1]["mean"]:.0f} us')
         big = make_goals(bench_chain, max(BATCH_SIZES), seed=7)
-        rates = batch_throughput(bench_chain, {1: goals, 100: goals, 10000: big})
+        rates = batch_throughput(bench_chain, big)
+        log(f'  batches: {rates}')
         summary[bench_chain.name] = (rows, rates)
         text = [f'### {bench_chain.name} ({bench_chain.chain.dof} joints, '
                 f'{"full pose" if bench_chain.pose_goals else "2-D position"} goals)', '',
                 _format_table(rows), '',
-                '| batch size | lm solves/s (random seeds) | success |',
-                '| ---: | ---: | ---: |']
-        text += [f'| {size} | {rate:,.0f} | {100 * success:.1f} % |'
-                 for size, (rate, success) in rates.items()]
+                '| batch size | threads | lm solves/s (random seeds) | success | peak RSS [MB] |',
+                '| ---: | ---: | ---: | ---: | ---: |']
+        text += [f'| {size} | {threads} | {rate:,.0f} | {100 * success:.1f} % | {peak:.0f} |'
+                 for size, threads, rate, success, peak in rates]
         if bench_chain.name == 'Panda' and plot_path is not None:
             hardest = convergence_plot(bench_chain, goals, plot_path)
             text += ['', f'Convergence on the Panda goal #{hardest}, the one `lm` needs most '
                      f'iterations for: [{plot_path.name}]({plot_path.name})',
                      '', f'![convergence]({plot_path.name})']
         sections.append('\n'.join(text))
+    lengths = iteration_cost()
+    log(f'iteration cost: {lengths}')
+    summary['lengths'] = lengths
+    sections.append('\n'.join(
+        ['### Cost of an iteration against chain length (planar, lm, one thread)', '',
+         '| links | us per iteration | x the 10-link cost |', '| ---: | ---: | ---: |'] +
+        [f'| {length} | {cost:.2f} | {cost / dict(lengths)[10]:.1f} |'
+         for length, cost in lengths]))
+    first, cached = compile_times()
+    summary['compile'] = (first, cached)
+    sections.append(f'### Start-up\n\nKernels compiled in a fresh process with an empty '
+                    f'cache: {first:.1f} s; loaded from the on-disk cache: {cached:.2f} s.')
+    sections.append(targets(summary))
     return '\n\n'.join(sections), summary
+
+
+def _row(rows, solver, seeds='random'):
+    return next(row for row in rows if row['solver'] == solver and row['seeds'] == seeds)
+
+
+def targets(summary):
+    """Return the issue's targets, each with the measured numbers and met or not."""
+    lines = ['### Targets (from this run)', '']
+
+    def verdict(ok):
+        return 'MET' if ok else 'NOT MET'
+    for name in ('Panda', 'UR5'):
+        rows = summary[name][0]
+        ours, trac, rtb = (_row(rows, 'ik_node lm'), _row(rows, 'TRAC-IK'),
+                           _row(rows, 'rtb ik_LM'))
+        ratio_trac, ratio_rtb = ours['mean'] / trac['mean'], ours['mean'] / rtb['mean']
+        lines.append(f'- {name}, random seeds: lm mean {ours["mean"]:.0f} us = '
+                     f'{ratio_trac:.2f}x TRAC-IK ({trac["mean"]:.0f} us; target <= 0.1x: '
+                     f'{verdict(ratio_trac <= 0.1)}) and {ratio_rtb:.2f}x rtb ik_LM '
+                     f'({rtb["mean"]:.0f} us; target <= 0.2x: {verdict(ratio_rtb <= 0.2)})')
+    panda_rows, panda_rates = summary['Panda']
+    cores = max(threads for _, threads, _, _, _ in panda_rates)
+    best = max(rate for size, threads, rate, _, _ in panda_rates if threads == cores)
+    peers = [row for row in panda_rows if row['seeds'] == 'random'
+             and not row['solver'].startswith('ik_node')]
+    fastest = min(peers, key=lambda row: row['mean'])
+    peer_rate = 1e6 / fastest['mean']
+    lines.append(f'- Panda batch, random seeds, all {cores} cores: {best:,.0f} solves/s '
+                 f'(target >= 100,000: {verdict(best >= 100000)}); {best / peer_rate:.1f}x the '
+                 f'fastest peer\'s single-thread rate ({fastest["solver"]}, {peer_rate:,.0f}/s;'
+                 f' target >= 40x: {verdict(best >= 40 * peer_rate)})')
+    lengths = dict(summary['lengths'])
+    ratio = lengths[100] / lengths[10]
+    lines.append(f'- A 100-link iteration costs {ratio:.1f}x a 10-link one (target <= 15x: '
+                 f'{verdict(ratio <= 15)})')
+    worst = min(row['success'] for name in ('planar 3-link', 'planar 10-link', 'UR5', 'Panda')
+                for row in summary[name][0] if row['solver'] != 'ik_node transpose'
+                and row['solver'].startswith('ik_node'))
+    lines.append(f'- Success of lm, dls, pinv and svd on every chain and seeding: worst '
+                 f'{100 * worst:.1f} % (target >= 99.9 %: {verdict(worst >= 0.999)}); every '
+                 f'answer is judged by our own FK and limits')
+    return '\n'.join(lines)

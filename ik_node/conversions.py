@@ -14,7 +14,6 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from ik_node.core import GoalError, joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
-from ik_node.core.solver import normalize_quaternions
 import numpy as np
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
@@ -79,7 +78,7 @@ def goal_from_pose(message, chain):
 
     :param message: ``geometry_msgs/PoseStamped``
     :param chain: ``Chain``
-    :return: ((3,) position in [m], (4,) quaternion x, y, z, w normalized)
+    :return: ((3,) position in [m], (4,) quaternion x, y, z, w, not normalized)
     :raises GoalError: wrong frame, NaN or inf, zero quaternion, or a planar chain
     """
     _check_frame(message.header, chain)
@@ -94,7 +93,8 @@ def goal_from_pose(message, chain):
     if not any(quaternion):
         raise GoalError('goal orientation is a zero quaternion; the identity is '
                         '(x, y, z, w) = (0, 0, 0, 1)')
-    return np.array(xyz), normalize_quaternions(np.array([quaternion]))[0]
+    # Any finite, nonzero quaternion: the solver normalizes it, whatever its size.
+    return np.array(xyz), np.array(quaternion)
 
 
 def joint_state(chain, positions, stamp):

@@ -24,8 +24,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _workspace(rows, dof):
-    return kernel._workspace(rows, dof)
+def _scratch(rows, dof):
+    return (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
+            np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
 
 
 def _random_rotation(rng):
@@ -75,7 +76,9 @@ def test_jacobi_svd_matches_numpy(rows, length, rank, rng):
         found = np.sort(singular)[::-1][:len(expected)]
         assert np.allclose(found, expected, atol=1e-12)
         gram = columns.T @ columns
-        assert np.allclose(gram - np.diag(np.diag(gram)), 0.0, atol=1e-12)
+        norms = np.sqrt(np.outer(np.diag(gram), np.diag(gram)))
+        assert np.all(np.abs(gram - np.diag(np.diag(gram))) <= 1e-12 * norms
+                      + 1e-13 * np.max(gram))
 
 
 def _reference_step(method, jac, residual, cost, settings):
@@ -105,7 +108,7 @@ def test_each_newton_step_matches_its_formula(method, case, rng):
         cost = 0.5 * residual @ residual
         delta = np.empty(length)
         kernel.newton_step(METHODS.index(method), jac, residual, cost, settings.damping,
-                           settings.singular_value_cutoff, _workspace(rows, length), delta)
+                           settings.singular_value_cutoff, _scratch(rows, length), delta)
         expected = _reference_step(method, jac, residual, cost, settings)
         assert np.allclose(delta, expected, rtol=1e-7, atol=1e-9), (method, case)
 
@@ -117,7 +120,7 @@ def test_damped_step_at_an_exactly_singular_jacobian_falls_back_to_the_svd():
     delta = np.empty(4)
     # damping 1e-9: J J^T + 1e-18 I is singular in floating point.
     kernel.newton_step(METHODS.index('dls'), jac, residual, 0.0, 1e-9, 1e-6,
-                       _workspace(3, 4), delta)
+                       _scratch(3, 4), delta)
     assert np.all(np.isfinite(delta))
     assert np.allclose(delta, np.linalg.pinv(jac) @ residual, atol=1e-9)
 

@@ -20,17 +20,20 @@ import ctypes
 import math
 import time
 
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE
 from numba import config, njit, prange
 import numpy as np
 
-__all__ = ['chain_frames', 'chain_kinematics', 'cholesky_solve', 'CONVERGED',
-           'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS', 'ITERATION_LIMIT',
-           'jacobian', 'log_map', 'monotonic_seconds', 'newton_step', 'project',
-           'REAL_SETTINGS', 'restart_configuration', 'singular_value_decomposition',
-           'solve_goal', 'solve_goals', 'solve_goals_parallel', 'STALLED', 'TIME_BUDGET']
+__all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'CONVERGED',
+           'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS',
+           'ITERATION_LIMIT', 'jacobian', 'log_map', 'monotonic_seconds', 'newton_step',
+           'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
+           'restart_configuration', 'singular_value_decomposition', 'solve_goal',
+           'solve_goals', 'solve_goals_parallel', 'STALLED', 'TIME_BUDGET']
 
-# How a solve ended.
+# How a solve ended; the INVALID_* codes refuse a goal before any iteration.
 CONVERGED, ITERATION_LIMIT, STALLED, TIME_BUDGET = 0, 1, 2, 3
+INVALID_POSITION, INVALID_ORIENTATION, ZERO_QUATERNION, INVALID_SEED = 4, 5, 6, 7
 # What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
 PLANAR, POSITION, POSE = 0, 1, 2
 GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
@@ -45,10 +48,10 @@ INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed')
 
 # An attempt has stalled once its cost has not fallen by this fraction for this many
 # iterations: the Newton step then circles a local minimum or presses against a limit.
-# 5 iterations without 1 % progress gives up early with no solve lost in the benchmark;
+# 3 iterations without 1 % progress gives up early with no solve lost in the benchmark;
 # the transpose method is gradient descent, whose slow, steady progress needs a longer
 # and more lenient look.
-_STALL_ITERATIONS = 5
+_STALL_ITERATIONS = 3
 _PROGRESS_FRACTION = 1e-2
 _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
@@ -57,7 +60,12 @@ _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 _ERROR_DAMPING = 0.1
 # pinv drops singular values below this fraction of the largest (numpy's pinv default).
 _PINV_CUTOFF = 1e-15
-_JACOBI_SWEEPS = 40
+# The SVD's resolution: Jacobi sweeps end when every pair of columns is orthogonal to
+# this relative precision (a bound near machine epsilon is often never met, and costs
+# sweeps), so singular values below it, relative to the largest, are rounding noise and
+# count as 0 for every method.
+_SVD_RESOLUTION = 1e-13
+_JACOBI_SWEEPS = 30
 _TWO_PI = 2.0 * math.pi
 
 # --- the clock --------------------------------------------------------------------------
@@ -103,7 +111,7 @@ else:
 
 # --- kinematics -------------------------------------------------------------------------
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def local_transform(origin, axis, prismatic, q, out):
     """
     Write T_i = origin @ motion(q): the joint's transform from its parent frame.
@@ -139,7 +147,7 @@ def local_transform(origin, axis, prismatic, q, out):
     out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def compose(left, right, out):
     """Write the product of two homogeneous transforms (last rows 0 0 0 1) into ``out``."""
     for row in range(3):
@@ -151,7 +159,7 @@ def compose(left, right, out):
     out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local):
     """
     Write the prefix products A_{i+1} = T_1 ... T_i and the tool frame (eq. 2-4).
@@ -172,7 +180,7 @@ def forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local):
     compose(frames[len(q) - 1], tool, tip)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def jacobian(axes, prismatic, frames, tip, kind, angular_weight, out):
     """
     Write the Jacobian's rows for a goal of ``kind``, one column per joint, in O(n).
@@ -212,7 +220,13 @@ def jacobian(axes, prismatic, frames, tip, kind, angular_weight, out):
             out[5, index] = angular_weight * wz
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
+def _row_dot(left, row, right, other):
+    return (left[row, 0] * right[other, 0] + left[row, 1] * right[other, 1]
+            + left[row, 2] * right[other, 2])
+
+
+@njit(cache=True, nogil=True, inline='always')
 def log_map(goal, tip, out):
     """
     Write log(G R^T), the rotation vector from the tool's rotation R to the goal's G.
@@ -225,29 +239,28 @@ def log_map(goal, tip, out):
     :param out: (3,) result in [rad]
     :return: the angle in [rad]
     """
-    delta = np.empty((3, 3))
-    for row in range(3):
-        for column in range(3):
-            delta[row, column] = (goal[row, 0] * tip[column, 0] + goal[row, 1] * tip[column, 1]
-                                  + goal[row, 2] * tip[column, 2])
-    sx = 0.5 * (delta[2, 1] - delta[1, 2])
-    sy = 0.5 * (delta[0, 2] - delta[2, 0])
-    sz = 0.5 * (delta[1, 0] - delta[0, 1])
+    # delta = G R^T, written out: nine dot products of rows.
+    d00, d01, d02, d10, d11, d12, d20, d21, d22 = (
+        _row_dot(goal, 0, tip, 0), _row_dot(goal, 0, tip, 1), _row_dot(goal, 0, tip, 2),
+        _row_dot(goal, 1, tip, 0), _row_dot(goal, 1, tip, 1), _row_dot(goal, 1, tip, 2),
+        _row_dot(goal, 2, tip, 0), _row_dot(goal, 2, tip, 1), _row_dot(goal, 2, tip, 2))
+    sx = 0.5 * (d21 - d12)
+    sy = 0.5 * (d02 - d20)
+    sz = 0.5 * (d10 - d01)
     sine = math.sqrt(sx * sx + sy * sy + sz * sz)
-    cosine = 0.5 * (delta[0, 0] + delta[1, 1] + delta[2, 2] - 1.0)
+    cosine = 0.5 * (d00 + d11 + d22 - 1.0)
     angle = math.atan2(sine, cosine)
     if sine < 1e-6 and cosine < 0.0:
-        best, best_norm = 0, -1.0
-        for column in range(3):
-            norm = 0.0
-            for row in range(3):
-                value = delta[row, column] + (1.0 if row == column else 0.0)
-                norm += value * value
-            if norm > best_norm:
-                best, best_norm = column, norm
-        scale = angle / math.sqrt(best_norm)
-        for row in range(3):
-            out[row] = (delta[row, best] + (1.0 if row == best else 0.0)) * scale
+        # The largest column of delta + I = 2 a a^T is the axis (up to sign).
+        c0 = (d00 + 1.0, d10, d20)
+        c1 = (d01, d11 + 1.0, d21)
+        c2 = (d02, d12, d22 + 1.0)
+        n0 = c0[0] * c0[0] + c0[1] * c0[1] + c0[2] * c0[2]
+        n1 = c1[0] * c1[0] + c1[1] * c1[1] + c1[2] * c1[2]
+        n2 = c2[0] * c2[0] + c2[1] * c2[1] + c2[2] * c2[2]
+        column, norm = (c0, n0) if n0 >= n1 and n0 >= n2 else ((c1, n1) if n1 >= n2 else (c2, n2))
+        scale = angle / math.sqrt(norm)
+        out[0], out[1], out[2] = column[0] * scale, column[1] * scale, column[2] * scale
         return angle
     scale = angle / max(sine, 1e-300)
     out[0], out[1], out[2] = sx * scale, sy * scale, sz * scale
@@ -276,7 +289,7 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
 
 # --- factorizations ---------------------------------------------------------------------
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def cholesky_solve(matrix, right, factor, out):
     """
     Solve ``matrix @ out = right`` for a symmetric positive definite (m, m) ``matrix``.
@@ -334,6 +347,13 @@ def singular_value_decomposition(matrix, columns, rotations, singular):
     for i in range(rows):
         for j in range(rows):
             rotations[i, j] = 1.0 if i == j else 0.0
+    # A column whose norm is rounding noise beside the largest is a zero singular value:
+    # rotating it against the others would never converge.
+    negligible = 0.0
+    for i in range(length):
+        for j in range(rows):
+            negligible = max(negligible, columns[i, j] * columns[i, j])
+    negligible *= length * _SVD_RESOLUTION * _SVD_RESOLUTION
     for _ in range(_JACOBI_SWEEPS):
         rotated = False
         for p in range(rows - 1):
@@ -343,7 +363,8 @@ def singular_value_decomposition(matrix, columns, rotations, singular):
                     alpha += columns[i, p] * columns[i, p]
                     beta += columns[i, r] * columns[i, r]
                     gamma += columns[i, p] * columns[i, r]
-                if gamma == 0.0 or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                if alpha <= negligible or beta <= negligible or \
+                        abs(gamma) <= _SVD_RESOLUTION * math.sqrt(alpha * beta):
                     continue
                 rotated = True
                 zeta = (beta - alpha) / (2.0 * gamma)
@@ -369,21 +390,22 @@ def singular_value_decomposition(matrix, columns, rotations, singular):
 
 # --- the steps of the five inverses -----------------------------------------------------
 
-@njit(cache=True, nogil=True)
-def _svd_step(jacobian_rows, residual, cutoff, damping_squared, work, delta):
+@njit(cache=True, nogil=True, inline='always')
+def _svd_step(jacobian_rows, residual, cutoff, damping_squared, columns, rotations, singular,
+              delta):
     """
     Write delta = W diag(f(s)) V^T r from the SVD, with f(s) = 1/(s^2 + lambda^2).
 
     Singular values at or below ``cutoff`` count as 0 (their direction is dropped).
     """
-    columns, rotations, singular = work[0], work[1], work[2]
     singular_value_decomposition(jacobian_rows, columns, rotations, singular)
     largest = 0.0
     for j in range(len(singular)):
         largest = max(largest, singular[j])
+    floor = max(cutoff, _SVD_RESOLUTION) * largest
     delta[:] = 0.0
     for j in range(len(singular)):
-        if not singular[j] > cutoff * largest or singular[j] == 0.0:
+        if not singular[j] > floor:
             continue
         projection = 0.0
         for i in range(len(residual)):
@@ -393,10 +415,10 @@ def _svd_step(jacobian_rows, residual, cutoff, damping_squared, work, delta):
             delta[i] += columns[i, j] * factor
 
 
-@njit(cache=True, nogil=True)
-def _damped_step(jacobian_rows, residual, damping_squared, work, delta):
+@njit(cache=True, nogil=True, inline='always')
+def _damped_step(jacobian_rows, residual, damping_squared, scratch, delta):
     """Write delta = J^T (J J^T + lambda^2 I)^-1 r, solved in the small task space."""
-    gram, factor, solution = work[3], work[4], work[5][:, 0]
+    columns, rotations, singular, gram, factor, solution = scratch
     rows, length = jacobian_rows.shape
     for i in range(rows):
         for j in range(i + 1):
@@ -407,7 +429,8 @@ def _damped_step(jacobian_rows, residual, damping_squared, work, delta):
         gram[i, i] += damping_squared
     if not cholesky_solve(gram, residual, factor, solution):
         # Too close to singular for Cholesky in floating point: the SVD is exact there.
-        _svd_step(jacobian_rows, residual, 0.0, damping_squared, work, delta)
+        _svd_step(jacobian_rows, residual, 0.0, damping_squared, columns, rotations, singular,
+                  delta)
         return
     for k in range(length):
         total = 0.0
@@ -416,7 +439,7 @@ def _damped_step(jacobian_rows, residual, damping_squared, work, delta):
         delta[k] = total
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def _transpose_step(jacobian_rows, residual, delta):
     """Write Buss' delta = alpha J^T r, alpha = <r, J J^T r> / |J J^T r|^2."""
     rows, length = jacobian_rows.shape
@@ -438,7 +461,7 @@ def _transpose_step(jacobian_rows, residual, delta):
 
 
 @njit(cache=True, nogil=True)
-def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work, delta):
+def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch, delta):
     """
     Write the step delta = J^-1 r of ``method`` (LM, DLS, PINV, SVD or TRANSPOSE).
 
@@ -448,20 +471,23 @@ def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work, de
     :param cost: |g - e|^2 / 2, for lm's damping
     :param damping: the damping setting in [m]
     :param cutoff: svd's singular value cutoff, a fraction of the largest
-    :param work: scratch arrays from ``_workspace``
+    :param scratch: (columns, rotations, singular, gram, factor, solution) scratch arrays,
+        shaped (n, m), (m, m), (m,), (m, m), (m, m), (m,)
     :param delta: (n,) result in [rad] or [m]
     """
     if method == LM:
         # Sugihara (2011): damping that shrinks with the error keeps Newton's quadratic
         # convergence near a solution and stays bounded at singularities.
         _damped_step(jacobian_rows, residual, _ERROR_DAMPING * cost + damping * damping,
-                     work, delta)
+                     scratch, delta)
     elif method == DLS:
-        _damped_step(jacobian_rows, residual, damping * damping, work, delta)
+        _damped_step(jacobian_rows, residual, damping * damping, scratch, delta)
     elif method == PINV:
-        _svd_step(jacobian_rows, residual, _PINV_CUTOFF, 0.0, work, delta)
+        _svd_step(jacobian_rows, residual, _PINV_CUTOFF, 0.0, scratch[0], scratch[1],
+                  scratch[2], delta)
     elif method == SVD:
-        _svd_step(jacobian_rows, residual, cutoff, 0.0, work, delta)
+        _svd_step(jacobian_rows, residual, cutoff, 0.0, scratch[0], scratch[1], scratch[2],
+                  delta)
     else:
         _transpose_step(jacobian_rows, residual, delta)
 
@@ -483,7 +509,7 @@ def project(q, lower, upper, wrapped, wrap_lower, wrap_upper):
         q[j] = value
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def _mix32(value):
     """Return a 32-bit hash of ``value`` (Wellons' lowbias32): counter-based randomness."""
     value &= 0xFFFFFFFF
@@ -509,10 +535,14 @@ def restart_configuration(random_seed, restart, low, high, q):
         q[j] = low[j] + uniform * (high[j] - low[j])
 
 
-@njit(cache=True, nogil=True)
-def _release_blocked(q, lower, upper, delta, jacobian_rows):
+@njit(cache=True, nogil=True, inline='always')
+def release_blocked(q, lower, upper, delta, jacobian_rows):
     """
     Zero the Jacobian columns of joints on a limit that ``delta`` pushes past it.
+
+    Solving the step again without them gives the best step of the free joints (an
+    active-set step); clipping alone would leave the step pointing where the arm cannot
+    go, and first attempts die pressed against limits.
 
     :return: True when a column was zeroed, so the step must be solved again
     """
@@ -525,11 +555,84 @@ def _release_blocked(q, lower, upper, delta, jacobian_rows):
     return blocked
 
 
+# --- goals ------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _within(values, count, magnitude):
+    """Tell whether the first ``count`` values are finite and at most ``magnitude``."""
+    for index in range(count):
+        if not abs(values[index]) <= magnitude:  # False for NaN too
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def quaternion_rotation(quaternion, out):
+    """
+    Write the rotation matrix of a quaternion (x, y, z, w) of any finite size.
+
+    Dividing by the largest component first keeps the norm from overflowing (a component
+    of 1e200) or underflowing (1e-200): such a quaternion means its direction.
+
+    :param quaternion: (4,) quaternion
+    :param out: (3, 3) result
+    :return: 0, INVALID_ORIENTATION (NaN or inf) or ZERO_QUATERNION
+    """
+    largest = 0.0
+    for index in range(4):
+        if not math.isfinite(quaternion[index]):
+            return INVALID_ORIENTATION
+        largest = max(largest, abs(quaternion[index]))
+    if largest == 0.0:
+        return ZERO_QUATERNION
+    x, y, z, w = (quaternion[0] / largest, quaternion[1] / largest, quaternion[2] / largest,
+                  quaternion[3] / largest)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    out[0, 0], out[0, 1], out[0, 2] = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), \
+        2.0 * (x * z + y * w)
+    out[1, 0], out[1, 1], out[1, 2] = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), \
+        2.0 * (y * z - x * w)
+    out[2, 0], out[2, 1], out[2, 2] = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), \
+        1.0 - 2.0 * (x * x + y * y)
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def check_goal(goal_position, goal_quaternion, kind, seed, rotation):
+    """
+    Check one goal and seed, and write the goal's rotation (POSE goals).
+
+    :return: 0, or the INVALID_* code of the first problem
+    """
+    if not _within(goal_position, 2 if kind == PLANAR else 3, MAX_GOAL_MAGNITUDE):
+        return INVALID_POSITION
+    if kind == POSE:
+        code = quaternion_rotation(goal_quaternion, rotation)
+        if code:
+            return code
+    if not _within(seed, len(seed), MAX_GOAL_MAGNITUDE):
+        return INVALID_SEED
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def first_invalid_goal(goal_positions, goal_quaternions, kind, seeds):
+    """Return (row, INVALID_* code) of the first goal ``check_goal`` refuses, or (-1, 0)."""
+    rotation = np.empty((3, 3))
+    for goal in range(len(seeds)):
+        code = check_goal(goal_positions[goal], goal_quaternions[goal], kind, seeds[goal],
+                          rotation)
+        if code:
+            return goal, code
+    return -1, 0
+
+
 # --- one goal's solve -------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, work, jacobian_rows,
-              residual):
+def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+              jacobian_rows, residual):
     """
     Write J and the residual g - e at q; return (cost, position error, orientation error).
 
@@ -537,7 +640,6 @@ def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, work, jacobi
     the cost is |g - e|^2 / 2 over the weighted residual.
     """
     origins, axes, prismatic, tool = chain
-    frames, tip, local = work[6], work[7], work[8]
     forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
     jacobian(axes, prismatic, frames, tip, kind, weight, jacobian_rows)
     squared = 0.0
@@ -553,15 +655,7 @@ def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, work, jacobi
 
 
 @njit(cache=True, nogil=True)
-def _workspace(rows, dof):
-    """Allocate one solve's working memory: once per goal, never per iteration."""
-    return (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
-            np.empty((rows, rows)), np.empty((rows, rows)), np.empty((rows, 1)),
-            np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)))
-
-
-@njit(cache=True, nogil=True)
-def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, integer, out):
+def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, integer, out):
     """
     Solve one goal by Newton's method with restarts; write the best configuration.
 
@@ -577,14 +671,21 @@ def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, in
         sample_high): the clipping bounds, the full-turn joints and their limits, and the
         range restarts are drawn from
     :param goal_position: (3,) goal in [m]; z unused for PLANAR goals
-    :param goal_rotation: (3, 3) goal rotation; used for POSE goals only
+    :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
+        for POSE goals only
     :param kind: PLANAR, POSITION or POSE
     :param seed: (n,) start configuration
     :param real: float settings in the order of ``REAL_SETTINGS``
     :param integer: integer settings in the order of ``INTEGER_SETTINGS``
     :param out: (n,) result: the answer
-    :return: (status, iterations, restarts, position error [m], orientation error [rad])
+    :return: (status, iterations, restarts, position error [m], orientation error [rad]);
+        status is an INVALID_* code, and nothing else is set, for a goal ``check_goal``
+        refuses
     """
+    goal_rotation = np.empty((3, 3))
+    code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
+    if code:
+        return code, 0, 0, 0.0, 0.0
     lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high = limits
     position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
     damping, cutoff, max_joint_step, timeout = real[3], real[4], real[5], real[6]
@@ -597,7 +698,10 @@ def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, in
     deadline = monotonic_seconds() + timeout
     dof = len(seed)
     rows = _GOAL_ROWS[kind]
-    work = _workspace(rows, dof)
+    # Working memory, allocated once per goal, never per iteration.
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
+               np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
     jacobian_rows = np.empty((rows, dof))
     residual = np.empty(rows)
     delta = np.empty(dof)
@@ -613,7 +717,8 @@ def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, in
         attempt_iterations = 0
         while True:
             cost, position_error, orientation_error = _evaluate(
-                chain, q, goal_position, goal_rotation, kind, weight, work, jacobian_rows,
+                chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+                jacobian_rows,
                 residual)
             if cost < best_cost:
                 best_cost = cost
@@ -638,10 +743,11 @@ def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, in
             if monotonic_seconds() > deadline:
                 status = TIME_BUDGET
                 break
-            newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work, delta)
-            if _release_blocked(q, lower, upper, delta, jacobian_rows):
-                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, work,
+            for _ in range(2):
+                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
                             delta)
+                if not release_blocked(q, lower, upper, delta, jacobian_rows):
+                    break
             largest = 0.0
             for j in range(dof):
                 largest = max(largest, abs(delta[j]))
@@ -658,13 +764,13 @@ def solve_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, in
 
 
 @njit(cache=True, nogil=True)
-def solve_goals(chain, limits, goal_positions, goal_rotations, kind, seeds, real, integer,
+def solve_goals(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
                 positions, status, counts, errors):
     """
     Solve goals one after another on this thread; see ``solve_goals_parallel``.
 
     :param goal_positions: (count, 3) goals in [m]
-    :param goal_rotations: (count, 3, 3) goal rotations (POSE goals only)
+    :param goal_quaternions: (count, 4) goal orientations (POSE goals only)
     :param seeds: (count, n) start configurations
     :param positions: (count, n) result: answers
     :param status: (count,) result: status codes
@@ -672,14 +778,14 @@ def solve_goals(chain, limits, goal_positions, goal_rotations, kind, seeds, real
     :param errors: (count, 2) result: position [m] and orientation [rad] errors
     """
     for goal in range(len(seeds)):
-        outcome = solve_goal(chain, limits, goal_positions[goal], goal_rotations[goal], kind,
-                             seeds[goal], real, integer, positions[goal])
+        outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal],
+                             kind, seeds[goal], real, integer, positions[goal])
         status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
         errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def solve_goals_parallel(chain, limits, goal_positions, goal_rotations, kind, seeds, real,
+def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
                          integer, positions, status, counts, errors):
     """
     Solve goals on every numba thread, with the arguments of ``solve_goals``.
@@ -688,7 +794,7 @@ def solve_goals_parallel(chain, limits, goal_positions, goal_rotations, kind, se
     threads or on which goals share a batch.
     """
     for goal in prange(len(seeds)):
-        outcome = solve_goal(chain, limits, goal_positions[goal], goal_rotations[goal], kind,
-                             seeds[goal], real, integer, positions[goal])
+        outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal],
+                             kind, seeds[goal], real, integer, positions[goal])
         status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
         errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]

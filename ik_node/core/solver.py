@@ -21,12 +21,11 @@ import threading
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
-from ik_node.core.rotations import quaternion_to_matrix
 from ik_node.core.settings import METHODS, SolverSettings
 import numba
 import numpy as np
 
-__all__ = ['BatchResult', 'IKResult', 'normalize_quaternions', 'REASONS', 'Solver', 'warm_up']
+__all__ = ['BatchResult', 'IKResult', 'REASONS', 'Solver', 'warm_up']
 
 #: Why a solve ended, with words for people.
 REASONS = {
@@ -35,8 +34,7 @@ REASONS = {
     'stalled': 'no solution: every attempt stalled (goal unreachable or blocked by limits)',
     'time_budget': 'no solution within the time budget',
 }
-_STATUS_REASONS = np.array(['converged', 'iteration_limit', 'stalled', 'time_budget'],
-                           dtype=object)
+_STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4))
 
@@ -142,6 +140,8 @@ class Solver:
                                for name in kernel.REAL_SETTINGS])
         self._integer = np.array([METHODS.index(settings.method), settings.max_iterations,
                                   settings.max_restarts, settings.random_seed], dtype=np.int64)
+        self._middle = chain.middle_configuration()
+        self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
     def solve(self, position, orientation=None, seed=None):
         """
@@ -154,10 +154,20 @@ class Solver:
         :raises GoalError: a goal or seed of the wrong size, NaN, inf or beyond
             ``MAX_GOAL_MAGNITUDE``, or a zero quaternion
         """
-        positions = np.asarray(position, dtype=float)[None]
-        orientations = None if orientation is None else np.asarray(orientation, dtype=float)[None]
-        seeds = None if seed is None else np.asarray(seed, dtype=float)[None]
-        return self._run(positions, orientations, seeds)[0]
+        # The kernel checks values; only shapes are checked here, so that a solve costs
+        # a few microseconds of Python.
+        positions, quaternions, kind = self._goal_arrays(
+            np.asarray(position, dtype=float)[None],
+            None if orientation is None else np.asarray(orientation, dtype=float)[None])
+        seeds = self._seed_array(None if seed is None else np.asarray(seed, dtype=float)[None], 1)
+        answer = np.empty(self.chain.dof)
+        status, iterations, restarts, position_error, orientation_error = kernel.solve_goal(
+            self.chain.kernel_arrays, self._limits, positions[0], quaternions[0], kind,
+            seeds[0], self._real, self._integer, answer)
+        if status >= kernel.INVALID_POSITION:
+            raise self._invalid(0, status, positions, quaternions, seeds)
+        return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
+                        restarts, position_error, orientation_error)
 
     def solve_batch(self, positions, orientations=None, seeds=None):
         """
@@ -167,71 +177,79 @@ class Solver:
         :param orientations: optional (count, 4) goal quaternions (x, y, z, w)
         :param seeds: optional (count, dof) start configurations, or (dof,) for all goals
         :return: ``BatchResult``; each goal has the time budget ``timeout`` of its own
-        :raises GoalError: see ``solve``; the message names the offending goal's row
+        :raises GoalError: see ``solve``; the message names the offending goal's row, and
+            no goal is solved
         """
-        return self._run(positions, orientations, seeds)
-
-    def _run(self, positions, orientations, seeds):
-        goal_positions, goal_rotations = self._check_goals(positions, orientations)
+        goal_positions, quaternions, kind = self._goal_arrays(
+            np.asarray(positions, dtype=float),
+            None if orientations is None else np.asarray(orientations, dtype=float))
         count = len(goal_positions)
-        initial = self._check_seeds(seeds, count)
-        if self.chain.planar:
-            kind = kernel.GOAL_KINDS['planar']
-        else:
-            kind = kernel.GOAL_KINDS['position' if goal_rotations is None else 'pose']
-        targets = np.zeros((count, 3))
-        targets[:, :goal_positions.shape[1]] = goal_positions
-        rotations = np.zeros((count, 3, 3)) if goal_rotations is None else \
-            np.ascontiguousarray(goal_rotations)
+        initial = self._seed_array(None if seeds is None else np.asarray(seeds, dtype=float),
+                                   count)
+        row, code = kernel.first_invalid_goal(goal_positions, quaternions, kind, initial)
+        if code:
+            raise self._invalid(row, code, goal_positions, quaternions, initial)
         answers = np.empty((count, self.chain.dof))
         status = np.empty(count, dtype=np.int64)
         counts = np.empty((count, 2), dtype=np.int64)
         errors = np.empty((count, 2))
-        arguments = (self.chain.kernel_arrays, self._limits, targets, rotations, kind,
+        arguments = (self.chain.kernel_arrays, self._limits, goal_positions, quaternions, kind,
                      initial, self._real, self._integer, answers, status, counts, errors)
         if count >= _PARALLEL_BATCH and numba.get_num_threads() > 1:
             with _PARALLEL_LOCK:
                 kernel.solve_goals_parallel(*arguments)
         else:
             kernel.solve_goals(*arguments)
-        return BatchResult(answers, status == kernel.CONVERGED, _STATUS_REASONS[status],
+        return BatchResult(answers, status == kernel.CONVERGED,
+                           np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
                            errors[:, 1].copy())
 
-    def _check_goals(self, positions, orientations):
+    def _goal_arrays(self, positions, orientations):
+        """Return (count, 3) positions, (count, 4) quaternions and the goal kind."""
         size = self.chain.goal_size
-        goal_positions = np.asarray(positions, dtype=float)
-        if goal_positions.ndim != 2 or goal_positions.shape[1] != size:
+        if positions.ndim != 2 or positions.shape[1] != size:
             kind = 'planar' if self.chain.planar else 'spatial'
-            shape = goal_positions.shape[1:] if goal_positions.ndim == 2 else goal_positions.shape
+            shape = positions.shape[1:] if positions.ndim == 2 else positions.shape
             raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape {shape}')
-        _require_finite(goal_positions, 'goal position', MAX_GOAL_MAGNITUDE)
+        count = len(positions)
+        if size == 2:
+            positions = np.concatenate([positions, np.zeros((count, 1))], axis=1)
         if orientations is None:
-            return goal_positions, None
+            return np.ascontiguousarray(positions), np.zeros((count, 4)), self._position_kind
         if self.chain.planar:
             raise GoalError('a planar chain takes position goals only, got an orientation')
-        quaternions = np.asarray(orientations, dtype=float)
-        if quaternions.shape != (len(goal_positions), 4):
+        if orientations.shape != (count, 4):
             raise GoalError(f'orientations must be one quaternion (x, y, z, w) per goal, shape '
-                            f'({len(goal_positions)}, 4); got {quaternions.shape}')
-        _require_finite(quaternions, 'goal orientation')
-        return goal_positions, quaternion_to_matrix(normalize_quaternions(quaternions))
+                            f'({count}, 4); got {orientations.shape}')
+        return (np.ascontiguousarray(positions), np.ascontiguousarray(orientations),
+                kernel.GOAL_KINDS['pose'])
 
-    def _check_seeds(self, seeds, count):
+    def _seed_array(self, seeds, count):
         dof = self.chain.dof
         if seeds is None:
-            return np.tile(self.chain.middle_configuration(), (count, 1))
-        initial = np.asarray(seeds, dtype=float)
-        if initial.ndim == 1:
-            initial = np.tile(initial, (count, 1))
-        if initial.shape != (count, dof):
+            return np.tile(self._middle, (count, 1))
+        if seeds.ndim == 1:
+            seeds = np.tile(seeds, (count, 1))
+        if seeds.shape != (count, dof):
             raise GoalError(f'seeds must have {dof} joint positions per goal '
                             f'({shorten(", ".join(self.chain.joint_names))}), got shape '
-                            f'{initial.shape}')
+                            f'{seeds.shape}')
         # A seed a little outside the limits (a measured joint state) is brought within
         # them by the kernel, not refused.
-        _require_finite(initial, 'seed', MAX_GOAL_MAGNITUDE)
-        return np.ascontiguousarray(initial)
+        return np.ascontiguousarray(seeds)
+
+    def _invalid(self, row, code, positions, quaternions, seeds):
+        """Return the ``GoalError`` for goal ``row``, which the kernel refused with ``code``."""
+        size = self.chain.goal_size
+        if code == kernel.INVALID_POSITION:
+            return _bad_values(positions[row, :size], f'goal position {row}', MAX_GOAL_MAGNITUDE)
+        if code == kernel.INVALID_ORIENTATION:
+            return _bad_values(quaternions[row], f'goal orientation {row}', np.inf)
+        if code == kernel.ZERO_QUATERNION:
+            return GoalError(f'goal {row} has a zero quaternion; the identity is (x, y, z, w) = '
+                             f'(0, 0, 0, 1)')
+        return _bad_values(seeds[row], f'seed {row}', MAX_GOAL_MAGNITUDE)
 
 
 def warm_up():
@@ -254,33 +272,9 @@ def warm_up():
     kinematics(chain, np.zeros(2))
 
 
-def normalize_quaternions(quaternions):
-    """
-    Return unit quaternions, whatever the size of the finite input.
-
-    Dividing by the largest component first keeps the norm from overflowing (a component
-    of 1e200) or underflowing (1e-200), so such a quaternion means its direction.
-
-    :param quaternions: (count, 4) finite quaternions (x, y, z, w)
-    :return: (count, 4) unit quaternions
-    :raises GoalError: a quaternion whose components are all 0
-    """
-    largest = np.max(np.abs(quaternions), axis=1)
-    if np.any(largest == 0.0):
-        row = int(np.argmin(largest))
-        raise GoalError(f'goal {row} has a zero quaternion; the identity is (x, y, z, w) = '
-                        f'(0, 0, 0, 1)')
-    scaled = quaternions / largest[:, None]
-    return scaled / np.sqrt(np.sum(scaled * scaled, axis=1))[:, None]
-
-
-def _require_finite(array, what, magnitude=np.inf):
-    finite = np.all(np.isfinite(array), axis=1)
-    if not finite.all():
-        row = int(np.argmin(finite))
-        raise GoalError(f'{what} {row} is not finite: {shorten(array[row].tolist())}')
-    small = np.all(np.abs(array) <= magnitude, axis=1)
-    if not small.all():
-        row = int(np.argmin(small))
-        raise GoalError(f'{what} {row} is out of range: {shorten(array[row].tolist())}; '
-                        f'coordinates are limited to +-{magnitude:g}')
+def _bad_values(values, what, magnitude):
+    """Return the GoalError for values that are not finite or beyond ``magnitude``."""
+    if not np.all(np.isfinite(values)):
+        return GoalError(f'{what} is not finite: {shorten(values.tolist())}')
+    return GoalError(f'{what} is out of range: {shorten(values.tolist())}; coordinates are '
+                     f'limited to +-{magnitude:g}')
