@@ -7,6 +7,8 @@ good or bad, is answered on ``status`` with the goal's stamp, which is how a req
 matches an answer to its request.
 """
 
+import collections
+import threading
 import time
 import traceback
 
@@ -22,9 +24,8 @@ import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -99,14 +100,21 @@ class IKNode(Node):
         self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
         self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
         self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
-        # Goals are served one callback at a time, in order (warm starts follow the
-        # stream), in a group of their own: the parameter services stay in the default
-        # group, so a multi-threaded executor answers them during a long solve.
-        goals = MutuallyExclusiveCallbackGroup()
+        # The executor's thread takes goals, checks them and queues them; one solver
+        # thread solves them in order (warm starts follow the stream). The kernels release
+        # the GIL, so parameter calls and new goals are served during a long solve, and
+        # the executor stays rclpy's fast single-threaded one.
+        self._queue = collections.deque()
+        self._queue_changed = threading.Condition()
+        self._stopping = False
+        self._dropped = 0
+        self._solver_thread = threading.Thread(target=self._solve_queued, name='ik_node solver',
+                                               daemon=True)
+        self._solver_thread.start()
         self._point_subscription = self.create_subscription(
-            PointStamped, 'goal', self._on_point_goal, goal_qos, callback_group=goals)
+            PointStamped, 'goal', self._on_point_goal, goal_qos)
         self._pose_subscription = self.create_subscription(
-            PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos, callback_group=goals)
+            PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
         self._status_name = self.get_fully_qualified_name()
         self.get_logger().info(f'serving {self._describe(self._config)}')
 
@@ -174,7 +182,7 @@ class IKNode(Node):
         self._serve(self._pose_subscription, message, goal_from_pose)
 
     def _serve(self, subscription, first, parse):
-        """Answer a goal, and every goal queued behind it, in one batch solve."""
+        """Check a goal, and every goal queued behind it, and queue them for the solver."""
         config = self._config
         goals = []
         messages = [first]
@@ -187,14 +195,50 @@ class IKNode(Node):
                 except GoalError as error:
                     self._refuse(config, stamp, f'invalid goal: {error}', 'invalid_goal')
                     continue
-                goals.append((stamp, position, orientation))
-            if goals:
-                self._solve(config, goals)
+                goals.append((config, stamp, position, orientation))
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
-            reason = self._report_failure('serving a goal')
-            for stamp, _, _ in goals or [(self._answer_stamp(m.header.stamp), 0, 0)
-                                         for m in messages]:
-                self._refuse(config, stamp, f'internal error: {reason}', 'internal_error')
+            reason = self._report_failure('taking a goal')
+            for message in messages:
+                self._refuse(config, self._answer_stamp(message.header.stamp),
+                             f'internal error: {reason}', 'internal_error')
+            return
+        with self._queue_changed:
+            self._queue.extend(goals)
+            # Past QUEUE_DEPTH goals waiting, the oldest go, as the middleware's keep-last
+            # queue would drop them: memory stays bounded and the newest goals are served.
+            while len(self._queue) > QUEUE_DEPTH:
+                self._queue.popleft()
+                self._dropped += 1
+            self._queue_changed.notify()
+
+    def _solve_queued(self):
+        """Solve queued goals until the node is destroyed: the solver thread's loop."""
+        while True:
+            with self._queue_changed:
+                while not self._queue and not self._stopping:
+                    self._queue_changed.wait()
+                if self._stopping:
+                    return
+                # One batch: the goals at the head that share a chain and a kind.
+                config, _, _, orientation = self._queue[0]
+                goals = []
+                while self._queue and self._queue[0][0] is config and \
+                        (self._queue[0][3] is None) == (orientation is None):
+                    goals.append(self._queue.popleft()[1:])
+            try:
+                self._solve(config, goals)
+            except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
+                reason = self._report_failure('solving a goal')
+                for stamp, _, _ in goals:
+                    self._refuse(config, stamp, f'internal error: {reason}', 'internal_error')
+
+    def destroy_node(self):
+        """Stop the solver thread, then destroy the node."""
+        with self._queue_changed:
+            self._stopping = True
+            self._queue_changed.notify()
+        self._solver_thread.join(timeout=5.0)
+        return super().destroy_node()
 
     def _answer_stamp(self, stamp):
         return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
@@ -311,14 +355,9 @@ def main(args=None):
 
 
 def spin_until_shutdown(node):
-    """
-    Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down.
-
-    Two threads: one serves goals, the other parameter services and the rest, so a
-    parameter call is answered while a goal is solved (the solver releases the GIL).
-    """
+    """Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down."""
     try:
-        rclpy.spin(node, MultiThreadedExecutor(num_threads=2))
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

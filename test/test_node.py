@@ -445,3 +445,17 @@ def test_parameter_calls_are_answered_during_a_long_solve(start_node, ros_node):
     assert not answer.converged
     assert float(answer.values['solve_time_ms']) > 5000.0, answer.values
     assert answered_in < 0.5, answered_in
+
+
+def test_the_first_goal_is_solved_as_fast_as_the_hundredth(start_node, ros_node):
+    """The kernels are compiled or loaded before the topics open, not on the first goal."""
+    _, client = start_node()
+    times = []
+    for index in range(100):
+        angle = 2 * math.pi * index / 100
+        answer = client.solve([1.5 + 0.5 * math.cos(angle), 0.5 * math.sin(angle)],
+                              timeout=10.0)
+        assert answer.converged
+        times.append(float(answer.values['solve_time_ms']))
+    # Compiling on the first goal would take seconds; a loaded kernel takes microseconds.
+    assert times[0] < 20.0 and times[0] < 20 * max(np.median(times[1:]), 0.05), times[:5]

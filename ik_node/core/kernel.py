@@ -670,7 +670,7 @@ def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, 
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
         sample_high): the clipping bounds, the full-turn joints and their limits, and the
         range restarts are drawn from
-    :param goal_position: (3,) goal in [m]; z unused for PLANAR goals
+    :param goal_position: (3,) goal in [m], or (2,) for PLANAR goals
     :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
         for POSE goals only
     :param kind: PLANAR, POSITION or POSE
@@ -769,7 +769,7 @@ def solve_goals(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
     """
     Solve goals one after another on this thread; see ``solve_goals_parallel``.
 
-    :param goal_positions: (count, 3) goals in [m]
+    :param goal_positions: (count, 3) goals in [m], or (count, 2) for PLANAR goals
     :param goal_quaternions: (count, 4) goal orientations (POSE goals only)
     :param seeds: (count, n) start configurations
     :param positions: (count, n) result: answers

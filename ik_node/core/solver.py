@@ -41,6 +41,7 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
 # Batches at least this large go to the parallel kernel; smaller ones are not worth
 # waking the thread pool for. Either kernel gives the same answers.
 _PARALLEL_BATCH = 4
+_NO_ORIENTATION = np.zeros(4)
 # numba's default (workqueue) thread pool must not be entered by two threads at once.
 _PARALLEL_LOCK = threading.Lock()
 
@@ -156,16 +157,30 @@ class Solver:
         """
         # The kernel checks values; only shapes are checked here, so that a solve costs
         # a few microseconds of Python.
-        positions, quaternions, kind = self._goal_arrays(
-            np.asarray(position, dtype=float)[None],
-            None if orientation is None else np.asarray(orientation, dtype=float)[None])
-        seeds = self._seed_array(None if seed is None else np.asarray(seed, dtype=float)[None], 1)
-        answer = np.empty(self.chain.dof)
+        chain = self.chain
+        # Contiguous arrays only: any other layout would make numba compile anew.
+        target = np.ascontiguousarray(position, dtype=float)
+        if target.shape != (chain.goal_size,):
+            self._goal_arrays(target[None] if target.ndim == 1 else target, None)
+        if orientation is None:
+            quaternion, kind = _NO_ORIENTATION, self._position_kind
+        else:
+            quaternion = np.ascontiguousarray(orientation, dtype=float)
+            if chain.planar or quaternion.shape != (4,):
+                self._goal_arrays(target[None], quaternion.reshape(1, -1))
+            kind = kernel.GOAL_KINDS['pose']
+        if seed is None:
+            start = self._middle
+        else:
+            start = np.ascontiguousarray(seed, dtype=float)
+            if start.shape != (chain.dof,):
+                self._seed_array(start.reshape(1, -1), 1)
+        answer = np.empty(chain.dof)
         status, iterations, restarts, position_error, orientation_error = kernel.solve_goal(
-            self.chain.kernel_arrays, self._limits, positions[0], quaternions[0], kind,
-            seeds[0], self._real, self._integer, answer)
+            chain.kernel_arrays, self._limits, target, quaternion, kind, start, self._real,
+            self._integer, answer)
         if status >= kernel.INVALID_POSITION:
-            raise self._invalid(0, status, positions, quaternions, seeds)
+            raise self._invalid(0, status, target[None], quaternion[None], start[None])
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error)
 
@@ -213,8 +228,6 @@ class Solver:
             shape = positions.shape[1:] if positions.ndim == 2 else positions.shape
             raise GoalError(f'a {kind} chain takes {size}-D position goals, got shape {shape}')
         count = len(positions)
-        if size == 2:
-            positions = np.concatenate([positions, np.zeros((count, 1))], axis=1)
         if orientations is None:
             return np.ascontiguousarray(positions), np.zeros((count, 4)), self._position_kind
         if self.chain.planar:
