@@ -32,11 +32,16 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['IKNode', 'main', 'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
+__all__ = ['IKNode', 'INLINE_SECONDS', 'main', 'QUEUE_DEPTH', 'spin_until_shutdown',
+           'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
 QUEUE_DEPTH = 100
+#: Goals are solved on the executor's thread for at most this long plus one goal's time
+#: budget, in [s], before parameter calls and new goals are served again; a goal whose
+#: budget alone is longer is solved on a thread of its own.
+INLINE_SECONDS = 0.2
 
 
 def topic_qos():
@@ -100,15 +105,19 @@ class IKNode(Node):
         self._solution_publisher = self.create_publisher(JointState, 'solution', goal_qos)
         self._status_publisher = self.create_publisher(DiagnosticStatus, 'status', goal_qos)
         self._marker_publisher = self.create_publisher(MarkerArray, 'markers', 10)
-        # The executor's thread takes goals, checks them and queues them; one solver
-        # thread solves them in order (warm starts follow the stream). The kernels release
-        # the GIL, so parameter calls and new goals are served during a long solve, and
-        # the executor stays rclpy's fast single-threaded one.
+        # The executor's thread takes goals, checks them and queues them, then solves
+        # them in one batch that begins no goal after INLINE_SECONDS, coming back for the
+        # rest through a guard condition, so parameter calls and new goals are served in
+        # between and no Python thread competes for the GIL. A goal whose
+        # budget alone is longer goes to a solver thread (the kernels release the GIL),
+        # and the queue waits for it, so goals are still answered in order.
         self._queue = collections.deque()
-        self._queue_changed = threading.Condition()
-        self._stopping = False
         self._dropped = 0
-        self._solver_thread = threading.Thread(target=self._solve_queued, name='ik_node solver',
+        self._next_chunk = self.create_guard_condition(self._solve_chunk)
+        self._long_solve = None
+        self._long_solve_ready = threading.Condition()
+        self._stopping = False
+        self._solver_thread = threading.Thread(target=self._solve_long, name='ik_node solver',
                                                daemon=True)
         self._solver_thread.start()
         self._point_subscription = self.create_subscription(
@@ -202,41 +211,65 @@ class IKNode(Node):
                 self._refuse(config, self._answer_stamp(message.header.stamp),
                              f'internal error: {reason}', 'internal_error')
             return
-        with self._queue_changed:
-            self._queue.extend(goals)
-            # Past QUEUE_DEPTH goals waiting, the oldest go, as the middleware's keep-last
-            # queue would drop them: memory stays bounded and the newest goals are served.
-            while len(self._queue) > QUEUE_DEPTH:
-                self._queue.popleft()
-                self._dropped += 1
-            self._queue_changed.notify()
+        self._queue.extend(goals)
+        # Past QUEUE_DEPTH goals waiting, the oldest go, as the middleware's keep-last
+        # queue would drop them: memory stays bounded and the newest goals are served.
+        while len(self._queue) > QUEUE_DEPTH:
+            self._queue.popleft()
+            self._dropped += 1
+        self._solve_chunk()
 
-    def _solve_queued(self):
-        """Solve queued goals until the node is destroyed: the solver thread's loop."""
+    def _solve_chunk(self):
+        """Solve the queued goals on the executor's thread for a while, or hand them over."""
+        if not self._queue or self._long_solve is not None:
+            return
+        config, _, _, orientation = self._queue[0]
+        goals = []
+        while self._queue and self._queue[0][0] is config and \
+                (self._queue[0][3] is None) == (orientation is None):
+            goals.append(self._queue.popleft()[1:])
+        if config.settings.timeout > INLINE_SECONDS:
+            with self._long_solve_ready:
+                self._long_solve = (config, goals)
+                self._long_solve_ready.notify()
+            return
+        # Goals not begun within INLINE_SECONDS wait for the next round, after whatever
+        # else the executor has to do.
+        later = self._solve_guarded(config, goals, INLINE_SECONDS)
+        self._queue.extendleft((config, *goal) for goal in reversed(later))
+        if self._queue:
+            self._next_chunk.trigger()
+
+    def _solve_long(self):
+        """Solve handed-over goals until the node is destroyed: the solver thread's loop."""
         while True:
-            with self._queue_changed:
-                while not self._queue and not self._stopping:
-                    self._queue_changed.wait()
+            with self._long_solve_ready:
+                while self._long_solve is None and not self._stopping:
+                    self._long_solve_ready.wait()
                 if self._stopping:
                     return
-                # One batch: the goals at the head that share a chain and a kind.
-                config, _, _, orientation = self._queue[0]
-                goals = []
-                while self._queue and self._queue[0][0] is config and \
-                        (self._queue[0][3] is None) == (orientation is None):
-                    goals.append(self._queue.popleft()[1:])
+                config, goals = self._long_solve
             try:
-                self._solve(config, goals)
-            except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
-                reason = self._report_failure('solving a goal')
-                for stamp, _, _ in goals:
-                    self._refuse(config, stamp, f'internal error: {reason}', 'internal_error')
+                self._solve_guarded(config, goals)
+            finally:
+                with self._long_solve_ready:
+                    self._long_solve = None
+                self._next_chunk.trigger()
+
+    def _solve_guarded(self, config, goals, start_within=None):
+        try:
+            return self._solve(config, goals, start_within)
+        except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
+            reason = self._report_failure('solving a goal')
+            for stamp, _, _ in goals:
+                self._refuse(config, stamp, f'internal error: {reason}', 'internal_error')
+            return []
 
     def destroy_node(self):
         """Stop the solver thread, then destroy the node."""
-        with self._queue_changed:
+        with self._long_solve_ready:
             self._stopping = True
-            self._queue_changed.notify()
+            self._long_solve_ready.notify()
         self._solver_thread.join(timeout=5.0)
         return super().destroy_node()
 
@@ -249,7 +282,13 @@ class IKNode(Node):
             return self._previous_solution
         return config.initial_positions
 
-    def _solve(self, config, goals):
+    def _solve(self, config, goals, start_within=None):
+        """
+        Solve goals and publish their answers; return the goals left for later.
+
+        :param start_within: see ``Solver.solve_batch``: goals not begun within this many
+            seconds are not solved now but returned, in order
+        """
         pose = goals[0][2] is not None
         seed = self._seed(config)
         start = time.perf_counter()
@@ -258,18 +297,24 @@ class IKNode(Node):
         else:
             batch = config.solver.solve_batch(
                 np.array([position for _, position, _ in goals]),
-                np.array([orientation for _, _, orientation in goals]) if pose else None, seed)
+                np.array([orientation for _, _, orientation in goals]) if pose else None, seed,
+                start_within)
             results = [batch[index] for index in range(len(goals))]
+        later = [goal for goal, result in zip(goals, results) if result.reason == 'not_started']
+        if later:
+            goals, results = zip(*[(goal, result) for goal, result in zip(goals, results)
+                                   if result.reason != 'not_started'])
         # A batch's time is shared out: each goal reports its part of it.
-        solve_time_ms = (time.perf_counter() - start) * 1e3 / len(goals)
+        solve_time_ms = (time.perf_counter() - start) * 1e3 / max(len(goals), 1)
         for (stamp, position, _), result in zip(goals, results):
             self._answer(config, stamp, position, pose, result, solve_time_ms, len(goals))
             if result.converged:
                 self._previous_solution = result.positions
-        if self._marker_publisher.get_subscription_count() > 0:
+        if goals and self._marker_publisher.get_subscription_count() > 0:
             stamp, position, _ = goals[-1]
             self._marker_publisher.publish(markers(config.chain, results[-1].positions,
                                                    position, stamp))
+        return later
 
     def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size):
         published = result.converged or config.publish_unconverged

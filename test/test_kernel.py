@@ -308,3 +308,22 @@ def test_compiled_kernels_are_cached_when_the_package_is_read_only():
             if path.is_dir():
                 os.chmod(path, 0o755)
         shutil.rmtree(top, ignore_errors=True)
+
+
+def test_a_batch_begins_no_goal_after_its_start_within():
+    chain = build_chain('planar3')
+    solver = Solver(chain, SolverSettings(max_iterations=100000, max_restarts=100000,
+                                          timeout=0.05))
+    goals = np.tile([5.0, 0.0], (40, 1))  # unreachable: each takes its whole budget
+    numba_threads = numba.get_num_threads()
+    solver.solve_batch(goals[:4], start_within=0.0)  # the first goal always begins
+    start = time.monotonic()
+    batch = solver.solve_batch(goals, start_within=0.01)
+    elapsed = time.monotonic() - start
+    begun = batch.reasons != 'not_started'
+    assert 1 <= begun.sum() <= 2 * numba_threads and elapsed < 0.5
+    assert set(batch.reasons[begun]) == {'time_budget'}
+    skipped = int((~begun).sum())
+    assert np.array_equal(batch.positions[~begun],
+                          np.tile(chain.middle_configuration(), (skipped, 1)))
+    assert not batch.converged[~begun].any() and np.all(batch.iterations[~begun] == 0)

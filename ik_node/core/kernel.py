@@ -27,13 +27,15 @@ import numpy as np
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'CONVERGED',
            'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS',
            'ITERATION_LIMIT', 'jacobian', 'log_map', 'monotonic_seconds', 'newton_step',
-           'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
+           'NOT_STARTED', 'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
            'restart_configuration', 'singular_value_decomposition', 'solve_goal',
            'solve_goals', 'solve_goals_parallel', 'STALLED', 'TIME_BUDGET']
 
 # How a solve ended; the INVALID_* codes refuse a goal before any iteration.
 CONVERGED, ITERATION_LIMIT, STALLED, TIME_BUDGET = 0, 1, 2, 3
 INVALID_POSITION, INVALID_ORIENTATION, ZERO_QUATERNION, INVALID_SEED = 4, 5, 6, 7
+# A batch goal left alone because the batch's start-by time had passed.
+NOT_STARTED = 8
 # What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
 PLANAR, POSITION, POSE = 0, 1, 2
 GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
@@ -764,29 +766,45 @@ def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, 
 
 
 @njit(cache=True, nogil=True)
+def _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
+               start_by, positions, status, counts, errors, goal):
+    """Solve goal ``goal`` of a batch into its rows; the first goal always begins."""
+    if goal > 0 and start_by < math.inf and monotonic_seconds() > start_by:
+        status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
+        errors[goal, 0], errors[goal, 1] = 0.0, 0.0
+        positions[goal, :] = seeds[goal]
+        return
+    outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal], kind,
+                         seeds[goal], real, integer, positions[goal])
+    status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
+    errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+
+
+@njit(cache=True, nogil=True)
 def solve_goals(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
-                positions, status, counts, errors):
+                start_by, positions, status, counts, errors):
     """
     Solve goals one after another on this thread; see ``solve_goals_parallel``.
 
     :param goal_positions: (count, 3) goals in [m], or (count, 2) for PLANAR goals
     :param goal_quaternions: (count, 4) goal orientations (POSE goals only)
     :param seeds: (count, n) start configurations
+    :param start_by: ``monotonic_seconds()`` after which no goal but the first is begun
+        (status NOT_STARTED), so a caller can bound a batch's time and still make
+        progress; ``inf`` for none
     :param positions: (count, n) result: answers
     :param status: (count,) result: status codes
     :param counts: (count, 2) result: iterations and restarts
     :param errors: (count, 2) result: position [m] and orientation [rad] errors
     """
     for goal in range(len(seeds)):
-        outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal],
-                             kind, seeds[goal], real, integer, positions[goal])
-        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
-        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+        _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
+                   integer, start_by, positions, status, counts, errors, goal)
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
-                         integer, positions, status, counts, errors):
+                         integer, start_by, positions, status, counts, errors):
     """
     Solve goals on every numba thread, with the arguments of ``solve_goals``.
 
@@ -794,7 +812,5 @@ def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, 
     threads or on which goals share a batch.
     """
     for goal in prange(len(seeds)):
-        outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal],
-                             kind, seeds[goal], real, integer, positions[goal])
-        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
-        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+        _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
+                   integer, start_by, positions, status, counts, errors, goal)

@@ -33,10 +33,12 @@ REASONS = {
     'iteration_limit': 'no solution: iteration limit reached on the last attempt',
     'stalled': 'no solution: every attempt stalled (goal unreachable or blocked by limits)',
     'time_budget': 'no solution within the time budget',
+    'not_started': 'not solved: the batch ran out of time before this goal began',
 }
-_STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget')
+_STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
+                   'not_started')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
-    list(range(4))
+    list(range(4)) and kernel.NOT_STARTED == 8
 
 # Batches at least this large go to the parallel kernel; smaller ones are not worth
 # waking the thread pool for. Either kernel gives the same answers.
@@ -184,17 +186,23 @@ class Solver:
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error)
 
-    def solve_batch(self, positions, orientations=None, seeds=None):
+    def solve_batch(self, positions, orientations=None, seeds=None, start_within=None):
         """
         Solve many goals on every core; answers equal one-at-a-time solves bit for bit.
 
         :param positions: (count, 2) or (count, 3) goal positions in [m]
         :param orientations: optional (count, 4) goal quaternions (x, y, z, w)
         :param seeds: optional (count, dof) start configurations, or (dof,) for all goals
+        :param start_within: optional time in [s]: goals not begun this long after the
+            call are left alone, with reason ``not_started`` (a caller that must stay
+            responsive solves them later); the first goal always begins, and the answers
+            of begun goals are unaffected
         :return: ``BatchResult``; each goal has the time budget ``timeout`` of its own
         :raises GoalError: see ``solve``; the message names the offending goal's row, and
             no goal is solved
         """
+        start_by = np.inf if start_within is None else \
+            kernel.monotonic_seconds() + float(start_within)
         goal_positions, quaternions, kind = self._goal_arrays(
             np.asarray(positions, dtype=float),
             None if orientations is None else np.asarray(orientations, dtype=float))
@@ -209,7 +217,8 @@ class Solver:
         counts = np.empty((count, 2), dtype=np.int64)
         errors = np.empty((count, 2))
         arguments = (self.chain.kernel_arrays, self._limits, goal_positions, quaternions, kind,
-                     initial, self._real, self._integer, answers, status, counts, errors)
+                     initial, self._real, self._integer, start_by, answers, status, counts,
+                     errors)
         if count >= _PARALLEL_BATCH and numba.get_num_threads() > 1:
             with _PARALLEL_LOCK:
                 kernel.solve_goals_parallel(*arguments)
