@@ -10,6 +10,7 @@ requests in flight.
 
 import argparse
 from dataclasses import dataclass
+import secrets
 import sys
 import threading
 import time
@@ -63,6 +64,10 @@ class IKAnswer:
         return dict(zip(self.solution.name, self.solution.position))
 
 
+# Stamps are unique to a client modulo this many nanoseconds (1 ms).
+_TAG_SPACE = 1_000_000
+
+
 class _Pending:
     def __init__(self):
         self.future = Future()
@@ -96,12 +101,19 @@ class IKClient:
         self._pending = {}
         self._lock = threading.Lock()
         self._last_stamp = 0
+        # The stamp is the request id. Its sub-millisecond digits carry this client's
+        # random tag, so two clients that read the same clock (or simulated time still at
+        # 0) send the same stamp with a chance of one in a million per millisecond, not
+        # always, and do not take each other's answers.
+        self._tag = secrets.randbelow(_TAG_SPACE)
 
     def _fresh_stamp(self):
         with self._lock:
             now = self._node.get_clock().now().nanoseconds
-            self._last_stamp = max(now, self._last_stamp + 1)
-            return time_from_nanoseconds(self._last_stamp)
+            stamp = max(now, self._last_stamp + 1)
+            stamp += (self._tag - stamp) % _TAG_SPACE
+            self._last_stamp = stamp
+            return time_from_nanoseconds(stamp)
 
     def connected(self, pose=False):
         """Tell whether a node is subscribed to the goal topic and answering on ours."""

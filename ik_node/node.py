@@ -19,10 +19,11 @@ from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_p
 from ik_node.core import GoalError, IKError
 from ik_node.core.limits import shorten_text
 from ik_node.core.solver import warm_up
-from ik_node.params import build_config, PARAMETERS
+from ik_node.params import build_config, coupled_parameters, PARAMETERS
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
@@ -72,6 +73,8 @@ def _descriptor(spec):
     if spec.kind == 'integer' and spec.minimum is not None:
         descriptor.integer_range = [IntegerRange(
             from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    if spec.choices:
+        descriptor.additional_constraints = f'one of: {", ".join(spec.choices)}'
     return descriptor
 
 
@@ -92,7 +95,15 @@ class IKNode(Node):
                 # rclpy cannot infer a type from [], so declare the type itself.
                 default = _EMPTY_ARRAY_TYPES[spec.kind]
             self.declare_parameter(spec.name, default, _descriptor(spec))
+        # An array declared by type alone stays unset, and rclpy then reports no value for
+        # it (ros2 param get says "not set", a dump leaves it out): give it a real empty one.
+        unset = [Parameter(name, _EMPTY_ARRAY_TYPES[kind], [])
+                 for name, kind, value in self._declared() if value is None]
+        if unset:
+            self.set_parameters(unset)
         self._config = build_config(self._parameter_values())
+        self._pending_change = None
+        self._apply_parameter_requests_whole()
         # Compile the solver's kernels, or load them from numba's cache, before the goal
         # topics open: the first goal is answered as fast as the hundredth.
         start = time.perf_counter()
@@ -127,14 +138,16 @@ class IKNode(Node):
         self._status_name = self.get_fully_qualified_name()
         self.get_logger().info(f'serving {self._describe(self._config)}')
 
-    def _parameter_values(self):
-        values = {}
+    def _declared(self):
+        """Yield (name, kind, value) of every parameter of the table; None when unset."""
         for spec in PARAMETERS:
             try:
-                values[spec.name] = self.get_parameter(spec.name).value
+                yield spec.name, spec.kind, self.get_parameter(spec.name).value
             except ParameterUninitializedException:
-                values[spec.name] = None  # an array declared by type only: empty
-        return values
+                yield spec.name, spec.kind, None
+
+    def _parameter_values(self):
+        return {name: value for name, _, value in self._declared()}
 
     @staticmethod
     def _describe(config):
@@ -165,18 +178,50 @@ class IKNode(Node):
             return SetParametersResult(successful=False,
                                        reason=f'internal error, change refused: {reason}')
 
+    def _apply_parameter_requests_whole(self):
+        """
+        Make one SetParameters request one change, whatever the order of its parameters.
+
+        rclpy's service sets a request's parameters one by one, each through the on-set
+        callback, so a file loaded with ``ros2 param load`` would be applied key by key
+        and half of it refused (a urdf_file before its tip_link). Wrapped here, every
+        step of the request is judged by the configuration the whole request makes.
+        """
+        for service in self.services:
+            if service.srv_type is not SetParameters:
+                continue
+            original = service.callback
+
+            def whole(request, response, original=original):
+                owned = {}
+                for message in request.parameters:
+                    if message.name in _OWNED:
+                        owned[message.name] = Parameter.from_parameter_msg(message).value
+                self._pending_change = owned if len(owned) > 1 else None
+                try:
+                    return original(request, response)
+                finally:
+                    self._pending_change = None
+            service.callback = whole
+
     def _set_parameters(self, parameters):
         owned = [parameter for parameter in parameters if parameter.name in _OWNED]
         if not owned:
             # use_sim_time and whatever else rclpy declares are rclpy's to check.
             return SetParametersResult(successful=True)
         values = self._parameter_values()
+        values.update(self._pending_change or {})
         values.update({parameter.name: parameter.value for parameter in owned})
         try:
             config = build_config(values)
         except IKError as error:
-            self.get_logger().warn(f'parameter change refused: {error}')
-            return SetParametersResult(successful=False, reason=str(error))
+            reason = str(error)
+            coupled = coupled_parameters(parameter.name for parameter in owned)
+            if len(owned) == 1 and not self._pending_change and coupled:
+                reason += (f' (parameters that change together: {", ".join(coupled)}; set '
+                           f'them in one SetParametersAtomically call or one parameter file)')
+            self.get_logger().warn(f'parameter change refused: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
         if config.chain.joint_names != self._config.chain.joint_names or \
                 config.chain.base_frame != self._config.chain.base_frame:
             self._previous_solution = None

@@ -19,7 +19,8 @@ from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError,
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
 import numpy as np
 
-__all__ = ['build_config', 'Config', 'defaults', 'markdown_table', 'ParameterError',
+__all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'markdown_table',
+           'ParameterError',
            'PARAMETERS', 'ParameterSpec', 'read_parameter_file', 'resolve_path']
 
 
@@ -40,6 +41,7 @@ class ParameterSpec:
     :param minimum: smallest allowed value of a scalar, inclusive
     :param maximum: largest allowed value of a scalar, inclusive
     :param node_only: True when only the node reads it (not the offline command)
+    :param choices: the allowed values of a string, if it has a fixed set
     """
 
     name: str
@@ -50,6 +52,7 @@ class ParameterSpec:
     minimum: float = None
     maximum: float = None
     node_only: bool = False
+    choices: tuple = ()
 
 
 _METHOD_WORDS = ', '.join(METHODS)
@@ -77,7 +80,7 @@ PARAMETERS = (
                   'Tool link of a URDF chain (required there); for planar chains, the name '
                   'of the tool frame (default "tool").'),
     ParameterSpec('method', 'string', 'lm', '',
-                  f'Jacobian inverse of the Newton step: {_METHOD_WORDS}.'),
+                  f'Jacobian inverse of the Newton step: {_METHOD_WORDS}.', choices=METHODS),
     ParameterSpec('position_tolerance', 'double', 1e-5, 'm',
                   'A goal is met when the tool is closer than this to it.', 1e-9, 1.0),
     ParameterSpec('orientation_tolerance', 'double', 1e-4, 'rad',
@@ -120,6 +123,24 @@ PARAMETERS = (
 )
 
 _BY_NAME = {spec.name: spec for spec in PARAMETERS}
+
+# Parameters that describe one chain together: changing one alone can leave the others
+# inconsistent with it (limits of another length, a URDF without its tip link).
+_COUPLED = (
+    ('link_lengths', 'joint_names', 'lower_limits', 'upper_limits', 'initial_positions'),
+    ('robot_description', 'urdf_file', 'base_link', 'tip_link', 'initial_positions'),
+)
+
+
+def coupled_parameters(names):
+    """
+    Return the parameters that describe a chain together with any of ``names``.
+
+    :param names: parameter names
+    :return: sorted list of names, empty when none of ``names`` is coupled
+    """
+    names = set(names)
+    return sorted({other for group in _COUPLED if names & set(group) for other in group})
 
 
 def defaults():

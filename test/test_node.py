@@ -1,6 +1,7 @@
 """The node as a user runs it: its console script in a process of its own, over real DDS."""
 
 import math
+import os
 import subprocess
 import time
 
@@ -10,6 +11,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import stamp_key, status_values
 from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_quaternion,
                           METHODS, planar_chain, quaternion_to_matrix, rotation_error)
+from ik_node.params import PARAMETERS
 import numpy as np
 import pytest
 from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
@@ -459,3 +461,101 @@ def test_the_first_goal_is_solved_as_fast_as_the_hundredth(start_node, ros_node)
         times.append(float(answer.values['solve_time_ms']))
     # Compiling on the first goal would take seconds; a loaded kernel takes microseconds.
     assert times[0] < 20.0 and times[0] < 20 * max(np.median(times[1:]), 0.05), times[:5]
+
+
+# --- a node that fits a ROS 2 system -----------------------------------------------------
+
+def test_every_parameter_has_a_value_and_round_trips(start_node, ros_node):
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    start_node()
+    names = [spec.name for spec in PARAMETERS]
+    client = ros_node.create_client(GetParameters, '/ik_node/get_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(GetParameters.Request(names=names))
+        assert spin_until(ros_node, future.done, 10.0)
+        values = {name: parameter_value_to_python(value)
+                  for name, value in zip(names, future.result().values)}
+    finally:
+        ros_node.destroy_client(client)
+    for spec in PARAMETERS:
+        value = values[spec.name]
+        assert value is not None, spec.name  # "not set" would lose it from a dump
+        assert (list(value) if spec.kind.endswith('_array') else value) == spec.default
+    # A dump loaded back (ros2 param load sends it as one SetParameters request) changes
+    # nothing and is accepted whole.
+    types = {'double_array': Parameter.Type.DOUBLE_ARRAY,
+             'string_array': Parameter.Type.STRING_ARRAY}
+    dumped = [Parameter(spec.name, types[spec.kind], list(values[spec.name]))
+              if spec.kind in types else Parameter(spec.name, value=values[spec.name])
+              for spec in PARAMETERS]
+    results = _set_parameters(ros_node, dumped)
+    assert all(result.successful for result in results), [r.reason for r in results]
+
+
+def test_method_lists_its_values(start_node, ros_node):
+    start_node()
+    client = ros_node.create_client(DescribeParameters, '/ik_node/describe_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(DescribeParameters.Request(names=['method']))
+        assert spin_until(ros_node, future.done, 10.0)
+        descriptor = future.result().descriptors[0]
+    finally:
+        ros_node.destroy_client(client)
+    assert descriptor.additional_constraints == 'one of: ' + ', '.join(METHODS)
+
+
+def test_a_parameter_file_loads_whole_whatever_its_key_order(start_node, ros_node):
+    """As ros2 param load sends it: one SetParameters request, keys in file order."""
+    _, client = start_node()
+    section = yaml.safe_load((EXAMPLES / 'panda.yaml').read_text())['ik_node']
+    parameters = [Parameter(name, value=value)
+                  for name, value in section['ros__parameters'].items()]
+    assert parameters[0].name == 'urdf_file'  # before its base_link and tip_link
+    results = _set_parameters(ros_node, parameters)
+    assert all(result.successful for result in results), [r.reason for r in results]
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    tool = forward_kinematics(chain, chain.middle_configuration() + 0.1)
+    answer = client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]), timeout=10.0)
+    assert answer.converged and len(answer.solution.position) == 7
+
+
+def test_a_coupled_parameter_alone_is_refused_with_advice(start_node, ros_node):
+    start_node('-p', 'lower_limits:=[-1.0, -1.0, -1.0]', '-p', 'upper_limits:=[1.0, 1.0, 1.0]')
+    result = _set_parameters(ros_node, [Parameter('link_lengths', value=[1.0, 1.0])])[0]
+    assert not result.successful
+    assert 'lower_limits' in result.reason and 'SetParametersAtomically' in result.reason
+
+
+def test_requests_never_cross_between_clients_on_simulated_time(start_node, ros_node):
+    import rclpy
+    from ik_node.client import IKClient
+    start_node('-p', 'use_sim_time:=true')
+    nodes = [rclpy.create_node(f'sim_client_{i}_{os.getpid()}', parameter_overrides=[
+        Parameter('use_sim_time', value=True)]) for i in range(3)]
+    executor = rclpy.executors.SingleThreadedExecutor()
+    try:
+        for node in nodes:
+            executor.add_node(node)
+        clients = [IKClient(node, spin=False) for node in nodes]
+        deadline = time.monotonic() + 20.0
+        while not all(c.connected() for c in clients) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert nodes[0].get_clock().now().nanoseconds == 0  # no /clock: time stands at 0
+        goals = ([1.2, 0.8], [5.0, 0.0], [0.5, 2.0])
+        for _ in range(3):
+            futures = [client.solve_async(goal) for client, goal in zip(clients, goals)]
+            deadline = time.monotonic() + 20.0
+            while not all(f.done() for f in futures) and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            answers = [future.result() for future in futures]
+            assert len({future.key for future in futures}) == 3
+            assert answers[0].converged and answers[2].converged
+            assert not answers[1].converged and answers[1].solution is None
+            for goal, answer in ((goals[0], answers[0]), (goals[2], answers[2])):
+                assert np.linalg.norm(_reached(DEFAULT_CHAIN, answer)[:2, 3] - goal) < 1e-5
+    finally:
+        for node in nodes:
+            node.destroy_node()
