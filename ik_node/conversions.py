@@ -125,13 +125,13 @@ def diagnostic_status(name, level, message, stamp, values):
     :param name: the node's fully qualified name
     :param level: 'ok', 'warn' or 'error'
     :param message: the outcome in words
-    :param stamp: the goal's stamp, reported as ``goal_stamp``
+    :param stamp: the goal's stamp, reported as ``goal_stamp``; None for none
     :param values: further key -> value pairs; values are turned into strings
     :return: ``diagnostic_msgs/DiagnosticStatus``
     """
     status = DiagnosticStatus(level=_LEVELS[level], name=name, message=message)
-    status.values = [KeyValue(key='goal_stamp', value=stamp_key(stamp))] + [
-        KeyValue(key=key, value=_text(value)) for key, value in values.items()]
+    status.values = ([] if stamp is None else [KeyValue(key='goal_stamp', value=stamp_key(stamp))]
+                     ) + [KeyValue(key=key, value=_text(value)) for key, value in values.items()]
     return status
 
 

@@ -12,7 +12,7 @@ import threading
 import time
 import traceback
 
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
                                  joint_state, markers, stamp_is_zero)
@@ -33,8 +33,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['IKNode', 'INLINE_SECONDS', 'main', 'QUEUE_DEPTH', 'spin_until_shutdown',
-           'topic_qos']
+__all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'main', 'QUEUE_DEPTH',
+           'spin_until_shutdown', 'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
@@ -43,6 +43,8 @@ QUEUE_DEPTH = 100
 #: budget, in [s], before parameter calls and new goals are served again; a goal whose
 #: budget alone is longer is solved on a thread of its own.
 INLINE_SECONDS = 0.2
+#: Period of the /diagnostics report, in [s].
+DIAGNOSTICS_PERIOD = 1.0
 
 
 def topic_qos():
@@ -136,6 +138,10 @@ class IKNode(Node):
         self._pose_subscription = self.create_subscription(
             PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
         self._status_name = self.get_fully_qualified_name()
+        # /diagnostics, absolute, as robot monitors and rqt_robot_monitor read it.
+        self._report = _Report()
+        self._diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(f'serving {self._describe(self._config)}')
 
     def _declared(self):
@@ -221,11 +227,13 @@ class IKNode(Node):
                 reason += (f' (parameters that change together: {", ".join(coupled)}; set '
                            f'them in one SetParametersAtomically call or one parameter file)')
             self.get_logger().warn(f'parameter change refused: {reason}')
+            self._report.chain_refused(reason)
             return SetParametersResult(successful=False, reason=reason)
         if config.chain.joint_names != self._config.chain.joint_names or \
                 config.chain.base_frame != self._config.chain.base_frame:
             self._previous_solution = None
         self._config = config
+        self._report.chain_refused(None)
         self.get_logger().info(f'now serving {self._describe(config)}')
         return SetParametersResult(successful=True)
 
@@ -361,7 +369,18 @@ class IKNode(Node):
                                                    position, stamp))
         return later
 
+    def _publish_diagnostics(self):
+        config = self._config
+        level, words, values = self._report.take(self._dropped)
+        status = diagnostic_status(self._status_name, level, words, None,
+                                   {'chain': self._describe(config), **values})
+        status.hardware_id = config.chain.base_frame
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_publisher.publish(array)
+
     def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size):
+        self._report.answered(result.converged, solve_time_ms)
         published = result.converged or config.publish_unconverged
         if published:
             self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
@@ -385,6 +404,7 @@ class IKNode(Node):
                 'batch_size': batch_size}))
 
     def _refuse(self, config, stamp, words, reason):
+        self._report.refused()
         self.get_logger().warn(f'goal refused: {words}', throttle_duration_sec=1.0)
         self._status_publisher.publish(diagnostic_status(
             self._status_name, 'error', words, stamp, {
@@ -392,6 +412,52 @@ class IKNode(Node):
                 'iterations': 0, 'restarts': 0,
                 'position_error': float('nan'), 'orientation_error': float('nan'),
                 'method': config.settings.method, 'solve_time_ms': 0.0}))
+
+
+class _Report:
+    """What /diagnostics says: counts and solve times since the last report."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._times = []
+        self._converged = 0
+        self._refused = 0
+        self._total = 0
+        self._chain_refusal = None
+
+    def answered(self, converged, solve_time_ms):
+        with self._lock:
+            self._times.append(solve_time_ms)
+            self._converged += bool(converged)
+            self._total += 1
+
+    def refused(self):
+        with self._lock:
+            self._refused += 1
+
+    def chain_refused(self, reason):
+        with self._lock:
+            self._chain_refusal = reason
+
+    def take(self, dropped):
+        """Return (level, words, values) and start a new period."""
+        with self._lock:
+            times, converged, refused = self._times, self._converged, self._refused
+            self._times, self._converged, self._refused = [], 0, 0
+            total, chain_refusal = self._total, self._chain_refusal
+        served = len(times)
+        share = converged / served if served else 1.0
+        values = {'goals_served': served, 'goals_converged_share': share,
+                  'goals_refused': refused, 'goals_dropped_total': dropped,
+                  'goals_served_total': total,
+                  'mean_solve_time_ms': float(np.mean(times)) if times else 0.0,
+                  'p99_solve_time_ms': float(np.percentile(times, 99)) if times else 0.0}
+        if chain_refusal:
+            values['last_refusal'] = shorten_text(chain_refusal, 300)
+            return 'error', 'last chain change refused; the previous chain serves', values
+        if served and share < 0.5:
+            return 'warn', f'{served - converged} of {served} recent goals not met', values
+        return 'ok', f'{served} goals served, {converged} met', values
 
 
 _OWNED = frozenset(spec.name for spec in PARAMETERS)

@@ -559,3 +559,40 @@ def test_requests_never_cross_between_clients_on_simulated_time(start_node, ros_
     finally:
         for node in nodes:
             node.destroy_node()
+
+
+def test_diagnostics_report_the_node_once_a_second(start_node, ros_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+    _, client = start_node()
+    reports = []
+    subscription = ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda array: reports.extend(
+            status for status in array.status if status.name == '/ik_node'), 10)
+    try:
+        for goal in ([1.2, 0.8], [2.0, 1.0], [5.0, 0.0]):
+            client.solve(goal, timeout=10.0)
+        client.solve([1.0, 1.0], timeout=10.0, frame_id='elsewhere')
+        assert spin_until(ros_node, lambda: any(
+            int(status_values(s)['goals_served']) > 0 for s in reports), 10.0)
+        report = next(s for s in reports if int(status_values(s)['goals_served']) > 0)
+        values = status_values(report)
+        assert 'planar chain base_link -> tool with 3 joints' in values['chain']
+        assert int(values['goals_served_total']) >= 3
+        assert float(values['p99_solve_time_ms']) >= float(values['mean_solve_time_ms']) > 0
+        refusal = _set_parameters(ros_node, [Parameter('method', value='newton')])[0]
+        assert not refusal.successful
+        count = len(reports)
+        assert spin_until(ros_node, lambda: len(reports) > count + 1, 10.0)
+        assert reports[-1].level == DiagnosticStatus.ERROR
+        assert 'unknown method' in status_values(reports[-1])['last_refusal']
+        assert _set_parameters(ros_node, [Parameter('method', value='dls')])[0].successful
+        count = len(reports)
+        for _ in range(4):
+            client.solve([5.0, 0.0], timeout=10.0)
+        assert spin_until(ros_node, lambda: any(int(status_values(s)['goals_served']) > 0
+                                                for s in reports[count:]), 10.0)
+        failing = next(s for s in reports[count:] if int(status_values(s)['goals_served']))
+        assert failing.level == DiagnosticStatus.WARN, status_values(failing)
+        assert float(status_values(failing)['goals_converged_share']) == 0.0
+    finally:
+        ros_node.destroy_subscription(subscription)
