@@ -8,6 +8,7 @@ matches an answer to its request.
 """
 
 import collections
+import dataclasses
 import threading
 import time
 import traceback
@@ -29,8 +30,9 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 __all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'main', 'QUEUE_DEPTH',
@@ -103,7 +105,8 @@ class IKNode(Node):
                  for name, kind, value in self._declared() if value is None]
         if unset:
             self.set_parameters(unset)
-        self._config = build_config(self._parameter_values())
+        self._topic_description = None
+        self._config = self._build(self._parameter_values())
         self._pending_change = None
         self._apply_parameter_requests_whole()
         # Compile the solver's kernels, or load them from numba's cache, before the goal
@@ -138,6 +141,10 @@ class IKNode(Node):
         self._pose_subscription = self.create_subscription(
             PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
         self._status_name = self.get_fully_qualified_name()
+        # The robot's URDF as robot_state_publisher shares it: latched (transient local).
+        self.create_subscription(String, 'robot_description', self._on_robot_description,
+                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         # /diagnostics, absolute, as robot monitors and rqt_robot_monitor read it.
         self._report = _Report()
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -174,6 +181,56 @@ class IKNode(Node):
             self._reported_failures.add(key)
             self.get_logger().error(f'{where} failed; the node keeps serving. {text}')
         return key[1]
+
+    def _build(self, values):
+        """
+        Build a configuration; the robot_description topic fills in for an absent URDF.
+
+        Precedence: the robot_description parameter, then urdf_file, then the URDF last
+        received on the robot_description topic (used once tip_link names its tool
+        link), then the planar chain.
+        """
+        text = self._topic_description
+        if text and not values['robot_description'] and not values['urdf_file'] and \
+                values['tip_link']:
+            config = build_config({**values, 'robot_description': text})
+            return dataclasses.replace(config, source='robot_description topic')
+        return build_config(values)
+
+    def _on_robot_description(self, message):
+        try:
+            self._take_robot_description(message.data)
+        except Exception:  # noqa: B902 - the boundary: a bug keeps the old chain, nothing more
+            self._report_failure('a robot_description message')
+
+    def _take_robot_description(self, text):
+        values = self._parameter_values()
+        previous, self._topic_description = self._topic_description, text
+        if values['robot_description'] or values['urdf_file']:
+            self.get_logger().info('a URDF arrived on robot_description; the robot_description '
+                                   'or urdf_file parameter takes precedence')
+            return
+        if not values['tip_link']:
+            self.get_logger().warn('a URDF arrived on robot_description; set tip_link (and '
+                                   'base_link) to serve a chain from it')
+            return
+        try:
+            config = self._build(values)
+        except IKError as error:
+            self._topic_description = previous
+            reason = f'URDF from robot_description refused, the old chain serves: {error}'
+            self.get_logger().error(reason)
+            self._report.chain_refused(reason)
+            return
+        self._swap(config)
+
+    def _swap(self, config):
+        if config.chain.joint_names != self._config.chain.joint_names or \
+                config.chain.base_frame != self._config.chain.base_frame:
+            self._previous_solution = None
+        self._config = config
+        self._report.chain_refused(None)
+        self.get_logger().info(f'now serving {self._describe(config)} (from {config.source})')
 
     def _on_set_parameters(self, parameters):
         """Build a whole new configuration from the candidate values; swap it in or refuse."""
@@ -219,7 +276,7 @@ class IKNode(Node):
         values.update(self._pending_change or {})
         values.update({parameter.name: parameter.value for parameter in owned})
         try:
-            config = build_config(values)
+            config = self._build(values)
         except IKError as error:
             reason = str(error)
             coupled = coupled_parameters(parameter.name for parameter in owned)
@@ -229,12 +286,7 @@ class IKNode(Node):
             self.get_logger().warn(f'parameter change refused: {reason}')
             self._report.chain_refused(reason)
             return SetParametersResult(successful=False, reason=reason)
-        if config.chain.joint_names != self._config.chain.joint_names or \
-                config.chain.base_frame != self._config.chain.base_frame:
-            self._previous_solution = None
-        self._config = config
-        self._report.chain_refused(None)
-        self.get_logger().info(f'now serving {self._describe(config)}')
+        self._swap(config)
         return SetParametersResult(successful=True)
 
     def _on_point_goal(self, message):
@@ -401,7 +453,7 @@ class IKNode(Node):
                 'position_error': result.position_error,
                 'orientation_error': result.orientation_error,
                 'method': config.settings.method, 'solve_time_ms': solve_time_ms,
-                'batch_size': batch_size}))
+                'batch_size': batch_size, 'chain_source': config.source}))
 
     def _refuse(self, config, stamp, words, reason):
         self._report.refused()

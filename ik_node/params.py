@@ -159,6 +159,8 @@ class Config:
     :param initial_positions: (dof,) seed of the first goal
     :param warm_start: whether each goal starts from the previous solution
     :param publish_unconverged: whether unconverged answers are published
+    :param source: where the chain came from, for people ("parameters", "robot_description
+        topic")
     """
 
     values: dict
@@ -167,6 +169,7 @@ class Config:
     initial_positions: np.ndarray
     warm_start: bool
     publish_unconverged: bool
+    source: str = 'parameters'
 
     @property
     def settings(self):

@@ -2,6 +2,7 @@
 
 import math
 import os
+from pathlib import Path
 import subprocess
 import time
 
@@ -596,3 +597,37 @@ def test_diagnostics_report_the_node_once_a_second(start_node, ros_node):
         assert float(status_values(failing)['goals_converged_share']) == 0.0
     finally:
         ros_node.destroy_subscription(subscription)
+
+
+def test_the_urdf_comes_from_robot_description_as_robot_state_publisher_shares_it(
+        start_node, ros_node):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = ros_node.create_publisher(String, 'robot_description', latched)
+    try:
+        # Published before the node starts: transient local hands it over on discovery.
+        publisher.publish(String(data=PANDA_URDF.read_text()))
+        _, client = start_node('-p', 'base_link:=panda_link0', '-p', 'tip_link:=panda_hand')
+        chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+        tool = forward_kinematics(chain, chain.middle_configuration() + 0.1)
+        goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]))
+
+        def panda_answers():
+            try:
+                return client.solve(*goal, timeout=2.0).converged
+            except Exception:  # noqa: B902 - a planar chain refuses pose goals until then
+                return False
+        assert spin_until(ros_node, panda_answers, 20.0)
+        answer = client.solve(*goal, timeout=10.0)
+        assert answer.values['chain_source'] == 'robot_description topic'
+        assert len(answer.solution.position) == 7
+        # A URDF published later that lacks the tip link is refused; the Panda serves on.
+        publisher.publish(String(data=(Path(__file__).parent.parent / 'robots' /
+                                       'ur5_robot.urdf').read_text()))
+        spin_until(ros_node, lambda: False, 1.0)
+        answer = client.solve(*goal, timeout=10.0)
+        assert answer.converged and len(answer.solution.position) == 7
+    finally:
+        ros_node.destroy_publisher(publisher)
