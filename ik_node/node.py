@@ -30,13 +30,14 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'main', 'QUEUE_DEPTH',
-           'spin_until_shutdown', 'topic_qos']
+__all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'JOINT_STATE_MAX_AGE', 'main',
+           'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
@@ -47,6 +48,8 @@ QUEUE_DEPTH = 100
 INLINE_SECONDS = 0.2
 #: Period of the /diagnostics report, in [s].
 DIAGNOSTICS_PERIOD = 1.0
+#: A joint state older than this is stale: the joint_states seed policy falls back, in [s].
+JOINT_STATE_MAX_AGE = 1.0
 
 
 def topic_qos():
@@ -141,6 +144,11 @@ class IKNode(Node):
         self._pose_subscription = self.create_subscription(
             PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
         self._status_name = self.get_fully_qualified_name()
+        # Where the robot is, for the joint_states seed policy; best effort matches both
+        # reliable and best-effort publishers.
+        self._joint_state = None
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                 qos_profile_sensor_data)
         # The robot's URDF as robot_state_publisher shares it: latched (transient local).
         self.create_subscription(String, 'robot_description', self._on_robot_description,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -381,11 +389,40 @@ class IKNode(Node):
     def _answer_stamp(self, stamp):
         return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
 
+    def _on_joint_states(self, message):
+        if len(message.name) == len(message.position):
+            self._joint_state = (dict(zip(message.name, message.position)), time.monotonic())
+
     def _seed(self, config):
-        if config.warm_start and self._previous_solution is not None and \
+        """
+        Return the seed of the next goals and how it was chosen, in words for the status.
+
+        ``joint_states`` falls back to the previous answer (or ``initial_positions``) when
+        no joint state has come, it is older than JOINT_STATE_MAX_AGE, or it lacks one of
+        the chain's joints; the status says so.
+        """
+        policy = config.seed_policy
+        note = ''
+        if policy == 'joint_states':
+            state = self._joint_state
+            names = config.chain.joint_names
+            if state is None:
+                note = 'no joint_states received'
+            elif time.monotonic() - state[1] > JOINT_STATE_MAX_AGE:
+                note = f'joint_states older than {JOINT_STATE_MAX_AGE:g} s'
+            elif any(name not in state[0] for name in names):
+                missing = [name for name in names if name not in state[0]]
+                note = f'joint_states lacks {shorten_text(", ".join(missing))}'
+            else:
+                seed = np.array([state[0][name] for name in names], dtype=float)
+                if np.all(np.isfinite(seed)):
+                    return seed, 'joint_states'
+                note = 'joint_states holds NaN or inf'
+            policy = 'previous'
+        if policy == 'previous' and self._previous_solution is not None and \
                 len(self._previous_solution) == config.chain.dof:
-            return self._previous_solution
-        return config.initial_positions
+            return self._previous_solution, 'previous' + (f' ({note})' if note else '')
+        return config.initial_positions, 'initial' + (f' ({note})' if note else '')
 
     def _solve(self, config, goals, start_within=None):
         """
@@ -395,7 +432,7 @@ class IKNode(Node):
             seconds are not solved now but returned, in order
         """
         pose = goals[0][2] is not None
-        seed = self._seed(config)
+        seed, seed_words = self._seed(config)
         start = time.perf_counter()
         if len(goals) == 1:
             results = [config.solver.solve(goals[0][1], goals[0][2], seed)]
@@ -412,7 +449,8 @@ class IKNode(Node):
         # A batch's time is shared out: each goal reports its part of it.
         solve_time_ms = (time.perf_counter() - start) * 1e3 / max(len(goals), 1)
         for (stamp, position, _), result in zip(goals, results):
-            self._answer(config, stamp, position, pose, result, solve_time_ms, len(goals))
+            self._answer(config, stamp, position, pose, result, solve_time_ms, len(goals),
+                         seed_words)
             if result.converged:
                 self._previous_solution = result.positions
         if goals and self._marker_publisher.get_subscription_count() > 0:
@@ -431,7 +469,8 @@ class IKNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_publisher.publish(array)
 
-    def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size):
+    def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size,
+                seed_words):
         self._report.answered(result.converged, solve_time_ms)
         published = result.converged or config.publish_unconverged
         if published:
@@ -453,7 +492,7 @@ class IKNode(Node):
                 'position_error': result.position_error,
                 'orientation_error': result.orientation_error,
                 'method': config.settings.method, 'solve_time_ms': solve_time_ms,
-                'batch_size': batch_size, 'chain_source': config.source}))
+                'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words}))
 
     def _refuse(self, config, stamp, words, reason):
         self._report.refused()

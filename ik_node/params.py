@@ -20,8 +20,8 @@ from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shor
 import numpy as np
 
 __all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'markdown_table',
-           'ParameterError',
-           'PARAMETERS', 'ParameterSpec', 'read_parameter_file', 'resolve_path']
+           'ParameterError', 'PARAMETERS', 'ParameterSpec', 'read_parameter_file',
+           'resolve_path', 'SEED_POLICIES']
 
 
 class ParameterError(IKError):
@@ -56,6 +56,8 @@ class ParameterSpec:
 
 
 _METHOD_WORDS = ', '.join(METHODS)
+#: Where the node starts each goal from; see the ``seed`` parameter.
+SEED_POLICIES = ('previous', 'joint_states', 'initial')
 
 PARAMETERS = (
     ParameterSpec('link_lengths', 'double_array', [1.0, 1.0, 1.0], 'm',
@@ -112,11 +114,14 @@ PARAMETERS = (
     ParameterSpec('respect_limits', 'bool', True, '',
                   'Keep every answer within the joint limits.'),
     ParameterSpec('initial_positions', 'double_array', [], 'rad or m',
-                  'Seed of the first goal (and of every goal without warm_start); empty '
+                  'Seed of the first goal (and of every goal with seed initial); empty '
                   "means the middle of each joint's range."),
-    ParameterSpec('warm_start', 'bool', True, '',
-                  'Start each goal from the previous solution, so a stream of nearby goals '
-                  'gives a continuous joint path.', node_only=True),
+    ParameterSpec('seed', 'string', 'previous', '',
+                  'Where each goal starts: previous (the last answer, so a stream of nearby '
+                  'goals gives a continuous joint path), joint_states (the latest '
+                  'sensor_msgs/JointState on joint_states, joints matched by name), or '
+                  'initial (initial_positions: the answer depends on the goal alone).',
+                  node_only=True, choices=SEED_POLICIES),
     ParameterSpec('publish_unconverged', 'bool', False, '',
                   'Also publish the closest configuration of goals that were not met.',
                   node_only=True),
@@ -157,7 +162,7 @@ class Config:
     :param chain: the kinematic chain
     :param solver: a ``Solver`` bound to the chain and settings
     :param initial_positions: (dof,) seed of the first goal
-    :param warm_start: whether each goal starts from the previous solution
+    :param seed_policy: one of ``SEED_POLICIES``: where each goal starts
     :param publish_unconverged: whether unconverged answers are published
     :param source: where the chain came from, for people ("parameters", "robot_description
         topic")
@@ -167,7 +172,7 @@ class Config:
     chain: Chain
     solver: Solver
     initial_positions: np.ndarray
-    warm_start: bool
+    seed_policy: str
     publish_unconverged: bool
     source: str = 'parameters'
 
@@ -210,7 +215,10 @@ def build_config(values, base_dir=None):
             raise ParameterError(f'initial_positions must be finite, got {shorten(initial)}')
     else:
         initial_positions = chain.middle_configuration()
-    return Config(merged, chain, solver, initial_positions, merged['warm_start'],
+    if merged['seed'] not in SEED_POLICIES:
+        raise ParameterError(f'parameter \'seed\' must be one of {", ".join(SEED_POLICIES)}, '
+                             f'got {shorten(merged["seed"])}')
+    return Config(merged, chain, solver, initial_positions, merged['seed'],
                   merged['publish_unconverged'])
 
 

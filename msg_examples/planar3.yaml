@@ -10,4 +10,4 @@ ik_node:
     max_iterations: 100
     max_restarts: 100
     timeout: 0.05
-    warm_start: true
+    seed: previous

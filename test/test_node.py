@@ -631,3 +631,36 @@ def test_the_urdf_comes_from_robot_description_as_robot_state_publisher_shares_i
         assert answer.converged and len(answer.solution.position) == 7
     finally:
         ros_node.destroy_publisher(publisher)
+
+
+def test_goals_start_from_where_the_robot_is(start_node, ros_node):
+    _, client = start_node('-p', 'seed:=joint_states')
+    publisher = ros_node.create_publisher(JointState, 'joint_states', 10)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10.0)
+        here = [0.3, -0.4, 0.5]
+        goal = forward_kinematics(DEFAULT_CHAIN, here)[:2, 3].tolist()
+
+        def publish(names, positions):
+            publisher.publish(JointState(name=names, position=positions))
+            spin_until(ros_node, lambda: False, 0.3)
+        answer = client.solve(goal, timeout=10.0)
+        assert answer.values['seed'].startswith('initial (no joint_states received')
+        publish(['gripper', 'joint3', 'joint1', 'joint2'], [0.01, here[2], here[0], here[1]])
+        answer = client.solve(goal, timeout=10.0)
+        # Started where the robot is, which already meets the goal: no iteration needed.
+        assert answer.values['seed'] == 'joint_states' and answer.values['iterations'] == '0'
+        assert np.allclose(answer.solution.position, here)
+        publish(['joint1', 'joint2'], [0.0, 0.0])
+        answer = client.solve([1.2, 0.8], timeout=10.0)
+        assert answer.values['seed'] == 'previous (joint_states lacks joint3)', answer.values
+        publish(['joint1', 'joint2', 'joint3'], here)
+        spin_until(ros_node, lambda: False, 1.2)
+        answer = client.solve([1.2, 0.8], timeout=10.0)
+        assert answer.values['seed'] == 'previous (joint_states older than 1 s)', answer.values
+        assert _set_parameters(ros_node, [Parameter('seed', value='initial')])[0].successful
+        assert client.solve([1.2, 0.8], timeout=10.0).values['seed'] == 'initial'
+        refused = _set_parameters(ros_node, [Parameter('seed', value='anywhere')])[0]
+        assert not refused.successful and 'previous, joint_states, initial' in refused.reason
+    finally:
+        ros_node.destroy_publisher(publisher)

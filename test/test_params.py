@@ -17,7 +17,7 @@ def test_defaults_build_the_lectures_planar_three_link_chain():
     assert config.chain.joint_names == ('joint1', 'joint2', 'joint3')
     assert config.chain.base_frame == 'base_link'
     assert config.settings.method == 'lm'
-    assert config.warm_start and not config.publish_unconverged
+    assert config.seed_policy == 'previous' and not config.publish_unconverged
 
 
 def test_every_parameter_is_documented_with_a_description_and_typed_default():
