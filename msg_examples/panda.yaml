@@ -5,6 +5,5 @@ ik_node:
     base_link: panda_link0
     tip_link: panda_hand
     method: lm
-    position_tolerance: 1.0e-5
-    orientation_tolerance: 1.0e-4
+    orientation_tolerance: 0.0001
     timeout: 0.05

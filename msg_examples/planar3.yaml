@@ -6,7 +6,6 @@ ik_node:
     joint_names: [joint1, joint2, joint3]
     base_link: base_link
     method: lm
-    position_tolerance: 1.0e-5
     max_iterations: 100
     max_restarts: 100
     timeout: 0.05

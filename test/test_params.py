@@ -91,3 +91,20 @@ def test_parameter_file_sections(tmp_path):
 def test_defaults_cover_every_solver_setting():
     from ik_node.core import SolverSettings
     assert set(SolverSettings.field_names()) <= set(defaults())
+
+
+@pytest.mark.parametrize('name', ['planar3.yaml', 'planar10.yaml', 'panda.yaml', 'ur5.yaml'])
+def test_example_files_load_with_rclpys_own_reader_as_their_declared_types(name):
+    """As ros2 param load reads them: 1.0e-5 would arrive as the string '1e-05'."""
+    rclpy_parameter = pytest.importorskip('rclpy.parameter')
+    from rcl_interfaces.msg import ParameterType
+    from ik_node.params import PARAMETERS
+    kinds = {'string': ParameterType.PARAMETER_STRING, 'double': ParameterType.PARAMETER_DOUBLE,
+             'integer': ParameterType.PARAMETER_INTEGER, 'bool': ParameterType.PARAMETER_BOOL,
+             'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+             'string_array': ParameterType.PARAMETER_STRING_ARRAY}
+    declared = {spec.name: kinds[spec.kind] for spec in PARAMETERS}
+    loaded = rclpy_parameter.parameter_dict_from_yaml_file(str(EXAMPLES / name))
+    assert loaded
+    for key, parameter in loaded.items():
+        assert parameter.value.type == declared[key], (key, parameter.value)
