@@ -664,3 +664,32 @@ def test_goals_start_from_where_the_robot_is(start_node, ros_node):
         assert not refused.successful and 'previous, joint_states, initial' in refused.reason
     finally:
         ros_node.destroy_publisher(publisher)
+
+
+def test_a_urdf_published_after_start_up_becomes_the_chain(start_node, ros_node):
+    from conftest import UR5_URDF
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    # Started before any URDF: a planar chain whose frames already carry the UR5's names.
+    _, client = start_node('-p', 'base_link:=base_link', '-p', 'tip_link:=tool0')
+    assert len(client.solve([1.2, 0.8], timeout=10.0).solution.position) == 3
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = ros_node.create_publisher(String, 'robot_description', latched)
+    try:
+        publisher.publish(String(data=UR5_URDF.read_text()))
+        chain = chain_from_urdf_file(UR5_URDF, 'base_link', 'tool0')
+        tool = forward_kinematics(chain, chain.middle_configuration() + 0.2)
+        goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]))
+
+        def ur5_answers():
+            try:
+                return client.solve(*goal, timeout=2.0).converged
+            except Exception:  # noqa: B902 - the planar chain refuses pose goals until then
+                return False
+        assert spin_until(ros_node, ur5_answers, 20.0)
+        answer = client.solve(*goal, timeout=10.0)
+        assert list(answer.solution.name) == list(chain.joint_names)
+        assert answer.values['chain_source'] == 'robot_description topic'
+    finally:
+        ros_node.destroy_publisher(publisher)
