@@ -77,6 +77,9 @@ def batch_throughput(bench_chain, goals):
                 continue
             numba.set_num_threads(threads)
             count = 2000 if size == 1 else size
+            # The first call after a change of thread count starts numba's pool: untimed.
+            solver.solve_batch(goals.positions[:8], None if orientations is None
+                               else orientations[:8], seeds[:8])
             start = time.perf_counter()
             if size == 1:
                 answers = [solver.solve(goals.positions[i], None if orientations is None
