@@ -599,27 +599,39 @@ def test_diagnostics_report_the_node_once_a_second(start_node, ros_node):
         ros_node.destroy_subscription(subscription)
 
 
-def test_the_urdf_comes_from_robot_description_as_robot_state_publisher_shares_it(
-        start_node, ros_node):
+def _robot_description_publisher(node):
+    """Return a publisher of robot_description as robot_state_publisher makes it: latched."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = ros_node.create_publisher(String, 'robot_description', latched)
+    return node.create_publisher(String, 'robot_description', latched)
+
+
+def _pose_goal_and_poll(client, chain, offset):
+    """Return a reachable pose goal of ``chain``, and a poll that it converges on the node."""
+    tool = forward_kinematics(chain, chain.middle_configuration() + offset)
+    goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]))
+
+    def converges():
+        try:
+            return client.solve(*goal, timeout=2.0).converged
+        except Exception:  # noqa: B902 - a planar chain refuses pose goals until the swap
+            return False
+    return goal, converges
+
+
+def test_the_urdf_comes_from_robot_description_as_robot_state_publisher_shares_it(
+        start_node, ros_node):
+    from std_msgs.msg import String
+    publisher = _robot_description_publisher(ros_node)
     try:
         # Published before the node starts: transient local hands it over on discovery.
         publisher.publish(String(data=PANDA_URDF.read_text()))
         _, client = start_node('-p', 'base_link:=panda_link0', '-p', 'tip_link:=panda_hand')
         chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
-        tool = forward_kinematics(chain, chain.middle_configuration() + 0.1)
-        goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]))
-
-        def panda_answers():
-            try:
-                return client.solve(*goal, timeout=2.0).converged
-            except Exception:  # noqa: B902 - a planar chain refuses pose goals until then
-                return False
-        assert spin_until(ros_node, panda_answers, 20.0)
+        goal, converges = _pose_goal_and_poll(client, chain, 0.1)
+        assert spin_until(ros_node, converges, 20.0)
         answer = client.solve(*goal, timeout=10.0)
         assert answer.values['chain_source'] == 'robot_description topic'
         assert len(answer.solution.position) == 7
@@ -668,26 +680,16 @@ def test_goals_start_from_where_the_robot_is(start_node, ros_node):
 
 def test_a_urdf_published_after_start_up_becomes_the_chain(start_node, ros_node):
     from conftest import UR5_URDF
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
     # Started before any URDF: a planar chain whose frames already carry the UR5's names.
     _, client = start_node('-p', 'base_link:=base_link', '-p', 'tip_link:=tool0')
     assert len(client.solve([1.2, 0.8], timeout=10.0).solution.position) == 3
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = ros_node.create_publisher(String, 'robot_description', latched)
+    publisher = _robot_description_publisher(ros_node)
     try:
         publisher.publish(String(data=UR5_URDF.read_text()))
         chain = chain_from_urdf_file(UR5_URDF, 'base_link', 'tool0')
-        tool = forward_kinematics(chain, chain.middle_configuration() + 0.2)
-        goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]))
-
-        def ur5_answers():
-            try:
-                return client.solve(*goal, timeout=2.0).converged
-            except Exception:  # noqa: B902 - the planar chain refuses pose goals until then
-                return False
-        assert spin_until(ros_node, ur5_answers, 20.0)
+        goal, converges = _pose_goal_and_poll(client, chain, 0.2)
+        assert spin_until(ros_node, converges, 20.0)
         answer = client.solve(*goal, timeout=10.0)
         assert list(answer.solution.name) == list(chain.joint_names)
         assert answer.values['chain_source'] == 'robot_description topic'
