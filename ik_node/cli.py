@@ -44,7 +44,7 @@ def _parser():
     solve.add_argument('--out', type=Path, help='output CSV (default: stdout)')
     solve.add_argument('--method', choices=METHODS, help='override the method parameter')
     solve.add_argument('--batch-size', type=int, default=DEFAULT_BATCH_SIZE,
-                       help=f'goals per vectorized solve (default {DEFAULT_BATCH_SIZE}; '
+                       help=f'goals per parallel batch solve (default {DEFAULT_BATCH_SIZE}; '
                             '1 solves one goal at a time)')
     return parser
 
