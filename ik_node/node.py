@@ -109,6 +109,7 @@ class IKNode(Node):
         if unset:
             self.set_parameters(unset)
         self._topic_description = None
+        self._report = _Report()
         self._config = self._build(self._parameter_values())
         self._pending_change = None
         self._apply_parameter_requests_whole()
@@ -131,7 +132,6 @@ class IKNode(Node):
         # budget alone is longer goes to a solver thread (the kernels release the GIL),
         # and the queue waits for it, so goals are still answered in order.
         self._queue = collections.deque()
-        self._dropped = 0
         self._next_chunk = self.create_guard_condition(self._solve_chunk)
         self._long_solve = None
         self._long_solve_ready = threading.Condition()
@@ -154,7 +154,6 @@ class IKNode(Node):
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                             durability=DurabilityPolicy.TRANSIENT_LOCAL))
         # /diagnostics, absolute, as robot monitors and rqt_robot_monitor read it.
-        self._report = _Report()
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(f'serving {self._describe(self._config)}')
@@ -329,7 +328,7 @@ class IKNode(Node):
         # queue would drop them: memory stays bounded and the newest goals are served.
         while len(self._queue) > QUEUE_DEPTH:
             self._queue.popleft()
-            self._dropped += 1
+            self._report.dropped()
         self._solve_chunk()
 
     def _solve_chunk(self):
@@ -406,12 +405,12 @@ class IKNode(Node):
         if policy == 'joint_states':
             state = self._joint_state
             names = config.chain.joint_names
+            missing = [] if state is None else [name for name in names if name not in state[0]]
             if state is None:
                 note = 'no joint_states received'
             elif time.monotonic() - state[1] > JOINT_STATE_MAX_AGE:
                 note = f'joint_states older than {JOINT_STATE_MAX_AGE:g} s'
-            elif any(name not in state[0] for name in names):
-                missing = [name for name in names if name not in state[0]]
+            elif missing:
                 note = f'joint_states lacks {shorten_text(", ".join(missing))}'
             else:
                 seed = np.array([state[0][name] for name in names], dtype=float)
@@ -461,7 +460,7 @@ class IKNode(Node):
 
     def _publish_diagnostics(self):
         config = self._config
-        level, words, values = self._report.take(self._dropped)
+        level, words, values = self._report.take()
         status = diagnostic_status(self._status_name, level, words, None,
                                    {'chain': self._describe(config), **values})
         status.hardware_id = config.chain.base_frame
@@ -514,6 +513,7 @@ class _Report:
         self._converged = 0
         self._refused = 0
         self._total = 0
+        self._dropped = 0
         self._chain_refusal = None
 
     def answered(self, converged, solve_time_ms):
@@ -526,16 +526,20 @@ class _Report:
         with self._lock:
             self._refused += 1
 
+    def dropped(self):
+        with self._lock:
+            self._dropped += 1
+
     def chain_refused(self, reason):
         with self._lock:
             self._chain_refusal = reason
 
-    def take(self, dropped):
+    def take(self):
         """Return (level, words, values) and start a new period."""
         with self._lock:
             times, converged, refused = self._times, self._converged, self._refused
             self._times, self._converged, self._refused = [], 0, 0
-            total, chain_refusal = self._total, self._chain_refusal
+            total, dropped, chain_refusal = self._total, self._dropped, self._chain_refusal
         served = len(times)
         share = converged / served if served else 1.0
         values = {'goals_served': served, 'goals_converged_share': share,

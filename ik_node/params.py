@@ -353,7 +353,10 @@ def read_parameter_file(path, node_name='ik_node'):
     found = False
     for key, section in document.items():
         if str(key).lstrip('/').split('/')[-1] in (node_name, '**') or key == '/**':
-            parameters = section.get('ros__parameters') if isinstance(section, dict) else None
+            if not isinstance(section, dict) or 'ros__parameters' not in section:
+                raise ParameterError(f'section {shorten(key)} of {name} has no '
+                                     f'ros__parameters')
+            parameters = section['ros__parameters']
             if not isinstance(parameters, dict) and parameters is not None:
                 raise ParameterError(f'section {shorten(key)} of {name} needs '
                                      f'ros__parameters: a mapping of names to values')

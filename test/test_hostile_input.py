@@ -165,6 +165,10 @@ def test_ros_parameters_must_be_a_mapping(tmp_path):
     path.write_text('ik_node:\n  ros__parameters: [1, 2]\n')
     with pytest.raises(ParameterError, match='needs ros__parameters: a mapping'):
         read_parameter_file(path)
+    for section in ('ik_node:\n  method: svd\n', 'ik_node: 5\n'):
+        path.write_text(section)
+        with pytest.raises(ParameterError, match="section 'ik_node' of .* has no ros__parameters"):
+            read_parameter_file(path)
 
 
 def test_a_million_links_are_refused_fast():

@@ -60,8 +60,6 @@ _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 # lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
 # E damps less far from the goal, which saves about a fifth of the iterations.
 _ERROR_DAMPING = 0.1
-# pinv drops singular values below this fraction of the largest (numpy's pinv default).
-_PINV_CUTOFF = 1e-15
 # The SVD's resolution: Jacobi sweeps end when every pair of columns is orthogonal to
 # this relative precision (a bound near machine epsilon is often never met, and costs
 # sweeps), so singular values below it, relative to the largest, are rounding noise and
@@ -398,7 +396,8 @@ def _svd_step(jacobian_rows, residual, cutoff, damping_squared, columns, rotatio
     """
     Write delta = W diag(f(s)) V^T r from the SVD, with f(s) = 1/(s^2 + lambda^2).
 
-    Singular values at or below ``cutoff`` count as 0 (their direction is dropped).
+    Singular values at or below ``cutoff`` (a fraction of the largest), or below the
+    SVD's resolution, count as 0: their direction is dropped.
     """
     singular_value_decomposition(jacobian_rows, columns, rotations, singular)
     largest = 0.0
@@ -485,8 +484,9 @@ def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
     elif method == DLS:
         _damped_step(jacobian_rows, residual, damping * damping, scratch, delta)
     elif method == PINV:
-        _svd_step(jacobian_rows, residual, _PINV_CUTOFF, 0.0, scratch[0], scratch[1],
-                  scratch[2], delta)
+        # No cutoff of its own: only the SVD's resolution drops singular values.
+        _svd_step(jacobian_rows, residual, 0.0, 0.0, scratch[0], scratch[1], scratch[2],
+                  delta)
     elif method == SVD:
         _svd_step(jacobian_rows, residual, cutoff, 0.0, scratch[0], scratch[1], scratch[2],
                   delta)

@@ -49,14 +49,7 @@ def shorten(value, limit=MAX_ECHO):
     :param limit: longest text returned before the length note
     :return: str
     """
-    text = value if isinstance(value, _Raw) else repr(value)
-    if len(text) <= limit:
-        return str(text)
-    return f'{text[:limit]}... ({len(text)} characters)'
-
-
-class _Raw(str):
-    """A string ``shorten`` echoes without quotes."""
+    return shorten_text(repr(value), limit)
 
 
 def shorten_text(text, limit=MAX_ECHO):
@@ -67,7 +60,9 @@ def shorten_text(text, limit=MAX_ECHO):
     :param limit: longest text returned before the length note
     :return: str
     """
-    return shorten(_Raw(text), limit)
+    if len(text) <= limit:
+        return text
+    return f'{text[:limit]}... ({len(text)} characters)'
 
 
 def read_text_file(path, what, error_type, limit=MAX_FILE_BYTES):

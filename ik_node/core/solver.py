@@ -230,7 +230,7 @@ class Solver:
                            errors[:, 1].copy())
 
     def _goal_arrays(self, positions, orientations):
-        """Return (count, 3) positions, (count, 4) quaternions and the goal kind."""
+        """Return (count, 2 or 3) positions, (count, 4) quaternions and the goal kind."""
         size = self.chain.goal_size
         if positions.ndim != 2 or positions.shape[1] != size:
             kind = 'planar' if self.chain.planar else 'spatial'
