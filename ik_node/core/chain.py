@@ -44,6 +44,8 @@ class Joint:
     :param axis: (3,) unit axis in the joint frame
     :param lower: lower limit in [rad] or [m]; ``-inf`` for a continuous joint
     :param upper: upper limit in [rad] or [m]; ``inf`` for a continuous joint
+    :param velocity: velocity limit in [rad/s] or [m/s] (URDF ``<limit velocity>``);
+        ``nan`` when unknown
     """
 
     name: str
@@ -52,6 +54,7 @@ class Joint:
     axis: np.ndarray
     lower: float = -math.inf
     upper: float = math.inf
+    velocity: float = math.nan
 
 
 class Chain:
@@ -99,6 +102,7 @@ class Chain:
         self.lower = np.array([joint.lower for joint in self.joints], dtype=float)
         self.upper = np.array([joint.upper for joint in self.joints], dtype=float)
         self.limited = np.isfinite(self.lower) & np.isfinite(self.upper)
+        self.velocity_limits = np.array([joint.velocity for joint in self.joints], dtype=float)
         self.revolute = np.array([j.joint_type != 'prismatic' for j in self.joints])
         self._build_kernel_constants()
 

@@ -26,16 +26,19 @@ import numpy as np
 
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'CONVERGED',
            'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS',
-           'ITERATION_LIMIT', 'jacobian', 'log_map', 'monotonic_seconds', 'newton_step',
+           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map', 'monotonic_seconds', 'newton_step',
            'NOT_STARTED', 'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
            'restart_configuration', 'singular_value_decomposition', 'solve_goal',
-           'solve_goals', 'solve_goals_parallel', 'STALLED', 'TIME_BUDGET']
+           'solve_goals', 'solve_goals_parallel', 'solve_path_points', 'STALLED',
+           'time_path', 'TIME_BUDGET']
 
 # How a solve ended; the INVALID_* codes refuse a goal before any iteration.
 CONVERGED, ITERATION_LIMIT, STALLED, TIME_BUDGET = 0, 1, 2, 3
 INVALID_POSITION, INVALID_ORIENTATION, ZERO_QUATERNION, INVALID_SEED = 4, 5, 6, 7
 # A batch goal left alone because the batch's start-by time had passed.
 NOT_STARTED = 8
+# A path point met only by answers that jump beyond the threshold.
+JUMP = 9
 # What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
 PLANAR, POSITION, POSE = 0, 1, 2
 GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
@@ -657,16 +660,109 @@ def _evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip,
 
 
 @njit(cache=True, nogil=True)
+def _attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
+             deadline, anchor, hold, q, work, best, best_errors):
+    """
+    Run one Newton attempt from q, in place; keep the lowest-cost configuration in ``best``.
+
+    Each iteration is q <- project(q + s J^-1 (g - e)), s scaling the step to
+    ``max_joint_step``; joints on a limit that the step pushes outward are taken out of J
+    and the step solved again (an active-set step). With ``hold`` the step also moves
+    the joints towards ``anchor`` in J's null space, delta = z + J^-1 (r - J z) with
+    z = anchor - q: of all the configurations that meet the goal, the attempt heads for
+    the one nearest the anchor (redundant chains on a path keep their posture), and for
+    a chain without redundancy the step is the plain one.
+
+    :param bounds: (lower, upper, wrapped, wrap_lower, wrap_upper), see ``project``
+    :param work: (frames, tip, local, scratch, jacobian_rows, residual, delta, shifted)
+        working arrays, see ``solve_goal``
+    :param best_errors: (3,) cost, position error [m] and orientation error [rad] of
+        ``best``; a cost of inf before any
+    :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
+    """
+    lower, upper, wrapped, wrap_lower, wrap_upper = bounds
+    frames, tip, local, scratch, jacobian_rows, residual, delta, shifted = work
+    position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
+    damping, cutoff, max_joint_step = real[3], real[4], real[5]
+    if method == TRANSPOSE:
+        window, fraction = _STALL_ITERATIONS_TRANSPOSE, _PROGRESS_FRACTION_TRANSPOSE
+    else:
+        window, fraction = _STALL_ITERATIONS, _PROGRESS_FRACTION
+    dof = len(q)
+    rows = len(residual)
+    project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+    attempt_best = np.inf
+    since_progress = 0
+    iterations = 0
+    while True:
+        cost, position_error, orientation_error = _evaluate(
+            chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+            jacobian_rows, residual)
+        if cost < best_errors[0]:
+            best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
+                orientation_error
+            best[:] = q
+        if position_error < position_tolerance and (
+                kind != POSE or orientation_error < orientation_tolerance):
+            best[:] = q
+            best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
+                orientation_error
+            return CONVERGED, iterations
+        if cost < attempt_best * (1.0 - fraction):
+            since_progress = 0
+        else:
+            since_progress += 1
+        attempt_best = min(attempt_best, cost)
+        if iterations >= max_iterations:
+            return ITERATION_LIMIT, iterations
+        if since_progress >= window or not math.isfinite(cost):
+            return STALLED, iterations
+        if monotonic_seconds() > deadline:
+            return TIME_BUDGET, iterations
+        for _ in range(2):
+            if hold:
+                for i in range(rows):
+                    total = residual[i]
+                    for j in range(dof):
+                        total -= jacobian_rows[i, j] * (anchor[j] - q[j])
+                    shifted[i] = total
+                newton_step(method, jacobian_rows, shifted, cost, damping, cutoff, scratch,
+                            delta)
+                for j in range(dof):
+                    delta[j] += anchor[j] - q[j]
+            else:
+                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
+                            delta)
+            if not release_blocked(q, lower, upper, delta, jacobian_rows):
+                break
+        largest = 0.0
+        for j in range(dof):
+            largest = max(largest, abs(delta[j]))
+        scale = max_joint_step / largest if largest > max_joint_step else 1.0
+        for j in range(dof):
+            q[j] += scale * delta[j]
+        project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+        iterations += 1
+
+
+@njit(cache=True, nogil=True)
+def _workspace(dof, kind):
+    """Return the working arrays of ``_attempt`` for a chain of ``dof`` joints."""
+    rows = _GOAL_ROWS[kind]
+    scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
+               np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
+    return (np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), scratch,
+            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows))
+
+
+@njit(cache=True, nogil=True)
 def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, integer, out):
     """
     Solve one goal by Newton's method with restarts; write the best configuration.
 
-    An attempt iterates q <- project(q + s J^-1 (g - e)), s scaling the step to
-    ``max_joint_step``, until the goal is met, ``max_iterations`` run out, the cost
-    stalls, or the time budget ends. Joints on a limit that the step pushes outward are
-    taken out of J and the step solved again (an active-set step). A failed attempt
-    restarts from the next seeded random configuration until ``max_restarts`` are used.
-    The answer is the converged configuration, else the lowest-cost one seen.
+    Attempts (``_attempt``) run from the seed, then from seeded random configurations,
+    until one meets the goal, ``max_restarts`` are used or the time budget ends. The
+    answer is the converged configuration, else the lowest-cost one seen.
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
@@ -688,79 +784,25 @@ def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, 
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0
-    lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high = limits
-    position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
-    damping, cutoff, max_joint_step, timeout = real[3], real[4], real[5], real[6]
+    bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
+    sample_low, sample_high = limits[5], limits[6]
     method, max_iterations, max_restarts, random_seed = (integer[0], integer[1], integer[2],
                                                          integer[3])
-    if method == TRANSPOSE:
-        window, fraction = _STALL_ITERATIONS_TRANSPOSE, _PROGRESS_FRACTION_TRANSPOSE
-    else:
-        window, fraction = _STALL_ITERATIONS, _PROGRESS_FRACTION
-    deadline = monotonic_seconds() + timeout
-    dof = len(seed)
-    rows = _GOAL_ROWS[kind]
+    deadline = monotonic_seconds() + real[6]
     # Working memory, allocated once per goal, never per iteration.
-    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
-    scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
-               np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
-    jacobian_rows = np.empty((rows, dof))
-    residual = np.empty(rows)
-    delta = np.empty(dof)
+    work = _workspace(len(seed), kind)
+    best_errors = np.array([np.inf, 0.0, 0.0])
     q = seed.copy()
-    best_cost, best_position_error, best_orientation_error = np.inf, 0.0, 0.0
     out[:] = seed
     iterations = 0
     restart = 0
     while True:
-        project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
-        attempt_best = np.inf
-        since_progress = 0
-        attempt_iterations = 0
-        while True:
-            cost, position_error, orientation_error = _evaluate(
-                chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
-                jacobian_rows,
-                residual)
-            if cost < best_cost:
-                best_cost = cost
-                best_position_error, best_orientation_error = position_error, orientation_error
-                out[:] = q
-            if position_error < position_tolerance and (
-                    kind != POSE or orientation_error < orientation_tolerance):
-                out[:] = q
-                return (CONVERGED, iterations + attempt_iterations, restart, position_error,
-                        orientation_error)
-            if cost < attempt_best * (1.0 - fraction):
-                since_progress = 0
-            else:
-                since_progress += 1
-            attempt_best = min(attempt_best, cost)
-            if attempt_iterations >= max_iterations:
-                status = ITERATION_LIMIT
-                break
-            if since_progress >= window or not math.isfinite(cost):
-                status = STALLED
-                break
-            if monotonic_seconds() > deadline:
-                status = TIME_BUDGET
-                break
-            for _ in range(2):
-                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
-                            delta)
-                if not release_blocked(q, lower, upper, delta, jacobian_rows):
-                    break
-            largest = 0.0
-            for j in range(dof):
-                largest = max(largest, abs(delta[j]))
-            scale = max_joint_step / largest if largest > max_joint_step else 1.0
-            for j in range(dof):
-                q[j] += scale * delta[j]
-            project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
-            attempt_iterations += 1
+        status, attempt_iterations = _attempt(
+            chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
+            deadline, seed, False, q, work, out, best_errors)
         iterations += attempt_iterations
-        if status == TIME_BUDGET or restart >= max_restarts:
-            return status, iterations, restart, best_position_error, best_orientation_error
+        if status == CONVERGED or status == TIME_BUDGET or restart >= max_restarts:
+            return status, iterations, restart, best_errors[1], best_errors[2]
         restart += 1
         restart_configuration(random_seed, restart, sample_low, sample_high, q)
 
@@ -814,3 +856,237 @@ def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, 
     for goal in prange(len(seeds)):
         _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
                    integer, start_by, positions, status, counts, errors, goal)
+
+
+# --- paths ------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, seed, reach,
+                      real, integer, deadline, positions):
+    """
+    Solve path points in order, each from the previous point's answer, never jumping.
+
+    Point k starts from the answer of point k - 1 (the seed for k = 0) and holds that
+    answer's posture (``_attempt``'s hold). Its answer must lie within ``reach`` of the
+    previous one on every joint: a converged attempt beyond it is a jump and does not
+    count. A failed attempt restarts from a seeded random configuration within half of
+    ``reach`` around the previous answer, never from far away, whose answer would jump.
+    The first point no attempt meets within reach ends the path.
+
+    :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high)
+        as ``solve_goal`` takes them; for paths nothing should wrap (a turn by 2 pi is a
+        jump to a controller)
+    :param goal_positions: (count, 3) points in [m], or (count, 2) for PLANAR points
+    :param goal_quaternions: (count, 4) orientations, checked by the caller (POSE only)
+    :param seed: (n,) configuration the path starts from
+    :param reach: (n,) largest change of each joint between consecutive points, in [rad]
+        or [m]
+    :param deadline: ``monotonic_seconds()`` by which the path must be solved
+    :param positions: (count, n) result: the answers of the points solved
+    :return: (status, solved, iterations, position error [m], orientation error [rad]):
+        status CONVERGED when every point was solved, else the status of point
+        ``solved``, the first unsolved one -- JUMP when an attempt met it only beyond
+        reach, otherwise its last attempt's status; the errors are those of that point's
+        closest configuration
+    """
+    dof = len(seed)
+    lower, upper = limits[0], limits[1]
+    bounds = (lower, upper, limits[2], limits[3], limits[4])
+    method, max_iterations, max_restarts, random_seed = (integer[0], integer[1], integer[2],
+                                                         integer[3])
+    work = _workspace(dof, kind)
+    goal_rotation = np.empty((3, 3))
+    previous, q, best = seed.copy(), np.empty(dof), np.empty(dof)
+    low, high = np.empty(dof), np.empty(dof)
+    best_errors = np.empty(3)
+    iterations = 0
+    for point in range(len(goal_positions)):
+        if kind == POSE:
+            quaternion_rotation(goal_quaternions[point], goal_rotation)
+        point_deadline = min(deadline, monotonic_seconds() + real[6])
+        for j in range(dof):
+            low[j] = max(previous[j] - 0.5 * reach[j], lower[j])
+            high[j] = min(previous[j] + 0.5 * reach[j], upper[j])
+        best_errors[0] = np.inf
+        jumped, met = False, False
+        q[:] = previous
+        restart = 0
+        while True:
+            status, count = _attempt(
+                chain, bounds, goal_positions[point], goal_rotation, kind, real, method,
+                max_iterations, point_deadline, previous, True, q, work, best, best_errors)
+            iterations += count
+            if status == CONVERGED:
+                met = True
+                for j in range(dof):
+                    if abs(q[j] - previous[j]) > reach[j]:
+                        met = False
+                if met:
+                    break
+                jumped = True
+            if status == TIME_BUDGET or restart >= max_restarts:
+                break
+            restart += 1
+            # Numbered by point too, so every point draws its own configurations.
+            restart_configuration(random_seed, point * (max_restarts + 1) + restart, low, high,
+                                  q)
+        if not met:
+            if jumped and status != TIME_BUDGET:
+                status = JUMP
+            return status, point, iterations, best_errors[1], best_errors[2]
+        positions[point, :] = q
+        previous[:] = q
+    return CONVERGED, len(goal_positions), iterations, 0.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def _point_velocities(positions, durations, velocities):
+    """
+    Write the joint velocities at the points.
+
+    At rest at both ends; in between, the slope of the parabola through the point and
+    its neighbours, or 0 where the joint turns back (so no joint overshoots a point).
+    """
+    count, dof = positions.shape
+    velocities[0, :] = 0.0
+    velocities[count - 1, :] = 0.0
+    for k in range(1, count - 1):
+        before, after = durations[k - 1], durations[k]
+        for j in range(dof):
+            slope_before = (positions[k, j] - positions[k - 1, j]) / before
+            slope_after = (positions[k + 1, j] - positions[k, j]) / after
+            if slope_before * slope_after <= 0.0:
+                velocities[k, j] = 0.0
+            else:
+                velocities[k, j] = (slope_before * after + slope_after * before) / \
+                    (before + after)
+
+
+@njit(cache=True, nogil=True)
+def _segment_excess(positions, durations, velocities, k, max_velocity, max_acceleration):
+    """
+    Return how many times too short segment k is for the limits: 1 or less when it fits.
+
+    The segment is the cubic Hermite curve through the points' positions and velocities
+    (what joint_trajectory_controller runs): its acceleration is linear, so extreme at
+    the ends, and its velocity peaks at the ends or where the acceleration crosses 0.
+    Stretching the time of every segment by the returned factor c divides each velocity
+    by c and each acceleration by c^2.
+    """
+    h = durations[k]
+    worst = 0.0
+    for j in range(positions.shape[1]):
+        distance = positions[k + 1, j] - positions[k, j]
+        v0, v1 = velocities[k, j], velocities[k + 1, j]
+        a0 = (6.0 * distance - h * (4.0 * v0 + 2.0 * v1)) / (h * h)
+        a1 = (-6.0 * distance + h * (2.0 * v0 + 4.0 * v1)) / (h * h)
+        speed = max(abs(v0), abs(v1))
+        if a0 * a1 < 0.0:
+            t = a0 * h / (a0 - a1)
+            speed = max(speed, abs(v0 + a0 * t + (a1 - a0) * t * t / (2.0 * h)))
+        worst = max(worst, speed / max_velocity[j],
+                    math.sqrt(max(abs(a0), abs(a1)) / max_acceleration[j]))
+    return worst
+
+
+_SHORTEST_SEGMENT = 1e-6
+
+
+@njit(cache=True, nogil=True)
+def _turn_bound(before, after, max_acceleration):
+    """
+    Return the highest squared rate at which a corner of the path can be turned.
+
+    With the path parameter s counting segments and x = (ds/dt)^2, a joint accelerates
+    by q'' x + q' dx/ds / 2 at a corner, q' the mean of the steps before and after it and
+    q'' their difference: at a steady rate the turn alone must fit, |q''| x <= A.
+    """
+    bound = np.inf
+    for j in range(len(after)):
+        curvature = abs(after[j] - before[j])
+        if curvature > 0.0:
+            bound = min(bound, max_acceleration[j] / curvature)
+    return bound
+
+
+@njit(cache=True, nogil=True)
+def _speed_change(before, after, squared, max_acceleration):
+    """
+    Return how much the squared rate may change across a corner taken at ``squared``.
+
+    What the turn leaves of each joint's acceleration, |q'| |dx| / 2 <= A - |q''| x,
+    bounds the change dx (see ``_turn_bound``); at or below the turn bound it is >= 0.
+    """
+    change = np.inf
+    for j in range(len(after)):
+        slope = 0.5 * abs(after[j] + before[j])
+        if slope > 0.0:
+            spare = max(max_acceleration[j] - abs(after[j] - before[j]) * squared, 0.0)
+            change = min(change, 2.0 * spare / slope)
+    return change
+
+
+@njit(cache=True, nogil=True)
+def time_path(positions, max_velocity, max_acceleration, durations, velocities):
+    """
+    Time a joint path within velocity and acceleration limits, from rest to rest.
+
+    Each segment gets the highest rate its velocity limits and its corners' turns
+    allow (``_turn_bound``), lowered by a forward pass (speeding up from rest) and a
+    backward pass (slowing down to rest) (``_speed_change``): the two passes of
+    time-optimal path parameterization (TOPP-RA's idea, on this coarse grid). Where
+    the cubic curve through the points still breaks a limit (``_segment_excess``), the
+    whole path is slowed by the largest excess, which brings every segment within
+    every limit.
+
+    :param positions: (count, n) joint positions in [rad] or [m], count >= 2
+    :param max_velocity: (n,) velocity limits in [rad/s] or [m/s], > 0
+    :param max_acceleration: (n,) acceleration limits in [rad/s^2] or [m/s^2], > 0
+    :param durations: (count - 1,) result: the time of each segment in [s]
+    :param velocities: (count, n) result: the joint velocities at the points
+    """
+    count, dof = positions.shape
+    segments = count - 1
+    steps = np.empty((segments, dof))
+    highest = np.empty(segments)
+    for k in range(segments):
+        slowest = _SHORTEST_SEGMENT
+        for j in range(dof):
+            steps[k, j] = positions[k + 1, j] - positions[k, j]
+            slowest = max(slowest, abs(steps[k, j]) / max_velocity[j])
+        highest[k] = 1.0 / slowest
+    # Squared rates (segments per second)^2: up to the velocity limits and the turns,
+    # then a forward pass from rest and a backward pass to rest bound their changes.
+    squared = np.empty(segments)
+    for k in range(segments):
+        squared[k] = highest[k] * highest[k]
+    for corner in range(1, segments):
+        turn = _turn_bound(steps[corner - 1], steps[corner], max_acceleration)
+        squared[corner - 1] = min(squared[corner - 1], turn)
+        squared[corner] = min(squared[corner], turn)
+    # The cubic from rest across the first segment (and into rest across the last)
+    # accelerates by 4 d / h^2 at its resting end, with d the step and h = 1 / rate.
+    for j in range(dof):
+        for k in (0, segments - 1):
+            if steps[k, j] != 0.0:
+                squared[k] = min(squared[k], max_acceleration[j] / (4.0 * abs(steps[k, j])))
+    for k in range(1, segments):
+        squared[k] = min(squared[k], squared[k - 1] + _speed_change(
+            steps[k - 1], steps[k], squared[k - 1], max_acceleration))
+    for k in range(segments - 2, -1, -1):
+        squared[k] = min(squared[k], squared[k + 1] + _speed_change(
+            steps[k], steps[k + 1], squared[k + 1], max_acceleration))
+    for k in range(segments):
+        durations[k] = 1.0 / math.sqrt(squared[k])
+    # Stretching every segment by the same factor c divides every velocity by c and
+    # every acceleration by c^2 (``_point_velocities`` is homogeneous in time), so one
+    # factor brings the whole cubic curve within the limits. Stretching segments one
+    # at a time instead changes their neighbours' velocities, and cascades.
+    _point_velocities(positions, durations, velocities)
+    worst = 1.0
+    for k in range(segments):
+        worst = max(worst, _segment_excess(positions, durations, velocities, k, max_velocity,
+                                           max_acceleration))
+    for k in range(segments):
+        durations[k] *= worst * (1.0 + 1e-12)
+    _point_velocities(positions, durations, velocities)

@@ -139,6 +139,16 @@ class Solver:
         sample_high = np.where(chain.limited, chain.upper, np.pi)
         self._limits = tuple(np.ascontiguousarray(a) for a in (
             lower, upper, wrapped, chain.lower, chain.upper, sample_low, sample_high))
+        # A path clips and never wraps: a turn by 2 pi is the same pose but a jump to
+        # the controller that runs the path.
+        if settings.respect_limits:
+            lower, upper = chain.lower, chain.upper
+        no_wrap = np.zeros(chain.dof, dtype=bool)
+        self._path_limits = tuple(np.ascontiguousarray(a) for a in (
+            lower, upper, no_wrap, chain.lower, chain.upper, sample_low, sample_high))
+        free = np.full(chain.dof, np.inf)
+        self._free_limits = (-free, free, no_wrap, chain.lower, chain.upper, sample_low,
+                             sample_high)
         self._real = np.array([float(getattr(settings, name))
                                for name in kernel.REAL_SETTINGS])
         self._integer = np.array([METHODS.index(settings.method), settings.max_iterations,
@@ -229,6 +239,54 @@ class Solver:
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
                            errors[:, 1].copy())
 
+    def path_arrays(self, positions, orientations=None, seed=None):
+        """
+        Check a path's waypoints and seed; return them as the kernel takes them.
+
+        :param positions: (count, 2) or (count, 3) waypoints in [m], count >= 1
+        :param orientations: optional (count, 4) quaternions (x, y, z, w)
+        :param seed: (dof,) start configuration; default the middle of the joint ranges;
+            brought within the limits when ``respect_limits``
+        :return: (positions, quaternions, goal kind, seed)
+        :raises GoalError: as ``solve_batch``, naming the waypoint; no waypoint
+        """
+        goal_positions, quaternions, kind = self._goal_arrays(
+            np.asarray(positions, dtype=float),
+            None if orientations is None else np.asarray(orientations, dtype=float))
+        if not len(goal_positions):
+            raise GoalError('a path needs at least one waypoint')
+        start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)
+        row, code = kernel.first_invalid_goal(goal_positions, quaternions, kind,
+                                              np.repeat(start, len(goal_positions), axis=0))
+        if code:
+            error = self._invalid(row, code, goal_positions, quaternions, start[[0] * (row + 1)])
+            raise GoalError(str(error).replace('goal', 'waypoint', 1))
+        start = np.clip(start[0], self._path_limits[0], self._path_limits[1])
+        return goal_positions, quaternions, kind, np.ascontiguousarray(start)
+
+    def follow(self, positions, quaternions, kind, seed, reach, deadline, respect_limits=True):
+        """
+        Solve checked path points in order without a jump: ``kernel.solve_path_points``.
+
+        :param positions: (count, 2 or 3) points from ``path_arrays`` or interpolated
+            between them
+        :param quaternions: (count, 4) their orientations
+        :param kind: the goal kind of ``path_arrays``
+        :param seed: (dof,) start configuration
+        :param reach: (dof,) largest step of each joint between points, [rad] or [m]
+        :param deadline: ``kernel.monotonic_seconds()`` by which to finish
+        :param respect_limits: False: solve as if the joints had no limits
+        :return: (answers (solved, dof), status code, iterations, position error [m],
+            orientation error [rad]), the errors those of the first point not solved
+        """
+        answers = np.empty((len(positions), self.chain.dof))
+        limits = self._path_limits if respect_limits else self._free_limits
+        status, solved, iterations, position_error, orientation_error = \
+            kernel.solve_path_points(self.chain.kernel_arrays, limits, positions, quaternions,
+                                     kind, seed, reach, self._real, self._integer, deadline,
+                                     answers)
+        return answers[:solved], status, iterations, position_error, orientation_error
+
     def _goal_arrays(self, positions, orientations):
         """Return (count, 2 or 3) positions, (count, 4) quaternions and the goal kind."""
         size = self.chain.goal_size
@@ -278,8 +336,8 @@ def warm_up():
     """
     Compile the kernels, or load them from numba's on-disk cache, before the first goal.
 
-    A solve of each kind on a two-joint chain: after this, a first goal costs what every
-    later one does.
+    A solve of each kind, and a path of each kind, on a two-joint chain: after this, a
+    first goal costs what every later one does.
     """
     from ik_node.core.chain import Joint, Chain
     from ik_node.core.kinematics import kinematics, joint_frames
@@ -290,6 +348,12 @@ def warm_up():
     goals = np.tile([0.5, 0.1, 0.0], (_PARALLEL_BATCH, 1))
     solver.solve_batch(goals)
     solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    from ik_node.core.path import solve_path
+    solve_path(solver, goals[:1])
+    solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]])
+    # The path solves above may end at their first point, while compiling: time one.
+    kernel.time_path(np.array([[0.0], [1.0]]), np.ones(1), np.ones(1), np.empty(1),
+                     np.empty((2, 1)))
     joint_frames(chain, np.zeros(2))
     kinematics(chain, np.zeros(2))
 

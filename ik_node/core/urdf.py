@@ -122,7 +122,8 @@ def chain_from_urdf(text, base_link, tip_link):
                             f'serial IK chain cannot hold (movable types: revolute, '
                             f'continuous, prismatic)')
         lower, upper = _limits(element, name, joint_type)
-        joints.append(Joint(name, joint_type, pending, _axis(element, name), lower, upper))
+        joints.append(Joint(name, joint_type, pending, _axis(element, name), lower, upper,
+                            _velocity(element, name)))
         pending = np.eye(4)
     if not joints:
         raise URDFError(f'no movable joint between base_link {shorten(base_link)} and '
@@ -162,6 +163,16 @@ def _axis(element, name):
     if norm < 1e-12:
         raise URDFError(f'joint {shorten(name)} has a zero axis {shorten(text)}')
     return axis / norm
+
+
+def _velocity(element, name):
+    """Return ``<limit velocity>`` in [rad/s] or [m/s]; nan when absent or not > 0."""
+    limit = element.find('limit')
+    if limit is None or limit.get('velocity') is None:
+        return math.nan
+    velocity = _floats(limit.get('velocity'), 1, f'velocity limit of joint {shorten(name)}',
+                       math.inf)[0]
+    return velocity if velocity > 0.0 else math.nan
 
 
 def _limits(element, name, joint_type):

@@ -1,0 +1,308 @@
+"""
+Cartesian paths: waypoints in, a timed joint path without joint-space jumps out.
+
+``solve_path`` runs the road MoveIt's GetCartesianPath runs, and holds where it slips:
+
+1. The tool path starts at the seed's tool pose and visits every waypoint: positions
+   are interpolated linearly, orientations by slerp, so that no step is longer than
+   ``max_step`` or turns more than ``max_rotation_step``; each waypoint is a point.
+2. Each point is solved from the previous point's answer, holding its posture in the
+   null space of redundant chains (``kernel.solve_path_points``). An answer that moves
+   any joint further than its jump threshold is never taken, restarts included: the
+   path ends before such a point, or before a point that cannot be met, and says why.
+3. Optionally, MoveIt's relative check cuts the path before the first step longer
+   than ``jump_factor`` times the mean step.
+4. The joint path is timed within every joint's velocity limit and a maximum
+   acceleration, both scaled, from rest to rest (``kernel.time_path``).
+
+The trajectory's first point is the seed itself, at t = 0. ``fraction`` is MoveIt's:
+each waypoint's segment counts 1 / (number of waypoints), a partly solved segment its
+solved share.
+"""
+
+from dataclasses import dataclass, fields
+import math
+import time
+
+from ik_node.core import kernel
+from ik_node.core.errors import SettingsError
+from ik_node.core.kinematics import forward_kinematics
+from ik_node.core.rotations import matrix_to_quaternion
+import numpy as np
+
+__all__ = ['interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings', 'solve_path']
+
+#: Why a path ended, with words for people.
+PATH_REASONS = {
+    'complete': 'every point of the path solved',
+    'jump': 'stopped before a point that only a joint-space jump beyond the threshold meets',
+    'relative_jump': 'stopped before a joint-space step longer than jump_factor times the '
+                     'mean step',
+    'unreachable': 'stopped before a point out of reach',
+    'joint_limits': 'stopped before a point the joint limits block',
+    'time_budget': 'stopped: the time budget of the path ran out',
+}
+# MoveIt's relative jump check needs this many steps for a meaningful mean.
+_MIN_STEPS_FOR_RELATIVE_CHECK = 10
+# Whether the kernels have been compiled (or loaded) in this process.
+_warm = False
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """
+    Settings of a Cartesian path solve, validated on construction.
+
+    :param max_step: largest distance between consecutive tool positions, in [m]
+    :param max_rotation_step: largest rotation between consecutive tool orientations, in
+        [rad] (pose paths)
+    :param jump_threshold: largest change of a revolute joint between points, in [rad]
+    :param prismatic_jump_threshold: largest change of a prismatic joint, in [m]
+    :param jump_factor: MoveIt's relative threshold: cut before the first step longer
+        than this times the mean step (a step's length is the sum of its joint
+        changes); 0 for none
+    :param max_velocity: velocity limit of joints whose URDF gives none (planar chains),
+        in [rad/s] or [m/s]
+    :param max_acceleration: acceleration limit of every joint, in [rad/s^2] or [m/s^2]
+    :param velocity_scaling: fraction of the velocity limits the trajectory may use
+    :param acceleration_scaling: fraction of the acceleration limit it may use
+    :param timeout: time budget of the whole path solve, in [s]
+    """
+
+    max_step: float = 0.005
+    max_rotation_step: float = 0.05
+    jump_threshold: float = 0.2
+    prismatic_jump_threshold: float = 0.05
+    jump_factor: float = 0.0
+    max_velocity: float = 1.0
+    max_acceleration: float = 2.0
+    velocity_scaling: float = 1.0
+    acceleration_scaling: float = 1.0
+    timeout: float = 1.0
+
+    def __post_init__(self):
+        """Check every value; raise ``SettingsError`` naming the first bad one."""
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not math.isfinite(value):
+                raise SettingsError(f'{field.name} must be a finite number, got {value!r}')
+            if field.name == 'jump_factor':
+                if value < 0.0:
+                    raise SettingsError(f'jump_factor must be >= 0 (0 for none), got {value!r}')
+            elif value <= 0.0:
+                raise SettingsError(f'{field.name} must be > 0, got {value!r}')
+        for name in ('velocity_scaling', 'acceleration_scaling'):
+            if getattr(self, name) > 1.0:
+                raise SettingsError(f'{name} must be within (0, 1], got {getattr(self, name)!r}')
+
+    @classmethod
+    def field_names(cls):
+        """Return the names of every setting."""
+        return tuple(field.name for field in fields(cls))
+
+
+@dataclass(frozen=True, eq=False)
+class PathResult:
+    """
+    The outcome of a path solve: a value, never an exception.
+
+    :param positions: (points, dof) joint positions; row 0 is the seed
+    :param velocities: (points, dof) joint velocities in [rad/s] or [m/s]
+    :param times: (points,) time from start of each point in [s]; 0 for the seed
+    :param fraction: share of the path achieved, 0 .. 1, as MoveIt defines it
+    :param reason: a key of ``PATH_REASONS``
+    :param tool_points: (points, 2 or 3) the tool positions the rows meet (the seed's
+        tool position first)
+    :param tool_orientations: (points, 4) the tool quaternions (x, y, z, w) the rows
+        meet, for pose paths; None for position paths
+    :param largest_step: largest change of any joint between consecutive points, in [rad]
+        or [m]
+    :param iterations: Newton iterations over all points
+    :param solve_time: wall time of the solve, timing included, in [s]
+    :param position_error: position error of the closest configuration of the point that
+        ended the path, in [m]; 0 for a complete path
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    times: np.ndarray
+    fraction: float
+    reason: str
+    tool_points: np.ndarray
+    tool_orientations: object
+    largest_step: float
+    iterations: int
+    solve_time: float
+    position_error: float = 0.0
+
+    @property
+    def complete(self):
+        """Tell whether the whole path was achieved."""
+        return self.reason == 'complete'
+
+    @property
+    def message(self):
+        """Return the reason in words."""
+        return PATH_REASONS[self.reason]
+
+    def __len__(self):
+        """Return the number of trajectory points, the seed included."""
+        return len(self.times)
+
+
+def interpolate(start_position, start_quaternion, positions, quaternions, max_step,
+                max_rotation_step):
+    """
+    Return the points of a tool path from a start through waypoints, no step too long.
+
+    Segment i runs from waypoint i - 1 (the start for i = 0) to waypoint i in
+    n_i = max(ceil(distance / max_step), ceil(angle / max_rotation_step)) equal steps;
+    its points are at k / n_i, k = 1 .. n_i, so the waypoint itself is the last. A
+    segment of no length has no points.
+
+    :param start_position: (2,) or (3,) start in [m]
+    :param start_quaternion: (4,) start orientation (x, y, z, w), or None for position paths
+    :param positions: (count, 2 or 3) waypoints in [m]
+    :param quaternions: (count, 4) waypoint orientations, or None
+    :param max_step: in [m]
+    :param max_rotation_step: in [rad]
+    :return: (points (m, 2 or 3), point quaternions (m, 4) or None, segment of each point
+        (m,), step of each point within its segment, 1-based (m,), steps per segment
+        (count,))
+    """
+    corners = np.vstack([start_position, positions])
+    distances = np.linalg.norm(np.diff(corners, axis=0), axis=1)
+    steps = np.ceil(distances / max_step)
+    if quaternions is not None:
+        turns = np.vstack([start_quaternion, quaternions])
+        turns = turns / np.linalg.norm(turns, axis=1, keepdims=True)
+        # Shortest way round: each quaternion on the side of the one before it.
+        for index in range(1, len(turns)):
+            if np.dot(turns[index - 1], turns[index]) < 0.0:
+                turns[index] = -turns[index]
+        cosines = np.clip(np.sum(turns[:-1] * turns[1:], axis=1), -1.0, 1.0)
+        angles = 2.0 * np.arccos(cosines)
+        steps = np.maximum(steps, np.ceil(angles / max_rotation_step))
+    steps = steps.astype(np.int64)
+    segment = np.repeat(np.arange(len(steps)), steps)
+    step = np.concatenate([np.arange(1, count + 1) for count in steps]) if steps.sum() else \
+        np.zeros(0, dtype=np.int64)
+    share = (step / np.maximum(steps[segment], 1))[:, None]
+    points = corners[segment] + share * (corners[segment + 1] - corners[segment])
+    point_quaternions = None
+    if quaternions is not None:
+        point_quaternions = _slerp(turns[segment], turns[segment + 1], share[:, 0],
+                                   angles[segment] / 2.0)
+    return (np.ascontiguousarray(points), point_quaternions, segment, step, steps)
+
+
+def _slerp(start, end, share, half_angles):
+    """Return unit quaternions a ``share`` of the way from ``start`` to ``end``, per row."""
+    sines = np.sin(half_angles)
+    small = sines < 1e-9
+    safe = np.where(small, 1.0, sines)
+    start_weight = np.where(small, 1.0 - share, np.sin((1.0 - share) * half_angles) / safe)
+    end_weight = np.where(small, share, np.sin(share * half_angles) / safe)
+    result = start_weight[:, None] * start + end_weight[:, None] * end
+    return np.ascontiguousarray(result / np.linalg.norm(result, axis=1, keepdims=True))
+
+
+def solve_path(solver, positions, orientations=None, seed=None, settings=None):
+    """
+    Solve a Cartesian path into a timed joint trajectory that never jumps.
+
+    :param solver: ``Solver`` of the chain, whose settings (method, tolerances, restarts,
+        per-point ``timeout``) solve every point
+    :param positions: (count, 2) waypoints for planar chains, else (count, 3), in [m]
+    :param orientations: optional (count, 4) waypoint quaternions (x, y, z, w): a pose
+        path; without them only positions are followed
+    :param seed: (dof,) where the path starts; default the middle of the joint ranges
+    :param settings: ``PathSettings``; default ``PathSettings()``
+    :return: ``PathResult``; the same path and seed give the same result, bit for bit,
+        unless a time budget runs out
+    :raises GoalError: no waypoint, or a waypoint or seed ``Solver.solve`` would refuse
+        (the message names it); nothing is solved then
+    """
+    global _warm
+    if not _warm:
+        # Compiling inside the timed solve would spend its whole time budget.
+        _warm = True
+        from ik_node.core.solver import warm_up
+        warm_up()
+    started = time.perf_counter()
+    settings = PathSettings() if settings is None else settings
+    chain = solver.chain
+    waypoints, quaternions, kind, start = solver.path_arrays(positions, orientations, seed)
+    deadline = kernel.monotonic_seconds() + settings.timeout
+    tool = forward_kinematics(chain, start)
+    start_position = tool[:chain.goal_size, 3]
+    pose = kind == kernel.GOAL_KINDS['pose']
+    points, point_quaternions, segment, step, steps = interpolate(
+        start_position, matrix_to_quaternion(tool[:3, :3]) if pose else None, waypoints,
+        quaternions if pose else None, settings.max_step, settings.max_rotation_step)
+    if point_quaternions is None:
+        point_quaternions = np.zeros((len(points), 4))
+    reach = np.where(chain.revolute, settings.jump_threshold, settings.prismatic_jump_threshold)
+    answers, status, iterations, position_error, _ = solver.follow(
+        points, point_quaternions, kind, start, reach, deadline)
+    reason = _reason(solver, status, points, point_quaternions, kind, answers, start, reach,
+                     deadline)
+    joint_path = np.vstack([start, answers])
+    steps_taken = np.abs(np.diff(joint_path, axis=0))
+    if settings.jump_factor > 0.0 and len(steps_taken) >= _MIN_STEPS_FOR_RELATIVE_CHECK:
+        lengths = steps_taken.sum(axis=1)
+        too_long = np.flatnonzero(lengths > settings.jump_factor * lengths.mean())
+        if len(too_long):
+            joint_path, steps_taken = joint_path[:too_long[0] + 1], steps_taken[:too_long[0]]
+            reason, position_error = 'relative_jump', 0.0
+    solved = len(joint_path) - 1
+    if reason == 'complete':
+        fraction = 1.0
+    else:
+        fraction = float((segment[solved] + (step[solved] - 1) / steps[segment[solved]]) /
+                         len(waypoints))
+    times, velocities = _timing(chain, joint_path, settings)
+    tool_points = np.vstack([start_position, points[:solved]])
+    tool_orientations = np.vstack([matrix_to_quaternion(tool[:3, :3]),
+                                   point_quaternions[:solved]]) if pose else None
+    return PathResult(joint_path, velocities, times, fraction, reason, tool_points,
+                      tool_orientations,
+                      float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
+                      time.perf_counter() - started,
+                      0.0 if reason == 'complete' else float(position_error))
+
+
+def _reason(solver, status, points, quaternions, kind, answers, start, reach, deadline):
+    """Return the ``PATH_REASONS`` key of a path that ended with kernel ``status``."""
+    if status == kernel.CONVERGED:
+        return 'complete'
+    if status == kernel.JUMP:
+        return 'jump'
+    if status == kernel.TIME_BUDGET:
+        return 'time_budget'
+    if not solver.settings.respect_limits:
+        return 'unreachable'
+    # Blocked by the limits, or out of reach? The point tells, solved once without them.
+    failed = len(answers)
+    previous = answers[-1] if failed else start
+    _, free_status, _, _, _ = solver.follow(
+        points[failed:failed + 1], quaternions[failed:failed + 1], kind, previous, reach,
+        deadline, respect_limits=False)
+    return 'joint_limits' if free_status == kernel.CONVERGED else 'unreachable'
+
+
+def _timing(chain, joint_path, settings):
+    """Return (times, velocities) of a joint path within the scaled limits."""
+    count = len(joint_path)
+    velocities = np.zeros_like(joint_path)
+    if count < 2:
+        return np.zeros(count), velocities
+    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
+                               chain.velocity_limits) * settings.velocity_scaling
+    acceleration_limits = np.full(chain.dof, settings.max_acceleration *
+                                  settings.acceleration_scaling)
+    durations = np.empty(count - 1)
+    kernel.time_path(np.ascontiguousarray(joint_path), velocity_limits, acceleration_limits,
+                     durations, velocities)
+    return np.concatenate([[0.0], np.cumsum(durations)]), velocities

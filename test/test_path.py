@@ -1,0 +1,301 @@
+"""Tests of Cartesian paths: interpolation, no jumps, stop reasons, timing, determinism."""
+
+import math
+
+from conftest import build_chain
+from ik_node.core import GoalError, planar_chain, SettingsError, Solver, SolverSettings
+from ik_node.core.kinematics import forward_kinematics
+from ik_node.core.path import interpolate, PathSettings, solve_path
+from ik_node.core.rotations import matrix_to_quaternion, quaternion_to_matrix
+import numpy as np
+import pytest
+
+# Configurations away from limits and singularities, where the test paths start.
+READY = {
+    'panda': np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]),
+    'ur5': np.array([0.0, -1.571, 1.571, -1.571, -1.571, 0.0]),
+}
+
+
+def _start_pose(name):
+    chain = build_chain(name)
+    tool = forward_kinematics(chain, READY[name])
+    return chain, tool[:3, 3], matrix_to_quaternion(tool[:3, :3])
+
+
+def _line(name, offset=(0.1, 0.1, -0.1)):
+    chain, position, quaternion = _start_pose(name)
+    return chain, (position + offset)[None], quaternion[None]
+
+
+def _circle(name, radius=0.05):
+    """Return a circle of 12 waypoints through the start pose, orientation held."""
+    chain, position, quaternion = _start_pose(name)
+    angles = np.linspace(0.0, 2.0 * math.pi, 13)[1:]
+    center = position - [radius, 0.0, 0.0]
+    waypoints = center + radius * np.stack([np.cos(angles), np.sin(angles),
+                                            np.zeros_like(angles)], axis=1)
+    return chain, waypoints, np.tile(quaternion, (len(waypoints), 1))
+
+
+def _angle(first, second):
+    return 2.0 * math.acos(min(1.0, abs(float(np.dot(first, second)))))
+
+
+def _check_no_jump(chain, result, settings):
+    steps = np.abs(np.diff(result.positions, axis=0))
+    thresholds = np.where(chain.revolute, settings.jump_threshold,
+                          settings.prismatic_jump_threshold)
+    assert np.all(steps <= thresholds)
+    assert result.largest_step == pytest.approx(steps.max() if len(steps) else 0.0)
+
+
+@pytest.mark.parametrize('name', ['panda', 'ur5'])
+@pytest.mark.parametrize('shape', ['line', 'circle'])
+def test_spatial_paths_follow_the_interpolated_tool_path(name, shape):
+    chain, waypoints, quaternions = _line(name) if shape == 'line' else _circle(name)
+    solver = Solver(chain)
+    settings = PathSettings()
+    result = solve_path(solver, waypoints, quaternions, READY[name], settings)
+    assert result.complete and result.fraction == 1.0
+    np.testing.assert_array_equal(result.positions[0], READY[name])
+    # Every point's forward kinematics meets its interpolated pose ...
+    tools = forward_kinematics(chain, result.positions)
+    errors = np.linalg.norm(tools[:, :3, 3] - result.tool_points, axis=1)
+    assert errors.max() < solver.settings.position_tolerance
+    for tool, quaternion in zip(tools, result.tool_orientations):
+        rotation = quaternion_to_matrix(quaternion)
+        cosine = (np.trace(rotation.T @ tool[:3, :3]) - 1.0) / 2.0
+        assert math.acos(min(1.0, cosine)) < solver.settings.orientation_tolerance * 1.01
+    # ... the interpolation keeps its steps and passes every waypoint ...
+    assert np.all(np.linalg.norm(np.diff(result.tool_points, axis=0), axis=1) <=
+                  settings.max_step * (1 + 1e-9))
+    for waypoint in waypoints:
+        assert np.min(np.linalg.norm(result.tool_points - waypoint, axis=1)) < 1e-12
+    if shape == 'line':
+        # ... on the straight line from the start to the waypoint ...
+        direction = (waypoints[0] - result.tool_points[0]) / np.linalg.norm(
+            waypoints[0] - result.tool_points[0])
+        offsets = result.tool_points - result.tool_points[0]
+        across = offsets - np.outer(offsets @ direction, direction)
+        assert np.abs(across).max() < 1e-12
+        assert np.all(np.diff(offsets @ direction) > 0.0)
+    # ... and no joint ever jumps.
+    _check_no_jump(chain, result, settings)
+
+
+def test_orientations_are_slerped_within_the_rotation_step():
+    chain, position, quaternion = _start_pose('panda')
+    turn = matrix_to_quaternion(quaternion_to_matrix(quaternion) @ np.array(
+        [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))  # 90 degrees about x
+    settings = PathSettings(max_rotation_step=0.05)
+    result = solve_path(Solver(chain), [position], [turn], READY['panda'], settings)
+    assert result.complete
+    # A pure turn: ceil((pi / 2) / 0.05) = 32 equal rotation steps, no translation.
+    assert len(result) == 33
+    angles = [_angle(a, b) for a, b in zip(result.tool_orientations[:-1],
+                                           result.tool_orientations[1:])]
+    np.testing.assert_allclose(angles, math.pi / 2 / 32, rtol=1e-9)
+    assert _angle(result.tool_orientations[-1], turn) < 1e-12
+    _check_no_jump(chain, result, settings)
+
+
+def test_interpolation_counts_steps_and_ends_segments_on_waypoints():
+    points, quaternions, segment, step, steps = interpolate(
+        np.zeros(2), None, np.array([[0.01, 0.0], [0.01, 0.0], [0.01, 0.035]]), None, 0.01,
+        0.1)
+    # 1 step, none (no length), ceil(0.035 / 0.01) = 4 steps.
+    np.testing.assert_array_equal(steps, [1, 0, 4])
+    np.testing.assert_array_equal(segment, [0, 2, 2, 2, 2])
+    np.testing.assert_array_equal(step, [1, 1, 2, 3, 4])
+    np.testing.assert_allclose(points[-1], [0.01, 0.035], atol=1e-15)
+    np.testing.assert_allclose(points[1], [0.01, 0.035 / 4])
+    assert quaternions is None
+
+
+def test_a_path_that_leaves_the_workspace_stops_at_its_edge():
+    chain = planar_chain([1.0, 1.0, 1.0])
+    settings = PathSettings()
+    result = solve_path(Solver(chain), [[2.0, 0.0], [4.0, 0.0]], None, [0.3, -0.3, 0.2],
+                        settings)
+    assert result.reason == 'unreachable' and not result.complete
+    # The first segment (to x = 2) is done, the second ends at the reach of 3 m.
+    tip = forward_kinematics(chain, result.positions[-1])[:2, 3]
+    assert tip[0] == pytest.approx(3.0, abs=2 * settings.max_step)
+    expected = (1.0 + (tip[0] - 2.0) / 2.0) / 2.0
+    assert result.fraction == pytest.approx(expected, abs=settings.max_step)
+    assert result.position_error > 0.0
+    _check_no_jump(chain, result, settings)
+
+
+def test_a_path_through_the_stretched_singularity_never_jumps():
+    # Out along x to full stretch and back in: at x = 3 the Jacobian loses a rank.
+    chain = planar_chain([1.0, 1.0, 1.0])
+    settings = PathSettings()
+    result = solve_path(Solver(chain), [[3.0, 0.0], [2.0, 0.0]], None, [0.3, -0.3, 0.2],
+                        settings)
+    _check_no_jump(chain, result, settings)
+    tools = forward_kinematics(chain, result.positions)[:, :2, 3]
+    assert np.linalg.norm(tools - result.tool_points, axis=1).max() < 1e-5
+    # It gets at least as far as the singular point, and says why when it stops.
+    assert result.fraction >= 0.5 - settings.max_step
+    assert result.complete or result.reason in ('jump', 'unreachable')
+
+
+def test_a_path_that_needs_a_branch_flip_stops_instead_of_jumping():
+    # Half a circle of radius 1 around the base of a two-link arm, elbow negative. At
+    # 60 + 83 degrees the shoulder meets its upper limit of 2.5 rad; the rest of the
+    # circle is reachable with the elbow flipped from -2.09 to +2.09 rad.
+    chain = planar_chain([1.0, 1.0], lower=[-1.0, -3.0], upper=[2.5, 3.0])
+    settings = PathSettings()
+    angles = np.radians(np.arange(15.0, 181.0, 15.0))
+    waypoints = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    start = np.array([math.pi / 3, -2 * math.pi / 3])
+    np.testing.assert_allclose(forward_kinematics(chain, start)[:2, 3], [1.0, 0.0], atol=1e-12)
+    result = solve_path(Solver(chain), waypoints, None, start, settings)
+    assert result.reason == 'joint_limits'
+    # The shoulder is at phi + 60 degrees: it stops at phi = 2.5 - pi / 3 rad.
+    assert result.fraction == pytest.approx((2.5 - math.pi / 3) / math.pi, abs=0.01)
+    _check_no_jump(chain, result, settings)
+    assert np.all(result.positions[:, 1] < 0.0)
+    # The flip exists, and a goal-by-goal solve takes it: the next point is met with
+    # the elbow positive, a jump of more than 4 rad.
+    after = result.tool_points[-1] * 1.0
+    phi = math.atan2(after[1], after[0]) + 0.01
+    flipped = Solver(chain).solve([math.cos(phi), math.sin(phi)], seed=result.positions[-1])
+    assert flipped.converged and flipped.positions[1] > 2.0
+
+
+def test_joint_limits_that_block_the_path_are_named():
+    chain = planar_chain([1.0, 1.0, 1.0], lower=[-0.5] * 3, upper=[0.5] * 3)
+    result = solve_path(Solver(chain), [[0.0, 2.5]], None, [0.0, 0.0, 0.0])
+    assert result.reason == 'joint_limits' and result.fraction < 1.0
+    assert chain.within_limits(result.positions).all()
+
+
+def test_relative_jump_factor_cuts_before_a_long_step():
+    chain = planar_chain([1.0, 1.0, 1.0])
+    waypoints = [[2.0, 1.0], [1.0, 2.0]]
+    seed = [0.3, 0.3, 0.3]
+    whole = solve_path(Solver(chain), waypoints, None, seed)
+    lengths = np.abs(np.diff(whole.positions, axis=0)).sum(axis=1)
+    factor = float(np.max(lengths) / np.mean(lengths)) * 0.99
+    cut = solve_path(Solver(chain), waypoints, None, seed, PathSettings(jump_factor=factor))
+    assert cut.reason == 'relative_jump'
+    assert len(cut) == int(np.argmax(lengths > factor * lengths.mean())) + 1
+    assert cut.fraction < 1.0
+    np.testing.assert_array_equal(cut.positions, whole.positions[:len(cut)])
+
+
+@pytest.mark.parametrize('name', ['panda', 'planar3'])
+def test_timing_keeps_every_limit_by_finite_differences(name):
+    if name == 'panda':
+        chain, waypoints, quaternions = _circle('panda')
+        seed = READY['panda']
+    else:
+        chain, waypoints, quaternions = planar_chain([1.0, 1.0, 1.0]), \
+            np.array([[2.0, 1.0], [1.0, 2.0], [1.5, 0.5]]), None
+        seed = np.array([0.3, 0.3, 0.3])
+    settings = PathSettings(max_velocity=0.8, max_acceleration=1.5, velocity_scaling=0.5,
+                            acceleration_scaling=0.4)
+    result = solve_path(Solver(chain), waypoints, quaternions, seed, settings)
+    assert result.complete
+    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
+                               chain.velocity_limits) * settings.velocity_scaling
+    acceleration_limit = settings.max_acceleration * settings.acceleration_scaling
+    times, positions, velocities = result.times, result.positions, result.velocities
+    assert times[0] == 0.0 and np.all(np.diff(times) > 0.0)
+    np.testing.assert_array_equal(velocities[[0, -1]], 0.0)
+    assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
+    # Finite differences of the points ...
+    durations = np.diff(times)[:, None]
+    assert np.all(np.abs(np.diff(positions, axis=0)) / durations <= velocity_limits * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(velocities, axis=0)) / durations <=
+                  acceleration_limit * (1 + 1e-9))
+    # ... and of the cubic curve a controller runs through them, sampled finely.
+    samples = 64
+    share = np.linspace(0.0, 1.0, samples + 1)[None, :, None]
+    h = durations[:, :, None]
+    p0, p1 = positions[:-1, None], positions[1:, None]
+    v0, v1 = velocities[:-1, None], velocities[1:, None]
+    curve = ((2 * share ** 3 - 3 * share ** 2 + 1) * p0 + (share ** 3 - 2 * share ** 2 + share)
+             * h * v0 + (-2 * share ** 3 + 3 * share ** 2) * p1 + (share ** 3 - share ** 2) * h
+             * v1)
+    dt = h / samples
+    speed = np.diff(curve, axis=1) / dt
+    acceleration = np.diff(curve, n=2, axis=1) / dt ** 2
+    assert np.all(np.abs(speed) <= velocity_limits * (1 + 1e-6))
+    assert np.all(np.abs(acceleration) <= acceleration_limit * (1 + 1e-3))
+    # The limits bind somewhere: the timing is not slower than it must be by far.
+    assert max(np.max(np.abs(speed) / velocity_limits),
+               np.max(np.abs(acceleration)) / acceleration_limit) > 0.5
+
+
+def test_timing_of_a_straight_joint_ramp_is_near_the_optimum():
+    from ik_node.core import kernel
+    positions = np.linspace(0.0, 1.0, 201)[:, None]
+    durations, velocities = np.empty(200), np.empty((201, 1))
+    kernel.time_path(positions, np.ones(1), np.full(1, 2.0), durations, velocities)
+    # Bang-coast-bang at 1 rad/s and 2 rad/s^2 takes 1.5 s for 1 rad.
+    assert 1.5 <= durations.sum() <= 1.5 * 1.6
+
+
+def test_paths_are_deterministic_bit_for_bit():
+    chain, waypoints, quaternions = _circle('ur5')
+    first = solve_path(Solver(chain), waypoints, quaternions, READY['ur5'])
+    second = solve_path(Solver(chain), waypoints, quaternions, READY['ur5'])
+    for field in ('positions', 'velocities', 'times', 'tool_points', 'tool_orientations'):
+        np.testing.assert_array_equal(getattr(first, field), getattr(second, field))
+    assert (first.fraction, first.reason, first.iterations) == \
+        (second.fraction, second.reason, second.iterations)
+
+
+def test_a_path_of_one_waypoint():
+    chain = planar_chain([1.0, 1.0, 1.0])
+    seed = np.array([0.3, 0.3, 0.3])
+    here = forward_kinematics(chain, seed)[:2, 3]
+    result = solve_path(Solver(chain), [here + [0.0, 0.012]], None, seed)
+    assert result.complete and len(result) == 4  # the seed and ceil(12 / 5) points
+    # A waypoint where the tool already is: the trajectory is the seed alone.
+    still = solve_path(Solver(chain), [here], None, seed)
+    assert still.complete and len(still) == 1 and still.times.tolist() == [0.0]
+
+
+@pytest.mark.parametrize('waypoints, orientations, words', [
+    ([[1.0, float('nan')]], None, 'waypoint position 0 is not finite'),
+    ([[1.0, 0.0], [1e300, 0.0]], None, 'waypoint position 1 is out of range'),
+    (np.zeros((0, 2)), None, 'at least one waypoint'),
+    ([[1.0, 0.0, 0.0]], None, 'takes 2-D position goals'),
+])
+def test_an_invalid_waypoint_is_refused_with_its_number(waypoints, orientations, words):
+    with pytest.raises(GoalError, match=words):
+        solve_path(Solver(planar_chain([1.0, 1.0, 1.0])), waypoints, orientations)
+
+
+def test_a_zero_quaternion_waypoint_is_refused():
+    chain, waypoints, quaternions = _circle('panda')
+    quaternions[3] = 0.0
+    with pytest.raises(GoalError, match='waypoint 3 has a zero quaternion'):
+        solve_path(Solver(chain), waypoints, quaternions, READY['panda'])
+
+
+@pytest.mark.parametrize('values', [{'max_step': 0.0}, {'jump_threshold': -1.0},
+                                    {'velocity_scaling': 1.5}, {'jump_factor': -0.1},
+                                    {'timeout': float('nan')}, {'max_step': True}])
+def test_bad_path_settings_are_refused(values):
+    with pytest.raises(SettingsError, match=next(iter(values))):
+        PathSettings(**values)
+
+
+def test_velocity_limits_come_from_the_urdf():
+    chain = build_chain('panda')
+    # The Panda's URDF: 2.175 rad/s for the first four joints, 2.61 for the rest.
+    np.testing.assert_allclose(chain.velocity_limits, [2.175] * 4 + [2.61] * 3)
+    assert np.isnan(planar_chain([1.0]).velocity_limits).all()
+
+
+def test_limits_off_still_follow_the_path():
+    chain = planar_chain([1.0, 1.0, 1.0], lower=[-0.5] * 3, upper=[0.5] * 3)
+    solver = Solver(chain, SolverSettings(respect_limits=False))
+    result = solve_path(solver, [[0.0, 2.5]], None, [0.0, 0.0, 0.0])
+    assert result.complete
