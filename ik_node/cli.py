@@ -1,8 +1,9 @@
 """
-The offline command: ``python -m ik_node solve`` solves a CSV file of goals without ROS.
+The offline command: ``python -m ik_node solve`` solves a CSV file of goals without ROS,
+``python -m ik_node path`` a file of path waypoints into a timed joint trajectory.
 
 It reads the node's own parameter file, so a chain tried offline is the chain the node
-will serve, and it solves the file a batch at a time, so memory stays bounded however
+will serve. ``solve`` solves the file a batch at a time, so memory stays bounded however
 long the file is and the answers are the same whatever the batch size.
 """
 
@@ -14,11 +15,13 @@ import stat
 import sys
 
 from ik_node.core import IKError, METHODS
-from ik_node.core.limits import MAX_BATCH_SIZE, parse_decimal, shorten, shorten_text
-from ik_node.params import build_config, read_parameter_file
+from ik_node.core.limits import (MAX_BATCH_SIZE, MAX_PATH_POINTS, parse_decimal,
+                                 read_text_file, shorten, shorten_text)
+from ik_node.core.path import solve_path
+from ik_node.params import build_config, loader_without_aliases, read_parameter_file
 import numpy as np
 
-__all__ = ['main']
+__all__ = ['CommandError', 'main', 'read_waypoints']
 
 _POSITION_HEADERS = {2: ['x', 'y'], 3: ['x', 'y', 'z']}
 _POSE_HEADER = ['x', 'y', 'z', 'qx', 'qy', 'qz', 'qw']
@@ -46,6 +49,22 @@ def _parser():
     solve.add_argument('--batch-size', type=int, default=DEFAULT_BATCH_SIZE,
                        help=f'goals per parallel batch solve (default {DEFAULT_BATCH_SIZE}; '
                             '1 solves one goal at a time)')
+    path = commands.add_parser(
+        'path', help='solve a Cartesian path into a timed joint trajectory',
+        description='Solve a Cartesian path. Writes one row per trajectory point '
+                    '(time_from_start, joint positions, joint velocities); the fraction '
+                    'achieved and the stop reason go to stderr. Exit status 0 when the '
+                    'whole path is achieved, 1 when only part of it, 2 on bad input.')
+    path.add_argument('--params', required=True, type=Path,
+                      help='ROS 2 parameter file (ik_node: ros__parameters: ...)')
+    path.add_argument('--waypoints', required=True, type=Path,
+                      help='CSV with header x,y (planar), x,y,z or x,y,z,qx,qy,qz,qw; or a '
+                           'nav_msgs/Path YAML file as msg_examples holds')
+    path.add_argument('--seed', type=Path,
+                      help='CSV headed by joint names with one row: where the path starts '
+                           '(default initial_positions)')
+    path.add_argument('--out', type=Path, help='output CSV (default: stdout)')
+    path.add_argument('--method', choices=METHODS, help='override the method parameter')
     return parser
 
 
@@ -58,6 +77,8 @@ def main(argv=None):
     """
     arguments = _parser().parse_args(argv)
     try:
+        if arguments.command == 'path':
+            return _path(arguments)
         if not 1 <= arguments.batch_size <= MAX_BATCH_SIZE:
             raise CommandError(f'--batch-size must be within 1 .. {MAX_BATCH_SIZE}, got '
                                f'{arguments.batch_size}')
@@ -68,8 +89,113 @@ def main(argv=None):
         message = f'an input file is not UTF-8 text ({error.reason})'
     except (CommandError, IKError, csv.Error) as error:
         message = str(error)
-    print(f'ik_node solve: error: {message}', file=sys.stderr)
+    print(f'ik_node {arguments.command}: error: {message}', file=sys.stderr)
     return 2
+
+
+def _path(arguments):
+    values = read_parameter_file(arguments.params)
+    if arguments.method:
+        values['method'] = arguments.method
+    config = build_config(values, base_dir=arguments.params.resolve().parent)
+    chain = config.chain
+    _refuse_overwriting_inputs(arguments, (('--waypoints', arguments.waypoints),
+                                           ('--seed', arguments.seed),
+                                           ('--params', arguments.params)))
+    positions, orientations = read_waypoints(arguments.waypoints)
+    expected = 2 if chain.planar else 3
+    if positions.shape[1] != expected or (chain.planar and orientations is not None):
+        raise CommandError(f'{arguments.waypoints}: a {"planar" if chain.planar else "spatial"} '
+                           f'chain takes waypoints with header '
+                           f'{"x,y" if chain.planar else "x,y,z or x,y,z,qx,qy,qz,qw"}')
+    if config.path_positions_only:
+        orientations = None
+    seed = config.initial_positions
+    if arguments.seed:
+        with open(arguments.seed, newline='', encoding='utf-8-sig') as seed_file:
+            seed = _seed_reader(seed_file, chain, arguments.seed)(1, 1)[0]
+    result = solve_path(config.solver, positions, orientations, seed, config.path_settings)
+    out_file = _Output(arguments.out) if arguments.out else sys.stdout
+    try:
+        writer = csv.writer(out_file, lineterminator='\n')
+        writer.writerow(['time_from_start', *chain.joint_names,
+                         *(f'{name}_velocity' for name in chain.joint_names)])
+        for seconds, joints, speeds in zip(result.times, result.positions, result.velocities):
+            writer.writerow([repr(float(seconds)), *(repr(float(v)) for v in joints),
+                             *(repr(float(v)) for v in speeds)])
+    finally:
+        if arguments.out:
+            out_file.close()
+    print(f'fraction {result.fraction:.6g}, {len(result)} points, {result.times[-1]:.6g} s, '
+          f'reason {result.reason}: {result.message}', file=sys.stderr)
+    return 0 if result.complete else 1
+
+
+def read_waypoints(path):
+    """
+    Read path waypoints from a CSV file or a ``nav_msgs/Path`` YAML document.
+
+    :param path: CSV with header x,y or x,y,z or x,y,z,qx,qy,qz,qw, one row per waypoint;
+        or YAML (``.yaml``, ``.yml``) shaped as ``nav_msgs/Path``: ``poses: [{pose:
+        {position: {x, y, z}, orientation: {x, y, z, w}}}]``, as ``ros2 topic pub`` takes it
+    :return: ((count, 2 or 3) positions in [m], (count, 4) quaternions or None)
+    :raises CommandError: a bad header, cell, document or count of waypoints
+    """
+    path = Path(path)
+    if path.suffix in ('.yaml', '.yml'):
+        return _waypoints_from_yaml(path)
+    with open(path, newline='', encoding='utf-8-sig') as stream:
+        reader = csv.reader(stream)
+        header = [name.strip() for name in next(reader, [])]
+        if header not in (_POSITION_HEADERS[2], _POSITION_HEADERS[3], _POSE_HEADER):
+            raise CommandError(f'{path}: header {shorten_text(",".join(header)) or "(empty)"} '
+                               f'must be x,y or x,y,z or {",".join(_POSE_HEADER)}')
+        rows = []
+        for row in reader:
+            if row and any(cell.strip() for cell in row):
+                rows.append(row)
+                if len(rows) > MAX_PATH_POINTS:
+                    raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
+    if not rows:
+        raise CommandError(f'{path}: has no waypoints')
+    numbers = _numbers(rows, len(header), path, 1)
+    if len(header) == len(_POSE_HEADER):
+        return numbers[:, :3].copy(), numbers[:, 3:].copy()
+    return numbers, None
+
+
+def _waypoints_from_yaml(path):
+    import yaml
+    text = read_text_file(path, 'waypoints file', CommandError)
+    try:
+        # Aliases refused, as in parameter files: a few nested ones expand past memory.
+        document = yaml.load(text, Loader=loader_without_aliases(yaml))
+    except yaml.YAMLError as error:
+        raise CommandError(f'{path}: not valid YAML: {shorten(str(error), 300)}') from None
+    poses = document.get('poses') if isinstance(document, dict) else None
+    if not isinstance(poses, list) or not poses:
+        raise CommandError(f'{path}: needs a non-empty list "poses" of nav_msgs/Path')
+    if len(poses) > MAX_PATH_POINTS:
+        raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
+    positions, orientations = np.zeros((len(poses), 3)), np.zeros((len(poses), 4))
+    have_orientation = False
+    for index, stamped in enumerate(poses):
+        pose = stamped.get('pose') if isinstance(stamped, dict) else None
+        if not isinstance(pose, dict):
+            raise CommandError(f'{path}: pose {index} must be a mapping with "pose"')
+        for target, key, names in ((positions, 'position', 'xyz'),
+                                   (orientations, 'orientation', 'xyzw')):
+            part = pose.get(key, {})
+            if not isinstance(part, dict):
+                raise CommandError(f'{path}: pose {index} {key} must be a mapping')
+            have_orientation |= key == 'orientation' and bool(part)
+            for column, name in enumerate(names):
+                value = part.get(name, 0.0)
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise CommandError(f'{path}: pose {index} {key}.{name} must be a number, '
+                                       f'got {shorten(value)}')
+                target[index, column] = value
+    return positions, orientations if have_orientation else None
 
 
 def _solve(arguments):
@@ -78,7 +204,9 @@ def _solve(arguments):
         values['method'] = arguments.method
     config = build_config(values, base_dir=arguments.params.resolve().parent)
     chain = config.chain
-    _refuse_overwriting_inputs(arguments)
+    _refuse_overwriting_inputs(arguments, (('--goals', arguments.goals),
+                                           ('--seeds', arguments.seeds),
+                                           ('--params', arguments.params)))
     # utf-8-sig: a byte order mark (as some spreadsheets write) is not part of the header.
     with open(arguments.goals, newline='', encoding='utf-8-sig') as goals_file:
         goals = csv.reader(goals_file)
@@ -119,12 +247,11 @@ def _solve(arguments):
     return 0
 
 
-def _refuse_overwriting_inputs(arguments):
+def _refuse_overwriting_inputs(arguments, inputs):
     """Refuse an ``--out`` that names an input: opening it for writing would empty it."""
     if not arguments.out or not arguments.out.exists():
         return
-    for option, path in (('--goals', arguments.goals), ('--seeds', arguments.seeds),
-                         ('--params', arguments.params)):
+    for option, path in inputs:
         if path is not None and path.exists() and os.path.samefile(arguments.out, path):
             raise CommandError(f'--out {shorten_text(str(arguments.out))} is the {option} file; '
                                f'writing the answers there would destroy it')

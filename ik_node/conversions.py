@@ -1,25 +1,28 @@
 """
 Messages <-> numpy: the only module that knows ROS message types.
 
-Goals arrive as ``PointStamped`` or ``PoseStamped`` and leave as arrays the core takes;
-results leave as ``JointState``, ``DiagnosticStatus`` and ``MarkerArray``. Every check a
-goal must pass before it reaches the solver is here, each raising ``GoalError`` with
-words a person can act on.
+Goals arrive as ``PointStamped``, ``PoseStamped`` or ``nav_msgs/Path`` and leave as
+arrays the core takes; results leave as ``JointState``, ``JointTrajectory``,
+``DiagnosticStatus`` and ``MarkerArray``. Every check a goal must pass before it reaches
+the solver is here or in the solver, each raising ``GoalError`` with words a person can
+act on.
 """
 
 import math
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from ik_node.core import GoalError, joint_frames
-from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, MAX_PATH_POINTS, shorten
 import numpy as np
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
-           'markers', 'stamp_is_zero', 'stamp_key', 'status_values', 'time_from_nanoseconds']
+           'joint_trajectory', 'markers', 'stamp_is_zero', 'stamp_key', 'status_values',
+           'time_from_nanoseconds', 'waypoints_from_path']
 
 
 def stamp_key(stamp):
@@ -37,9 +40,9 @@ def stamp_is_zero(stamp):
     return stamp.sec == 0 and stamp.nanosec == 0
 
 
-def _check_frame(header, chain):
+def _check_frame(header, chain, what='goal'):
     if header.frame_id not in ('', chain.base_frame):
-        raise GoalError(f"goal frame {shorten(header.frame_id)} is not the chain's base frame "
+        raise GoalError(f"{what} frame {shorten(header.frame_id)} is not the chain's base frame "
                         f'{shorten(chain.base_frame)} (ik_node does no TF lookup); send goals '
                         f'in {shorten(chain.base_frame)} or with an empty frame_id')
 
@@ -95,6 +98,70 @@ def goal_from_pose(message, chain):
                         '(x, y, z, w) = (0, 0, 0, 1)')
     # Any finite, nonzero quaternion: the solver normalizes it, whatever its size.
     return np.array(xyz), np.array(quaternion)
+
+
+def waypoints_from_path(message, chain, positions_only=False):
+    """
+    Return the waypoints of a ``nav_msgs/Path`` for ``chain``.
+
+    The path's frame, and each pose's, follow the rule of single goals: empty or the
+    chain's base frame. Planar chains take each pose's x and y (z must be 0) and ignore
+    orientations; spatial chains take full poses, or positions only when asked.
+
+    :param message: ``nav_msgs/Path``
+    :param chain: ``Chain``
+    :param positions_only: True: ignore the orientations of a spatial chain's path
+    :return: ((count, 2 or 3) positions in [m], (count, 4) quaternions x, y, z, w or None);
+        values are checked by the solver, which names the waypoint
+    :raises GoalError: no pose, more than ``MAX_PATH_POINTS``, a wrong frame, or a
+        nonzero z for a planar chain
+    """
+    _check_frame(message.header, chain, 'path')
+    poses = message.poses
+    if not poses:
+        raise GoalError('the path has no poses; a path needs at least one waypoint')
+    if len(poses) > MAX_PATH_POINTS:
+        raise GoalError(f'the path has {len(poses)} poses; the limit is {MAX_PATH_POINTS}')
+    positions = np.empty((len(poses), 3))
+    quaternions = np.empty((len(poses), 4))
+    for index, stamped in enumerate(poses):
+        _check_frame(stamped.header, chain, f'waypoint {index}')
+        position, orientation = stamped.pose.position, stamped.pose.orientation
+        positions[index] = position.x, position.y, position.z
+        quaternions[index] = orientation.x, orientation.y, orientation.z, orientation.w
+    if chain.planar:
+        lifted = np.flatnonzero(positions[:, 2] != 0.0)
+        if len(lifted):
+            raise GoalError(f'the chain is planar (x-y plane): waypoint {lifted[0]} has z = '
+                            f'{positions[lifted[0], 2]}, it must be 0')
+        return positions[:, :2].copy(), None
+    return positions, None if positions_only else quaternions
+
+
+def _duration(seconds):
+    nanoseconds = int(round(seconds * 1e9))
+    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def joint_trajectory(chain, result, stamp):
+    """
+    Return a ``JointTrajectory`` of a path result: positions, velocities, times.
+
+    :param chain: ``Chain``
+    :param result: ``PathResult``; its first point, the seed, is at ``time_from_start`` 0
+    :param stamp: ``builtin_interfaces/Time`` of the path answered
+    :return: ``trajectory_msgs/JointTrajectory``
+    """
+    message = JointTrajectory()
+    message.header.stamp = stamp
+    message.header.frame_id = chain.base_frame
+    message.joint_names = list(chain.joint_names)
+    message.points = [
+        JointTrajectoryPoint(positions=positions.tolist(), velocities=velocities.tolist(),
+                             time_from_start=_duration(seconds))
+        for positions, velocities, seconds in zip(result.positions, result.velocities,
+                                                  result.times.tolist())]
+    return message
 
 
 def joint_state(chain, positions, stamp):

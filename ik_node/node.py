@@ -1,9 +1,10 @@
 """
-The ROS 2 node ``ik_node``: goals in on ``goal``/``goal_pose``, answers out on ``solution``.
+The ROS 2 node ``ik_node``: goals in on ``goal``/``goal_pose``, answers out on ``solution``;
+Cartesian paths in on ``goal_path``, joint trajectories out on ``trajectory``.
 
 The node is glue: parameters -> ``Config`` (``params``), message -> goal array
-(``conversions``), solve (``core``), result -> messages (``conversions``). Every goal,
-good or bad, is answered on ``status`` with the goal's stamp, which is how a requester
+(``conversions``), solve (``core``), result -> messages (``conversions``). Every goal and
+path, good or bad, is answered on ``status`` with its stamp, which is how a requester
 matches an answer to its request.
 """
 
@@ -16,10 +17,13 @@ import traceback
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (diagnostic_status, goal_from_point, goal_from_pose,
-                                 joint_state, markers, stamp_is_zero)
+                                 joint_state, joint_trajectory, markers, stamp_is_zero,
+                                 waypoints_from_path)
 from ik_node.core import GoalError, IKError
 from ik_node.core.limits import shorten_text
+from ik_node.core.path import solve_path
 from ik_node.core.solver import warm_up
+from nav_msgs.msg import Path
 from ik_node.params import build_config, coupled_parameters, PARAMETERS
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -34,10 +38,11 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
                        ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 __all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'JOINT_STATE_MAX_AGE', 'main',
-           'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
+           'PATH_QUEUE_DEPTH', 'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
 
 #: Goals queued per topic while the node is busy; past it the oldest are dropped, so a
 #: flood costs bounded memory and the node always works on the newest goals.
@@ -50,6 +55,8 @@ INLINE_SECONDS = 0.2
 DIAGNOSTICS_PERIOD = 1.0
 #: A joint state older than this is stale: the joint_states seed policy falls back, in [s].
 JOINT_STATE_MAX_AGE = 1.0
+#: Paths waiting for the path thread; past it the oldest is answered as dropped.
+PATH_QUEUE_DEPTH = 10
 
 
 def topic_qos():
@@ -143,6 +150,16 @@ class IKNode(Node):
             PointStamped, 'goal', self._on_point_goal, goal_qos)
         self._pose_subscription = self.create_subscription(
             PoseStamped, 'goal_pose', self._on_pose_goal, goal_qos)
+        # Paths are solved on a thread of their own (a path can take its whole
+        # path_timeout; the kernels release the GIL), one after another, in order.
+        self._trajectory_publisher = self.create_publisher(JointTrajectory, 'trajectory',
+                                                           goal_qos)
+        self._paths = collections.deque()
+        self._paths_ready = threading.Condition()
+        self._path_thread = threading.Thread(target=self._solve_paths, name='ik_node paths',
+                                             daemon=True)
+        self._path_thread.start()
+        self.create_subscription(Path, 'goal_path', self._on_path, goal_qos)
         self._status_name = self.get_fully_qualified_name()
         # Where the robot is, for the joint_states seed policy; best effort matches both
         # reliable and best-effort publishers.
@@ -378,12 +395,84 @@ class IKNode(Node):
             return []
 
     def destroy_node(self):
-        """Stop the solver thread, then destroy the node."""
+        """Stop the solver and path threads, then destroy the node."""
         with self._long_solve_ready:
             self._stopping = True
             self._long_solve_ready.notify()
+        with self._paths_ready:
+            self._paths_ready.notify()
         self._solver_thread.join(timeout=5.0)
+        self._path_thread.join(timeout=5.0)
         return super().destroy_node()
+
+    def _on_path(self, message):
+        config = self._config
+        stamp = self._answer_stamp(message.header.stamp)
+        try:
+            try:
+                positions, orientations = waypoints_from_path(message, config.chain,
+                                                              config.path_positions_only)
+            except GoalError as error:
+                self._refuse(config, stamp, f'invalid path: {error}', 'invalid_path', path=True)
+                return
+            with self._paths_ready:
+                self._paths.append((config, stamp, positions, orientations))
+                dropped = self._paths.popleft() if len(self._paths) > PATH_QUEUE_DEPTH else None
+                self._paths_ready.notify()
+            if dropped:
+                self._report.dropped()
+                self._refuse(dropped[0], dropped[1], f'path dropped: more than '
+                             f'{PATH_QUEUE_DEPTH} paths waiting', 'dropped', path=True)
+        except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
+            reason = self._report_failure('taking a path')
+            self._refuse(config, stamp, f'internal error: {reason}', 'internal_error', path=True)
+
+    def _solve_paths(self):
+        """Solve queued paths until the node is destroyed: the path thread's loop."""
+        while True:
+            with self._paths_ready:
+                while not self._paths and not self._stopping:
+                    self._paths_ready.wait()
+                if self._stopping:
+                    return
+                config, stamp, positions, orientations = self._paths.popleft()
+            try:
+                self._solve_path(config, stamp, positions, orientations)
+            except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
+                reason = self._report_failure('solving a path')
+                self._refuse(config, stamp, f'internal error: {reason}', 'internal_error',
+                             path=True)
+
+    def _solve_path(self, config, stamp, positions, orientations):
+        seed, seed_words = self._seed(config)
+        try:
+            result = solve_path(config.solver, positions, orientations, seed,
+                                config.path_settings)
+        except GoalError as error:
+            self._refuse(config, stamp, f'invalid path: {error}', 'invalid_path', path=True)
+            return
+        self._report.answered(result.complete, result.solve_time * 1e3)
+        published = result.complete or config.publish_unconverged
+        if published:
+            self._trajectory_publisher.publish(joint_trajectory(config.chain, result, stamp))
+        if result.complete:
+            self._previous_solution = result.positions[-1]
+            level = 'ok'
+            words = f'path complete: {len(result)} points, {result.times[-1]:.3g} s'
+        else:
+            level = 'warn'
+            words = (f'{result.message}; fraction {result.fraction:.3f}, closest position '
+                     f'error there {result.position_error:.3g} m')
+            self.get_logger().warn(f'path not achieved: {words}', throttle_duration_sec=1.0)
+        self._status_publisher.publish(diagnostic_status(
+            self._status_name, level, words, stamp, {
+                'kind': 'path', 'converged': result.complete, 'reason': result.reason,
+                'fraction': result.fraction, 'points': len(result),
+                'largest_joint_step': result.largest_step,
+                'duration': float(result.times[-1]), 'solution_published': published,
+                'iterations': result.iterations, 'position_error': result.position_error,
+                'method': config.settings.method, 'solve_time_ms': result.solve_time * 1e3,
+                'chain_source': config.source, 'seed': seed_words}))
 
     def _answer_stamp(self, stamp):
         return self.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
@@ -493,12 +582,14 @@ class IKNode(Node):
                 'method': config.settings.method, 'solve_time_ms': solve_time_ms,
                 'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words}))
 
-    def _refuse(self, config, stamp, words, reason):
+    def _refuse(self, config, stamp, words, reason, path=False):
         self._report.refused()
-        self.get_logger().warn(f'goal refused: {words}', throttle_duration_sec=1.0)
+        self.get_logger().warn(f'{"path" if path else "goal"} refused: {words}',
+                               throttle_duration_sec=1.0)
+        values = {'kind': 'path', 'fraction': 0.0, 'points': 0} if path else {}
         self._status_publisher.publish(diagnostic_status(
             self._status_name, 'error', words, stamp, {
-                'converged': False, 'reason': reason, 'solution_published': False,
+                **values, 'converged': False, 'reason': reason, 'solution_published': False,
                 'iterations': 0, 'restarts': 0,
                 'position_error': float('nan'), 'orientation_error': float('nan'),
                 'method': config.settings.method, 'solve_time_ms': 0.0}))

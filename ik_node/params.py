@@ -17,9 +17,11 @@ from pathlib import Path
 from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
                           planar_chain, Solver, SolverSettings)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
+from ik_node.core.path import PathSettings
 import numpy as np
 
-__all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'markdown_table',
+__all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'loader_without_aliases',
+           'markdown_table',
            'ParameterError', 'PARAMETERS', 'ParameterSpec', 'read_parameter_file',
            'resolve_path', 'SEED_POLICIES']
 
@@ -123,8 +125,39 @@ PARAMETERS = (
                   'initial (initial_positions: the answer depends on the goal alone).',
                   node_only=True, choices=SEED_POLICIES),
     ParameterSpec('publish_unconverged', 'bool', False, '',
-                  'Also publish the closest configuration of goals that were not met.',
+                  'Also publish the closest configuration of goals that were not met, and '
+                  'the achieved part of paths that were not.',
                   node_only=True),
+    ParameterSpec('path_max_step', 'double', 0.005, 'm',
+                  'Paths: largest distance between consecutive tool positions; waypoints '
+                  'are interpolated linearly to it.', 1e-4, 1.0),
+    ParameterSpec('path_max_rotation_step', 'double', 0.05, 'rad',
+                  'Paths: largest rotation between consecutive tool orientations (slerp).',
+                  1e-4, math.pi),
+    ParameterSpec('path_jump_threshold', 'double', 0.2, 'rad',
+                  'Paths: a revolute joint never moves more than this between points; the '
+                  'path stops before a point that needs more.', 1e-4, 2 * math.pi),
+    ParameterSpec('path_prismatic_jump_threshold', 'double', 0.05, 'm',
+                  'Paths: the same for prismatic joints.', 1e-4, 10.0),
+    ParameterSpec('path_jump_factor', 'double', 0.0, '',
+                  "Paths: MoveIt's relative jump threshold: stop before the first step longer "
+                  'than this times the mean step (sum of joint changes); 0 for none.',
+                  0.0, 1000.0),
+    ParameterSpec('path_max_velocity', 'double', 1.0, 'rad/s or m/s',
+                  'Paths: velocity limit of joints whose URDF gives none (planar chains).',
+                  1e-4, 100.0),
+    ParameterSpec('path_max_acceleration', 'double', 2.0, 'rad/s^2 or m/s^2',
+                  'Paths: acceleration limit of every joint.', 1e-4, 1000.0),
+    ParameterSpec('path_velocity_scaling', 'double', 1.0, '',
+                  'Paths: fraction of the velocity limits the trajectory uses.', 0.001, 1.0),
+    ParameterSpec('path_acceleration_scaling', 'double', 1.0, '',
+                  'Paths: fraction of the acceleration limit the trajectory uses.', 0.001, 1.0),
+    ParameterSpec('path_timeout', 'double', 1.0, 's',
+                  'Paths: time budget of one path solve; each point also has timeout.',
+                  1e-3, 600.0),
+    ParameterSpec('path_positions_only', 'bool', False, '',
+                  'Paths on spatial chains: follow the waypoint positions, leave the '
+                  'orientation free.'),
 )
 
 _BY_NAME = {spec.name: spec for spec in PARAMETERS}
@@ -164,6 +197,8 @@ class Config:
     :param initial_positions: (dof,) seed of the first goal
     :param seed_policy: one of ``SEED_POLICIES``: where each goal starts
     :param publish_unconverged: whether unconverged answers are published
+    :param path_settings: ``PathSettings`` of Cartesian paths
+    :param path_positions_only: whether paths of a spatial chain follow positions only
     :param source: where the chain came from, for people ("parameters", "robot_description
         topic")
     """
@@ -174,6 +209,8 @@ class Config:
     initial_positions: np.ndarray
     seed_policy: str
     publish_unconverged: bool
+    path_settings: PathSettings
+    path_positions_only: bool
     source: str = 'parameters'
 
     @property
@@ -218,8 +255,10 @@ def build_config(values, base_dir=None):
     if merged['seed'] not in SEED_POLICIES:
         raise ParameterError(f'parameter \'seed\' must be one of {", ".join(SEED_POLICIES)}, '
                              f'got {shorten(merged["seed"])}')
+    path_settings = PathSettings(**{name: merged[f'path_{name}']
+                                    for name in PathSettings.field_names()})
     return Config(merged, chain, solver, initial_positions, merged['seed'],
-                  merged['publish_unconverged'])
+                  merged['publish_unconverged'], path_settings, merged['path_positions_only'])
 
 
 def _build_chain(values, base_dir):
@@ -343,7 +382,7 @@ def read_parameter_file(path, node_name='ik_node'):
     text = read_text_file(path, 'parameter file', ParameterError)
     name = shorten(str(path))
     try:
-        document = yaml.load(text, Loader=_loader_without_aliases(yaml))
+        document = yaml.load(text, Loader=loader_without_aliases(yaml))
     except yaml.YAMLError as error:
         raise ParameterError(f'parameter file {name} is not valid YAML: '
                              f'{shorten(str(error), 300)}') from None
@@ -368,7 +407,7 @@ def read_parameter_file(path, node_name='ik_node'):
     return values
 
 
-def _loader_without_aliases(yaml):
+def loader_without_aliases(yaml):
     """
     Return a safe YAML loader that refuses aliases (``*name``).
 

@@ -79,3 +79,24 @@ def test_ik_request_times_out_without_a_node():
 def test_ik_request_refuses_a_wrong_count_of_numbers():
     done = _ik_request('1', '2', '3', '4')
     assert done.returncode == 2 and 'give 2, 3 or 7 numbers' in done.stderr
+
+
+def test_ik_request_sends_a_path_file(start_node, tmp_path):
+    start_node()
+    waypoints = tmp_path / 'line.csv'
+    waypoints.write_text('x,y\n2.0,1.0\n1.0,2.0\n')
+    done = _ik_request('--path', str(waypoints), '--timeout', '20')
+    assert done.returncode == 0, done.stdout + done.stderr
+    document = yaml.safe_load(done.stdout)
+    assert document['complete'] is True and document['fraction'] == 1.0
+    reached = forward_kinematics(planar_chain([1.0, 1.0, 1.0]),
+                                 document['final_positions'])[:2, 3]
+    assert np.linalg.norm(reached - [1.0, 2.0]) < 1e-5
+    assert document['points'] == int(document['status']['points'])
+    waypoints.write_text('x,y\n4.0,0.0\n')
+    partial = _ik_request('--path', str(waypoints), '--timeout', '20')
+    assert partial.returncode == 1
+    assert 0.0 < yaml.safe_load(partial.stdout)['fraction'] < 1.0
+    waypoints.write_text('a,b\n1,2\n')
+    bad = _ik_request('--path', str(waypoints))
+    assert bad.returncode == 2 and 'header' in bad.stderr

@@ -71,6 +71,16 @@ def _message_from_example(message, name):
         for key, value in values.items():
             if isinstance(value, dict):
                 fill(getattr(target, key), value)
+            elif isinstance(value, list) and value and isinstance(value[0], dict):
+                # A sequence of messages (a Path's poses): 'sequence<package/Type>'.
+                package, name = type(target).get_fields_and_field_types()[key][9:-1].split('/')
+                element_type = getattr(__import__(f'{package}.msg').msg, name)
+                items = []
+                for item in value:
+                    element = element_type()
+                    fill(element, item)
+                    items.append(element)
+                setattr(target, key, items)
             else:
                 setattr(target, key, type(getattr(target, key))(value))
     fill(message, yaml.safe_load((EXAMPLES / name).read_text()))
@@ -695,3 +705,120 @@ def test_a_urdf_published_after_start_up_becomes_the_chain(start_node, ros_node)
         assert answer.values['chain_source'] == 'robot_description topic'
     finally:
         ros_node.destroy_publisher(publisher)
+
+
+# --- Cartesian paths ---------------------------------------------------------------------
+
+def _trajectory_times(trajectory):
+    return np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                     for p in trajectory.points])
+
+
+def test_a_path_request_is_answered_with_a_timed_trajectory(start_node, ros_node):
+    _, client = start_node()
+    waypoints = [[2.0, 1.0], [1.0, 2.0]]
+    answer = client.solve_path(waypoints, timeout=20.0)
+    assert answer.complete and answer.fraction == 1.0, answer.status
+    assert answer.status.level == DiagnosticStatus.OK
+    values = answer.values
+    for key in ('fraction', 'points', 'reason', 'largest_joint_step', 'solve_time_ms',
+                'duration', 'seed'):
+        assert key in values
+    assert values['reason'] == 'complete' and values['kind'] == 'path'
+    trajectory = answer.trajectory
+    assert stamp_key(trajectory.header.stamp) == values['goal_stamp']
+    assert list(trajectory.joint_names) == list(DEFAULT_CHAIN.joint_names)
+    assert len(trajectory.points) == int(values['points'])
+    times = _trajectory_times(trajectory)
+    assert times[0] == 0.0 and np.all(np.diff(times) > 0.0)
+    assert times[-1] == pytest.approx(float(values['duration']), abs=1e-8)
+    positions = np.array([p.positions for p in trajectory.points])
+    velocities = np.array([p.velocities for p in trajectory.points])
+    assert velocities.shape == positions.shape
+    assert np.abs(np.diff(positions, axis=0)).max() <= 0.2
+    assert float(values['largest_joint_step']) == pytest.approx(
+        np.abs(np.diff(positions, axis=0)).max())
+    # The trajectory ends on the last waypoint, and the next request starts there.
+    tool = forward_kinematics(DEFAULT_CHAIN, positions[-1])[:2, 3]
+    assert np.linalg.norm(tool - waypoints[-1]) < 1e-5
+    again = client.solve_path([[1.0, 2.0], [2.0, 1.0]], timeout=20.0)
+    assert again.complete and again.values['seed'] == 'previous'
+    np.testing.assert_allclose(again.trajectory.points[0].positions, positions[-1])
+
+
+@pytest.mark.parametrize('params, example', [('panda.yaml', 'panda_line_path.yaml'),
+                                             ('ur5.yaml', 'ur5_circle_path.yaml')])
+def test_example_paths_are_followed(start_node, ros_node, params, example):
+    from nav_msgs.msg import Path as PathMessage
+    from trajectory_msgs.msg import JointTrajectory
+    start_node('--params-file', str(EXAMPLES / params))
+    trajectories, statuses = [], []
+    subscriptions = [
+        ros_node.create_subscription(JointTrajectory, 'trajectory', trajectories.append, 10),
+        ros_node.create_subscription(DiagnosticStatus, 'status', statuses.append, 10)]
+    publisher = ros_node.create_publisher(PathMessage, 'goal_path', 10)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0 and
+                          all(s.get_publisher_count() > 0 for s in subscriptions), 10)
+        message = _message_from_example(PathMessage(), example)
+        publisher.publish(message)
+        assert spin_until(ros_node, lambda: trajectories and statuses, 20), statuses
+        assert statuses[-1].level == DiagnosticStatus.OK, statuses[-1].message
+        section = yaml.safe_load((EXAMPLES / params).read_text())['ik_node']['ros__parameters']
+        chain = chain_from_urdf_file(PANDA_URDF if 'panda' in params else
+                                     PANDA_URDF.with_name('ur5_robot.urdf'),
+                                     section['base_link'], section['tip_link'])
+        last = np.array(trajectories[0].points[-1].positions)
+        goal = message.poses[-1].pose
+        tool = forward_kinematics(chain, last)
+        assert np.linalg.norm(tool[:3, 3] - [goal.position.x, goal.position.y,
+                                             goal.position.z]) < 1e-5
+        quaternion = [goal.orientation.x, goal.orientation.y, goal.orientation.z,
+                      goal.orientation.w]
+        assert rotation_error(tool[:3, :3], quaternion_to_matrix(quaternion))[1] < 1e-4
+    finally:
+        for subscription in subscriptions:
+            ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(publisher)
+
+
+def test_a_path_that_cannot_be_completed_reports_its_fraction(start_node, ros_node):
+    _, client = start_node()
+    answer = client.solve_path([[2.0, 0.0], [4.0, 0.0]], timeout=20.0)
+    assert not answer.complete and answer.trajectory is None
+    assert answer.status.level == DiagnosticStatus.WARN
+    assert answer.values['reason'] == 'unreachable'
+    assert 0.5 < answer.fraction < 1.0
+    # With publish_unconverged the achieved part is published.
+    assert all(r.successful for r in _set_parameters(
+        ros_node, [Parameter('publish_unconverged', value=True)]))
+    partial = client.solve_path([[2.0, 0.0], [4.0, 0.0]], timeout=20.0)
+    assert partial.trajectory is not None
+    assert len(partial.trajectory.points) == int(partial.values['points']) > 1
+
+
+@pytest.mark.parametrize('waypoints, frame, words', [
+    ([[1.0, float('nan')]], '', 'waypoint position 0 is not finite'),
+    ([[1.0, 0.5], [1e300, 0.0]], '', 'waypoint position 1 is out of range'),
+    ([], '', 'a path needs at least one waypoint'),
+    ([[1.0, 0.5]], 'world', "path frame 'world' is not the chain's base frame"),
+    ([[1.0, 0.5, 0.2]], '', 'waypoint 0 has z = 0.2'),
+])
+def test_an_invalid_path_is_refused_and_the_node_serves_on(start_node, waypoints, frame,
+                                                           words):
+    _, client = start_node()
+    answer = client.solve_path(waypoints, timeout=20.0, frame_id=frame)
+    assert answer.status.level == DiagnosticStatus.ERROR
+    assert answer.values['reason'] == 'invalid_path'
+    assert words in answer.status.message
+    assert answer.trajectory is None and answer.fraction == 0.0
+    assert client.solve([1.2, 0.8], timeout=10.0).converged
+
+
+def test_path_parameters_are_declared_with_ranges_and_validated(start_node, ros_node):
+    start_node()
+    results = _set_parameters(ros_node, [Parameter('path_max_step', value=0.0)])
+    assert not results[0].successful
+    results = _set_parameters(ros_node, [Parameter('path_max_step', value=0.01),
+                                         Parameter('path_velocity_scaling', value=0.5)])
+    assert all(result.successful for result in results)

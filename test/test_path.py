@@ -299,3 +299,8 @@ def test_limits_off_still_follow_the_path():
     solver = Solver(chain, SolverSettings(respect_limits=False))
     result = solve_path(solver, [[0.0, 2.5]], None, [0.0, 0.0, 0.0])
     assert result.complete
+
+
+def test_a_path_of_too_many_points_is_refused_before_any_is_made():
+    with pytest.raises(GoalError, match=r'the path would have \d{9} points'):
+        solve_path(Solver(planar_chain([1.0, 1.0, 1.0])), [[1e6, 0.0]], None, [0.3, 0.3, 0.3])

@@ -12,7 +12,7 @@ import re
 import stat
 
 __all__ = ['MAX_BATCH_SIZE', 'MAX_ECHO', 'MAX_FILE_BYTES', 'MAX_GOAL_MAGNITUDE', 'MAX_JOINTS',
-           'parse_decimal', 'read_text_file', 'shorten', 'shorten_text']
+           'MAX_PATH_POINTS', 'parse_decimal', 'read_text_file', 'shorten', 'shorten_text']
 
 #: Largest URDF or parameter file read, and the longest robot_description, in bytes.
 MAX_FILE_BYTES = 100_000_000
@@ -25,6 +25,9 @@ MAX_GOAL_MAGNITUDE = 1e6
 MAX_ECHO = 120
 #: Most goals solved in one batch by the offline command (its memory is about 1 kB a goal).
 MAX_BATCH_SIZE = 100_000
+#: Most points in one Cartesian path, after interpolation at ``max_step`` (500 m of tool
+#: path at 5 mm; a trajectory of 10^5 points is a few MB).
+MAX_PATH_POINTS = 100_000
 
 # A decimal number as URDF and CSV files write it. Python's float() also takes '1_2e-1',
 # 'nan', 'infinity' and non-ASCII digits, none of which a goal or an origin should be.

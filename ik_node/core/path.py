@@ -25,8 +25,9 @@ import math
 import time
 
 from ik_node.core import kernel
-from ik_node.core.errors import SettingsError
+from ik_node.core.errors import GoalError, SettingsError
 from ik_node.core.kinematics import forward_kinematics
+from ik_node.core.limits import MAX_PATH_POINTS
 from ik_node.core.rotations import matrix_to_quaternion
 import numpy as np
 
@@ -170,6 +171,7 @@ def interpolate(start_position, start_quaternion, positions, quaternions, max_st
     :return: (points (m, 2 or 3), point quaternions (m, 4) or None, segment of each point
         (m,), step of each point within its segment, 1-based (m,), steps per segment
         (count,))
+    :raises GoalError: more than ``MAX_PATH_POINTS`` points
     """
     corners = np.vstack([start_position, positions])
     distances = np.linalg.norm(np.diff(corners, axis=0), axis=1)
@@ -184,6 +186,11 @@ def interpolate(start_position, start_quaternion, positions, quaternions, max_st
         cosines = np.clip(np.sum(turns[:-1] * turns[1:], axis=1), -1.0, 1.0)
         angles = 2.0 * np.arccos(cosines)
         steps = np.maximum(steps, np.ceil(angles / max_rotation_step))
+    total = float(steps.sum())
+    if total > MAX_PATH_POINTS:
+        raise GoalError(f'the path would have {total:.0f} points at max_step {max_step:g} m and '
+                        f'max_rotation_step {max_rotation_step:g} rad; the limit is '
+                        f'{MAX_PATH_POINTS}')
     steps = steps.astype(np.int64)
     segment = np.repeat(np.arange(len(steps)), steps)
     step = np.concatenate([np.arange(1, count + 1) for count in steps]) if steps.sum() else \
@@ -221,8 +228,9 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     :param settings: ``PathSettings``; default ``PathSettings()``
     :return: ``PathResult``; the same path and seed give the same result, bit for bit,
         unless a time budget runs out
-    :raises GoalError: no waypoint, or a waypoint or seed ``Solver.solve`` would refuse
-        (the message names it); nothing is solved then
+    :raises GoalError: no waypoint, a waypoint or seed ``Solver.solve`` would refuse
+        (the message names it), or more than ``MAX_PATH_POINTS`` points; nothing is
+        solved then
     """
     global _warm
     if not _warm:
