@@ -1,5 +1,5 @@
 """
-Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only ik|node]``.
+Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only ik|node|path]``.
 
 Each benchmark owns one section of RESULTS.md between markers, so one can be re-run
 alone without losing the other's numbers.
@@ -45,10 +45,11 @@ def _replace_section(text, name, body):
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(prog='python -m bench')
-    parser.add_argument('--only', choices=('ik', 'node'))
+    parser.add_argument('--only', choices=('ik', 'node', 'path'))
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
     parser.add_argument('--seconds', type=float, default=2.0,
                         help='seconds per offered rate (node)')
+    parser.add_argument('--paths', type=int, default=100, help='paths per arm (path)')
     arguments = parser.parse_args()
     text = RESULTS.read_text() if RESULTS.exists() else HEADER
     if arguments.only in (None, 'ik'):
@@ -56,6 +57,12 @@ def main():
         body, _ = ik_bench.run(arguments.goals, HERE / 'convergence.png')
         text = _replace_section(text, 'ik', f'## Solver\n\nRun: {_machine()}; '
                                 f'{arguments.goals} goals per chain.\n\n{body}')
+        RESULTS.write_text(text)
+    if arguments.only in (None, 'path'):
+        from bench import path_bench
+        body = path_bench.run(arguments.paths)
+        text = _replace_section(text, 'path', f'## Cartesian paths\n\nRun: {_machine()}.\n\n'
+                                f'{body}')
         RESULTS.write_text(text)
     if arguments.only in (None, 'node'):
         from bench import node_bench

@@ -161,3 +161,74 @@ def test_seed_file_without_a_joint_column(tmp_path):
     done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals',
                 EXAMPLES / 'goals_planar3.csv', '--seeds', seeds)
     assert done.returncode == 2 and 'lacks joint column(s) joint3' in done.stderr
+
+
+# --- python -m ik_node path --------------------------------------------------------------
+
+def test_path_command_writes_a_timed_trajectory(tmp_path):
+    out = tmp_path / 'trajectory.csv'
+    done = _run('path', '--params', EXAMPLES / 'panda.yaml', '--waypoints',
+                EXAMPLES / 'panda_line_path.yaml', '--out', out)
+    assert done.returncode == 0, done.stderr
+    assert 'fraction 1,' in done.stderr and 'reason complete' in done.stderr
+    rows = _rows(out.read_text())
+    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
+    times = np.array([float(row['time_from_start']) for row in rows])
+    positions = np.array([[float(row[name]) for name in chain.joint_names] for row in rows])
+    velocities = np.array([[float(row[f'{name}_velocity']) for name in chain.joint_names]
+                           for row in rows])
+    assert times[0] == 0.0 and np.all(np.diff(times) > 0.0)
+    np.testing.assert_array_equal(velocities[[0, -1]], 0.0)
+    assert np.all(np.abs(velocities) <= chain.velocity_limits)
+    # The start is initial_positions (here the middle of the ranges); the end the last
+    # waypoint of the example: (0.307, 0.1, 0.59), hand down.
+    np.testing.assert_allclose(positions[0], chain.middle_configuration())
+    tool = forward_kinematics(chain, positions[-1])
+    np.testing.assert_allclose(tool[:3, 3], [0.307, 0.1, 0.59], atol=1e-5)
+    assert np.abs(np.diff(positions, axis=0)).max() <= 0.2
+
+
+def test_path_command_exit_status_says_whether_the_path_was_achieved(tmp_path):
+    waypoints = tmp_path / 'waypoints.csv'
+    waypoints.write_text('x,y\n2.0,0.0\n4.0,0.0\n')
+    seed = tmp_path / 'seed.csv'
+    seed.write_text('joint3,joint1,joint2\n0.2,0.3,-0.3\n')
+    out = tmp_path / 'out.csv'
+    done = _run('path', '--params', EXAMPLES / 'planar3.yaml', '--waypoints', waypoints,
+                '--seed', seed, '--out', out)
+    assert done.returncode == 1, done.stderr
+    assert 'reason unreachable' in done.stderr
+    fraction = float(done.stderr.split('fraction ')[1].split(',')[0])
+    assert 0.5 < fraction < 1.0
+    first = _rows(out.read_text())[0]
+    assert [float(first[f'joint{i}']) for i in (1, 2, 3)] == [0.3, -0.3, 0.2]
+
+
+@pytest.mark.parametrize('content, words', [
+    ('x,y,z\n1,1,0\n', 'a planar chain takes waypoints with header x,y'),
+    ('x,y\n1,nan\n', 'data row 1 is not finite'),
+    ('x,y\n', 'has no waypoints'),
+    ('x,q\n1,2\n', 'header x,q must be'),
+])
+def test_path_command_refuses_bad_waypoints(tmp_path, content, words):
+    waypoints = tmp_path / 'waypoints.csv'
+    waypoints.write_text(content)
+    done = _run('path', '--params', EXAMPLES / 'planar3.yaml', '--waypoints', waypoints)
+    assert done.returncode == 2 and words in done.stderr, done.stderr
+    assert done.stdout == ''
+
+
+def test_path_command_refuses_to_overwrite_its_waypoints(tmp_path):
+    waypoints = tmp_path / 'waypoints.csv'
+    waypoints.write_text('x,y\n2.0,1.0\n')
+    done = _run('path', '--params', EXAMPLES / 'planar3.yaml', '--waypoints', waypoints,
+                '--out', waypoints)
+    assert done.returncode == 2 and 'is the --waypoints file' in done.stderr
+    assert waypoints.read_text() == 'x,y\n2.0,1.0\n'
+
+
+def test_path_command_refuses_a_yaml_alias_bomb(tmp_path):
+    waypoints = tmp_path / 'bomb.yaml'
+    waypoints.write_text('a: &a [1, 1]\nb: &b [*a, *a]\nposes: [*b, *b]\n')
+    done = _run('path', '--params', EXAMPLES / 'planar3.yaml', '--waypoints', waypoints)
+    assert done.returncode == 2 and 'alias' in done.stderr

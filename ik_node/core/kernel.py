@@ -899,6 +899,7 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
     previous, q, best = seed.copy(), np.empty(dof), np.empty(dof)
     low, high = np.empty(dof), np.empty(dof)
     best_errors = np.empty(3)
+    hold = dof > _GOAL_ROWS[kind]
     iterations = 0
     for point in range(len(goal_positions)):
         if kind == POSE:
@@ -914,7 +915,8 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
         while True:
             status, count = _attempt(
                 chain, bounds, goal_positions[point], goal_rotation, kind, real, method,
-                max_iterations, point_deadline, previous, True, q, work, best, best_errors)
+                max_iterations, point_deadline, previous, hold and restart == 0, q, work, best,
+                best_errors)
             iterations += count
             if status == CONVERGED:
                 met = True

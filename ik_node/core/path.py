@@ -36,7 +36,8 @@ __all__ = ['interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings', 'solve_p
 #: Why a path ended, with words for people.
 PATH_REASONS = {
     'complete': 'every point of the path solved',
-    'jump': 'stopped before a point that only a joint-space jump beyond the threshold meets',
+    'jump': 'stopped before a point that only a joint-space jump beyond the threshold meets '
+            '(a branch flip, or a turn near a singularity too fast for the threshold)',
     'relative_jump': 'stopped before a joint-space step longer than jump_factor times the '
                      'mean step',
     'unreachable': 'stopped before a point out of reach',
@@ -282,22 +283,31 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
 
 
 def _reason(solver, status, points, quaternions, kind, answers, start, reach, deadline):
-    """Return the ``PATH_REASONS`` key of a path that ended with kernel ``status``."""
+    """
+    Return the ``PATH_REASONS`` key of a path that ended with kernel ``status``.
+
+    A point no attempt met near the previous answer is examined once more: met without
+    the joint limits, the limits block it; met by a full solve (restarts from anywhere),
+    it needs a jump; else it is out of reach.
+    """
     if status == kernel.CONVERGED:
         return 'complete'
     if status == kernel.JUMP:
         return 'jump'
     if status == kernel.TIME_BUDGET:
         return 'time_budget'
-    if not solver.settings.respect_limits:
-        return 'unreachable'
-    # Blocked by the limits, or out of reach? The point tells, solved once without them.
     failed = len(answers)
     previous = answers[-1] if failed else start
-    _, free_status, _, _, _ = solver.follow(
-        points[failed:failed + 1], quaternions[failed:failed + 1], kind, previous, reach,
-        deadline, respect_limits=False)
-    return 'joint_limits' if free_status == kernel.CONVERGED else 'unreachable'
+    point, quaternion = points[failed], quaternions[failed]
+    if solver.settings.respect_limits:
+        _, free_status, _, _, _ = solver.follow(
+            points[failed:failed + 1], quaternions[failed:failed + 1], kind, previous, reach,
+            deadline, respect_limits=False)
+        if free_status == kernel.CONVERGED:
+            return 'joint_limits'
+    anywhere = solver.solve(point, quaternion if kind == kernel.GOAL_KINDS['pose'] else None,
+                            previous)
+    return 'jump' if anywhere.converged else 'unreachable'
 
 
 def _timing(chain, joint_path, settings):

@@ -1,0 +1,69 @@
+"""Messages <-> numpy for paths: nav_msgs/Path in, trajectory_msgs/JointTrajectory out."""
+
+from conftest import build_chain
+from geometry_msgs.msg import PoseStamped
+from ik_node.conversions import joint_trajectory, waypoints_from_path
+from ik_node.core import GoalError, planar_chain, Solver
+from ik_node.core.path import solve_path
+import numpy as np
+import pytest
+
+nav_msgs = pytest.importorskip('nav_msgs.msg')
+
+
+def _path(points, quaternion=(0.0, 0.0, 0.0, 1.0), frame=''):
+    message = nav_msgs.Path()
+    message.header.frame_id = frame
+    for point in points:
+        pose = PoseStamped()
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, point)
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = quaternion
+        message.poses.append(pose)
+    return message
+
+
+def test_a_spatial_path_gives_poses_or_positions_only():
+    chain = build_chain('ur5')
+    message = _path([[0.4, 0.1, 0.4], [0.4, 0.2, 0.4]], (1.0, 0.0, 0.0, 0.0), 'base_link')
+    positions, quaternions = waypoints_from_path(message, chain)
+    np.testing.assert_array_equal(positions, [[0.4, 0.1, 0.4], [0.4, 0.2, 0.4]])
+    np.testing.assert_array_equal(quaternions, [[1.0, 0.0, 0.0, 0.0]] * 2)
+    positions, quaternions = waypoints_from_path(message, chain, positions_only=True)
+    assert positions.shape == (2, 3) and quaternions is None
+
+
+def test_a_planar_path_takes_x_and_y_and_refuses_z():
+    chain = planar_chain([1.0, 1.0])
+    positions, quaternions = waypoints_from_path(_path([[1.0, 0.5, 0.0]]), chain)
+    np.testing.assert_array_equal(positions, [[1.0, 0.5]])
+    assert quaternions is None
+    with pytest.raises(GoalError, match='waypoint 1 has z = 0.3'):
+        waypoints_from_path(_path([[1.0, 0.5, 0.0], [1.0, 0.5, 0.3]]), chain)
+
+
+def test_frames_of_the_path_and_of_each_pose_are_checked():
+    chain = planar_chain([1.0, 1.0])
+    with pytest.raises(GoalError, match="path frame 'map'"):
+        waypoints_from_path(_path([[1.0, 0.5, 0.0]], frame='map'), chain)
+    message = _path([[1.0, 0.5, 0.0], [1.0, 0.4, 0.0]])
+    message.poses[1].header.frame_id = 'odom'
+    with pytest.raises(GoalError, match="waypoint 1 frame 'odom'"):
+        waypoints_from_path(message, chain)
+
+
+def test_a_trajectory_message_holds_the_result():
+    chain = planar_chain([1.0, 1.0, 1.0])
+    result = solve_path(Solver(chain), [[2.0, 1.0]], None, [0.3, 0.3, 0.3])
+    stamp = nav_msgs.Path().header.stamp
+    stamp.sec, stamp.nanosec = 12, 345
+    message = joint_trajectory(chain, result, stamp)
+    assert (message.header.stamp.sec, message.header.stamp.nanosec) == (12, 345)
+    assert list(message.joint_names) == ['joint1', 'joint2', 'joint3']
+    assert len(message.points) == len(result)
+    for point, positions, velocities, seconds in zip(message.points, result.positions,
+                                                     result.velocities, result.times):
+        assert list(point.positions) == positions.tolist()
+        assert list(point.velocities) == velocities.tolist()
+        assert point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 == \
+            pytest.approx(seconds, abs=1e-9)
