@@ -168,7 +168,7 @@ def run(count=100):
             f'{"MET" if our_fraction >= trac_fraction else "NOT MET"}) and {trac_clean:.3f} '
             f'up to its first jump, where a jump check would cut it (target >=: '
             f'{"MET" if our_fraction >= trac_clean else "NOT MET"}); time per point '
-            f'{ours * 1e6:.1f} us = {ours / single:.3f}x TRAC-IK\'s single solve from a random '
+            f"{ours * 1e6:.1f} us = {ours / single:.3f}x TRAC-IK's single solve from a random "
             f'seed ({single * 1e6:.0f} us, this run; target <= 0.1x: '
             f'{"MET" if ours <= 0.1 * single else "NOT MET"})')
     return (f'{count} paths per arm (lines and arcs, points {POINT_SPACING * 1e3:g} mm apart). '

@@ -1,6 +1,8 @@
 """
-The offline command: ``python -m ik_node solve`` solves a CSV file of goals without ROS,
-``python -m ik_node path`` a file of path waypoints into a timed joint trajectory.
+The offline commands: goal files and Cartesian paths solved without ROS.
+
+``python -m ik_node solve`` solves a CSV file of goals, ``python -m ik_node path`` a file
+of path waypoints into a timed joint trajectory.
 
 It reads the node's own parameter file, so a chain tried offline is the chain the node
 will serve. ``solve`` solves the file a batch at a time, so memory stays bounded however

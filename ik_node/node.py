@@ -1,6 +1,8 @@
 """
-The ROS 2 node ``ik_node``: goals in on ``goal``/``goal_pose``, answers out on ``solution``;
-Cartesian paths in on ``goal_path``, joint trajectories out on ``trajectory``.
+The ROS 2 node ``ik_node``: goals and paths in, joint states and trajectories out.
+
+Goals come on ``goal``/``goal_pose`` and are answered on ``solution``; Cartesian paths
+come on ``goal_path`` and are answered on ``trajectory``.
 
 The node is glue: parameters -> ``Config`` (``params``), message -> goal array
 (``conversions``), solve (``core``), result -> messages (``conversions``). Every goal and
@@ -23,8 +25,8 @@ from ik_node.core import GoalError, IKError
 from ik_node.core.limits import shorten_text
 from ik_node.core.path import solve_path
 from ik_node.core.solver import warm_up
-from nav_msgs.msg import Path
 from ik_node.params import build_config, coupled_parameters, PARAMETERS
+from nav_msgs.msg import Path
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)

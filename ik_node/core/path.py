@@ -46,6 +46,9 @@ PATH_REASONS = {
 }
 # MoveIt's relative jump check needs this many steps for a meaningful mean.
 _MIN_STEPS_FOR_RELATIVE_CHECK = 10
+# A point met only beyond the jump threshold is approached in halved steps, at most
+# this many times (down to max_step / 64).
+_HALVINGS = 6
 # Whether the kernels have been compiled (or loaded) in this process.
 _warm = False
 
@@ -253,28 +256,54 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     if point_quaternions is None:
         point_quaternions = np.zeros((len(points), 4))
     reach = np.where(chain.revolute, settings.jump_threshold, settings.prismatic_jump_threshold)
-    answers, status, iterations, position_error, _ = solver.follow(
-        points, point_quaternions, kind, start, reach, deadline)
-    reason = _reason(solver, status, points, point_quaternions, kind, answers, start, reach,
-                     deadline)
+    # The share of the path done at each point, MoveIt's way.
+    progress = (segment + step / np.maximum(steps[segment], 1)) / len(waypoints)
+    halvings = np.zeros(len(points), dtype=np.int64)
+    start_quaternion = matrix_to_quaternion(tool[:3, :3]) if pose else np.zeros(4)
+    done = [(start, start_position, start_quaternion, 0.0)]
+    iterations, index = 0, 0
+    while True:
+        previous = done[-1]
+        answers, status, count, position_error, _ = solver.follow(
+            points[index:], point_quaternions[index:], kind, previous[0], reach, deadline)
+        iterations += count
+        done += [(answer, points[index + k], point_quaternions[index + k], progress[index + k])
+                 for k, answer in enumerate(answers)]
+        index += len(answers)
+        if status != kernel.JUMP or halvings[index] >= _HALVINGS:
+            break
+        # Met only beyond the threshold: approach the point in half the step. Motion
+        # that is fast but continuous (near a singularity) passes after a few halvings;
+        # a real jump (a branch flip) does not shrink, and ends the path.
+        previous = done[-1]
+        middle_quaternion = previous[2] + np.copysign(1.0, np.dot(
+            previous[2], point_quaternions[index])) * point_quaternions[index]
+        middle_quaternion /= max(np.linalg.norm(middle_quaternion), 1e-300)
+        points = np.insert(points, index, 0.5 * (previous[1] + points[index]), axis=0)
+        point_quaternions = np.insert(point_quaternions, index,
+                                      middle_quaternion if pose else 0.0, axis=0)
+        progress = np.insert(progress, index, 0.5 * (previous[3] + progress[index]))
+        halvings[index] += 1
+        halvings = np.insert(halvings, index, halvings[index])
+    answers = np.array([entry[0] for entry in done[1:]]).reshape(-1, chain.dof)
+    reason = _reason(solver, status, points[index:], point_quaternions[index:], kind, answers,
+                     start, reach, deadline)
     joint_path = np.vstack([start, answers])
+    tool_points = np.array([entry[1] for entry in done])
+    tool_orientations = np.array([entry[2] for entry in done]) if pose else None
     steps_taken = np.abs(np.diff(joint_path, axis=0))
+    cut = len(joint_path)
     if settings.jump_factor > 0.0 and len(steps_taken) >= _MIN_STEPS_FOR_RELATIVE_CHECK:
         lengths = steps_taken.sum(axis=1)
         too_long = np.flatnonzero(lengths > settings.jump_factor * lengths.mean())
         if len(too_long):
-            joint_path, steps_taken = joint_path[:too_long[0] + 1], steps_taken[:too_long[0]]
+            cut = too_long[0] + 1
+            joint_path, steps_taken = joint_path[:cut], steps_taken[:cut - 1]
+            tool_points = tool_points[:cut]
+            tool_orientations = None if tool_orientations is None else tool_orientations[:cut]
             reason, position_error = 'relative_jump', 0.0
-    solved = len(joint_path) - 1
-    if reason == 'complete':
-        fraction = 1.0
-    else:
-        fraction = float((segment[solved] + (step[solved] - 1) / steps[segment[solved]]) /
-                         len(waypoints))
+    fraction = 1.0 if reason == 'complete' else float(done[cut - 1][3])
     times, velocities = _timing(chain, joint_path, settings)
-    tool_points = np.vstack([start_position, points[:solved]])
-    tool_orientations = np.vstack([matrix_to_quaternion(tool[:3, :3]),
-                                   point_quaternions[:solved]]) if pose else None
     return PathResult(joint_path, velocities, times, fraction, reason, tool_points,
                       tool_orientations,
                       float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
@@ -286,6 +315,9 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
     """
     Return the ``PATH_REASONS`` key of a path that ended with kernel ``status``.
 
+    ``points`` and ``quaternions`` begin at the first point not solved; ``answers`` are
+    the answers before it.
+
     A point no attempt met near the previous answer is examined once more: met without
     the joint limits, the limits block it; met by a full solve (restarts from anywhere),
     it needs a jump; else it is out of reach.
@@ -296,13 +328,11 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
         return 'jump'
     if status == kernel.TIME_BUDGET:
         return 'time_budget'
-    failed = len(answers)
-    previous = answers[-1] if failed else start
-    point, quaternion = points[failed], quaternions[failed]
+    previous = answers[-1] if len(answers) else start
+    point, quaternion = points[0], quaternions[0]
     if solver.settings.respect_limits:
         _, free_status, _, _, _ = solver.follow(
-            points[failed:failed + 1], quaternions[failed:failed + 1], kind, previous, reach,
-            deadline, respect_limits=False)
+            points[:1], quaternions[:1], kind, previous, reach, deadline, respect_limits=False)
         if free_status == kernel.CONVERGED:
             return 'joint_limits'
     anywhere = solver.solve(point, quaternion if kind == kernel.GOAL_KINDS['pose'] else None,
