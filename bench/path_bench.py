@@ -73,7 +73,7 @@ def _point_goals(bench_chain, points, quaternion):
 
 
 def bench_ik_node(bench_chain, paths):
-    """Solve every path with ``solve_path``; return per-path (fraction, jumps, s/point)."""
+    """Solve every path with ``solve_path``; return per-path rows as ``bench_trac_ik``."""
     solver = Solver(bench_chain.chain)
     settings = PathSettings(max_step=POINT_SPACING * (1 + 1e-9))
     rows = []
@@ -82,18 +82,24 @@ def bench_ik_node(bench_chain, paths):
         result = solve_path(solver, points, np.tile(quaternion, (len(points), 1)), start,
                             settings)
         elapsed = time.perf_counter() - began
-        goals = _point_goals(bench_chain, points, quaternion)
-        solved = len(result) - 1
+        # Each trajectory point against the tool pose it was solved for (halved steps
+        # add points between the benchmark's).
+        goals = _point_goals(bench_chain, result.tool_points[1:], quaternion)
         bad = sum(not check(bench_chain, goals, k, result.positions[k + 1])
-                  for k in range(solved))
-        jumps, before = _jumps(start, result.positions[1:])
-        rows.append((solved / len(points), jumps, before / len(points), elapsed / len(points),
-                     bad))
+                  for k in range(len(result) - 1))
+        jumps, _ = _jumps(start, result.positions[1:])
+        rows.append((result.fraction, jumps, result.fraction if jumps == 0 else 0.0,
+                     elapsed / len(points), bad))
     return rows
 
 
 def bench_trac_ik(bench_chain, paths, seeding, rng):
-    """Solve every path point by point with TRAC-IK; seeds 'previous' or 'random'."""
+    """
+    Solve every path point by point with TRAC-IK, seeded from the previous answer or at random.
+
+    :return: per path (fraction, jumps, fraction before the first jump, s per point, answers
+        failing the check)
+    """
     peer = TracIK(bench_chain)
     chain = bench_chain.chain
     rows = []

@@ -803,6 +803,7 @@ def test_a_path_that_cannot_be_completed_reports_its_fraction(start_node, ros_no
     ([], '', 'a path needs at least one waypoint'),
     ([[1.0, 0.5]], 'world', "path frame 'world' is not the chain's base frame"),
     ([[1.0, 0.5, 0.2]], '', 'waypoint 0 has z = 0.2'),
+    ([[1e5, 0.0]], '', 'the path would have 19999'),
 ])
 def test_an_invalid_path_is_refused_and_the_node_serves_on(start_node, waypoints, frame,
                                                            words):

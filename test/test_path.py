@@ -304,3 +304,36 @@ def test_limits_off_still_follow_the_path():
 def test_a_path_of_too_many_points_is_refused_before_any_is_made():
     with pytest.raises(GoalError, match=r'the path would have \d{9} points'):
         solve_path(Solver(planar_chain([1.0, 1.0, 1.0])), [[1e6, 0.0]], None, [0.3, 0.3, 0.3])
+
+
+def test_an_answer_beyond_the_threshold_is_a_jump_and_never_taken():
+    from ik_node.core import kernel
+    solver = Solver(planar_chain([1.0, 1.0, 1.0]))
+    seed = np.array([0.3, 0.3, 0.3])
+    here = forward_kinematics(solver.chain, seed)[:2, 3]
+    points = np.array([here + [0.0, 0.005], here + [0.0, 0.01]])
+    answers, status, _, _, _ = solver.follow(points, np.zeros((2, 4)),
+                                             kernel.GOAL_KINDS['planar'], seed,
+                                             np.full(3, 1e-4), math.inf)
+    assert status == kernel.JUMP and len(answers) == 0
+    answers, status, _, _, _ = solver.follow(points, np.zeros((2, 4)),
+                                             kernel.GOAL_KINDS['planar'], seed,
+                                             np.full(3, 0.2), math.inf)
+    assert status == kernel.CONVERGED and len(answers) == 2
+
+
+def test_fast_but_continuous_motion_passes_in_halved_steps():
+    # A threshold of 1 mrad at 5 mm steps: every step is too long for it, but the motion
+    # is continuous, so halving the steps (to 5 mm / 16 here) gets through.
+    chain = planar_chain([1.0, 1.0, 1.0])
+    settings = PathSettings(jump_threshold=0.001)
+    seed = np.array([0.3, 0.3, 0.3])
+    here = forward_kinematics(chain, seed)[:2, 3]
+    result = solve_path(Solver(chain), [here + [0.0, 0.02]], None, seed, settings)
+    assert result.complete
+    assert len(result) > 1 + 4  # more points than the 4 steps of 5 mm
+    _check_no_jump(chain, result, settings)
+    tools = forward_kinematics(chain, result.positions)[:, :2, 3]
+    assert np.linalg.norm(tools - result.tool_points, axis=1).max() < 1e-5
+    np.testing.assert_allclose(result.tool_points[:, 0], here[0], atol=1e-12)
+    assert np.all(np.diff(result.tool_points[:, 1]) > 0.0)

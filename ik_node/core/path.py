@@ -319,8 +319,8 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
     the answers before it.
 
     A point no attempt met near the previous answer is examined once more: met without
-    the joint limits, the limits block it; met by a full solve (restarts from anywhere),
-    it needs a jump; else it is out of reach.
+    the joint limits, the limits block it; met by a solve with restarts from anywhere
+    (``Solver.reachable``), it needs a jump; else it is out of reach.
     """
     if status == kernel.CONVERGED:
         return 'complete'
@@ -328,16 +328,14 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
         return 'jump'
     if status == kernel.TIME_BUDGET:
         return 'time_budget'
-    previous = answers[-1] if len(answers) else start
-    point, quaternion = points[0], quaternions[0]
+    previous = np.ascontiguousarray(answers[-1] if len(answers) else start)
     if solver.settings.respect_limits:
         _, free_status, _, _, _ = solver.follow(
             points[:1], quaternions[:1], kind, previous, reach, deadline, respect_limits=False)
         if free_status == kernel.CONVERGED:
             return 'joint_limits'
-    anywhere = solver.solve(point, quaternion if kind == kernel.GOAL_KINDS['pose'] else None,
-                            previous)
-    return 'jump' if anywhere.converged else 'unreachable'
+    met, _ = solver.reachable(points[0], quaternions[0], kind, previous)
+    return 'jump' if met else 'unreachable'
 
 
 def _timing(chain, joint_path, settings):

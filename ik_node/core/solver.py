@@ -44,6 +44,7 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
 # waking the thread pool for. Either kernel gives the same answers.
 _PARALLEL_BATCH = 4
 _NO_ORIENTATION = np.zeros(4)
+_DIAGNOSIS_RESTARTS = 20
 # numba's default (workqueue) thread pool must not be entered by two threads at once.
 _PARALLEL_LOCK = threading.Lock()
 
@@ -153,6 +154,10 @@ class Solver:
                                for name in kernel.REAL_SETTINGS])
         self._integer = np.array([METHODS.index(settings.method), settings.max_iterations,
                                   settings.max_restarts, settings.random_seed], dtype=np.int64)
+        # Telling a jump from an unreachable point is worth a few restarts, not the
+        # whole budget of a goal.
+        self._diagnosis_integer = self._integer.copy()
+        self._diagnosis_integer[2] = min(settings.max_restarts, _DIAGNOSIS_RESTARTS)
         self._middle = chain.middle_configuration()
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
@@ -286,6 +291,21 @@ class Solver:
                                      kind, seed, reach, self._real, self._integer, deadline,
                                      answers)
         return answers[:solved], status, iterations, position_error, orientation_error
+
+    def reachable(self, position, quaternion, kind, seed):
+        """
+        Tell whether a goal of a path can be met at all, by a solve with a few restarts.
+
+        :param position: (2,) or (3,) checked point in [m]
+        :param quaternion: (4,) its orientation (POSE points)
+        :param kind: the goal kind of ``path_arrays``
+        :param seed: (dof,) start configuration
+        :return: (met, answer)
+        """
+        answer = np.empty(self.chain.dof)
+        status = kernel.solve_goal(self.chain.kernel_arrays, self._limits, position, quaternion,
+                                   kind, seed, self._real, self._diagnosis_integer, answer)[0]
+        return status == kernel.CONVERGED, answer
 
     def _goal_arrays(self, positions, orientations):
         """Return (count, 2 or 3) positions, (count, 4) quaternions and the goal kind."""
