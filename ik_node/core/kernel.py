@@ -865,6 +865,7 @@ def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, 
 # failing point a whole attempt.
 _PATH_RESTARTS = 5
 
+
 @njit(cache=True, nogil=True)
 def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, seed, reach,
                       real, integer, deadline, positions):
