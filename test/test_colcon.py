@@ -67,7 +67,7 @@ def test_installed_executable_serves_the_panda_through_package_urls(colcon_insta
                                text=True)
     try:
         client = IKClient(ros_node)
-        # A fresh install compiles its solver kernels once (20-40 s) before it opens its
+        # A fresh install compiles its solver kernels once (30-60 s) before it opens its
         # topics; later starts load them from the cache.
         assert spin_until(ros_node, lambda: client.connected(pose=True) or
                           process.poll() is not None, 180), 'node did not come up'

@@ -250,8 +250,9 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     tool = forward_kinematics(chain, start)
     start_position = tool[:chain.goal_size, 3]
     pose = kind == kernel.GOAL_KINDS['pose']
+    start_quaternion = matrix_to_quaternion(tool[:3, :3]) if pose else np.zeros(4)
     points, point_quaternions, segment, step, steps = interpolate(
-        start_position, matrix_to_quaternion(tool[:3, :3]) if pose else None, waypoints,
+        start_position, start_quaternion if pose else None, waypoints,
         quaternions if pose else None, settings.max_step, settings.max_rotation_step)
     if point_quaternions is None:
         point_quaternions = np.zeros((len(points), 4))
@@ -259,7 +260,6 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     # The share of the path done at each point, MoveIt's way.
     progress = (segment + step / np.maximum(steps[segment], 1)) / len(waypoints)
     halvings = np.zeros(len(points), dtype=np.int64)
-    start_quaternion = matrix_to_quaternion(tool[:3, :3]) if pose else np.zeros(4)
     done = [(start, start_position, start_quaternion, 0.0)]
     iterations, index = 0, 0
     while True:
