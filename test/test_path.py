@@ -337,3 +337,20 @@ def test_fast_but_continuous_motion_passes_in_halved_steps():
     assert np.linalg.norm(tools - result.tool_points, axis=1).max() < 1e-5
     np.testing.assert_allclose(result.tool_points[:, 0], here[0], atol=1e-12)
     assert np.all(np.diff(result.tool_points[:, 1]) > 0.0)
+
+
+def test_the_time_budget_ends_a_long_path_without_a_jump():
+    # A square of 1.6 m sides, 1280 points: far more than a millisecond of solving.
+    chain = planar_chain([1.0, 1.0, 1.0])
+    square = [[1.8, 0.8], [0.2, 0.8], [0.2, 2.4], [1.8, 2.4], [1.8, 0.8]]
+    settings = PathSettings(timeout=1e-3)
+    result = solve_path(Solver(chain), square * 2, None, [0.3, 0.3, 0.3], settings)
+    assert result.reason == 'time_budget' and result.fraction < 1.0
+    _check_no_jump(chain, result, settings)
+
+
+def test_a_seed_outside_the_limits_starts_the_path_at_the_limit():
+    chain = planar_chain([1.0, 1.0, 1.0], lower=[-1.0] * 3, upper=[1.0] * 3)
+    result = solve_path(Solver(chain), [[2.0, 1.0]], None, [1.5, 0.3, 0.3])
+    np.testing.assert_array_equal(result.positions[0], [1.0, 0.3, 0.3])
+    assert chain.within_limits(result.positions).all()
