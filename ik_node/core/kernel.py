@@ -872,13 +872,15 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
     """
     Solve path points in order, each from the previous point's answer, never jumping.
 
-    Point k starts from the answer of point k - 1 (the seed for k = 0) and holds that
-    answer's posture (``_attempt``'s hold). Its answer must lie within ``reach`` of the
-    previous one on every joint: a converged attempt beyond it is a jump and does not
-    count. A failed attempt restarts from a seeded random configuration within half of
-    ``reach`` around the previous answer, never from far away, whose answer would jump;
-    at most ``_PATH_RESTARTS`` times.
-    The first point no attempt meets within reach ends the path.
+    Point k starts from the answer of point k - 1 (the seed for k = 0); on a redundant
+    chain its first attempt holds that answer's posture (``_attempt``'s hold; restarts
+    go without it, since near a singularity the damped inverse lets the hold pull
+    against the step). Its answer must lie within ``reach`` of the previous one on
+    every joint: a converged attempt beyond it is a jump and does not count. A failed
+    attempt restarts from a seeded random configuration within half of ``reach`` around
+    the previous answer, never from far away, whose answer would jump; at most
+    ``_PATH_RESTARTS`` times. The first point no attempt meets within reach ends the
+    path.
 
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high)
         as ``solve_goal`` takes them; for paths nothing should wrap (a turn by 2 pi is a
