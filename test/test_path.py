@@ -354,3 +354,18 @@ def test_a_seed_outside_the_limits_starts_the_path_at_the_limit():
     result = solve_path(Solver(chain), [[2.0, 1.0]], None, [1.5, 0.3, 0.3])
     np.testing.assert_array_equal(result.positions[0], [1.0, 0.3, 0.3])
     assert chain.within_limits(result.positions).all()
+
+
+def test_the_first_path_of_a_process_is_not_cut_by_loading_the_kernels():
+    # Loading (or compiling) the kernels inside the timed solve once spent the whole
+    # time budget of the first path: it must happen before the clock starts.
+    import subprocess
+    import sys
+    code = ('from ik_node.core import planar_chain, Solver\n'
+            'from ik_node.core.path import PathSettings, solve_path\n'
+            'result = solve_path(Solver(planar_chain([1.0, 1.0, 1.0])), [[2.0, 1.0]], None,\n'
+            '                    [0.3, 0.3, 0.3], PathSettings(timeout=0.05))\n'
+            'print(result.reason)\n')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.stdout.strip() == 'complete', done.stderr
