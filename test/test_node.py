@@ -823,3 +823,21 @@ def test_path_parameters_are_declared_with_ranges_and_validated(start_node, ros_
     results = _set_parameters(ros_node, [Parameter('path_max_step', value=0.01),
                                          Parameter('path_velocity_scaling', value=0.5)])
     assert all(result.successful for result in results)
+
+
+def test_a_path_starts_from_where_the_robot_is(start_node, ros_node):
+    _, client = start_node('-p', 'seed:=joint_states')
+    publisher = ros_node.create_publisher(JointState, 'joint_states', 10)
+    try:
+        assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10.0)
+        here = [0.3, -0.4, 0.5]
+        publisher.publish(JointState(name=['joint1', 'joint2', 'joint3'], position=here))
+        spin_until(ros_node, lambda: False, 0.3)
+        tool = forward_kinematics(DEFAULT_CHAIN, here)[:2, 3]
+        answer = client.solve_path([tool + [0.0, 0.049]], timeout=20.0)
+        assert answer.complete and answer.values['seed'] == 'joint_states', answer.values
+        assert list(answer.trajectory.points[0].positions) == here
+        # The tool path starts at the robot's tool: 4.9 cm at 5 mm, 10 points after the seed.
+        assert len(answer.trajectory.points) == 11
+    finally:
+        ros_node.destroy_publisher(publisher)
