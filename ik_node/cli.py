@@ -95,11 +95,16 @@ def main(argv=None):
     return 2
 
 
-def _path(arguments):
+def _config(arguments):
+    """Return the ``Config`` of ``--params``, with ``--method`` over its method."""
     values = read_parameter_file(arguments.params)
     if arguments.method:
         values['method'] = arguments.method
-    config = build_config(values, base_dir=arguments.params.resolve().parent)
+    return build_config(values, base_dir=arguments.params.resolve().parent)
+
+
+def _path(arguments):
+    config = _config(arguments)
     chain = config.chain
     _refuse_overwriting_inputs(arguments, (('--waypoints', arguments.waypoints),
                                            ('--seed', arguments.seed),
@@ -201,10 +206,7 @@ def _waypoints_from_yaml(path):
 
 
 def _solve(arguments):
-    values = read_parameter_file(arguments.params)
-    if arguments.method:
-        values['method'] = arguments.method
-    config = build_config(values, base_dir=arguments.params.resolve().parent)
+    config = _config(arguments)
     chain = config.chain
     _refuse_overwriting_inputs(arguments, (('--goals', arguments.goals),
                                            ('--seeds', arguments.seeds),
