@@ -157,12 +157,10 @@ def read_waypoints(path):
         if header not in (_POSITION_HEADERS[2], _POSITION_HEADERS[3], _POSE_HEADER):
             raise CommandError(f'{path}: header {shorten_text(",".join(header)) or "(empty)"} '
                                f'must be x,y or x,y,z or {",".join(_POSE_HEADER)}')
-        rows = []
-        for row in reader:
-            if row and any(cell.strip() for cell in row):
-                rows.append(row)
-                if len(rows) > MAX_PATH_POINTS:
-                    raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
+        # One batch one longer than the limit tells an over-long file, read no further.
+        rows = next(_batches(reader, MAX_PATH_POINTS + 1), [])
+        if len(rows) > MAX_PATH_POINTS:
+            raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
     if not rows:
         raise CommandError(f'{path}: has no waypoints')
     numbers = _numbers(rows, len(header), path, 1)

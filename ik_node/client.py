@@ -38,7 +38,19 @@ class IKRequestTimeout(TimeoutError):
 
 
 @dataclass(frozen=True)
-class IKAnswer:
+class _Answer:
+    """What the answers to goals and to paths share: the status carrying their stamp."""
+
+    status: DiagnosticStatus
+
+    @property
+    def values(self):
+        """Return the status key/value pairs as a dict."""
+        return status_values(self.status)
+
+
+@dataclass(frozen=True)
+class IKAnswer(_Answer):
     """
     The node's answer to one request.
 
@@ -46,18 +58,12 @@ class IKAnswer:
     :param solution: the matching ``JointState``, or None when none was published
     """
 
-    status: DiagnosticStatus
     solution: JointState = None
 
     @property
     def converged(self):
         """Tell whether the goal was met."""
         return self.values.get('converged') == 'true'
-
-    @property
-    def values(self):
-        """Return the status key/value pairs as a dict."""
-        return status_values(self.status)
 
     @property
     def positions(self):
@@ -68,7 +74,7 @@ class IKAnswer:
 
 
 @dataclass(frozen=True)
-class PathAnswer:
+class PathAnswer(_Answer):
     """
     The node's answer to one path request.
 
@@ -76,13 +82,7 @@ class PathAnswer:
     :param trajectory: the matching ``JointTrajectory``, or None when none was published
     """
 
-    status: DiagnosticStatus
     trajectory: JointTrajectory = None
-
-    @property
-    def values(self):
-        """Return the status key/value pairs as a dict."""
-        return status_values(self.status)
 
     @property
     def fraction(self):

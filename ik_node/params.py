@@ -17,7 +17,7 @@ from pathlib import Path
 from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
                           planar_chain, Solver, SolverSettings)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
-from ik_node.core.path import PathSettings
+from ik_node.core.settings import PathSettings
 import numpy as np
 
 __all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'loader_without_aliases',

@@ -20,15 +20,16 @@ each waypoint's segment counts 1 / (number of waypoints), a partly solved segmen
 solved share.
 """
 
-from dataclasses import dataclass, fields
-import math
+from dataclasses import dataclass
 import time
 
 from ik_node.core import kernel
-from ik_node.core.errors import GoalError, SettingsError
+from ik_node.core.errors import GoalError
 from ik_node.core.kinematics import forward_kinematics
 from ik_node.core.limits import MAX_PATH_POINTS
 from ik_node.core.rotations import matrix_to_quaternion
+from ik_node.core.settings import PathSettings
+from ik_node.core.solver import warm_up
 import numpy as np
 
 __all__ = ['interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings', 'solve_path']
@@ -49,62 +50,6 @@ _MIN_STEPS_FOR_RELATIVE_CHECK = 10
 # A point met only beyond the jump threshold is approached in halved steps, at most
 # this many times (down to max_step / 64).
 _HALVINGS = 6
-# Whether the kernels have been compiled (or loaded) in this process.
-_warm = False
-
-
-@dataclass(frozen=True)
-class PathSettings:
-    """
-    Settings of a Cartesian path solve, validated on construction.
-
-    :param max_step: largest distance between consecutive tool positions, in [m]
-    :param max_rotation_step: largest rotation between consecutive tool orientations, in
-        [rad] (pose paths)
-    :param jump_threshold: largest change of a revolute joint between points, in [rad]
-    :param prismatic_jump_threshold: largest change of a prismatic joint, in [m]
-    :param jump_factor: MoveIt's relative threshold: cut before the first step longer
-        than this times the mean step (a step's length is the sum of its joint
-        changes); 0 for none
-    :param max_velocity: velocity limit of joints whose URDF gives none (planar chains),
-        in [rad/s] or [m/s]
-    :param max_acceleration: acceleration limit of every joint, in [rad/s^2] or [m/s^2]
-    :param velocity_scaling: fraction of the velocity limits the trajectory may use
-    :param acceleration_scaling: fraction of the acceleration limit it may use
-    :param timeout: time budget of the whole path solve, in [s]
-    """
-
-    max_step: float = 0.005
-    max_rotation_step: float = 0.05
-    jump_threshold: float = 0.2
-    prismatic_jump_threshold: float = 0.05
-    jump_factor: float = 0.0
-    max_velocity: float = 1.0
-    max_acceleration: float = 2.0
-    velocity_scaling: float = 1.0
-    acceleration_scaling: float = 1.0
-    timeout: float = 1.0
-
-    def __post_init__(self):
-        """Check every value; raise ``SettingsError`` naming the first bad one."""
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not math.isfinite(value):
-                raise SettingsError(f'{field.name} must be a finite number, got {value!r}')
-            if field.name == 'jump_factor':
-                if value < 0.0:
-                    raise SettingsError(f'jump_factor must be >= 0 (0 for none), got {value!r}')
-            elif value <= 0.0:
-                raise SettingsError(f'{field.name} must be > 0, got {value!r}')
-        for name in ('velocity_scaling', 'acceleration_scaling'):
-            if getattr(self, name) > 1.0:
-                raise SettingsError(f'{name} must be within (0, 1], got {getattr(self, name)!r}')
-
-    @classmethod
-    def field_names(cls):
-        """Return the names of every setting."""
-        return tuple(field.name for field in fields(cls))
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,12 +181,8 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
         (the message names it), or more than ``MAX_PATH_POINTS`` points; nothing is
         solved then
     """
-    global _warm
-    if not _warm:
-        # Compiling inside the timed solve would spend its whole time budget.
-        _warm = True
-        from ik_node.core.solver import warm_up
-        warm_up()
+    # Compiling inside the timed solve would spend its whole time budget.
+    warm_up()
     started = time.perf_counter()
     settings = PathSettings() if settings is None else settings
     chain = solver.chain

@@ -1,18 +1,27 @@
-"""Validated, immutable solver settings: plain values, no ROS."""
+"""Validated, immutable settings of the solver and of Cartesian paths: plain values, no ROS."""
 
 from dataclasses import dataclass, fields
 import math
 
 from ik_node.core.errors import SettingsError
 
-__all__ = ['METHODS', 'SolverSettings']
+__all__ = ['METHODS', 'PathSettings', 'SolverSettings']
 
 #: The Jacobian inverses the Newton step can use, by name.
 METHODS = ('lm', 'dls', 'pinv', 'svd', 'transpose')
 
 
+class _Settings:
+    """What both kinds of settings share."""
+
+    @classmethod
+    def field_names(cls):
+        """Return the names of every setting."""
+        return tuple(field.name for field in fields(cls))
+
+
 @dataclass(frozen=True)
-class SolverSettings:
+class SolverSettings(_Settings):
     """
     Settings of the Newton IK solver, validated on construction.
 
@@ -57,10 +66,7 @@ class SolverSettings:
         for name in ('position_tolerance', 'orientation_tolerance', 'orientation_weight',
                      'max_joint_step', 'timeout', 'damping'):
             _require_positive(name, getattr(self, name))
-        value = self.singular_value_cutoff
-        if not _is_number(value) or not math.isfinite(value) or value < 0.0:
-            raise SettingsError(f'singular_value_cutoff must be a finite number >= 0, '
-                                f'got {value!r}')
+        _require_non_negative('singular_value_cutoff', self.singular_value_cutoff)
         if self.singular_value_cutoff >= 1.0:
             raise SettingsError('singular_value_cutoff must be below 1 (a fraction of the '
                                 f'largest singular value), got {self.singular_value_cutoff!r}')
@@ -72,10 +78,49 @@ class SolverSettings:
             raise SettingsError(f'respect_limits must be true or false, got '
                                 f'{self.respect_limits!r}')
 
-    @classmethod
-    def field_names(cls):
-        """Return the names of every setting."""
-        return tuple(field.name for field in fields(cls))
+
+@dataclass(frozen=True)
+class PathSettings(_Settings):
+    """
+    Settings of a Cartesian path solve, validated on construction.
+
+    :param max_step: largest distance between consecutive tool positions, in [m]
+    :param max_rotation_step: largest rotation between consecutive tool orientations, in
+        [rad] (pose paths)
+    :param jump_threshold: largest change of a revolute joint between points, in [rad]
+    :param prismatic_jump_threshold: largest change of a prismatic joint, in [m]
+    :param jump_factor: MoveIt's relative threshold: cut before the first step longer
+        than this times the mean step (a step's length is the sum of its joint
+        changes); 0 for none
+    :param max_velocity: velocity limit of joints whose URDF gives none (planar chains),
+        in [rad/s] or [m/s]
+    :param max_acceleration: acceleration limit of every joint, in [rad/s^2] or [m/s^2]
+    :param velocity_scaling: fraction of the velocity limits the trajectory may use
+    :param acceleration_scaling: fraction of the acceleration limit it may use
+    :param timeout: time budget of the whole path solve, in [s]
+    """
+
+    max_step: float = 0.005
+    max_rotation_step: float = 0.05
+    jump_threshold: float = 0.2
+    prismatic_jump_threshold: float = 0.05
+    jump_factor: float = 0.0
+    max_velocity: float = 1.0
+    max_acceleration: float = 2.0
+    velocity_scaling: float = 1.0
+    acceleration_scaling: float = 1.0
+    timeout: float = 1.0
+
+    def __post_init__(self):
+        """Check every value; raise ``SettingsError`` naming the first bad one."""
+        for name in self.field_names():
+            if name == 'jump_factor':
+                _require_non_negative(name, self.jump_factor)
+            else:
+                _require_positive(name, getattr(self, name))
+        for name in ('velocity_scaling', 'acceleration_scaling'):
+            if getattr(self, name) > 1.0:
+                raise SettingsError(f'{name} must be within (0, 1], got {getattr(self, name)!r}')
 
 
 def _is_number(value):
@@ -85,3 +130,8 @@ def _is_number(value):
 def _require_positive(name, value):
     if not _is_number(value) or not math.isfinite(value) or value <= 0.0:
         raise SettingsError(f'{name} must be a finite number > 0, got {value!r}')
+
+
+def _require_non_negative(name, value):
+    if not _is_number(value) or not math.isfinite(value) or value < 0.0:
+        raise SettingsError(f'{name} must be a finite number >= 0, got {value!r}')

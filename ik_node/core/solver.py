@@ -45,6 +45,8 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
 _PARALLEL_BATCH = 4
 _NO_ORIENTATION = np.zeros(4)
 _DIAGNOSIS_RESTARTS = 20
+# Whether warm_up has run in this process.
+_warm = False
 # numba's default (workqueue) thread pool must not be entered by two threads at once.
 _PARALLEL_LOCK = threading.Lock()
 
@@ -260,13 +262,12 @@ class Solver:
             None if orientations is None else np.asarray(orientations, dtype=float))
         if not len(goal_positions):
             raise GoalError('a path needs at least one waypoint')
-        start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)
-        row, code = kernel.first_invalid_goal(goal_positions, quaternions, kind,
-                                              np.repeat(start, len(goal_positions), axis=0))
+        seeds = self._seed_array(None if seed is None else np.asarray(seed, dtype=float),
+                                 len(goal_positions))
+        row, code = kernel.first_invalid_goal(goal_positions, quaternions, kind, seeds)
         if code:
-            error = self._invalid(row, code, goal_positions, quaternions, start[[0] * (row + 1)])
-            raise GoalError(str(error).replace('goal', 'waypoint', 1))
-        start = np.clip(start[0], self._path_limits[0], self._path_limits[1])
+            raise self._invalid(row, code, goal_positions, quaternions, seeds, 'waypoint')
+        start = np.clip(seeds[0], self._path_limits[0], self._path_limits[1])
         return goal_positions, quaternions, kind, np.ascontiguousarray(start)
 
     def follow(self, positions, quaternions, kind, seed, reach, deadline, respect_limits=True):
@@ -339,16 +340,21 @@ class Solver:
         # them by the kernel, not refused.
         return np.ascontiguousarray(seeds)
 
-    def _invalid(self, row, code, positions, quaternions, seeds):
-        """Return the ``GoalError`` for goal ``row``, which the kernel refused with ``code``."""
+    def _invalid(self, row, code, positions, quaternions, seeds, what='goal'):
+        """
+        Return the ``GoalError`` for goal ``row``, which the kernel refused with ``code``.
+
+        :param what: what the rows are, for the message: 'goal' or 'waypoint'
+        """
         size = self.chain.goal_size
         if code == kernel.INVALID_POSITION:
-            return _bad_values(positions[row, :size], f'goal position {row}', MAX_GOAL_MAGNITUDE)
+            return _bad_values(positions[row, :size], f'{what} position {row}',
+                               MAX_GOAL_MAGNITUDE)
         if code == kernel.INVALID_ORIENTATION:
-            return _bad_values(quaternions[row], f'goal orientation {row}', np.inf)
+            return _bad_values(quaternions[row], f'{what} orientation {row}', np.inf)
         if code == kernel.ZERO_QUATERNION:
-            return GoalError(f'goal {row} has a zero quaternion; the identity is (x, y, z, w) = '
-                             f'(0, 0, 0, 1)')
+            return GoalError(f'{what} {row} has a zero quaternion; the identity is (x, y, z, w) '
+                             f'= (0, 0, 0, 1)')
         return _bad_values(seeds[row], f'seed {row}', MAX_GOAL_MAGNITUDE)
 
 
@@ -357,8 +363,13 @@ def warm_up():
     Compile the kernels, or load them from numba's on-disk cache, before the first goal.
 
     A solve of each kind, and a path of each kind, on a two-joint chain: after this, a
-    first goal costs what every later one does.
+    first goal costs what every later one does. Only the first call in a process works;
+    later ones return at once.
     """
+    global _warm
+    if _warm:
+        return
+    _warm = True
     from ik_node.core.chain import Joint, Chain
     from ik_node.core.kinematics import kinematics, joint_frames
     joints = [Joint('turn', 'revolute', np.eye(4), np.array([0.0, 0.0, 1.0]), -3.0, 3.0),
@@ -369,11 +380,11 @@ def warm_up():
     solver.solve_batch(goals)
     solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     from ik_node.core.path import solve_path
-    solve_path(solver, goals[:1])
-    solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]])
-    # The path solves above may end at their first point, while compiling: time one.
-    kernel.time_path(np.array([[0.0], [1.0]]), np.ones(1), np.ones(1), np.empty(1),
-                     np.empty((2, 1)))
+    from ik_node.core.settings import PathSettings
+    # A budget no compile can spend, so that the paths reach their timing.
+    unhurried = PathSettings(timeout=600.0)
+    solve_path(solver, goals[:1], None, None, unhurried)
+    solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
     joint_frames(chain, np.zeros(2))
     kinematics(chain, np.zeros(2))
 
