@@ -24,7 +24,9 @@ from ik_node.core.limits import MAX_GOAL_MAGNITUDE
 from numba import config, njit, prange
 import numpy as np
 
-__all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'CONVERGED',
+__all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
+           'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONVERGED',
+           'count_pair_contacts', 'placed_spheres',
            'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS',
            'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map', 'monotonic_seconds', 'newton_step',
            'NOT_STARTED', 'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
@@ -39,6 +41,8 @@ INVALID_POSITION, INVALID_ORIENTATION, ZERO_QUATERNION, INVALID_SEED = 4, 5, 6, 
 NOT_STARTED = 8
 # A path point met only by answers that jump beyond the threshold.
 JUMP = 9
+# Every answer met collided (with the robot itself or the world), and no free one was met.
+COLLISION = 10
 # What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
 PLANAR, POSITION, POSE = 0, 1, 2
 GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
@@ -288,6 +292,187 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
         forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tips[row],
                            local)
         jacobian(axes, prismatic, frames, tips[row], POSE, 1.0, jacobians[row])
+
+
+
+# --- collision ----------------------------------------------------------------------------
+# A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
+# sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
+# each link's bounding sphere (L, 4) in that frame, link pairs (P, 2)); a world is
+# (kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
+# half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
+# bounding radii (O,)). See collision.py.
+
+@njit(cache=True, nogil=True, inline='always')
+def _place(frames, frame, point, out):
+    """Write ``point`` of the carrying ``frame`` (a joint index, -1: the base) in the base."""
+    if frame < 0:
+        out[0], out[1], out[2] = point[0], point[1], point[2]
+        return
+    f = frames[frame]
+    for row in range(3):
+        out[row] = f[row, 0] * point[0] + f[row, 1] * point[1] + f[row, 2] * point[2] + \
+            f[row, 3]
+
+
+@njit(cache=True, nogil=True)
+def collision_scratch(collision):
+    """Return the working arrays of ``collision_contact`` for a model."""
+    links = len(collision[3])
+    return np.empty((len(collision[1]), 3)), np.empty((links, 3)), np.zeros(links, np.bool_)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _ensure_placed(collision, frames, link, placed, ready):
+    if ready[link]:
+        return
+    centers, start, link_frames = collision[0], collision[2], collision[3]
+    for sphere in range(start[link], start[link + 1]):
+        _place(frames, link_frames[link], centers[sphere], placed[sphere])
+    ready[link] = True
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _obstacle_gap_squared(world, index, point):
+    """Return the squared distance from ``point`` to obstacle ``index`` (0 inside it)."""
+    kind, frame, half = world[0][index], world[1][index], world[2][index]
+    dx, dy, dz = point[0] - frame[0, 3], point[1] - frame[1, 3], point[2] - frame[2, 3]
+    if kind == 1:
+        return max(math.sqrt(dx * dx + dy * dy + dz * dz) - half[0], 0.0) ** 2
+    # The point in the obstacle's frame: R^T (p - c).
+    x = frame[0, 0] * dx + frame[1, 0] * dy + frame[2, 0] * dz
+    y = frame[0, 1] * dx + frame[1, 1] * dy + frame[2, 1] * dz
+    z = frame[0, 2] * dx + frame[1, 2] * dy + frame[2, 2] * dz
+    if kind == 0:
+        gx = max(abs(x) - half[0], 0.0)
+        gy = max(abs(y) - half[1], 0.0)
+        gz = max(abs(z) - half[2], 0.0)
+        return gx * gx + gy * gy + gz * gz
+    radial = max(math.sqrt(x * x + y * y) - half[0], 0.0)
+    axial = max(abs(z) - half[1], 0.0)
+    return radial * radial + axial * axial
+
+
+@njit(cache=True, nogil=True)
+def _links_touch(collision, frames, a, b, placed, ready):
+    """Tell whether any sphere of link a overlaps any sphere of link b."""
+    radii, start = collision[1], collision[2]
+    _ensure_placed(collision, frames, a, placed, ready)
+    _ensure_placed(collision, frames, b, placed, ready)
+    for i in range(start[a], start[a + 1]):
+        pi = placed[i]
+        for j in range(start[b], start[b + 1]):
+            pj = placed[j]
+            dx, dy, dz = pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]
+            reach = radii[i] + radii[j]
+            if dx * dx + dy * dy + dz * dz < reach * reach:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def collision_contact(collision, world, frames, scratch, contact):
+    """
+    Tell whether the robot, with joint frames ``frames``, collides with itself or the world.
+
+    Each link's bounding sphere is placed first; only pairs whose bounding spheres
+    overlap place and compare their spheres, so a configuration far from any contact
+    costs one distance per pair.
+
+    :param collision: the model's arrays (see above)
+    :param world: the world's arrays
+    :param frames: (n, 4, 4) joint frames from ``forward_kinematics``
+    :param scratch: ``collision_scratch(collision)``
+    :param contact: (2,) result on a collision: the two links, or the link and
+        -1 - the obstacle's index
+    :return: True on a collision
+    """
+    radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
+    placed, placed_bounds, ready = scratch
+    links = len(link_frames)
+    for link in range(links):
+        _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+        ready[link] = False
+    for pair in range(len(pairs)):
+        a, b = pairs[pair, 0], pairs[pair, 1]
+        pa, pb = placed_bounds[a], placed_bounds[b]
+        dx, dy, dz = pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]
+        reach = bounds[a, 3] + bounds[b, 3]
+        if dx * dx + dy * dy + dz * dz >= reach * reach:
+            continue
+        if _links_touch(collision, frames, a, b, placed, ready):
+            contact[0], contact[1] = a, b
+            return True
+    start = collision[2]
+    for link in range(links):
+        if link_frames[link] < 0:
+            continue
+        for index in range(len(world[0])):
+            reach = bounds[link, 3] + world[3][index]
+            pb = placed_bounds[link]
+            dx = pb[0] - world[1][index][0, 3]
+            dy = pb[1] - world[1][index][1, 3]
+            dz = pb[2] - world[1][index][2, 3]
+            if dx * dx + dy * dy + dz * dz >= reach * reach:
+                continue
+            if _obstacle_gap_squared(world, index, pb) >= bounds[link, 3] ** 2:
+                continue
+            _ensure_placed(collision, frames, link, placed, ready)
+            for sphere in range(start[link], start[link + 1]):
+                if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                    contact[0], contact[1] = link, -1 - index
+                    return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def count_pair_contacts(chain, collision, positions, counts):
+    """Add 1 to ``counts[p]`` for every row of ``positions`` in which pair p touches."""
+    origins, axes, prismatic, tool = chain
+    dof = positions.shape[1]
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    placed, placed_bounds, ready = collision_scratch(collision)
+    link_frames, bounds, pairs = collision[3], collision[4], collision[5]
+    for row in range(len(positions)):
+        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        ready[:] = False
+        for pair in range(len(pairs)):
+            if _links_touch(collision, frames, pairs[pair, 0], pairs[pair, 1], placed, ready):
+                counts[pair] += 1
+
+
+@njit(cache=True, nogil=True)
+def configuration_contacts(chain, collision, world, positions, contacts):
+    """
+    Check every row of ``positions``; write (link, link or -1 - obstacle, 1) or (0, 0, 0).
+
+    :param contacts: (count, 3) result; column 2 is 1 where the row collides
+    """
+    origins, axes, prismatic, tool = chain
+    dof = positions.shape[1]
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    scratch = collision_scratch(collision)
+    contact = np.zeros(2, dtype=np.int64)
+    for row in range(len(positions)):
+        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        hit = collision_contact(collision, world, frames, scratch, contact)
+        contacts[row, 0] = contact[0] if hit else 0
+        contacts[row, 1] = contact[1] if hit else 0
+        contacts[row, 2] = 1 if hit else 0
+
+
+@njit(cache=True, nogil=True)
+def placed_spheres(chain, collision, q, out):
+    """Write every sphere of the model at configuration q: (S, 4) centre and radius."""
+    origins, axes, prismatic, tool = chain
+    dof = len(q)
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
+    centers, radii, start, link_frames = collision[0], collision[1], collision[2], collision[3]
+    for link in range(len(link_frames)):
+        for sphere in range(start[link], start[link + 1]):
+            _place(frames, link_frames[link], centers[sphere], out[sphere])
+            out[sphere, 3] = radii[sphere]
 
 
 # --- factorizations ---------------------------------------------------------------------
@@ -756,13 +941,18 @@ def _workspace(dof, kind):
 
 
 @njit(cache=True, nogil=True)
-def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, integer, out):
+def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed, real, integer,
+               out, contact):
     """
     Solve one goal by Newton's method with restarts; write the best configuration.
 
     Attempts (``_attempt``) run from the seed, then from seeded random configurations,
     until one meets the goal, ``max_restarts`` are used or the time budget ends. The
     answer is the converged configuration, else the lowest-cost one seen.
+
+    With a collision model, an attempt that converges into a collision is no answer: the
+    solve goes on with the next restart. Unconverged, the answer is then the lowest-cost
+    end of an attempt that is free, and ``contact[2]`` says whether there was one.
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
@@ -771,14 +961,20 @@ def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, 
     :param goal_position: (3,) goal in [m], or (2,) for PLANAR goals
     :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
         for POSE goals only
+    :param collision: the collision model's arrays (see the collision section); a model
+        with no sphere checks nothing
+    :param world: the world's arrays
     :param kind: PLANAR, POSITION or POSE
     :param seed: (n,) start configuration
     :param real: float settings in the order of ``REAL_SETTINGS``
     :param integer: integer settings in the order of ``INTEGER_SETTINGS``
     :param out: (n,) result: the answer
+    :param contact: (3,) result: the pair of the last collision met (link, link or -1 -
+        obstacle), and 1 when ``out`` is free (converged, checked, or nothing to check)
     :return: (status, iterations, restarts, position error [m], orientation error [rad]);
         status is an INVALID_* code, and nothing else is set, for a goal ``check_goal``
-        refuses
+        refuses; COLLISION when every converged attempt collided; the errors are those
+        of the lowest-cost configuration seen
     """
     goal_rotation = np.empty((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
@@ -796,35 +992,74 @@ def solve_goal(chain, limits, goal_position, goal_quaternion, kind, seed, real, 
     out[:] = seed
     iterations = 0
     restart = 0
+    contact[0], contact[1], contact[2] = 0, 0, 1
+    if len(collision[1]) == 0:
+        while True:
+            status, attempt_iterations = _attempt(
+                chain, bounds, goal_position, goal_rotation, kind, real, method,
+                max_iterations, deadline, seed, False, q, work, out, best_errors)
+            iterations += attempt_iterations
+            if status == CONVERGED or status == TIME_BUDGET or restart >= max_restarts:
+                return status, iterations, restart, best_errors[1], best_errors[2]
+            restart += 1
+            restart_configuration(random_seed, restart, sample_low, sample_high, q)
+    scratch = collision_scratch(collision)
+    found = np.zeros(2, dtype=np.int64)
+    attempt_best, attempt_errors = np.empty(len(seed)), np.empty(3)
+    free_cost = np.inf
+    collided = False
+    contact[2] = 0
+    origins, axes, prismatic, tool = chain
     while True:
+        attempt_errors[0] = np.inf
         status, attempt_iterations = _attempt(
             chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, seed, False, q, work, out, best_errors)
+            deadline, seed, False, q, work, attempt_best, attempt_errors)
         iterations += attempt_iterations
-        if status == CONVERGED or status == TIME_BUDGET or restart >= max_restarts:
+        if attempt_errors[0] < best_errors[0]:
+            best_errors[:] = attempt_errors
+        if status == CONVERGED:
+            # work[0] holds the joint frames of q, the converged configuration.
+            if not collision_contact(collision, world, work[0], scratch, found):
+                out[:] = q
+                contact[2] = 1
+                return CONVERGED, iterations, restart, attempt_errors[1], attempt_errors[2]
+            collided = True
+            contact[0], contact[1] = found[0], found[1]
+        elif attempt_errors[0] < free_cost:
+            forward_kinematics(origins, axes, prismatic, tool, attempt_best, work[0], work[1],
+                               work[2])
+            if not collision_contact(collision, world, work[0], scratch, found):
+                free_cost = attempt_errors[0]
+                out[:] = attempt_best
+                contact[2] = 1
+        if status == TIME_BUDGET or restart >= max_restarts:
+            if collided:
+                status = COLLISION
             return status, iterations, restart, best_errors[1], best_errors[2]
         restart += 1
         restart_configuration(random_seed, restart, sample_low, sample_high, q)
 
 
 @njit(cache=True, nogil=True)
-def _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
-               start_by, positions, status, counts, errors, goal):
+def _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seeds, real,
+               integer, start_by, positions, status, counts, errors, contacts, goal):
     """Solve goal ``goal`` of a batch into its rows; the first goal always begins."""
     if goal > 0 and start_by < math.inf and monotonic_seconds() > start_by:
         status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
         errors[goal, 0], errors[goal, 1] = 0.0, 0.0
         positions[goal, :] = seeds[goal]
+        contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
         return
-    outcome = solve_goal(chain, limits, goal_positions[goal], goal_quaternions[goal], kind,
-                         seeds[goal], real, integer, positions[goal])
+    outcome = solve_goal(chain, limits, collision, world, goal_positions[goal], goal_quaternions[goal],
+                         kind, seeds[goal], real, integer, positions[goal], contacts[goal])
     status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
     errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
 
 
 @njit(cache=True, nogil=True)
-def solve_goals(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
-                start_by, positions, status, counts, errors):
+def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seeds, real,
+                integer, start_by, positions, status, counts, errors, contacts):
     """
     Solve goals one after another on this thread; see ``solve_goals_parallel``.
 
@@ -838,15 +1073,17 @@ def solve_goals(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
     :param status: (count,) result: status codes
     :param counts: (count, 2) result: iterations and restarts
     :param errors: (count, 2) result: position [m] and orientation [rad] errors
+    :param contacts: (count, 3) result: ``solve_goal``'s contact of each goal
     """
     for goal in range(len(seeds)):
-        _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
-                   integer, start_by, positions, status, counts, errors, goal)
+        _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                   seeds, real, integer, start_by, positions, status, counts, errors, contacts,
+                   goal)
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
-                         integer, start_by, positions, status, counts, errors):
+def solve_goals_parallel(chain, limits, collision, world, goal_positions, goal_quaternions,
+                         kind, seeds, real, integer, start_by, positions, status, counts, errors, contacts):
     """
     Solve goals on every numba thread, with the arguments of ``solve_goals``.
 
@@ -854,8 +1091,9 @@ def solve_goals_parallel(chain, limits, goal_positions, goal_quaternions, kind, 
     threads or on which goals share a batch.
     """
     for goal in prange(len(seeds)):
-        _solve_row(chain, limits, goal_positions, goal_quaternions, kind, seeds, real,
-                   integer, start_by, positions, status, counts, errors, goal)
+        _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                   seeds, real, integer, start_by, positions, status, counts, errors, contacts,
+                   goal)
 
 
 # --- paths ------------------------------------------------------------------------------
@@ -867,8 +1105,8 @@ _PATH_RESTARTS = 5
 
 
 @njit(cache=True, nogil=True)
-def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, seed, reach,
-                      real, integer, deadline, positions):
+def solve_path_points(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seed,
+                      reach, real, integer, deadline, positions, contact):
     """
     Solve path points in order, each from the previous point's answer, never jumping.
 
@@ -879,8 +1117,8 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
     every joint: a converged attempt beyond it is a jump and does not count. A failed
     attempt restarts from a seeded random configuration within half of ``reach`` around
     the previous answer, never from far away, whose answer would jump; at most
-    ``_PATH_RESTARTS`` times. The first point no attempt meets within reach ends the
-    path.
+    ``_PATH_RESTARTS`` times. An answer in collision does not count either.
+    The first point no attempt meets within reach, free, ends the path.
 
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low, sample_high)
         as ``solve_goal`` takes them; for paths nothing should wrap (a turn by 2 pi is a
@@ -892,11 +1130,13 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
         or [m]
     :param deadline: ``monotonic_seconds()`` by which the path must be solved
     :param positions: (count, n) result: the answers of the points solved
+    :param contact: (2,) result: the pair of the last collision met
     :return: (status, solved, iterations, position error [m], orientation error [rad]):
         status CONVERGED when every point was solved, else the status of point
-        ``solved``, the first unsolved one -- JUMP when an attempt met it only beyond
-        reach, otherwise its last attempt's status; the errors are those of that point's
-        closest configuration
+        ``solved``, the first unsolved one -- COLLISION when an attempt met it within
+        reach but in collision, JUMP when one met it only beyond reach, otherwise its
+        last attempt's status; the errors are those of that point's closest
+        configuration
     """
     dof = len(seed)
     lower, upper = limits[0], limits[1]
@@ -910,6 +1150,8 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
     best_errors = np.empty(3)
     hold = dof > _GOAL_ROWS[kind]
     max_restarts = min(max_restarts, _PATH_RESTARTS)
+    checking = len(collision[1]) > 0
+    scratch = collision_scratch(collision)
     iterations = 0
     for point in range(len(goal_positions)):
         if kind == POSE:
@@ -919,7 +1161,7 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
             low[j] = max(previous[j] - 0.5 * reach[j], lower[j])
             high[j] = min(previous[j] + 0.5 * reach[j], upper[j])
         best_errors[0] = np.inf
-        jumped, met = False, False
+        jumped, met, collided = False, False, False
         q[:] = previous
         restart = 0
         while True:
@@ -933,9 +1175,13 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
                 for j in range(dof):
                     if abs(q[j] - previous[j]) > reach[j]:
                         met = False
-                if met:
+                if met and checking and collision_contact(collision, world, work[0], scratch,
+                                                          contact):
+                    met, collided = False, True
+                elif met:
                     break
-                jumped = True
+                else:
+                    jumped = True
             if status == TIME_BUDGET or restart >= max_restarts:
                 break
             restart += 1
@@ -943,7 +1189,9 @@ def solve_path_points(chain, limits, goal_positions, goal_quaternions, kind, see
             restart_configuration(random_seed, point * (max_restarts + 1) + restart, low, high,
                                   q)
         if not met:
-            if jumped and status != TIME_BUDGET:
+            if collided and status != TIME_BUDGET:
+                status = COLLISION
+            elif jumped and status != TIME_BUDGET:
                 status = JUMP
             return status, point, iterations, best_errors[1], best_errors[2]
         positions[point, :] = q

@@ -44,6 +44,7 @@ PATH_REASONS = {
     'unreachable': 'stopped before a point out of reach',
     'joint_limits': 'stopped before a point the joint limits block',
     'time_budget': 'stopped: the time budget of the path ran out',
+    'collision': 'stopped before a point that only answers in collision meet',
 }
 # MoveIt's relative jump check needs this many steps for a meaningful mean.
 _MIN_STEPS_FOR_RELATIVE_CHECK = 10
@@ -72,6 +73,8 @@ class PathResult:
     :param solve_time: wall time of the solve, timing included, in [s]
     :param position_error: position error of the closest configuration of the point that
         ended the path, in [m]; 0 for a complete path
+    :param contact: the two things of the collision that ended the path (reason
+        ``collision``), else empty
     """
 
     positions: np.ndarray
@@ -85,6 +88,7 @@ class PathResult:
     iterations: int
     solve_time: float
     position_error: float = 0.0
+    contact: tuple = ()
 
     @property
     def complete(self):
@@ -94,6 +98,8 @@ class PathResult:
     @property
     def message(self):
         """Return the reason in words."""
+        if self.contact:
+            return f'{PATH_REASONS[self.reason]} ({" / ".join(self.contact)})'
         return PATH_REASONS[self.reason]
 
     def __len__(self):
@@ -205,7 +211,7 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     iterations, index = 0, 0
     while True:
         previous = done[-1]
-        answers, status, count, position_error, _ = solver.follow(
+        answers, status, count, position_error, _, contact = solver.follow(
             points[index:], point_quaternions[index:], kind, previous[0], reach, deadline)
         iterations += count
         done += [(answer, points[index + k], point_quaternions[index + k], progress[index + k])
@@ -247,9 +253,10 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     times, velocities = _timing(chain, joint_path, settings)
     return PathResult(joint_path, velocities, times, fraction, reason, tool_points,
                       tool_orientations,
-                      float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
+                       float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
                       time.perf_counter() - started,
-                      0.0 if reason == 'complete' else float(position_error))
+                      0.0 if reason == 'complete' else float(position_error),
+                      contact if reason == 'collision' else ())
 
 
 def _reason(solver, status, points, quaternions, kind, answers, start, reach, deadline):
@@ -267,11 +274,13 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
         return 'complete'
     if status == kernel.JUMP:
         return 'jump'
+    if status == kernel.COLLISION:
+        return 'collision'
     if status == kernel.TIME_BUDGET:
         return 'time_budget'
     previous = np.ascontiguousarray(answers[-1] if len(answers) else start)
     if solver.settings.respect_limits:
-        _, free_status, _, _, _ = solver.follow(
+        _, free_status, _, _, _, _ = solver.follow(
             points[:1], quaternions[:1], kind, previous, reach, deadline, respect_limits=False)
         if free_status == kernel.CONVERGED:
             return 'joint_limits'

@@ -25,7 +25,8 @@ from ik_node.core.settings import METHODS, SolverSettings
 import numba
 import numpy as np
 
-__all__ = ['BatchResult', 'IKResult', 'REASONS', 'Solver', 'warm_up']
+__all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solver',
+           'warm_up']
 
 #: Why a solve ended, with words for people.
 REASONS = {
@@ -34,11 +35,16 @@ REASONS = {
     'stalled': 'no solution: every attempt stalled (goal unreachable or blocked by limits)',
     'time_budget': 'no solution within the time budget',
     'not_started': 'not solved: the batch ran out of time before this goal began',
+    'collision': 'no solution: every answer found collides',
 }
 _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
-                   'not_started')
+                   'not_started', '', 'collision')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
-    list(range(4)) and kernel.NOT_STARTED == 8
+    list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
+#: The arrays of a collision model with no sphere and of an empty world: nothing checked.
+NO_COLLISION = (np.zeros((0, 3)), np.zeros(0), np.zeros(1, dtype=np.int64),
+                np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 2), dtype=np.int64))
+NO_WORLD = (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), np.zeros(0))
 
 # Batches at least this large go to the parallel kernel; smaller ones are not worth
 # waking the thread pool for. Either kernel gives the same answers.
@@ -63,6 +69,10 @@ class IKResult:
     :param restarts: restarts used
     :param position_error: distance from the goal position in [m]
     :param orientation_error: angle from the goal orientation in [rad]; 0 for position goals
+    :param contact: the two things of the last collision met (a link and a link or an
+        obstacle), empty when none was
+    :param free: False when answers are collision-checked and this one could not be
+        shown free (it must not be sent to a robot); True otherwise
     """
 
     positions: np.ndarray
@@ -72,10 +82,14 @@ class IKResult:
     restarts: int
     position_error: float
     orientation_error: float
+    contact: tuple = ()
+    free: bool = True
 
     @property
     def message(self):
         """Return the reason in words."""
+        if self.reason == 'collision' and self.contact:
+            return f'{REASONS[self.reason]} ({" / ".join(self.contact)})'
         return REASONS[self.reason]
 
 
@@ -91,6 +105,8 @@ class BatchResult:
     :param restarts: (count,) restarts used
     :param position_error: (count,) position errors in [m]
     :param orientation_error: (count,) orientation errors in [rad]
+    :param contacts: (count,) tuples, see ``IKResult.contact``
+    :param free: (count,) booleans, see ``IKResult.free``
     """
 
     positions: np.ndarray
@@ -100,6 +116,8 @@ class BatchResult:
     restarts: np.ndarray
     position_error: np.ndarray
     orientation_error: np.ndarray
+    contacts: tuple = ()
+    free: np.ndarray = None
 
     def __len__(self):
         """Return the number of goals."""
@@ -110,20 +128,29 @@ class BatchResult:
         return IKResult(self.positions[index].copy(), bool(self.converged[index]),
                         str(self.reasons[index]), int(self.iterations[index]),
                         int(self.restarts[index]), float(self.position_error[index]),
-                        float(self.orientation_error[index]))
+                        float(self.orientation_error[index]), self.contacts[index],
+                        bool(self.free[index]))
 
 
 class Solver:
-    """Solve IK goals for one chain with one set of settings."""
+    """Solve IK goals for one chain with one set of settings, and a collision model."""
 
-    def __init__(self, chain, settings=None):
+    def __init__(self, chain, settings=None, collision=None, world=None):
         """
-        Bind a chain and settings, and build the kernel's arrays for them.
+        Bind a chain, settings and what answers must not collide with.
 
         :param chain: ``Chain``
         :param settings: ``SolverSettings``; default ``SolverSettings()``
+        :param collision: ``collision.CollisionModel`` of the robot, or None: answers are
+            then not checked
+        :param world: ``collision.World`` of obstacles, or None for none (checked only
+            with a collision model)
         """
         self.chain = chain
+        self.collision = collision
+        self.world = world
+        self._model = (NO_COLLISION if collision is None else collision.kernel_arrays,
+                       NO_WORLD if world is None or collision is None else world.kernel_arrays)
         self.settings = SolverSettings() if settings is None else settings
         settings = self.settings
         # A revolute joint whose range spans a full turn can reach every angle within its
@@ -195,13 +222,42 @@ class Solver:
             if start.shape != (chain.dof,):
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(chain.dof)
+        contact = np.empty(3, dtype=np.int64)
         status, iterations, restarts, position_error, orientation_error = kernel.solve_goal(
-            chain.kernel_arrays, self._limits, target, quaternion, kind, start, self._real,
-            self._integer, answer)
-        if status >= kernel.INVALID_POSITION:
+            chain.kernel_arrays, self._limits, *self._model, target, quaternion, kind, start,
+            self._real, self._integer, answer, contact)
+        if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
             raise self._invalid(0, status, target[None], quaternion[None], start[None])
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
-                        restarts, position_error, orientation_error)
+                        restarts, position_error, orientation_error,
+                        self.contact_names(contact) if status == kernel.COLLISION else (),
+                        bool(contact[2]))
+
+    @property
+    def checking(self):
+        """Return True when answers are collision-checked."""
+        return self.collision is not None and self.collision.sphere_count > 0
+
+    def contact_names(self, contact):
+        """Return the names of a kernel contact (link, link or -1 - obstacle)."""
+        names = self.collision.link_names
+        other = int(contact[1])
+        return (names[int(contact[0])],
+                names[other] if other >= 0 else self.world.names()[-1 - other])
+
+    def collisions(self, positions):
+        """
+        Check configurations against the collision model and the world.
+
+        :param positions: (count, dof) joint positions
+        :return: list of the colliding pair's names per row, None where the row is free
+        """
+        q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, self.chain.dof))
+        contacts = np.zeros((len(q), 3), dtype=np.int64)
+        if self.checking:
+            kernel.configuration_contacts(self.chain.kernel_arrays, self._model[0],
+                                          self._model[1], q, contacts)
+        return [self.contact_names(row) if row[2] else None for row in contacts]
 
     def solve_batch(self, positions, orientations=None, seeds=None, start_within=None):
         """
@@ -233,9 +289,10 @@ class Solver:
         status = np.empty(count, dtype=np.int64)
         counts = np.empty((count, 2), dtype=np.int64)
         errors = np.empty((count, 2))
-        arguments = (self.chain.kernel_arrays, self._limits, goal_positions, quaternions, kind,
-                     initial, self._real, self._integer, start_by, answers, status, counts,
-                     errors)
+        contacts = np.empty((count, 3), dtype=np.int64)
+        arguments = (self.chain.kernel_arrays, self._limits, *self._model, goal_positions,
+                     quaternions, kind, initial, self._real, self._integer, start_by, answers,
+                     status, counts, errors, contacts)
         if count >= _PARALLEL_BATCH and numba.get_num_threads() > 1:
             with _PARALLEL_LOCK:
                 kernel.solve_goals_parallel(*arguments)
@@ -244,7 +301,10 @@ class Solver:
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
-                           errors[:, 1].copy())
+                           errors[:, 1].copy(),
+                           tuple(self.contact_names(contact) if code == kernel.COLLISION else ()
+                                 for contact, code in zip(contacts, status)),
+                           contacts[:, 2] == 1)
 
     def path_arrays(self, positions, orientations=None, seed=None):
         """
@@ -283,15 +343,18 @@ class Solver:
         :param deadline: ``kernel.monotonic_seconds()`` by which to finish
         :param respect_limits: False: solve as if the joints had no limits
         :return: (answers (solved, dof), status code, iterations, position error [m],
-            orientation error [rad]), the errors those of the first point not solved
+            orientation error [rad], contact names), the errors those of the first point
+            not solved, the names those of its collision (status COLLISION)
         """
         answers = np.empty((len(positions), self.chain.dof))
+        contact = np.zeros(2, dtype=np.int64)
         limits = self._path_limits if respect_limits else self._free_limits
         status, solved, iterations, position_error, orientation_error = \
-            kernel.solve_path_points(self.chain.kernel_arrays, limits, positions, quaternions,
-                                     kind, seed, reach, self._real, self._integer, deadline,
-                                     answers)
-        return answers[:solved], status, iterations, position_error, orientation_error
+            kernel.solve_path_points(self.chain.kernel_arrays, limits, *self._model, positions,
+                                     quaternions, kind, seed, reach, self._real, self._integer,
+                                     deadline, answers, contact)
+        names = self.contact_names(contact) if status == kernel.COLLISION else ()
+        return answers[:solved], status, iterations, position_error, orientation_error, names
 
     def reachable(self, position, quaternion, kind, seed):
         """
@@ -304,8 +367,10 @@ class Solver:
         :return: (met, answer)
         """
         answer = np.empty(self.chain.dof)
-        status = kernel.solve_goal(self.chain.kernel_arrays, self._limits, position, quaternion,
-                                   kind, seed, self._real, self._diagnosis_integer, answer)[0]
+        contact = np.empty(3, dtype=np.int64)
+        status = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model, position,
+                                   quaternion, kind, seed, self._real, self._diagnosis_integer,
+                                   answer, contact)[0]
         return status == kernel.CONVERGED, answer
 
     def _goal_arrays(self, positions, orientations):

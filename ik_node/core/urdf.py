@@ -6,6 +6,7 @@ do not confuse the reader, and only the path from the base link to the tip link 
 so branches such as gripper fingers are ignored.
 """
 
+from dataclasses import dataclass
 import math
 import xml.etree.ElementTree as ElementTree
 
@@ -16,7 +17,8 @@ from ik_node.core.limits import (MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, parse_decim
 from ik_node.core.rotations import rpy_to_matrix
 import numpy as np
 
-__all__ = ['chain_from_urdf', 'chain_from_urdf_file', 'urdf_links']
+__all__ = ['chain_from_urdf', 'chain_from_urdf_file', 'element_origin', 'floats', 'parse_urdf', 'TreeJoint', 'urdf_joints',
+           'urdf_links']
 
 _MOVABLE = {'revolute', 'continuous', 'prismatic'}
 
@@ -46,6 +48,74 @@ def _parse(text):
     if root.tag != 'robot':
         raise URDFError(f'URDF root element must be <robot>, got <{root.tag}>')
     return root
+
+
+def parse_urdf(text):
+    """
+    Parse URDF XML and return its ``<robot>`` element.
+
+    :param text: URDF XML
+    :return: ``xml.etree.ElementTree.Element``
+    :raises URDFError: larger than ``MAX_FILE_BYTES``, malformed XML or another root
+    """
+    return _parse(text)
+
+
+@dataclass(frozen=True, eq=False)
+class TreeJoint:
+    """
+    One joint of a URDF's tree, movable or not.
+
+    :param name: joint name
+    :param joint_type: URDF type (``fixed``, ``revolute``, ...)
+    :param parent: parent link name
+    :param child: child link name
+    :param origin: (4, 4) transform from the parent link to the child at q = 0
+    :param axis: (3,) unit axis; (1, 0, 0) for joints that have none
+    :param lower: lower limit in [rad] or [m] (``-inf`` when unlimited, 0 when fixed)
+    :param upper: upper limit in [rad] or [m] (``inf`` when unlimited, 0 when fixed)
+    """
+
+    name: str
+    joint_type: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+
+
+def urdf_joints(root):
+    """
+    Return every top-level joint of a parsed URDF as a ``TreeJoint``, in document order.
+
+    Joints of types a serial chain cannot hold (floating, planar) are kept with their
+    origin only: they stand still.
+
+    :param root: the ``<robot>`` element of ``parse_urdf``
+    :return: list of ``TreeJoint``
+    :raises URDFError: a joint without a name, parent or child, or with a bad origin,
+        axis or limit
+    """
+    joints = []
+    for index, element in enumerate(root.findall('joint')):
+        name = element.get('name')
+        if not name:
+            raise URDFError(f'joint number {index + 1} of the URDF has no name')
+        ends = [element.find(end) for end in ('parent', 'child')]
+        if any(end is None or not end.get('link') for end in ends):
+            raise URDFError(f'joint {shorten(name)} needs <parent link="..."/> and '
+                            f'<child link="..."/>')
+        joint_type = element.get('type')
+        if joint_type in _MOVABLE:
+            axis = _axis(element, name)
+            lower, upper = _limits(element, name, joint_type)
+        else:
+            axis, lower, upper = np.array([1.0, 0.0, 0.0]), 0.0, 0.0
+        joints.append(TreeJoint(name, joint_type, ends[0].get('link'), ends[1].get('link'),
+                                _origin(element, name), axis, lower, upper))
+    return joints
 
 
 def urdf_links(text):
@@ -131,6 +201,15 @@ def chain_from_urdf(text, base_link, tip_link):
     return Chain(joints, pending, base_link, tip_link, planar=False)
 
 
+def floats(text, count, what, magnitude=math.inf):
+    """
+    Return ``count`` plain decimal numbers of a URDF attribute, each within ``magnitude``.
+
+    :raises URDFError: fewer, more, or not plain finite numbers
+    """
+    return _floats(text, count, what, magnitude)
+
+
 def _floats(text, count, what, magnitude=math.inf):
     items = text.split(maxsplit=count)
     values = [parse_decimal(item) for item in items] if len(items) == count else []
@@ -141,15 +220,26 @@ def _floats(text, count, what, magnitude=math.inf):
     raise URDFError(f'{what} must be {count} finite numbers{bound}, got {shorten(text)}')
 
 
-def _origin(element, name):
+def element_origin(element, what):
+    """
+    Return the transform of an element's ``<origin xyz rpy>``; identity without one.
+
+    :param element: an XML element that may hold ``<origin>``
+    :param what: what the element is, for the error message
+    :return: (4, 4) transform
+    :raises URDFError: xyz or rpy that are not three finite numbers
+    """
+    return _origin(element, what, '')
+
+
+def _origin(element, name, prefix='joint '):
     origin = element.find('origin')
     transform = np.eye(4)
     if origin is None:
         return transform
-    xyz = _floats(origin.get('xyz', '0 0 0'), 3, f'origin xyz of joint {shorten(name)}',
-                  MAX_GOAL_MAGNITUDE)
-    rpy = _floats(origin.get('rpy', '0 0 0'), 3, f'origin rpy of joint {shorten(name)}',
-                  MAX_GOAL_MAGNITUDE)
+    what = f'{prefix}{shorten(name)}' if prefix else name
+    xyz = _floats(origin.get('xyz', '0 0 0'), 3, f'origin xyz of {what}', MAX_GOAL_MAGNITUDE)
+    rpy = _floats(origin.get('rpy', '0 0 0'), 3, f'origin rpy of {what}', MAX_GOAL_MAGNITUDE)
     transform[:3, :3] = rpy_to_matrix(*rpy)
     transform[:3, 3] = xyz
     return transform

@@ -1,0 +1,667 @@
+"""
+The robot's collision model and the world: spheres on links, pairs to check, obstacles.
+
+A ``CollisionModel`` is flat arrays, the way VAMP and cuRobo keep theirs: sphere centres
+in the frame that carries their link, radii, each link's range of spheres, the frame
+that carries each link (a chain joint's frame, or -1 for the base frame, which the
+chain's joints do not move), and the link pairs to check. A ``World`` is flat arrays of
+boxes, spheres and cylinders in the chain's base frame. The kernel loops over both;
+nothing in it knows a mesh, a URDF or a marker.
+
+Where a model comes from is here: a URDF's ``<collision>`` geometry (primitives, and
+meshes read with trimesh and fitted by ``spheres.fit_cached``), or a sphere file in
+cuRobo's ``collision_spheres`` layout; pairs are dropped when they can never change
+(two links on one rigid body), touch by construction (adjacent links), are disabled by
+an SRDF, or are found in collision in nearly every sampled configuration (MoveIt Setup
+Assistant's rule), each with its reason kept for the log.
+"""
+
+from dataclasses import dataclass, field
+import hashlib
+import io
+import math
+import os
+from pathlib import Path
+import stat
+import tempfile
+import xml.etree.ElementTree as ElementTree
+
+from ik_node.core import kernel
+from ik_node.core.errors import IKError
+from ik_node.core.limits import MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, shorten, shorten_text
+from ik_node.core.rotations import quaternion_to_matrix
+from ik_node.core.spheres import cache_directory, fit_cached
+from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
+import numpy as np
+
+__all__ = ['ALWAYS_FRACTION', 'ALWAYS_SAMPLES', 'CollisionError', 'CollisionModel',
+           'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
+           'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
+           'srdf_disabled_pairs', 'World']
+
+#: Largest mesh file read, in bytes.
+MAX_MESH_BYTES = 50_000_000
+#: Most obstacles in one world.
+MAX_OBSTACLES = 10_000
+#: Largest sphere radius a sphere file may give, in [m].
+MAX_SPHERE_RADIUS = 10.0
+#: Random configurations sampled to find pairs always in collision.
+ALWAYS_SAMPLES = 1000
+#: A pair in collision in at least this share of the samples is never checked (MoveIt
+#: Setup Assistant's default): its spheres overlap by construction, not by motion.
+ALWAYS_FRACTION = 0.95
+_MESH_TYPES = {'.stl': 'stl', '.obj': 'obj', '.dae': 'dae', '.ply': 'ply', '.off': 'off',
+               '.glb': 'glb', '.gltf': 'gltf'}
+#: Obstacle kinds, as the kernel numbers them.
+OBSTACLE_KINDS = ('box', 'sphere', 'cylinder')
+
+
+class CollisionError(IKError):
+    """A collision model, sphere file, SRDF, mesh or obstacle cannot be used."""
+
+
+class NoCollisionGeometry(CollisionError):
+    """A URDF has no ``<collision>`` element on any link: answers cannot be checked."""
+
+
+@dataclass(frozen=True, eq=False)
+class CollisionModel:
+    """
+    Spheres on the links of a robot, and the link pairs to check.
+
+    :param link_names: (L,) names of the links that hold spheres
+    :param link_frames: (L,) the chain joint whose frame carries each link, -1 for the
+        base frame (links the chain's joints do not move)
+    :param link_spheres: per link, (k, 4) spheres in the link's own frame [m]
+    :param link_offsets: (L, 4, 4) transform from the carrying frame to each link's frame
+    :param pairs: (P, 2) indices of the link pairs to check
+    :param skipped: (link, link, reason) of every pair not checked
+    :param padding: added to every radius, in [m]
+    :param source: where the spheres came from, for people
+    """
+
+    link_names: tuple
+    link_frames: np.ndarray
+    link_spheres: tuple
+    link_offsets: np.ndarray
+    pairs: np.ndarray
+    skipped: tuple
+    padding: float
+    source: str
+    kernel_arrays: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        """Build the flat arrays the kernel reads."""
+        counts = [len(spheres) for spheres in self.link_spheres]
+        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        centers, radii = [], []
+        bounds = np.zeros((len(counts), 4))
+        for link, spheres in enumerate(self.link_spheres):
+            offset = self.link_offsets[link]
+            placed = spheres[:, :3] @ offset[:3, :3].T + offset[:3, 3]
+            padded = spheres[:, 3] + self.padding
+            centers.append(placed)
+            radii.append(padded)
+            # A bounding sphere of the link's spheres: one test rejects a far pair.
+            middle = 0.5 * (np.min(placed - padded[:, None], axis=0)
+                            + np.max(placed + padded[:, None], axis=0))
+            bounds[link, :3] = middle
+            bounds[link, 3] = np.max(np.linalg.norm(placed - middle, axis=1) + padded)
+        arrays = (
+            np.ascontiguousarray(np.vstack(centers) if centers else np.zeros((0, 3))),
+            np.ascontiguousarray(np.concatenate(radii) if radii else np.zeros(0)),
+            start, np.ascontiguousarray(self.link_frames, dtype=np.int64),
+            np.ascontiguousarray(bounds),
+            np.ascontiguousarray(self.pairs, dtype=np.int64).reshape(-1, 2),
+        )
+        object.__setattr__(self, 'kernel_arrays', arrays)
+
+    @property
+    def sphere_count(self):
+        """Return the number of spheres."""
+        return int(self.kernel_arrays[2][-1])
+
+    def sphere_counts(self):
+        """Return {link name: number of spheres}."""
+        return {name: len(spheres) for name, spheres in zip(self.link_names, self.link_spheres)}
+
+    def describe_pairs(self):
+        """Return a sentence: how many pairs are checked and why the others are not."""
+        reasons = {}
+        for _, _, reason in self.skipped:
+            reasons[reason] = reasons.get(reason, 0) + 1
+        why = ', '.join(f'{count} {reason}' for reason, count in sorted(reasons.items()))
+        return (f'{len(self.pairs)} link pairs checked, {len(self.skipped)} not'
+                + (f' ({why})' if why else ''))
+
+    def with_padding(self, padding):
+        """Return this model with another padding."""
+        return CollisionModel(self.link_names, self.link_frames, self.link_spheres,
+                              self.link_offsets, self.pairs, self.skipped, padding,
+                              self.source)
+
+
+def _no_world():
+    return (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), np.zeros(0))
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacle:
+    """
+    One obstacle of the world, in the chain's base frame.
+
+    :param name: ``ns/id``, as a marker names it
+    :param kind: one of ``OBSTACLE_KINDS``
+    :param pose: (4, 4) pose of its centre
+    :param size: (3,) full sizes [m], as RViz reads a marker's scale: a box's x, y, z; a
+        sphere's diameter (x); a cylinder's diameter (x) and height (z)
+    """
+
+    name: str
+    kind: str
+    pose: np.ndarray
+    size: np.ndarray
+
+
+class World:
+    """Obstacles in the chain's base frame, as flat arrays for the kernel."""
+
+    def __init__(self, obstacles=()):
+        """
+        Take obstacles, checked.
+
+        :param obstacles: ``Obstacle`` sequence
+        :raises CollisionError: more than ``MAX_OBSTACLES``, or an obstacle with a bad
+            kind, pose or size (the message names it)
+        """
+        self.obstacles = tuple(obstacles)
+        if len(self.obstacles) > MAX_OBSTACLES:
+            raise CollisionError(f'{len(self.obstacles)} obstacles; the limit is '
+                                 f'{MAX_OBSTACLES}')
+        kinds, frames, sizes, bounds = [], [], [], []
+        for obstacle in self.obstacles:
+            name = shorten_text(obstacle.name)
+            if obstacle.kind not in OBSTACLE_KINDS:
+                raise CollisionError(f'obstacle {name} has kind {shorten(obstacle.kind)}; '
+                                     f'kinds are {", ".join(OBSTACLE_KINDS)}')
+            size = np.asarray(obstacle.size, dtype=float)
+            pose = np.asarray(obstacle.pose, dtype=float)
+            if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0.0) or \
+                    np.max(size) > MAX_GOAL_MAGNITUDE:
+                raise CollisionError(f'obstacle {name} needs sizes > 0 and finite, got '
+                                     f'{shorten(size.tolist())}')
+            if pose.shape != (4, 4) or not np.all(np.isfinite(pose)) or \
+                    np.max(np.abs(pose[:3, 3])) > MAX_GOAL_MAGNITUDE:
+                raise CollisionError(f'obstacle {name} has a pose that is not finite or '
+                                     f'out of range')
+            kind = OBSTACLE_KINDS.index(obstacle.kind)
+            half = 0.5 * size
+            if kind == 1:
+                half = np.array([half[0], 0.0, 0.0])
+                bound = half[0]
+            elif kind == 2:
+                half = np.array([half[0], half[2], 0.0])
+                bound = math.hypot(half[0], half[1])
+            else:
+                bound = float(np.linalg.norm(half))
+            kinds.append(kind)
+            frames.append(pose[:3, :4])
+            sizes.append(half)
+            bounds.append(bound)
+        if not kinds:
+            self.kernel_arrays = _no_world()
+        else:
+            self.kernel_arrays = (np.array(kinds, dtype=np.int64),
+                                  np.ascontiguousarray(frames, dtype=float),
+                                  np.ascontiguousarray(sizes, dtype=float),
+                                  np.array(bounds, dtype=float))
+
+    def __len__(self):
+        """Return the number of obstacles."""
+        return len(self.obstacles)
+
+    def names(self):
+        """Return the obstacles' names, in kernel order."""
+        return [obstacle.name for obstacle in self.obstacles]
+
+
+# --- sphere files -------------------------------------------------------------------------
+
+def read_sphere_file(path):
+    """
+    Read a sphere file: YAML mapping each link to ``[{center: [x, y, z], radius: r}, ...]``.
+
+    The layout of cuRobo's ``collision_spheres`` (a top-level ``collision_spheres`` key is
+    read through too), so its robot files load as they are.
+
+    :param path: file path
+    :return: {link name: (k, 4) spheres in the link frame}
+    :raises CollisionError: unreadable, not YAML, or a sphere with a bad centre or a
+        radius that is not within (0, ``MAX_SPHERE_RADIUS``] m (the message names it);
+        the whole file is refused, since a sphere left out leaves its link unprotected
+    """
+    import yaml
+    from ik_node.core.limits import read_text_file
+    name = shorten(str(path))
+    text = read_text_file(path, 'sphere file', CollisionError)
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise CollisionError(f'sphere file {name} is not valid YAML: '
+                             f'{shorten_text(str(error), 300)}') from None
+    if isinstance(document, dict) and isinstance(document.get('collision_spheres'), dict):
+        document = document['collision_spheres']
+    if not isinstance(document, dict) or not document:
+        raise CollisionError(f'sphere file {name} must map link names to lists of '
+                             f'{{center: [x, y, z], radius: r}}')
+    links = {}
+    for link, entries in document.items():
+        if not isinstance(link, str) or not isinstance(entries, list):
+            raise CollisionError(f'sphere file {name}: link {shorten(link)} needs a list of '
+                                 f'{{center: [x, y, z], radius: r}}')
+        spheres = []
+        for index, entry in enumerate(entries):
+            where = f'sphere file {name}: sphere {index} of link {shorten(link)}'
+            if not isinstance(entry, dict) or set(entry) - {'center', 'radius'}:
+                raise CollisionError(f'{where} must be {{center: [x, y, z], radius: r}}, got '
+                                     f'{shorten(entry)}')
+            center, radius = entry.get('center'), entry.get('radius')
+            if not isinstance(center, list) or len(center) != 3 or not all(
+                    _is_number(value) and abs(value) <= MAX_GOAL_MAGNITUDE for value in center):
+                raise CollisionError(f'{where} has centre {shorten(center)}; it needs 3 finite '
+                                     f'numbers')
+            if not _is_number(radius) or not 0.0 < radius <= MAX_SPHERE_RADIUS:
+                raise CollisionError(f'{where} has radius {shorten(radius)}; radii must be '
+                                     f'within (0, {MAX_SPHERE_RADIUS:g}] m')
+            spheres.append([*map(float, center), float(radius)])
+        if spheres:
+            links[link] = np.array(spheres)
+    return links
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+        math.isfinite(value)
+
+
+# --- SRDF -------------------------------------------------------------------------------
+
+def srdf_disabled_pairs(text, links, warn):
+    """
+    Return the link pairs an SRDF's ``<disable_collisions>`` elements disable.
+
+    :param text: SRDF XML
+    :param links: the URDF's link names
+    :param warn: called with a line for each pair naming an unknown link (ignored)
+    :return: set of frozensets of two link names
+    :raises CollisionError: not XML, larger than ``MAX_FILE_BYTES``, or another root
+    """
+    if len(text) > MAX_FILE_BYTES:
+        raise CollisionError(f'SRDF of {len(text)} characters is larger than the limit of '
+                             f'{MAX_FILE_BYTES}')
+    try:
+        root = ElementTree.fromstring(text)
+    except ElementTree.ParseError as error:
+        raise CollisionError(f'malformed SRDF XML: {error}') from None
+    if root.tag != 'robot':
+        raise CollisionError(f'SRDF root element must be <robot>, got <{root.tag}>')
+    pairs = set()
+    for element in root.iter('disable_collisions'):
+        first, second = element.get('link1'), element.get('link2')
+        unknown = [link for link in (first, second) if link not in links]
+        if unknown:
+            warn(f'SRDF disables {shorten(first)} / {shorten(second)}, but '
+                 f'{shorten(unknown[0])} is not a link of the URDF: pair ignored')
+            continue
+        pairs.add(frozenset((first, second)))
+    return pairs
+
+
+# --- from a URDF --------------------------------------------------------------------------
+
+def _read_mesh_bytes(path, link):
+    """Read a mesh file of at most ``MAX_MESH_BYTES``, never blocking on a FIFO."""
+    where = f'mesh {shorten(str(path))} of link {shorten(link)}'
+    try:
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as error:
+        raise CollisionError(f'cannot read {where}: {error.strerror}') from None
+    if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+        os.close(descriptor)
+        raise CollisionError(f'{where} is not a regular file')
+    with os.fdopen(descriptor, 'rb') as stream:
+        data = stream.read(MAX_MESH_BYTES + 1)
+    if len(data) > MAX_MESH_BYTES:
+        raise CollisionError(f'{where} is larger than the limit of {MAX_MESH_BYTES} bytes')
+    if not data:
+        raise CollisionError(f'{where} is empty')
+    return data
+
+
+def _load_mesh(path, link, scale):
+    """Return (vertices, faces) of a mesh file, scaled, or raise naming the file."""
+    import trimesh
+    where = f'mesh {shorten(str(path))} of link {shorten(link)}'
+    file_type = _MESH_TYPES.get(Path(path).suffix.lower())
+    if file_type is None:
+        raise CollisionError(f'{where}: unknown mesh type; types are '
+                             f'{", ".join(sorted(_MESH_TYPES))}')
+    data = _read_mesh_bytes(path, link)
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=file_type, force='mesh',
+                              process=False)
+        vertices = np.asarray(loaded.vertices, dtype=float)
+        faces = np.asarray(loaded.faces, dtype=np.int64)
+    except Exception as error:  # noqa: B902 - trimesh raises many kinds on a corrupt file
+        raise CollisionError(f'{where} cannot be read as {file_type}: '
+                             f'{shorten_text(str(error) or type(error).__name__, 200)}') from None
+    if vertices.ndim != 2 or vertices.shape[1:] != (3,) or faces.ndim != 2 or \
+            faces.shape[1:] != (3,) or not len(faces):
+        raise CollisionError(f'{where} holds no triangles')
+    if not np.all(np.isfinite(vertices)) or np.max(np.abs(vertices)) > MAX_GOAL_MAGNITUDE or \
+            faces.min() < 0 or faces.max() >= len(vertices):
+        raise CollisionError(f'{where} has vertices that are not finite or faces that '
+                             f'name no vertex')
+    return vertices * scale, faces
+
+
+def _primitive_mesh(kind, dimensions):
+    import trimesh
+    if kind == 'box':
+        mesh = trimesh.creation.box(extents=dimensions)
+    else:
+        mesh = trimesh.creation.cylinder(radius=dimensions[0], height=dimensions[1],
+                                         sections=32)
+    return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _positive(text, count, what):
+    values = floats(text or '', count, what, MAX_GOAL_MAGNITUDE)
+    if any(value <= 0.0 for value in values):
+        raise CollisionError(f'{what} must be > 0, got {shorten(text)}')
+    return values
+
+
+def _link_spheres(element, resolve, cache):
+    """Return the (k, 4) spheres of a link's ``<collision>`` elements, in its frame."""
+    link = element.get('name')
+    spheres = []
+    for index, collision in enumerate(element.findall('collision')):
+        what = f'collision {index} of link {shorten(link)}'
+        origin = element_origin(collision, what)
+        geometry = collision.find('geometry')
+        shape = None if geometry is None else next(iter(geometry), None)
+        if shape is None:
+            raise CollisionError(f'{what} has no geometry')
+        if shape.tag == 'sphere':
+            radius = _positive(shape.get('radius'), 1, f'sphere radius of {what}')[0]
+            fitted = np.array([[0.0, 0.0, 0.0, radius]])
+        elif shape.tag in ('box', 'cylinder'):
+            if shape.tag == 'box':
+                dimensions = _positive(shape.get('size'), 3, f'box size of {what}')
+            else:
+                dimensions = [_positive(shape.get('radius'), 1, f'cylinder radius of {what}')[0],
+                              _positive(shape.get('length'), 1, f'cylinder length of {what}')[0]]
+            fitted = fit_cached(*_primitive_mesh(shape.tag, dimensions), cache)
+        elif shape.tag == 'mesh':
+            filename = shape.get('filename') or ''
+            scale = np.array(_positive(shape.get('scale', '1 1 1'), 3, f'mesh scale of {what}'))
+            path = resolve(filename)
+            if not Path(path).exists():
+                raise MissingMesh(filename, path, link)
+            fitted = fit_cached(*_load_mesh(path, link, scale), cache)
+        else:
+            raise CollisionError(f'{what} has geometry <{shorten_text(shape.tag)}>; geometries '
+                                 f'are box, cylinder, sphere and mesh')
+        centers = fitted[:, :3] @ origin[:3, :3].T + origin[:3, 3]
+        spheres.append(np.column_stack([centers, fitted[:, 3]]))
+    return np.vstack(spheres) if spheres else np.zeros((0, 4))
+
+
+class MissingMesh(CollisionError):
+    """A mesh a URDF names cannot be found."""
+
+    def __init__(self, filename, path, link):
+        """Name the file and the two ways out."""
+        super().__init__(
+            f'collision mesh {shorten(filename)} of link {shorten(link)} not found (looked '
+            f'at {shorten(str(path))}); give the robot a sphere file (collision_spheres_file) '
+            f'or turn checking off (collision_check: false)')
+
+
+def _joint_motion(joint, value):
+    """Return the transform of a tree joint at ``value``: origin @ motion."""
+    motion = np.eye(4)
+    if joint.joint_type == 'prismatic':
+        motion[:3, 3] = joint.axis * value
+    elif joint.joint_type in ('revolute', 'continuous'):
+        x, y, z = joint.axis
+        cosine, sine = math.cos(value), math.sin(value)
+        versine = 1.0 - cosine
+        motion[:3, :3] = [
+            [cosine + versine * x * x, versine * x * y - sine * z, versine * x * z + sine * y],
+            [versine * x * y + sine * z, cosine + versine * y * y, versine * y * z - sine * x],
+            [versine * x * z - sine * y, versine * y * z + sine * x, cosine + versine * z * z]]
+    return joint.origin @ motion
+
+
+def _standing_value(joint, joint_positions):
+    """Return where a joint the chain does not move stands: joint_states, else 0 or mid."""
+    value = (joint_positions or {}).get(joint.name)
+    if value is not None and math.isfinite(value):
+        return float(value)
+    if joint.lower <= 0.0 <= joint.upper:
+        return 0.0
+    return 0.5 * (joint.lower + joint.upper)
+
+
+def _placements(joints, chain, links, joint_positions):
+    """Return {link: (carrying chain joint or -1, (4, 4) offset from that frame)}."""
+    by_child = {joint.child: joint for joint in joints}
+    chain_index = {name: index for index, name in enumerate(chain.joint_names)}
+
+    def up(link):
+        offset = np.eye(4)
+        while link in by_child:
+            joint = by_child[link]
+            if joint.name in chain_index:
+                return chain_index[joint.name], offset
+            offset = _joint_motion(joint, _standing_value(joint, joint_positions)) @ offset
+            link = joint.parent
+        return -1, offset
+
+    placements = {link: up(link) for link in links}
+    # Links no chain joint moves stand in the root's frame: express them in the base's.
+    frame, base_in_root = up(chain.base_frame)
+    root_to_base = np.linalg.inv(base_in_root)
+    for link, (frame, offset) in placements.items():
+        if frame < 0:
+            placements[link] = (-1, root_to_base @ offset)
+    return placements, by_child
+
+
+def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, padding=0.0,
+                    warn=None, cache=None):
+    """
+    Build the collision model of every link of a URDF from its ``<collision>`` geometry.
+
+    :param text: URDF XML (the one the chain was read from)
+    :param chain: ``Chain`` read from it
+    :param resolve: callable turning a mesh filename (``package://``, ``file://``,
+        relative) into a path
+    :param srdf: optional SRDF XML whose ``<disable_collisions>`` pairs are not checked
+    :param joint_positions: {joint name: position} where joints the chain does not move
+        stand (the latest joint_states); others stand at 0, or mid-range when 0 is outside
+    :param padding: added to every radius, in [m]
+    :param warn: called with a line for every SRDF pair ignored
+    :param cache: cache directory of fits and sampled pairs; default
+        ``spheres.cache_directory()``
+    :return: ``CollisionModel``
+    :raises NoCollisionGeometry: no link has collision geometry
+    :raises CollisionError: a mesh that cannot be found or read, a bad primitive, a bad
+        SRDF (the message names it)
+    """
+    root = parse_urdf(text)
+    elements = {element.get('name'): element for element in root.findall('link')}
+    spheres = {}
+    for name, element in elements.items():
+        fitted = _link_spheres(element, resolve, cache)
+        if len(fitted):
+            spheres[name] = fitted
+    if not spheres:
+        raise NoCollisionGeometry('no collision geometry in the URDF')
+    return _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
+                     'URDF collision geometry')
+
+
+def model_from_spheres(text, chain, spheres, srdf=None, joint_positions=None, padding=0.0,
+                       warn=None, cache=None, source='sphere file'):
+    """
+    Build a collision model from given spheres per link (``read_sphere_file``).
+
+    :param text: URDF XML of the robot, or None for a chain without one (planar): the
+        spheres' links are then the chain's joint frames (``joint1`` ...) and its tool
+    :param spheres: {link name: (k, 4) spheres in the link frame}
+    :raises CollisionError: a sphere file naming a link the robot does not have
+    """
+    if text is None:
+        return _planar_model(chain, spheres, padding, warn, cache, source)
+    root = parse_urdf(text)
+    links = {element.get('name') for element in root.findall('link')}
+    for joint in urdf_joints(root):
+        links.update((joint.parent, joint.child))
+    unknown = sorted(set(spheres) - links)
+    if unknown:
+        raise CollisionError(f'the sphere file names link {shorten(unknown[0])}, which the '
+                             f'URDF does not have')
+    return _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache, source)
+
+
+def _planar_model(chain, spheres, padding, warn, cache, source):
+    """A chain without a URDF: link i is joint i's frame; the base and tool frames too."""
+    names = list(chain.joint_names)
+    frames = {name: index for index, name in enumerate(names)}
+    frames[chain.base_frame] = -1
+    frames[chain.tip_frame] = len(names) - 1
+    unknown = sorted(set(spheres) - set(frames))
+    if unknown:
+        raise CollisionError(f'the sphere file names link {shorten(unknown[0])}; this chain '
+                             f'has {", ".join(frames)}')
+    link_names = tuple(sorted(spheres, key=lambda name: (frames[name], name)))
+    offsets = np.array([chain.tool if name == chain.tip_frame else np.eye(4)
+                        for name in link_names]).reshape(-1, 4, 4)
+    link_frames = np.array([frames[name] for name in link_names], dtype=np.int64)
+    parents = {}
+    for index, name in enumerate(link_names):
+        frame = link_frames[index]
+        parents[name] = next((other for other in reversed(link_names[:index])
+                              if link_frames[link_names.index(other)] < frame), None)
+    adjacent = {frozenset((name, parent)) for name, parent in parents.items() if parent}
+    return _pairs_and_model(chain, link_names, link_frames, [spheres[n] for n in link_names],
+                            offsets, adjacent, set(), padding, cache, source)
+
+
+def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache, source):
+    joints = urdf_joints(root)
+    placements, by_child = _placements(joints, chain, list(spheres), joint_positions)
+    link_names = tuple(sorted(spheres, key=lambda name: (placements[name][0], name)))
+    link_frames = np.array([placements[name][0] for name in link_names], dtype=np.int64)
+    offsets = np.array([placements[name][1] for name in link_names])
+    # Adjacent: joined by a joint, links without geometry between them skipped (MoveIt's
+    # rule), since their geometries meet at the joint by construction.
+    adjacent = set()
+    for name in link_names:
+        link = name
+        while link in by_child:
+            link = by_child[link].parent
+            if link in spheres:
+                adjacent.add(frozenset((name, link)))
+                break
+    all_links = {element.get('name') for element in root.findall('link')}
+    disabled = set()
+    if srdf:
+        disabled = srdf_disabled_pairs(srdf, all_links, warn or (lambda line: None))
+    return _pairs_and_model(chain, link_names, link_frames, [spheres[n] for n in link_names],
+                            offsets, adjacent, disabled, padding, cache, source)
+
+
+def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adjacent,
+                     disabled, padding, cache, source):
+    pairs, skipped = [], []
+    for a in range(len(link_names)):
+        for b in range(a + 1, len(link_names)):
+            key = frozenset((link_names[a], link_names[b]))
+            if link_frames[a] == link_frames[b]:
+                reason = 'on one rigid body'
+            elif key in adjacent:
+                reason = 'adjacent'
+            elif key in disabled:
+                reason = 'disabled by the SRDF'
+            else:
+                pairs.append((a, b))
+                continue
+            skipped.append((link_names[a], link_names[b], reason))
+    model = CollisionModel(link_names, link_frames, tuple(link_spheres), offsets,
+                           np.array(pairs, dtype=np.int64).reshape(-1, 2), tuple(skipped),
+                           0.0, source)
+    always = _always_colliding(chain, model, cache)
+    if always:
+        kept = [pair for index, pair in enumerate(pairs) if index not in always]
+        skipped += [(link_names[pairs[index][0]], link_names[pairs[index][1]],
+                     'always in collision') for index in sorted(always)]
+        model = CollisionModel(link_names, link_frames, tuple(link_spheres), offsets,
+                               np.array(kept, dtype=np.int64).reshape(-1, 2), tuple(skipped),
+                               0.0, source)
+    return model.with_padding(float(padding)) if padding else model
+
+
+def _always_colliding(chain, model, cache):
+    """
+    Return the indices of pairs in collision in ``ALWAYS_FRACTION`` of random samples.
+
+    Sampled without padding, over the limits (unlimited joints over one turn), with a
+    fixed seed; cached on disk by the chain's and the model's arrays.
+    """
+    if not len(model.pairs):
+        return set()
+    digest = hashlib.sha256(repr((1, ALWAYS_SAMPLES, ALWAYS_FRACTION)).encode())
+    for array in (*chain.kernel_arrays, chain.lower, chain.upper, *model.kernel_arrays):
+        digest.update(np.ascontiguousarray(array).tobytes())
+        digest.update(repr(np.shape(array)).encode())
+    folder = Path(cache or cache_directory()) / 'pairs'
+    path = folder / f'{digest.hexdigest()[:32]}.npy'
+    try:
+        counts = np.load(path, allow_pickle=False)
+        if counts.shape != (len(model.pairs),):
+            raise ValueError('stale')
+    except (OSError, ValueError):
+        rng = np.random.default_rng(0)
+        positions = np.ascontiguousarray(chain.random_configurations(rng, ALWAYS_SAMPLES))
+        counts = np.zeros(len(model.pairs), dtype=np.int64)
+        kernel.count_pair_contacts(chain.kernel_arrays, model.kernel_arrays, positions, counts)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=folder, suffix='.npy', delete=False) as stream:
+                np.save(stream, counts)
+            os.replace(stream.name, path)
+        except OSError:
+            pass
+    return {int(index) for index in np.flatnonzero(counts >= ALWAYS_FRACTION * ALWAYS_SAMPLES)}
+
+
+def obstacle(name, kind, position, quaternion, size):
+    """
+    Return an ``Obstacle`` from a position and a quaternion (x, y, z, w).
+
+    :raises CollisionError: a quaternion that is zero or not finite
+    """
+    quaternion = np.asarray(quaternion, dtype=float)
+    if quaternion.shape != (4,) or not np.all(np.isfinite(quaternion)) or \
+            not np.any(quaternion):
+        raise CollisionError(f'obstacle {shorten_text(name)} has orientation '
+                             f'{shorten(quaternion.tolist())}; it needs a nonzero finite '
+                             f'quaternion')
+    pose = np.eye(4)
+    pose[:3, :3] = quaternion_to_matrix(quaternion / np.linalg.norm(quaternion))
+    pose[:3, 3] = position
+    return Obstacle(name, kind, pose, np.asarray(size, dtype=float))
