@@ -15,7 +15,7 @@ import time
 from bench.chains import bench_chains, check, make_goals
 from bench.peers import PEERS
 from ik_node.core import METHODS, planar_chain, Solver, SolverSettings
-from ik_node.core.solver import warm_up
+from ik_node.core.warm import warm_up
 import numba
 import numpy as np
 
@@ -130,7 +130,7 @@ def compile_times():
     import sys
     import tempfile
     cache = tempfile.mkdtemp(prefix='ik_node_bench_cache_')
-    script = ('import time; t = time.perf_counter(); from ik_node.core.solver import warm_up; '
+    script = ('import time; t = time.perf_counter(); from ik_node.core.warm import warm_up; '
               'warm_up(); print(time.perf_counter() - t)')
     try:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)

@@ -19,7 +19,7 @@ from bench.chains import bench_chains, check, Goals, make_goals
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion, Solver
 from ik_node.core.path import PathSettings, solve_path
-from ik_node.core.solver import warm_up
+from ik_node.core.warm import warm_up
 import numpy as np
 
 POINT_SPACING = 0.005

@@ -17,21 +17,15 @@ import stat
 import sys
 
 from ik_node.core import IKError, METHODS
-from ik_node.core.limits import (MAX_BATCH_SIZE, MAX_PATH_POINTS, parse_decimal,
-                                 read_text_file, shorten, shorten_text)
+from ik_node.core.limits import MAX_BATCH_SIZE, shorten_text
 from ik_node.core.path import solve_path
-from ik_node.params import build_config, loader_without_aliases, read_parameter_file
-import numpy as np
+from ik_node.files import (batches, CommandError, numbers, POSE_HEADER as _POSE_HEADER,
+                           POSITION_HEADERS as _POSITION_HEADERS, read_waypoints)
+from ik_node.params import build_config, read_parameter_file
 
-__all__ = ['CommandError', 'main', 'read_waypoints']
+__all__ = ['CommandError', 'main']
 
-_POSITION_HEADERS = {2: ['x', 'y'], 3: ['x', 'y', 'z']}
-_POSE_HEADER = ['x', 'y', 'z', 'qx', 'qy', 'qz', 'qw']
 DEFAULT_BATCH_SIZE = 4096
-
-
-class CommandError(Exception):
-    """A problem with the command's input, reported as one line on stderr."""
 
 
 def _parser():
@@ -138,71 +132,6 @@ def _path(arguments):
     return 0 if result.complete else 1
 
 
-def read_waypoints(path):
-    """
-    Read path waypoints from a CSV file or a ``nav_msgs/Path`` YAML document.
-
-    :param path: CSV with header x,y or x,y,z or x,y,z,qx,qy,qz,qw, one row per waypoint;
-        or YAML (``.yaml``, ``.yml``) shaped as ``nav_msgs/Path``: ``poses: [{pose:
-        {position: {x, y, z}, orientation: {x, y, z, w}}}]``, as ``ros2 topic pub`` takes it
-    :return: ((count, 2 or 3) positions in [m], (count, 4) quaternions or None)
-    :raises CommandError: a bad header, cell, document or count of waypoints
-    """
-    path = Path(path)
-    if path.suffix in ('.yaml', '.yml'):
-        return _waypoints_from_yaml(path)
-    with open(path, newline='', encoding='utf-8-sig') as stream:
-        reader = csv.reader(stream)
-        header = [name.strip() for name in next(reader, [])]
-        if header not in (_POSITION_HEADERS[2], _POSITION_HEADERS[3], _POSE_HEADER):
-            raise CommandError(f'{path}: header {shorten_text(",".join(header)) or "(empty)"} '
-                               f'must be x,y or x,y,z or {",".join(_POSE_HEADER)}')
-        # One batch one longer than the limit tells an over-long file, read no further.
-        rows = next(_batches(reader, MAX_PATH_POINTS + 1), [])
-        if len(rows) > MAX_PATH_POINTS:
-            raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
-    if not rows:
-        raise CommandError(f'{path}: has no waypoints')
-    numbers = _numbers(rows, len(header), path, 1)
-    if len(header) == len(_POSE_HEADER):
-        return numbers[:, :3].copy(), numbers[:, 3:].copy()
-    return numbers, None
-
-
-def _waypoints_from_yaml(path):
-    import yaml
-    text = read_text_file(path, 'waypoints file', CommandError)
-    try:
-        # Aliases refused, as in parameter files: a few nested ones expand past memory.
-        document = yaml.load(text, Loader=loader_without_aliases(yaml))
-    except yaml.YAMLError as error:
-        raise CommandError(f'{path}: not valid YAML: {shorten(str(error), 300)}') from None
-    poses = document.get('poses') if isinstance(document, dict) else None
-    if not isinstance(poses, list) or not poses:
-        raise CommandError(f'{path}: needs a non-empty list "poses" of nav_msgs/Path')
-    if len(poses) > MAX_PATH_POINTS:
-        raise CommandError(f'{path}: more than {MAX_PATH_POINTS} waypoints')
-    positions, orientations = np.zeros((len(poses), 3)), np.zeros((len(poses), 4))
-    have_orientation = False
-    for index, stamped in enumerate(poses):
-        pose = stamped.get('pose') if isinstance(stamped, dict) else None
-        if not isinstance(pose, dict):
-            raise CommandError(f'{path}: pose {index} must be a mapping with "pose"')
-        for target, key, names in ((positions, 'position', 'xyz'),
-                                   (orientations, 'orientation', 'xyzw')):
-            part = pose.get(key, {})
-            if not isinstance(part, dict):
-                raise CommandError(f'{path}: pose {index} {key} must be a mapping')
-            have_orientation |= key == 'orientation' and bool(part)
-            for column, name in enumerate(names):
-                value = part.get(name, 0.0)
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise CommandError(f'{path}: pose {index} {key}.{name} must be a number, '
-                                       f'got {shorten(value)}')
-                target[index, column] = value
-    return positions, orientations if have_orientation else None
-
-
 def _solve(arguments):
     config = _config(arguments)
     chain = config.chain
@@ -224,8 +153,8 @@ def _solve(arguments):
                              *chain.joint_names])
             progress = _Progress.for_file(arguments.goals) if sys.stderr.isatty() else None
             line = 1
-            for rows in _batches(goals, arguments.batch_size):
-                goal_array = _numbers(rows, len(header), arguments.goals, line)
+            for rows in batches(goals, arguments.batch_size):
+                goal_array = numbers(rows, len(header), arguments.goals, line)
                 seed_array = config.initial_positions if seeds is None else seeds(len(rows), line)
                 result = config.solver.solve_batch(
                     goal_array[:, :chain.goal_size], goal_array[:, 3:] if pose else None,
@@ -291,38 +220,6 @@ def _check_goal_header(header, chain, path):
     return header == _POSE_HEADER
 
 
-def _batches(reader, size):
-    rows = []
-    for row in reader:
-        if not row or not any(cell.strip() for cell in row):
-            continue
-        rows.append(row)
-        if len(rows) == size:
-            yield rows
-            rows = []
-    if rows:
-        yield rows
-
-
-def _numbers(rows, width, path, first_line):
-    array = np.empty((len(rows), width))
-    for offset, row in enumerate(rows):
-        values = [parse_decimal(cell) for cell in row]
-        if len(values) == width and None not in values:
-            array[offset] = values
-            continue
-        if len(values) == width and any(_is_nan_or_inf(cell) for cell in row):
-            raise CommandError(f'{path}: data row {first_line + offset} is not finite: '
-                               f'{shorten_text(",".join(row))}')
-        raise CommandError(f'{path}: data row {first_line + offset} must hold {width} '
-                           f'numbers (plain decimals), got {shorten(",".join(row))}')
-    return array
-
-
-def _is_nan_or_inf(cell):
-    return cell.strip().lower().lstrip('+-') in ('nan', 'inf', 'infinity')
-
-
 def _seed_reader(stream, chain, path):
     reader = csv.reader(stream)
     header = [name.strip() for name in next(reader, [])]
@@ -345,8 +242,8 @@ def _seed_reader(stream, chain, path):
                 raise CommandError(f'{path}: seed row {first_line + len(chunk)} has '
                                    f'{len(row)} cells for {len(header)} columns')
             chunk.append(row)
-        return _numbers([[row[c] for c in columns] for row in chunk], chain.dof, path,
-                        first_line)
+        return numbers([[row[c] for c in columns] for row in chunk], chain.dof, path,
+                       first_line)
     return take
 
 

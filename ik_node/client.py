@@ -365,7 +365,7 @@ def main(args=None):
         2 for a bad path file, 3 on timeout
     """
     import yaml
-    from ik_node.cli import CommandError, read_waypoints
+    from ik_node.files import CommandError, read_waypoints
     argv = remove_ros_args(sys.argv if args is None else args)
     parser = argparse.ArgumentParser(
         prog='ik_request',

@@ -259,7 +259,7 @@ _CACHE_PROBE = """
 import json, time
 start = time.perf_counter()
 from ik_node.core import kernel
-from ik_node.core.solver import warm_up
+from ik_node.core.warm import warm_up
 warm_up()
 stats = kernel.solve_goals_parallel.stats
 print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_path,

@@ -313,12 +313,12 @@ def test_an_answer_beyond_the_threshold_is_a_jump_and_never_taken():
     here = forward_kinematics(solver.chain, seed)[:2, 3]
     points = np.array([here + [0.0, 0.005], here + [0.0, 0.01]])
     answers, status, _, _, _, _ = solver.follow(points, np.zeros((2, 4)),
-                                             kernel.GOAL_KINDS['planar'], seed,
-                                             np.full(3, 1e-4), math.inf)
+                                                kernel.GOAL_KINDS['planar'], seed,
+                                                np.full(3, 1e-4), math.inf)
     assert status == kernel.JUMP and len(answers) == 0
     answers, status, _, _, _, _ = solver.follow(points, np.zeros((2, 4)),
-                                             kernel.GOAL_KINDS['planar'], seed,
-                                             np.full(3, 0.2), math.inf)
+                                                kernel.GOAL_KINDS['planar'], seed,
+                                                np.full(3, 0.2), math.inf)
     assert status == kernel.CONVERGED and len(answers) == 2
 
 

@@ -538,7 +538,7 @@ def model_from_spheres(text, chain, spheres, srdf=None, joint_positions=None, pa
 
 
 def _planar_model(chain, spheres, padding, warn, cache, source):
-    """A chain without a URDF: link i is joint i's frame; the base and tool frames too."""
+    """Build the model of a chain without a URDF: link i is joint i's frame, base and tool too."""
     names = list(chain.joint_names)
     frames = {name: index for index, name in enumerate(names)}
     frames[chain.base_frame] = -1

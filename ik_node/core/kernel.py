@@ -294,7 +294,6 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
         jacobian(axes, prismatic, frames, tips[row], POSE, 1.0, jacobians[row])
 
 
-
 # --- collision ----------------------------------------------------------------------------
 # A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
 # sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
@@ -431,8 +430,8 @@ def count_pair_contacts(chain, collision, positions, counts):
     origins, axes, prismatic, tool = chain
     dof = positions.shape[1]
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
-    placed, placed_bounds, ready = collision_scratch(collision)
-    link_frames, bounds, pairs = collision[3], collision[4], collision[5]
+    placed, _, ready = collision_scratch(collision)
+    pairs = collision[5]
     for row in range(len(positions)):
         forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
         ready[:] = False
@@ -941,8 +940,8 @@ def _workspace(dof, kind):
 
 
 @njit(cache=True, nogil=True)
-def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed, real, integer,
-               out, contact):
+def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
+               real, integer, out, contact):
     """
     Solve one goal by Newton's method with restarts; write the best configuration.
 
@@ -1042,8 +1041,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
 
 
 @njit(cache=True, nogil=True)
-def _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seeds, real,
-               integer, start_by, positions, status, counts, errors, contacts, goal):
+def _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+               seeds, real, integer, start_by, positions, status, counts, errors, contacts,
+               goal):
     """Solve goal ``goal`` of a batch into its rows; the first goal always begins."""
     if goal > 0 and start_by < math.inf and monotonic_seconds() > start_by:
         status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
@@ -1051,15 +1051,16 @@ def _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions
         positions[goal, :] = seeds[goal]
         contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
         return
-    outcome = solve_goal(chain, limits, collision, world, goal_positions[goal], goal_quaternions[goal],
-                         kind, seeds[goal], real, integer, positions[goal], contacts[goal])
+    outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
+                         goal_quaternions[goal], kind, seeds[goal], real, integer,
+                         positions[goal], contacts[goal])
     status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
     errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
 
 
 @njit(cache=True, nogil=True)
-def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seeds, real,
-                integer, start_by, positions, status, counts, errors, contacts):
+def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                seeds, real, integer, start_by, positions, status, counts, errors, contacts):
     """
     Solve goals one after another on this thread; see ``solve_goals_parallel``.
 
@@ -1083,7 +1084,8 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
 
 @njit(cache=True, nogil=True, parallel=True)
 def solve_goals_parallel(chain, limits, collision, world, goal_positions, goal_quaternions,
-                         kind, seeds, real, integer, start_by, positions, status, counts, errors, contacts):
+                         kind, seeds, real, integer, start_by, positions, status, counts,
+                         errors, contacts):
     """
     Solve goals on every numba thread, with the arguments of ``solve_goals``.
 
@@ -1105,8 +1107,8 @@ _PATH_RESTARTS = 5
 
 
 @njit(cache=True, nogil=True)
-def solve_path_points(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seed,
-                      reach, real, integer, deadline, positions, contact):
+def solve_path_points(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                      seed, reach, real, integer, deadline, positions, contact):
     """
     Solve path points in order, each from the previous point's answer, never jumping.
 

@@ -29,7 +29,7 @@ from ik_node.core.kinematics import forward_kinematics
 from ik_node.core.limits import MAX_PATH_POINTS
 from ik_node.core.rotations import matrix_to_quaternion
 from ik_node.core.settings import PathSettings
-from ik_node.core.solver import warm_up
+from ik_node.core.warm import warm_up
 import numpy as np
 
 __all__ = ['interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings', 'solve_path']
@@ -253,7 +253,7 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
     times, velocities = _timing(chain, joint_path, settings)
     return PathResult(joint_path, velocities, times, fraction, reason, tool_points,
                       tool_orientations,
-                       float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
+                      float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
                       time.perf_counter() - started,
                       0.0 if reason == 'complete' else float(position_error),
                       contact if reason == 'collision' else ())

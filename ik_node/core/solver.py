@@ -25,8 +25,7 @@ from ik_node.core.settings import METHODS, SolverSettings
 import numba
 import numpy as np
 
-__all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solver',
-           'warm_up']
+__all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solver']
 
 #: Why a solve ended, with words for people.
 REASONS = {
@@ -48,11 +47,9 @@ NO_WORLD = (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), 
 
 # Batches at least this large go to the parallel kernel; smaller ones are not worth
 # waking the thread pool for. Either kernel gives the same answers.
-_PARALLEL_BATCH = 4
+PARALLEL_BATCH = 4
 _NO_ORIENTATION = np.zeros(4)
 _DIAGNOSIS_RESTARTS = 20
-# Whether warm_up has run in this process.
-_warm = False
 # numba's default (workqueue) thread pool must not be entered by two threads at once.
 _PARALLEL_LOCK = threading.Lock()
 
@@ -293,7 +290,7 @@ class Solver:
         arguments = (self.chain.kernel_arrays, self._limits, *self._model, goal_positions,
                      quaternions, kind, initial, self._real, self._integer, start_by, answers,
                      status, counts, errors, contacts)
-        if count >= _PARALLEL_BATCH and numba.get_num_threads() > 1:
+        if count >= PARALLEL_BATCH and numba.get_num_threads() > 1:
             with _PARALLEL_LOCK:
                 kernel.solve_goals_parallel(*arguments)
         else:
@@ -421,37 +418,6 @@ class Solver:
             return GoalError(f'{what} {row} has a zero quaternion; the identity is (x, y, z, w) '
                              f'= (0, 0, 0, 1)')
         return _bad_values(seeds[row], f'seed {row}', MAX_GOAL_MAGNITUDE)
-
-
-def warm_up():
-    """
-    Compile the kernels, or load them from numba's on-disk cache, before the first goal.
-
-    A solve of each kind, and a path of each kind, on a two-joint chain: after this, a
-    first goal costs what every later one does. Only the first call in a process works;
-    later ones return at once.
-    """
-    global _warm
-    if _warm:
-        return
-    _warm = True
-    from ik_node.core.chain import Joint, Chain
-    from ik_node.core.kinematics import kinematics, joint_frames
-    joints = [Joint('turn', 'revolute', np.eye(4), np.array([0.0, 0.0, 1.0]), -3.0, 3.0),
-              Joint('slide', 'prismatic', np.eye(4), np.array([1.0, 0.0, 0.0]), 0.0, 1.0)]
-    chain = Chain(joints)
-    solver = Solver(chain)
-    goals = np.tile([0.5, 0.1, 0.0], (_PARALLEL_BATCH, 1))
-    solver.solve_batch(goals)
-    solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
-    from ik_node.core.path import solve_path
-    from ik_node.core.settings import PathSettings
-    # A budget no compile can spend, so that the paths reach their timing.
-    unhurried = PathSettings(timeout=600.0)
-    solve_path(solver, goals[:1], None, None, unhurried)
-    solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
-    joint_frames(chain, np.zeros(2))
-    kinematics(chain, np.zeros(2))
 
 
 def _bad_values(values, what, magnitude):

@@ -13,7 +13,8 @@ The fit (deterministic, numpy only):
    so the union never bulges far past the geometry.
 3. Greedy set cover picks the candidate that covers the most uncovered vertices (of an
    even subsample) until all are covered; then every vertex that no sphere holds (a
-   sharp corner, a vertex between samples) grows the sphere that must grow least. When more than ``most`` spheres are needed, the allowed excess grows
+   sharp corner, a vertex between samples) grows the sphere that must grow least.
+   When more than ``most`` spheres are needed, the allowed excess grows
    by half and the fit runs again.
 
 Fits are cached on disk by the geometry's content (``fit_cached``).
@@ -55,7 +56,9 @@ def cache_directory():
 
 def winding_numbers(points, vertices, faces):
     """
-    Return the generalized winding number of each point: about +-1 inside (the sign is the faces' orientation), 0 outside.
+    Return the generalized winding number of each point: +-1 inside, 0 outside.
+
+    The sign is the faces' orientation.
 
     Van Oosterom and Strackee's solid angle of every triangle, summed over 4 pi.
 

@@ -17,7 +17,8 @@ from ik_node.core.limits import (MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, parse_decim
 from ik_node.core.rotations import rpy_to_matrix
 import numpy as np
 
-__all__ = ['chain_from_urdf', 'chain_from_urdf_file', 'element_origin', 'floats', 'parse_urdf', 'TreeJoint', 'urdf_joints',
+__all__ = ['chain_from_urdf', 'chain_from_urdf_file', 'element_origin', 'floats', 'parse_urdf',
+           'TreeJoint', 'urdf_joints',
            'urdf_links']
 
 _MOVABLE = {'revolute', 'continuous', 'prismatic'}

@@ -1,0 +1,46 @@
+"""
+Compile the kernels, or load them from numba's on-disk cache, before the first goal.
+
+Beside the solver and the paths, which it exercises: the node calls it before its goal
+topics open, ``path.solve_path`` before its timed solve.
+"""
+
+from ik_node.core.chain import Chain, Joint
+from ik_node.core.kinematics import joint_frames, kinematics
+from ik_node.core.settings import PathSettings
+from ik_node.core.solver import PARALLEL_BATCH, Solver
+import numpy as np
+
+__all__ = ['warm_up']
+
+# Whether warm_up has run in this process.
+_warm = False
+
+
+def warm_up():
+    """
+    Compile the kernels, or load them from numba's on-disk cache, before the first goal.
+
+    A solve of each kind, and a path of each kind, on a two-joint chain: after this, a
+    first goal costs what every later one does. Only the first call in a process works;
+    later ones return at once.
+    """
+    global _warm
+    if _warm:
+        return
+    _warm = True
+    joints = [Joint('turn', 'revolute', np.eye(4), np.array([0.0, 0.0, 1.0]), -3.0, 3.0),
+              Joint('slide', 'prismatic', np.eye(4), np.array([1.0, 0.0, 0.0]), 0.0, 1.0)]
+    chain = Chain(joints)
+    solver = Solver(chain)
+    goals = np.tile([0.5, 0.1, 0.0], (PARALLEL_BATCH, 1))
+    solver.solve_batch(goals)
+    solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    # Imported here: path.py warms up through this module before its timed solve.
+    from ik_node.core.path import solve_path
+    # A budget no compile can spend, so that the paths reach their timing.
+    unhurried = PathSettings(timeout=600.0)
+    solve_path(solver, goals[:1], None, None, unhurried)
+    solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
+    joint_frames(chain, np.zeros(2))
+    kinematics(chain, np.zeros(2))

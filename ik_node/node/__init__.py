@@ -1,0 +1,93 @@
+"""
+The ROS 2 node ``ik_node``: goals and paths in, joint states and trajectories out.
+
+Four rooms, each a module of this package:
+
+- ``robot.RobotModel`` owns the robot model (the chain and solver of a ``Config``) and
+  swaps it whole, fed by parameters, ``robot_description`` and ``joint_states``;
+- ``goals.GoalServer`` serves ``goal`` and ``goal_pose`` on ``solution`` (queue,
+  batches, long solves);
+- ``paths.PathServer`` serves ``goal_path`` on ``trajectory``;
+- ``diagnostics.Diagnostics`` answers every goal and path on ``status`` with its stamp
+  and reports on /diagnostics.
+
+The node is glue: parameters -> ``Config`` (``params``), message -> goal array
+(``conversions``), solve (``core``), result -> messages (``conversions``).
+"""
+
+import time
+
+from ik_node.core import IKError
+from ik_node.core.warm import warm_up
+from ik_node.node.diagnostics import Diagnostics, Report
+from ik_node.node.goals import GoalServer
+from ik_node.node.paths import PathServer
+from ik_node.node.robot import RobotModel
+from ik_node.node.topics import (DIAGNOSTICS_PERIOD, INLINE_SECONDS, JOINT_STATE_MAX_AGE,
+                                 PATH_QUEUE_DEPTH, QUEUE_DEPTH, topic_qos)
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+__all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'JOINT_STATE_MAX_AGE', 'main',
+           'PATH_QUEUE_DEPTH', 'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
+
+
+class IKNode(Node):
+    """Serve Newton IK solutions for one robot model, rebuilt whole when it changes."""
+
+    def __init__(self, **kwargs):
+        """
+        Declare every parameter, build the robot model, and open the topics.
+
+        :raises IKError: the parameters do not describe a usable chain
+        :raises ParameterException: a parameter override has the wrong type or range
+        """
+        super().__init__('ik_node', **kwargs)
+        self.robot = RobotModel(self, Report())
+        # Compile the solver's kernels, or load them from numba's cache, before the goal
+        # topics open: the first goal is answered as fast as the hundredth.
+        start = time.perf_counter()
+        warm_up()
+        self.get_logger().info(f'solver kernels ready in {time.perf_counter() - start:.2f} s')
+        self.diagnostics = Diagnostics(self, self.robot)
+        self.robot.start(self.diagnostics)
+        self.goals = GoalServer(self, self.robot, self.diagnostics)
+        self.paths = PathServer(self, self.robot, self.diagnostics)
+        self.get_logger().info(f'serving {self.robot.describe(self.robot.config)}')
+
+    def destroy_node(self):
+        """Stop the solver and path threads, then destroy the node."""
+        self.goals.stop()
+        self.paths.stop()
+        return super().destroy_node()
+
+
+def main(args=None):
+    """
+    Run the node until shut down; return the exit status.
+
+    :param args: command-line arguments for rclpy; default ``sys.argv``
+    :return: 0 after a clean shutdown, 1 when the parameters describe no usable chain
+    """
+    rclpy.init(args=args)
+    try:
+        node = IKNode()
+    except (IKError, ParameterException) as error:
+        rclpy.logging.get_logger('ik_node').error(f'cannot start: {error}')
+        rclpy.try_shutdown()
+        return 1
+    spin_until_shutdown(node)
+    return 0
+
+
+def spin_until_shutdown(node):
+    """Spin ``node`` until Ctrl-C or an external shutdown, then destroy it and shut down."""
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
