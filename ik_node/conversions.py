@@ -21,7 +21,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
-           'joint_trajectory', 'markers', 'stamp_is_zero', 'stamp_key', 'status_values',
+           'joint_trajectory', 'marker_fields', 'markers', 'obstacle_markers',
+           'sphere_markers', 'stamp_is_zero', 'stamp_key', 'status_values',
            'time_from_nanoseconds', 'waypoints_from_path']
 
 
@@ -243,6 +244,84 @@ def markers(chain, positions, goal_position, stamp, namespace='ik_node'):
     goal.scale.x = goal.scale.y = goal.scale.z = 0.05
     goal.color.r, goal.color.g, goal.color.b, goal.color.a = 1.0, 0.3, 0.1, 1.0
     return MarkerArray(markers=[strip, goal])
+
+
+def marker_fields(message):
+    """
+    Return the fields of a ``visualization_msgs/MarkerArray``'s markers that obstacles read.
+
+    :param message: ``visualization_msgs/MarkerArray``
+    :return: list of dicts, as ``obstacles.apply_markers`` takes them
+    """
+    return [{'ns': marker.ns, 'id': marker.id, 'type': marker.type, 'action': marker.action,
+             'frame_id': marker.header.frame_id,
+             'position': [marker.pose.position.x, marker.pose.position.y,
+                          marker.pose.position.z],
+             'orientation': [marker.pose.orientation.x, marker.pose.orientation.y,
+                             marker.pose.orientation.z, marker.pose.orientation.w],
+             'scale': [marker.scale.x, marker.scale.y, marker.scale.z]}
+            for marker in message.markers]
+
+
+_OBSTACLE_TYPES = {'box': Marker.CUBE, 'sphere': Marker.SPHERE, 'cylinder': Marker.CYLINDER}
+
+
+def obstacle_markers(world, frame, stamp, namespace='obstacles'):
+    """
+    Return the obstacles of a world as markers, each named by its own ``ns/id``.
+
+    :param world: ``collision.World`` or None
+    :param frame: the chain's base frame
+    :param stamp: stamp of the markers
+    :param namespace: namespace of a DELETEALL marker that clears the old ones first
+    :return: list of ``visualization_msgs/Marker``
+    """
+    clear = Marker(ns=namespace, action=Marker.DELETEALL)
+    clear.header.frame_id = frame
+    result = [clear]
+    for index, item in enumerate(() if world is None else world.obstacles):
+        marker = Marker(ns=namespace, id=index, type=_OBSTACLE_TYPES[item.kind],
+                        action=Marker.ADD, text=item.name)
+        marker.header.frame_id = frame
+        marker.header.stamp = stamp
+        _set_pose(marker, item.pose)
+        marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in item.size)
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.8, 0.5, 0.2, 0.6
+        result.append(marker)
+    return result
+
+
+def sphere_markers(spheres, frame, stamp, namespace='collision_spheres'):
+    """
+    Return the robot's collision spheres as markers.
+
+    RViz's SPHERE_LIST has one scale for all its spheres, so each sphere is a marker of
+    its own.
+
+    :param spheres: (S, 4) centres and radii in the base frame
+    :param frame: the chain's base frame
+    :param stamp: stamp of the markers
+    :return: list of ``visualization_msgs/Marker``
+    """
+    result = []
+    for index, (x, y, z, radius) in enumerate(np.asarray(spheres, dtype=float)):
+        marker = Marker(ns=namespace, id=index, type=Marker.SPHERE, action=Marker.ADD)
+        marker.header.frame_id = frame
+        marker.header.stamp = stamp
+        marker.pose.position = Point(x=float(x), y=float(y), z=float(z))
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = marker.scale.y = marker.scale.z = 2.0 * float(radius)
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.9, 0.3, 0.3
+        result.append(marker)
+    return result
+
+
+def _set_pose(marker, pose):
+    from ik_node.core import matrix_to_quaternion
+    x, y, z, w = matrix_to_quaternion(pose[:3, :3])
+    marker.pose.position = Point(x=float(pose[0, 3]), y=float(pose[1, 3]), z=float(pose[2, 3]))
+    marker.pose.orientation.x, marker.pose.orientation.y = float(x), float(y)
+    marker.pose.orientation.z, marker.pose.orientation.w = float(z), float(w)
 
 
 def time_from_nanoseconds(nanoseconds):

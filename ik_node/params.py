@@ -9,13 +9,16 @@ message a person can act on; nothing here imports ROS.
 """
 
 import array
+import dataclasses
 from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
 
-from ik_node.core import (Chain, chain_from_urdf, chain_from_urdf_file, IKError, METHODS,
-                          planar_chain, Solver, SolverSettings)
+from ik_node.core import (Chain, chain_from_urdf, IKError, METHODS, planar_chain, Solver,
+                          SolverSettings, URDFError)
+from ik_node.core.collision import (model_from_spheres, model_from_urdf, NoCollisionGeometry,
+                                    read_sphere_file, standing_joints, World)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
 from ik_node.core.settings import PathSettings
 import numpy as np
@@ -158,6 +161,26 @@ PARAMETERS = (
     ParameterSpec('path_positions_only', 'bool', False, '',
                   'Paths on spatial chains: follow the waypoint positions, leave the '
                   'orientation free.'),
+    ParameterSpec('collision_check', 'bool', True, '',
+                  'Answers must be free of self-collision and of the obstacles: on wherever '
+                  "the chain has a collision model (the URDF's collision geometry, or "
+                  'collision_spheres_file).'),
+    ParameterSpec('collision_spheres_file', 'string', '', '',
+                  'YAML file mapping link names to lists of {center: [x, y, z], radius: r} '
+                  "in the link frame (cuRobo's collision_spheres); used instead of the "
+                  "URDF's collision geometry. Path or package://."),
+    ParameterSpec('srdf_file', 'string', '', '',
+                  'SRDF whose disable_collisions pairs are never checked; empty: the '
+                  'robot_description_semantic topic, if one comes. Path or package://.'),
+    ParameterSpec('collision_padding', 'double', 0.0, 'm',
+                  'Grows every sphere of the robot by this much.', 0.0, 1.0),
+    ParameterSpec('collision_objects_file', 'string', '', '',
+                  'Obstacles at start-up: a visualization_msgs/MarkerArray YAML file as ros2 '
+                  'topic pub takes it (CUBE, SPHERE, CYLINDER, in the base frame); the '
+                  'collision_objects topic changes them. Path or package://.'),
+    ParameterSpec('publish_collision_spheres', 'bool', False, '',
+                  "Show the robot's collision spheres on markers with each answer.",
+                  node_only=True),
 )
 
 _BY_NAME = {spec.name: spec for spec in PARAMETERS}
@@ -166,7 +189,8 @@ _BY_NAME = {spec.name: spec for spec in PARAMETERS}
 # inconsistent with it (limits of another length, a URDF without its tip link).
 _COUPLED = (
     ('link_lengths', 'joint_names', 'lower_limits', 'upper_limits', 'initial_positions'),
-    ('robot_description', 'urdf_file', 'base_link', 'tip_link', 'initial_positions'),
+    ('robot_description', 'urdf_file', 'base_link', 'tip_link', 'initial_positions',
+     'collision_spheres_file', 'srdf_file'),
 )
 
 
@@ -201,6 +225,11 @@ class Config:
     :param path_positions_only: whether paths of a spatial chain follow positions only
     :param source: where the chain came from, for people ("parameters", "robot_description
         topic")
+    :param collision_off: why answers are not collision-checked, '' when they are
+    :param file_obstacles: {``ns/id``: ``Obstacle``} of ``collision_objects_file``
+    :param standing_joints: names of the joints the chain does not move that carry
+        collision geometry, whose joint_states positions place it
+    :param urdf_text: the URDF the chain was read from, '' for planar chains
     """
 
     values: dict
@@ -212,21 +241,64 @@ class Config:
     path_settings: PathSettings
     path_positions_only: bool
     source: str = 'parameters'
+    collision_off: str = ''
+    file_obstacles: dict = None
+    standing_joints: tuple = ()
+    urdf_text: str = ''
 
     @property
     def settings(self):
         """Return the solver settings."""
         return self.solver.settings
 
+    @property
+    def collision(self):
+        """Return the collision model, None when answers are not checked."""
+        return self.solver.collision
 
-def build_config(values, base_dir=None):
+    @property
+    def collision_check(self):
+        """Return what answers are checked against: self+world, self, or off (why)."""
+        if self.collision is None:
+            return f'off ({self.collision_off})'
+        return 'self+world' if self.solver.world is not None and len(self.solver.world) else \
+            'self'
+
+    def with_world(self, obstacles):
+        """
+        Return this configuration with other obstacles.
+
+        :param obstacles: {``ns/id``: ``Obstacle``}
+        :raises CollisionError: more than ``MAX_OBSTACLES``
+        """
+        world = World(list(obstacles.values()))
+        return dataclasses.replace(self, solver=Solver(self.chain, self.settings,
+                                                       self.collision, world))
+
+    def describe_collision(self):
+        """Return the collision model in words, for the start-up log."""
+        if self.collision is None:
+            return f'collision_check: {self.collision_check}'
+        model = self.collision
+        world = self.solver.world
+        return (f'collision_check: {self.collision_check} ({model.sphere_count} spheres on '
+                f'{len(model.link_names)} links from {model.source}; '
+                f'{model.describe_pairs()}; {len(world) if world else 0} obstacles)')
+
+
+def build_config(values, base_dir=None, semantic=None, joint_positions=None, warn=None):
     """
     Validate a complete or partial set of parameter values and build a ``Config``.
 
     :param values: dict of parameter name -> value; missing names take their default
     :param base_dir: directory that relative ``urdf_file`` paths are resolved against;
         default the working directory
-    :return: ``Config``
+    :param semantic: SRDF text (the robot_description_semantic topic), used when
+        ``srdf_file`` is empty
+    :param joint_positions: {joint name: position} of the latest joint_states, where the
+        joints the chain does not move stand
+    :param warn: called with a line for each ignored SRDF pair
+    :return: ``Config``, its world the obstacles of ``collision_objects_file``
     :raises IKError: ``ParameterError`` for unknown names, wrong types or inconsistent
         values; ``ChainError``, ``URDFError`` or ``SettingsError`` from the core
     """
@@ -238,9 +310,17 @@ def build_config(values, base_dir=None):
     merged.update({name: _coerce(_BY_NAME[name], value) for name, value in values.items()})
     for spec in PARAMETERS:
         _check_range(spec, merged[spec.name])
-    chain = _build_chain(merged, base_dir)
+    chain, urdf_text = _build_chain(merged, base_dir)
     settings = SolverSettings(**{name: merged[name] for name in SolverSettings.field_names()})
-    solver = Solver(chain, settings)
+    collision, collision_off = _build_collision(merged, chain, urdf_text, base_dir, semantic,
+                                                joint_positions, warn)
+    file_obstacles = {}
+    if merged['collision_objects_file']:
+        from ik_node.obstacles import read_obstacle_file
+        file_obstacles = read_obstacle_file(resolve_path(merged['collision_objects_file'],
+                                                         base_dir),
+                                            chain.base_frame, ParameterError)
+    solver = Solver(chain, settings, collision, World(list(file_obstacles.values())))
     initial = merged['initial_positions']
     if initial:
         if len(initial) != chain.dof:
@@ -257,11 +337,40 @@ def build_config(values, base_dir=None):
                              f'got {shorten(merged["seed"])}')
     path_settings = PathSettings(**{name: merged[f'path_{name}']
                                     for name in PathSettings.field_names()})
+    standing = () if collision is None or not urdf_text else standing_joints(urdf_text, chain)
     return Config(merged, chain, solver, initial_positions, merged['seed'],
-                  merged['publish_unconverged'], path_settings, merged['path_positions_only'])
+                  merged['publish_unconverged'], path_settings, merged['path_positions_only'],
+                  collision_off=collision_off, file_obstacles=file_obstacles,
+                  standing_joints=standing, urdf_text=urdf_text)
+
+
+def _build_collision(values, chain, urdf_text, base_dir, semantic, joint_positions, warn):
+    """Return (collision model or None, why there is none)."""
+    if not values['collision_check']:
+        return None, 'disabled by parameter'
+    srdf = semantic
+    if values['srdf_file']:
+        srdf = read_text_file(resolve_path(values['srdf_file'], base_dir), 'SRDF file',
+                              ParameterError)
+    arguments = {'srdf': srdf, 'joint_positions': joint_positions,
+                 'padding': values['collision_padding'], 'warn': warn}
+    if values['collision_spheres_file']:
+        spheres = read_sphere_file(resolve_path(values['collision_spheres_file'], base_dir))
+        return model_from_spheres(urdf_text or None, chain, spheres, **arguments), ''
+    if not urdf_text:
+        return None, 'a planar chain has no collision geometry; give collision_spheres_file'
+    # Mesh names relative to the URDF are relative to its file, when it has one.
+    urdf_dir = resolve_path(values['urdf_file'], base_dir).parent if values['urdf_file'] \
+        else base_dir
+    try:
+        return model_from_urdf(urdf_text, chain, lambda name: resolve_path(name, urdf_dir),
+                               **arguments), ''
+    except NoCollisionGeometry:
+        return None, 'no collision geometry in the URDF'
 
 
 def _build_chain(values, base_dir):
+    """Return (chain, URDF text, '' for a planar chain)."""
     description, urdf_file = values['robot_description'], values['urdf_file']
     base, tip = values['base_link'], values['tip_link']
     if description and urdf_file:
@@ -271,14 +380,15 @@ def _build_chain(values, base_dir):
             raise ParameterError('tip_link must name the tool link of the URDF chain; set '
                                  'the URDF, base_link and tip_link together '
                                  '(SetParametersAtomically), or base_link and tip_link first')
-        if description:
-            return chain_from_urdf(description, base, tip)
-        return chain_from_urdf_file(resolve_path(urdf_file, base_dir), base, tip)
+        if not description:
+            description = read_text_file(resolve_path(urdf_file, base_dir), 'URDF file',
+                                         URDFError)
+        return chain_from_urdf(description, base, tip), description
     if not base:
         raise ParameterError('base_link must not be empty')
     return planar_chain(values['link_lengths'], values['joint_names'] or None,
                         values['lower_limits'] or None, values['upper_limits'] or None,
-                        base_frame=base, tip_frame=tip or 'tool')
+                        base_frame=base, tip_frame=tip or 'tool'), ''
 
 
 def resolve_path(path, base_dir=None):

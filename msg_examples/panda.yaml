@@ -2,6 +2,8 @@
 ik_node:
   ros__parameters:
     urdf_file: package://ik_node/robots/panda.urdf
+    # MoveIt's semantic description: the link pairs never checked for self-collision.
+    srdf_file: package://ik_node/robots/panda.srdf
     base_link: panda_link0
     tip_link: panda_hand
     method: lm

@@ -2,6 +2,7 @@
 ik_node:
   ros__parameters:
     urdf_file: package://ik_node/robots/ur5_robot.urdf
+    srdf_file: package://ik_node/robots/ur5.srdf
     # UR's home pose, where goals and paths start: the all-zero pose is stretched out,
     # a singularity that a Cartesian path cannot leave in a straight line.
     initial_positions: [0.0, -1.571, 1.571, -1.571, -1.571, 0.0]

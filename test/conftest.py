@@ -34,6 +34,24 @@ def build_chain(name):
     raise KeyError(name)
 
 
+def free_configurations(params_file, rng, count):
+    """
+    Draw random in-limit configurations free in a parameter file's collision model.
+
+    Goals made from them have an answer the node may give.
+
+    :return: (chain, (count, dof) configurations)
+    """
+    from ik_node.params import build_config, read_parameter_file
+    config = build_config(read_parameter_file(params_file), base_dir=params_file.parent)
+    chain = config.chain
+    found = []
+    while len(found) < count:
+        draws = chain.random_configurations(rng, count)
+        found += [row for row, hit in zip(draws, config.solver.collisions(draws)) if hit is None]
+    return chain, np.array(found[:count])
+
+
 PLANAR_CHAINS = ('planar2', 'planar3', 'planar10', 'vectors3')
 SPATIAL_CHAINS = ('panda', 'ur5')
 ALL_CHAINS = PLANAR_CHAINS + SPATIAL_CHAINS

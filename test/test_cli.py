@@ -6,7 +6,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from conftest import EXAMPLES, PANDA_URDF
+from conftest import EXAMPLES, free_configurations, PANDA_URDF
 from ik_node.cli import main
 from ik_node.core import chain_from_urdf_file, forward_kinematics, matrix_to_quaternion
 import numpy as np
@@ -25,8 +25,9 @@ def _rows(text):
 
 
 def _write_panda_goals(path, rng, count):
-    chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
-    tool = forward_kinematics(chain, chain.random_configurations(rng, count))
+    # Tool poses of configurations free of collision: each goal has an answer to give.
+    chain, configurations = free_configurations(EXAMPLES / 'panda.yaml', rng, count)
+    tool = forward_kinematics(chain, configurations)
     goals = np.hstack([tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3])])
     with open(path, 'w', newline='') as stream:
         writer = csv.writer(stream)

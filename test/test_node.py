@@ -133,7 +133,7 @@ def test_markers_show_the_chain_and_the_goal(start_node, ros_node):
         answer = client.solve([1.2, 0.8], timeout=10.0)
         assert answer.converged
         assert spin_until(ros_node, lambda: arrays, 10)
-        strip, goal = arrays[-1].markers
+        strip, goal = arrays[-1].markers[:2]
         # Base, three joint origins, tool: five points ending on the goal.
         assert len(strip.points) == 5
         assert math.isclose(strip.points[-1].x, 1.2, abs_tol=1e-5)
@@ -692,7 +692,10 @@ def test_a_urdf_published_after_start_up_becomes_the_chain(start_node, ros_node)
     from conftest import UR5_URDF
     from std_msgs.msg import String
     # Started before any URDF: a planar chain whose frames already carry the UR5's names.
-    _, client = start_node('-p', 'base_link:=base_link', '-p', 'tip_link:=tool0')
+    # Without its SRDF the UR5's wrist links count as touching near this goal's pose, so
+    # the swap is tested with answers unchecked (collision checking has tests of its own).
+    _, client = start_node('-p', 'base_link:=base_link', '-p', 'tip_link:=tool0',
+                           '-p', 'collision_check:=false')
     assert len(client.solve([1.2, 0.8], timeout=10.0).solution.position) == 3
     publisher = _robot_description_publisher(ros_node)
     try:

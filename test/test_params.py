@@ -33,8 +33,9 @@ def test_readme_table_is_the_table_of_the_code():
     assert markdown_table() in README.read_text()
 
 
-@pytest.mark.parametrize('name', sorted(p.name for p in EXAMPLES.glob('*.yaml')
-                                        if 'goal' not in p.name and 'path' not in p.name))
+@pytest.mark.parametrize('name', sorted(
+    p.name for p in EXAMPLES.glob('*.yaml')
+    if not any(word in p.name for word in ('goal', 'path', 'objects'))))
 def test_example_parameter_files_build(name):
     values = read_parameter_file(EXAMPLES / name)
     config = build_config(values, base_dir=EXAMPLES)

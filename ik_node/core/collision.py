@@ -37,7 +37,7 @@ import numpy as np
 __all__ = ['ALWAYS_FRACTION', 'ALWAYS_SAMPLES', 'CollisionError', 'CollisionModel',
            'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
            'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
-           'srdf_disabled_pairs', 'World']
+           'srdf_disabled_pairs', 'standing_joints', 'World']
 
 #: Largest mesh file read, in bytes.
 MAX_MESH_BYTES = 50_000_000
@@ -512,6 +512,20 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
         raise NoCollisionGeometry('no collision geometry in the URDF')
     return _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
                      'URDF collision geometry')
+
+
+def standing_joints(text, chain):
+    """
+    Return the movable joints of a URDF that the chain does not move (fingers, a torso).
+
+    :param text: URDF XML
+    :param chain: ``Chain`` read from it
+    :return: tuple of joint names
+    """
+    chain_joints = set(chain.joint_names)
+    return tuple(joint.name for joint in urdf_joints(parse_urdf(text))
+                 if joint.joint_type in ('revolute', 'continuous', 'prismatic')
+                 and joint.name not in chain_joints)
 
 
 def model_from_spheres(text, chain, spheres, srdf=None, joint_positions=None, padding=0.0,

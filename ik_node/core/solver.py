@@ -242,6 +242,19 @@ class Solver:
         return (names[int(contact[0])],
                 names[other] if other >= 0 else self.world.names()[-1 - other])
 
+    def placed_spheres(self, positions):
+        """
+        Return the robot's spheres at a configuration, in the base frame.
+
+        :param positions: (dof,) joint positions
+        :return: (S, 4) centres [m] and radii [m], padding included
+        """
+        out = np.zeros((self.collision.sphere_count if self.collision else 0, 4))
+        if len(out):
+            kernel.placed_spheres(self.chain.kernel_arrays, self._model[0],
+                                  np.ascontiguousarray(positions, dtype=float), out)
+        return out
+
     def collisions(self, positions):
         """
         Check configurations against the collision model and the world.

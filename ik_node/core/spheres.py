@@ -11,11 +11,11 @@ The fit (deterministic, numpy only):
    winding number, robust to small holes). A candidate at depth d below the surface
    gets radius d + ``excess``: its ball reaches at most ``excess`` beyond the surface,
    so the union never bulges far past the geometry.
-3. Greedy set cover picks the candidate that covers the most uncovered vertices (of an
-   even subsample) until all are covered; then every vertex that no sphere holds (a
-   sharp corner, a vertex between samples) grows the sphere that must grow least.
-   When more than ``most`` spheres are needed, the allowed excess grows
-   by half and the fit runs again.
+3. Greedy set cover picks the candidate that covers the most uncovered vertices until
+   all are covered; vertices no candidate reaches (a sharp corner) get spheres of
+   radius ``excess`` centred on them. When more than ``most`` spheres are needed, the
+   allowed excess grows by a quarter and the fit runs again.
+4. Each sphere then shrinks to the vertices it holds deepest (``_shrink``).
 
 Fits are cached on disk by the geometry's content (``fit_cached``).
 """
@@ -32,17 +32,18 @@ __all__ = ['cache_directory', 'fit_cached', 'fit_spheres', 'FIT_EDGE', 'FIT_EXCE
            'MOST_SPHERES', 'winding_numbers']
 
 #: Longest edge of the subdivided surface, in [m].
-FIT_EDGE = 0.004
+FIT_EDGE = 0.005
 #: How far a sphere may first reach beyond the surface, in [m].
 FIT_EXCESS = 0.01
-#: Most spheres for one geometry (a link may hold several geometries).
-MOST_SPHERES = 24
+#: Most spheres for one geometry (a link may hold several geometries): this many, or one
+#: per ``_AREA_PER_SPHERE`` of surface for large ones, up to twice this many.
+MOST_SPHERES = 48
+_AREA_PER_SPHERE = 0.003
 # Grid candidates along the longest side of the geometry's box.
-_GRID = 16
-# Surface points the greedy cover works on; every point is checked after it.
-_COVER_POINTS = 6000
+_GRID = 20
+_SMALLEST_SPACING = 0.003
 # Bump when the fit changes, so that old cache entries are not read.
-_FIT_VERSION = 1
+_FIT_VERSION = 2
 
 
 def cache_directory():
@@ -89,7 +90,7 @@ def _subdivide(vertices, faces, edge):
     return np.unique(np.round(points, 12), axis=0)
 
 
-def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=MOST_SPHERES):
+def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     """
     Fit spheres whose union covers a triangle mesh's whole surface.
 
@@ -97,15 +98,20 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=MOST_SPH
     :param faces: (f, 3) triangles as vertex indices
     :param edge: longest edge of the subdivided surface in [m]
     :param excess: how far a sphere may first reach beyond the surface, in [m]
-    :param most: most spheres
+    :param most: most spheres; default ``MOST_SPHERES`` or more for a large surface
     :return: (k, 4) spheres: centre x, y, z and radius, in [m]
     """
     vertices = np.asarray(vertices, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
+    if most is None:
+        triangles = vertices[faces]
+        area = 0.5 * np.sum(np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0],
+                                                    triangles[:, 2] - triangles[:, 0]), axis=1))
+        most = int(np.clip(area / _AREA_PER_SPHERE, MOST_SPHERES, 2 * MOST_SPHERES))
     points = _subdivide(vertices, faces, edge)
     slack = edge / math.sqrt(3.0)
     low, high = points.min(axis=0), points.max(axis=0)
-    spacing = max(float(np.max(high - low)), 1e-6) / _GRID
+    spacing = max(float(np.max(high - low)) / _GRID, _SMALLEST_SPACING)
     axes = [np.arange(lo + 0.5 * spacing, hi, spacing) if hi - lo > spacing else
             np.array([0.5 * (lo + hi)]) for lo, hi in zip(low, high)]
     grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
@@ -113,17 +119,37 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=MOST_SPH
     if not len(inside):
         # Too thin for the grid (or open): one sphere about the middle covers it.
         inside = 0.5 * (low + high)[None]
-    sample = points[::max(1, len(points) // _COVER_POINTS)]
-    squared = _squared_distances(inside, sample)
-    depth = np.sqrt(squared.min(axis=1))
+    depth = np.sqrt(np.min([_squared_distances(inside, points[start:start + 4096]).min(axis=1)
+                            for start in range(0, len(points), 4096)], axis=0))
     while True:
-        spheres = _cover(sample, inside, squared, depth, excess)
+        spheres = _cover(points, inside, depth, excess)
         if len(spheres) <= most:
             break
-        excess *= 1.5
-    _grow_to_cover(spheres, points)
+        excess *= 1.25
+    _shrink(spheres, points)
     spheres[:, 3] += slack
     return spheres
+
+
+def _shrink(spheres, points):
+    """
+    Shrink each sphere to the points it alone must hold.
+
+    Each point goes to the sphere that holds it deepest (relative to the radius); a
+    sphere's radius becomes the distance to its farthest point. Every point stays held,
+    and no sphere grows.
+    """
+    depth = np.full(len(points), -np.inf)
+    owner = np.zeros(len(points), dtype=np.int64)
+    for index, sphere in enumerate(spheres):
+        share = 1.0 - np.linalg.norm(points - sphere[:3], axis=1) / sphere[3]
+        better = share > depth
+        depth[better], owner[better] = share[better], index
+    for index, sphere in enumerate(spheres):
+        mine = points[owner == index]
+        sphere[3] = np.max(np.linalg.norm(mine - sphere[:3], axis=1)) if len(mine) else 0.0
+    keep = spheres[:, 3] > 0.0
+    spheres[~keep, 3] = 0.0
 
 
 def _squared_distances(left, right):
@@ -133,10 +159,12 @@ def _squared_distances(left, right):
     return np.maximum(squared, 0.0, out=squared)
 
 
-def _cover(points, candidates, squared, depth, excess):
+def _cover(points, candidates, depth, excess):
     """Return spheres from ``candidates`` that cover every point, chosen greedily."""
     radii = depth + excess
-    covers = squared <= (radii * radii)[:, None]
+    covers = np.concatenate([
+        _squared_distances(candidates, points[start:start + 4096]) <= (radii * radii)[:, None]
+        for start in range(0, len(points), 4096)], axis=1)
     gains = covers.sum(axis=1)
     uncovered = np.ones(len(points), dtype=bool)
     chosen = []
@@ -150,19 +178,14 @@ def _cover(points, candidates, squared, depth, excess):
         gains -= covers[:, newly].sum(axis=1)
     spheres = np.column_stack([candidates[chosen], radii[chosen]]) if chosen else \
         np.array([[*candidates[0], radii[0]]])
-    return spheres
-
-
-def _grow_to_cover(spheres, points):
-    """Grow, for each point no sphere holds, the sphere that needs to grow least."""
-    for start in range(0, len(points), 8192):
-        block = points[start:start + 8192]
-        reach = np.sqrt(_squared_distances(block, spheres[:, :3])) - spheres[None, :, 3]
-        outside = np.flatnonzero(reach.min(axis=1) > 0.0)
-        for row in outside:
-            reach_row = np.linalg.norm(spheres[:, :3] - block[row], axis=1) - spheres[:, 3]
-            nearest = int(np.argmin(reach_row))
-            spheres[nearest, 3] += max(reach_row[nearest], 0.0)
+    # A corner no candidate reaches gets a sphere of radius ``excess`` centred on it,
+    # which reaches no further beyond the surface than the others.
+    corners = []
+    left = points[uncovered]
+    while len(left):
+        corners.append([*left[0], excess])
+        left = left[np.linalg.norm(left - left[0], axis=1) > excess]
+    return np.vstack([spheres, corners]) if corners else spheres
 
 
 def fit_cached(vertices, faces, directory=None):

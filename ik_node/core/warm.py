@@ -6,6 +6,7 @@ topics open, ``path.solve_path`` before its timed solve.
 """
 
 from ik_node.core.chain import Chain, Joint
+from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
 from ik_node.core.settings import PathSettings
 from ik_node.core.solver import PARALLEL_BATCH, Solver
@@ -44,3 +45,13 @@ def warm_up():
     solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
     joint_frames(chain, np.zeros(2))
     kinematics(chain, np.zeros(2))
+    # The collision checks: a sphere on each joint frame and the tool, one box.
+    spheres = {name: np.array([[0.0, 0.0, 0.0, 0.05]]) for name in ('turn', 'slide', 'tool')}
+    model = model_from_spheres(None, chain, spheres, source='warm-up')
+    box = obstacle('warm/0', 'box', [2.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.1, 0.1, 0.1])
+    checked = Solver(chain, collision=model, world=World([box]))
+    checked.solve_batch(goals)
+    checked.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    solve_path(checked, goals[:1], None, None, unhurried)
+    checked.collisions(np.zeros((1, 2)))
+    checked.placed_spheres(np.zeros(2))

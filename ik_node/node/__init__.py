@@ -55,6 +55,7 @@ class IKNode(Node):
         self.robot.start(self.diagnostics)
         self.goals = GoalServer(self, self.robot, self.diagnostics)
         self.paths = PathServer(self, self.robot, self.diagnostics)
+        self.robot.world_changed = self.goals.show_world
         self.get_logger().info(f'serving {self.robot.describe(self.robot.config)}')
 
     def destroy_node(self):

@@ -15,7 +15,7 @@ import time
 
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (goal_from_point, goal_from_pose, joint_state, markers,
-                                 stamp_is_zero)
+                                 obstacle_markers, sphere_markers, stamp_is_zero)
 from ik_node.core import GoalError
 from ik_node.node.topics import INLINE_SECONDS, QUEUE_DEPTH, topic_qos
 import numpy as np
@@ -210,14 +210,36 @@ class GoalServer:
                 self._robot.previous_solution = result.positions
         if goals and self._marker_publisher.get_subscription_count() > 0:
             stamp, position, _ = goals[-1]
-            self._marker_publisher.publish(markers(config.chain, results[-1].positions,
-                                                   position, stamp))
+            self._marker_publisher.publish(self._markers(config, results[-1].positions,
+                                                         position, stamp))
         return later
+
+    def _markers(self, config, positions, goal_position, stamp):
+        """Return the answer, the goal, the obstacles and (if asked) the robot's spheres."""
+        array = markers(config.chain, positions, goal_position, stamp)
+        frame = config.chain.base_frame
+        array.markers += obstacle_markers(config.solver.world, frame, stamp)
+        if config.values['publish_collision_spheres'] and config.collision is not None:
+            array.markers += sphere_markers(config.solver.placed_spheres(positions), frame,
+                                            stamp)
+        return array
+
+    def show_world(self, config):
+        """Publish the obstacles (and spheres at the last answer) on markers."""
+        stamp = self._node.get_clock().now().to_msg()
+        positions = self._robot.previous_solution
+        if positions is None or len(positions) != config.chain.dof:
+            positions = config.initial_positions
+        from ik_node.core import forward_kinematics
+        here = forward_kinematics(config.chain, positions)[:config.chain.goal_size, 3]
+        self._marker_publisher.publish(self._markers(config, positions, here, stamp))
 
     def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size,
                 seed_words):
         self._diagnostics.report.answered(result.converged, solve_time_ms)
-        published = result.converged or config.publish_unconverged
+        # An unconverged answer is published only when it is known free: never a
+        # configuration in collision.
+        published = result.converged or (config.publish_unconverged and result.free)
         if published:
             self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
         if result.converged:
@@ -236,4 +258,6 @@ class GoalServer:
             'position_error': result.position_error,
             'orientation_error': result.orientation_error,
             'method': config.settings.method, 'solve_time_ms': solve_time_ms,
-            'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words})
+            'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words,
+            'collision_check': config.collision_check,
+            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})})

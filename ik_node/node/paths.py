@@ -122,4 +122,6 @@ class PathServer:
             'duration': float(result.times[-1]), 'solution_published': published,
             'iterations': result.iterations, 'position_error': result.position_error,
             'method': config.settings.method, 'solve_time_ms': result.solve_time * 1e3,
-            'chain_source': config.source, 'seed': seed_words})
+            'chain_source': config.source, 'seed': seed_words,
+            'collision_check': config.collision_check,
+            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})})

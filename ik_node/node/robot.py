@@ -1,18 +1,25 @@
 """
-The robot model room: the one object that owns the chain and swaps it whole.
+The robot model room: the one object that owns the robot model and swaps it whole.
 
-Fed by the node's parameters, the ``robot_description`` topic and ``joint_states``; every
-change builds a complete new ``Config`` (``params.build_config``) and swaps it in one
-assignment, or refuses with a reason and keeps the last good one. Goals and paths take
-``config`` once when they arrive and use that one to the end.
+The model is a ``Config``: the chain, its collision model and the world, with the solver
+bound to them. It is fed by the node's parameters, ``robot_description`` (the URDF),
+``robot_description_semantic`` (the SRDF, as MoveIt shares it), ``collision_objects``
+(obstacles as markers) and ``joint_states`` (where the joints the chain does not move
+stand, and the seed of the joint_states policy). Every change builds a complete new
+``Config`` and swaps it in one assignment, or refuses with a reason and keeps the last
+good one. Goals and paths take ``config`` once when they arrive and use that one to the
+end: an obstacle change takes effect for the goals that arrive after it, never in the
+middle of one, and goals already queued keep the world they were queued with.
 """
 
 import dataclasses
 import time
 
+from ik_node.conversions import marker_fields
 from ik_node.core import IKError
 from ik_node.core.limits import shorten_text
 from ik_node.node.topics import JOINT_STATE_MAX_AGE, latched_qos
+from ik_node.obstacles import apply_markers
 from ik_node.params import build_config, coupled_parameters, PARAMETERS
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -20,11 +27,18 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rcl_interfaces.srv import SetParameters
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
-__all__ = ['RobotModel']
+__all__ = ['RobotModel', 'STANDING_JOINT_TOLERANCE', 'STANDING_REBUILD_PERIOD']
+
+#: A joint the chain does not move must move this much in joint_states, in [rad] or [m],
+#: for the collision model to be placed anew.
+STANDING_JOINT_TOLERANCE = 1e-3
+#: ... and at most this often, in [s].
+STANDING_REBUILD_PERIOD = 1.0
 
 _TYPES = {
     'string': ParameterType.PARAMETER_STRING,
@@ -81,11 +95,18 @@ class RobotModel:
         if unset:
             node.set_parameters(unset)
         self._topic_description = None
+        self._topic_semantic = None
+        self._obstacles, self._obstacles_file = None, None
+        self._standing = {}
+        self._standing_built = -np.inf
         self.config = self._build(self._parameter_values())
+        self._keep_world(self.config)
         self._pending_change = None
         self._apply_parameter_requests_whole()
         #: The last converged answer, the seed of the ``previous`` policy.
         self.previous_solution = None
+        #: Called with the new configuration when the world or the model changes.
+        self.world_changed = None
         self._joint_state = None
 
     def start(self, diagnostics):
@@ -97,9 +118,15 @@ class RobotModel:
         # reliable and best-effort publishers.
         node.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  qos_profile_sensor_data)
-        # The robot's URDF as robot_state_publisher shares it: latched (transient local).
+        # The robot's URDF as robot_state_publisher shares it: latched (transient local);
+        # its SRDF as MoveIt shares it, and obstacles, the same way.
         node.create_subscription(String, 'robot_description', self._on_robot_description,
                                  latched_qos())
+        node.create_subscription(String, 'robot_description_semantic', self._on_semantic,
+                                 latched_qos())
+        node.create_subscription(MarkerArray, 'collision_objects', self._on_collision_objects,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def _declared(self):
         """Yield (name, kind, value) of every parameter of the table; None when unset."""
@@ -114,28 +141,87 @@ class RobotModel:
 
     @staticmethod
     def describe(config):
-        """Return the chain and method of a configuration in words."""
+        """Return the chain, method and collision checking of a configuration in words."""
         chain = config.chain
         kind = 'planar' if chain.planar else 'spatial'
         return (f'{kind} chain {shorten_text(chain.base_frame)} -> '
                 f'{shorten_text(chain.tip_frame)} with {chain.dof} joints '
                 f'({shorten_text(", ".join(chain.joint_names))}), method '
-                f'{config.settings.method}')
+                f'{config.settings.method}, {config.describe_collision()}')
 
-    def _build(self, values):
+    def _build(self, values, semantic=None):
         """
         Build a configuration; the robot_description topic fills in for an absent URDF.
 
         Precedence: the robot_description parameter, then urdf_file, then the URDF last
         received on the robot_description topic (used once tip_link names its tool
-        link), then the planar chain.
+        link), then the planar chain; the srdf_file parameter, then the SRDF last received
+        on robot_description_semantic. The world is the obstacles the node holds, or
+        collision_objects_file's when that parameter changes.
         """
+        semantic = self._topic_semantic if semantic is None else semantic
+        arguments = {'semantic': semantic or None, 'joint_positions': self._standing,
+                     'warn': self._node.get_logger().warn}
         text = self._topic_description
         if text and not values['robot_description'] and not values['urdf_file'] and \
                 values['tip_link']:
-            config = build_config({**values, 'robot_description': text})
-            return dataclasses.replace(config, source='robot_description topic')
-        return build_config(values)
+            config = build_config({**values, 'robot_description': text}, **arguments)
+            config = dataclasses.replace(config, source='robot_description topic')
+        else:
+            config = build_config(values, **arguments)
+        if self._obstacles is not None and \
+                values['collision_objects_file'] == self._obstacles_file:
+            config = config.with_world(self._obstacles)
+        return config
+
+    def _keep_world(self, config):
+        """Hold the world of a configuration swapped in, for the next to keep."""
+        world = config.solver.world
+        self._obstacles = {obstacle.name: obstacle for obstacle in world.obstacles} \
+            if world is not None else {}
+        self._obstacles_file = config.values['collision_objects_file']
+
+    def _on_semantic(self, message):
+        try:
+            values = self._parameter_values()
+            if values['srdf_file']:
+                self._node.get_logger().info('an SRDF arrived on robot_description_semantic; '
+                                             'the srdf_file parameter takes precedence')
+                return
+            try:
+                config = self._build(values, semantic=message.data)
+            except IKError as error:
+                reason = f'SRDF from robot_description_semantic refused, the old model ' \
+                         f'serves: {error}'
+                self._node.get_logger().error(reason)
+                self.report.chain_refused(reason)
+                return
+            self._topic_semantic = message.data
+            self._swap(config)
+        except Exception:  # noqa: B902 - the boundary: a bug keeps the old model
+            self._diagnostics.report_failure('a robot_description_semantic message')
+
+    def _on_collision_objects(self, message):
+        try:
+            config = self.config
+            try:
+                obstacles = apply_markers(self._obstacles or {}, marker_fields(message),
+                                          config.chain.base_frame)
+                config = config.with_world(obstacles)
+            except IKError as error:
+                reason = f'collision_objects refused: {error}'
+                self._node.get_logger().error(shorten_text(reason, 2000))
+                self.report.chain_refused(reason)
+                return
+            self._obstacles = obstacles
+            self.config = config
+            self.report.chain_refused(None)
+            self._node.get_logger().info(f'world now holds {len(obstacles)} obstacles '
+                                         f'(collision_check: {config.collision_check})')
+            if self.world_changed:
+                self.world_changed(config)
+        except Exception:  # noqa: B902 - the boundary: a bug keeps the old world
+            self._diagnostics.report_failure('a collision_objects message')
 
     def _on_robot_description(self, message):
         try:
@@ -170,9 +256,12 @@ class RobotModel:
                 config.chain.base_frame != self.config.chain.base_frame:
             self.previous_solution = None
         self.config = config
+        self._keep_world(config)
         self.report.chain_refused(None)
         self._node.get_logger().info(f'now serving {self.describe(config)} '
                                      f'(from {config.source})')
+        if self.world_changed:
+            self.world_changed(config)
 
     def _on_set_parameters(self, parameters):
         """Build a whole new configuration from the candidate values; swap it in or refuse."""
@@ -232,8 +321,33 @@ class RobotModel:
         return SetParametersResult(successful=True)
 
     def _on_joint_states(self, message):
-        if len(message.name) == len(message.position):
-            self._joint_state = (dict(zip(message.name, message.position)), time.monotonic())
+        if len(message.name) != len(message.position):
+            return
+        state = dict(zip(message.name, message.position))
+        self._joint_state = (state, time.monotonic())
+        standing = self.config.standing_joints
+        if not standing or time.monotonic() - self._standing_built < STANDING_REBUILD_PERIOD:
+            return
+        moved = {name: float(state[name]) for name in standing if name in state and
+                 np.isfinite(state[name]) and abs(state[name] - self._standing.get(name, 0.0))
+                 > STANDING_JOINT_TOLERANCE}
+        if not moved:
+            return
+        try:
+            self._standing_built = time.monotonic()
+            previous, self._standing = self._standing, {**self._standing, **moved}
+            try:
+                config = self._build(self.config.values)
+            except IKError as error:
+                self._standing = previous
+                self._node.get_logger().error(f'collision model not moved to joint_states: '
+                                              f'{error}', throttle_duration_sec=10.0)
+                return
+            self.config = config
+            if self.world_changed:
+                self.world_changed(config)
+        except Exception:  # noqa: B902 - the boundary: a bug keeps the old model
+            self._diagnostics.report_failure('placing the collision model at joint_states')
 
     def seed(self, config):
         """

@@ -1,0 +1,381 @@
+"""The collision model: sphere fits, pairs, the world, and answers free of collision."""
+
+import dataclasses
+import math
+import os
+
+from conftest import EXAMPLES, PANDA_URDF, ROBOTS, UR5_URDF
+from ik_node.core import (chain_from_urdf_file, forward_kinematics, joint_frames,
+                          matrix_to_quaternion, planar_chain, Solver)
+from ik_node.core.collision import (CollisionError, model_from_spheres, model_from_urdf,
+                                    obstacle, read_sphere_file, srdf_disabled_pairs, World)
+from ik_node.core.path import solve_path
+from ik_node.core.spheres import fit_cached, fit_spheres
+from ik_node.obstacles import apply_markers, read_obstacle_file
+from ik_node.params import build_config, ParameterError, read_parameter_file, resolve_path
+import numpy as np
+import pytest
+import trimesh
+
+MESHES = sorted((ROBOTS / 'meshes').glob('*/*.stl'))
+
+
+def _panda_config(**values):
+    return build_config({**read_parameter_file(EXAMPLES / 'panda.yaml'), **values},
+                        base_dir=EXAMPLES)
+
+
+# --- the fit ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('mesh_path', MESHES, ids=lambda path: f'{path.parent.name}/{path.stem}')
+def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
+    mesh = trimesh.load(mesh_path)
+    spheres = fit_cached(mesh.vertices, mesh.faces)
+    assert 1 <= len(spheres) <= 96
+    count = int(mesh.area / 0.002 ** 2)
+    samples, _ = trimesh.sample.sample_surface(mesh, count, seed=7)
+    points = np.vstack([mesh.vertices, samples])
+    outside = np.min(np.linalg.norm(points[:, None] - spheres[None, :, :3], axis=-1)
+                     - spheres[None, :, 3], axis=1)
+    assert outside.max() <= 0.0, f'{np.sum(outside > 0)} points outside every sphere'
+    # Little excess: no sphere reaches more than 3 cm beyond the mesh's box.
+    low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    assert np.all(spheres[:, :3] - spheres[:, 3:] >= low - 0.03)
+    assert np.all(spheres[:, :3] + spheres[:, 3:] <= high + 0.03)
+
+
+def test_a_box_is_covered_by_few_spheres_that_stay_close():
+    box = trimesh.creation.box(extents=[0.2, 0.1, 0.05])
+    spheres = fit_spheres(box.vertices, box.faces)
+    assert 2 <= len(spheres) <= 48
+    # Every corner is inside; no sphere reaches 2.5 cm beyond the box.
+    corners = np.array(box.vertices)
+    assert np.all(np.min(np.linalg.norm(corners[:, None] - spheres[None, :, :3], axis=-1)
+                         - spheres[None, :, 3], axis=1) <= 0.0)
+    reach = np.abs(spheres[:, :3]) + spheres[:, 3:]
+    assert np.all(reach <= np.array([0.1, 0.05, 0.025]) + 0.025)
+
+
+def test_fits_are_cached_by_content(tmp_path):
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    first = fit_cached(box.vertices, box.faces, tmp_path)
+    assert len(list((tmp_path / 'spheres').glob('*.npy'))) == 1
+    np.testing.assert_array_equal(fit_cached(box.vertices, box.faces, tmp_path), first)
+    assert len(list((tmp_path / 'spheres').glob('*.npy'))) == 1
+    fit_cached(box.vertices * 1.5, box.faces, tmp_path)
+    assert len(list((tmp_path / 'spheres').glob('*.npy'))) == 2
+
+
+# --- the model ----------------------------------------------------------------------------
+
+def test_the_panda_model_holds_every_link_with_geometry_and_names_its_pairs():
+    config = _panda_config()
+    model = config.collision
+    assert set(model.link_names) == {f'panda_link{i}' for i in range(8)} | {
+        'panda_hand', 'panda_leftfinger', 'panda_rightfinger'}
+    skipped = {frozenset(pair[:2]): pair[2] for pair in model.skipped}
+    assert skipped[frozenset(('panda_link1', 'panda_link2'))] == 'adjacent'
+    assert skipped[frozenset(('panda_hand', 'panda_link7'))] == 'on one rigid body'
+    assert skipped[frozenset(('panda_hand', 'panda_link6'))] == 'disabled by the SRDF'
+    assert skipped[frozenset(('panda_link0', 'panda_link2'))] == 'disabled by the SRDF'
+    assert skipped[frozenset(('panda_hand', 'panda_leftfinger'))] == 'on one rigid body'
+    checked = {frozenset((model.link_names[a], model.link_names[b])) for a, b in model.pairs}
+    assert frozenset(('panda_link1', 'panda_hand')) in checked
+    assert not checked & set(skipped)
+    assert 'link pairs checked' in model.describe_pairs()
+    assert config.collision_check == 'self'
+
+
+def _reference_contacts(config, positions):
+    """Check configurations by brute force in numpy: every sphere pair, every obstacle."""
+    model, world = config.collision, config.solver.world
+    frames, _ = joint_frames(config.chain, positions)
+    results = []
+    for q_frames in frames:
+        placed = []
+        for link, spheres in enumerate(model.link_spheres):
+            frame = model.link_frames[link]
+            carrier = np.eye(4) if frame < 0 else q_frames[frame]
+            pose = carrier @ model.link_offsets[link]
+            placed.append((spheres[:, :3] @ pose[:3, :3].T + pose[:3, 3],
+                           spheres[:, 3] + model.padding))
+        hit = False
+        for a, b in model.pairs:
+            gaps = np.linalg.norm(placed[a][0][:, None] - placed[b][0][None], axis=-1)
+            hit |= bool(np.any(gaps < placed[a][1][:, None] + placed[b][1][None]))
+        for link, (centres, radii) in enumerate(placed):
+            if model.link_frames[link] < 0 or world is None:
+                continue
+            for item in world.obstacles:
+                local = (centres - item.pose[:3, 3]) @ item.pose[:3, :3]
+                half = item.size / 2
+                if item.kind == 'box':
+                    gap = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+                elif item.kind == 'sphere':
+                    gap = np.maximum(np.linalg.norm(local, axis=1) - half[0], 0.0)
+                else:
+                    radial = np.maximum(np.hypot(local[:, 0], local[:, 1]) - half[0], 0.0)
+                    gap = np.hypot(radial, np.maximum(np.abs(local[:, 2]) - half[2], 0.0))
+                hit |= bool(np.any(gap < radii))
+        results.append(hit)
+    return np.array(results)
+
+
+@pytest.mark.parametrize('params', ['panda.yaml', 'panda_shelf.yaml', 'ur5_table.yaml'])
+def test_the_kernel_check_agrees_with_a_brute_force_reference(params, rng):
+    config = build_config(read_parameter_file(EXAMPLES / params), base_dir=EXAMPLES)
+    positions = config.chain.random_configurations(rng, 300)
+    kernel_hits = np.array([hit is not None for hit in config.solver.collisions(positions)])
+    np.testing.assert_array_equal(kernel_hits, _reference_contacts(config, positions))
+    assert 0.0 < kernel_hits.mean() < 1.0
+
+
+def test_obstacles_of_each_kind_against_a_reference(rng):
+    chain = planar_chain([0.5, 0.5])
+    model = model_from_spheres(None, chain, {'tool': np.array([[0.0, 0.0, 0.0, 0.05]])})
+    rotation = [0.0, 0.0, math.sin(0.3), math.cos(0.3)]
+    world = World([obstacle('box/0', 'box', [0.6, 0.3, 0.0], rotation, [0.2, 0.1, 0.3]),
+                   obstacle('ball/0', 'sphere', [-0.5, 0.2, 0.0], [0, 0, 0, 1], [0.3] * 3),
+                   obstacle('can/0', 'cylinder', [0.0, -0.7, 0.05], [0.3, 0, 0, 1],
+                            [0.2, 0.2, 0.4])])
+    config = build_config({'link_lengths': [0.5, 0.5]})
+    config = dataclasses.replace(config, solver=Solver(chain, config.settings, model, world))
+    positions = chain.random_configurations(rng, 2000)
+    kernel_hits = np.array([hit is not None for hit in config.solver.collisions(positions)])
+    np.testing.assert_array_equal(kernel_hits, _reference_contacts(config, positions))
+    names = {hit[1] for hit in config.solver.collisions(positions) if hit}
+    assert names == {'box/0', 'ball/0', 'can/0'}
+
+
+def test_padding_grows_every_sphere():
+    plain, padded = _panda_config(), _panda_config(collision_padding=0.05)
+    assert np.allclose(padded.collision.kernel_arrays[1] - plain.collision.kernel_arrays[1], 0.05)
+    seeds = plain.chain.random_configurations(np.random.default_rng(3), 200)
+    plain_hits = [hit is not None for hit in plain.solver.collisions(seeds)]
+    padded_hits = [hit is not None for hit in padded.solver.collisions(seeds)]
+    assert sum(padded_hits) > sum(plain_hits)
+    assert all(p for p, q in zip(padded_hits, plain_hits) if q)
+
+
+def test_fingers_stand_where_joint_states_put_them():
+    closed = _panda_config()
+    opened = build_config(read_parameter_file(EXAMPLES / 'panda.yaml'), base_dir=EXAMPLES,
+                          joint_positions={'panda_finger_joint1': 0.04})
+    assert closed.standing_joints == ('panda_finger_joint1', 'panda_finger_joint2')
+    q = closed.chain.middle_configuration()
+    index = closed.collision.link_names.index('panda_leftfinger')
+    start, end = closed.collision.kernel_arrays[2][index:index + 2]
+    moved = opened.solver.placed_spheres(q)[start:end, :3] - \
+        closed.solver.placed_spheres(q)[start:end, :3]
+    assert np.allclose(np.linalg.norm(moved, axis=1), 0.04)
+
+
+# --- answers ------------------------------------------------------------------------------
+
+def _free_goals(config, rng, count):
+    """Return tool poses of random configurations the model finds free."""
+    draws = config.chain.random_configurations(rng, 4 * count)
+    free = draws[[hit is None for hit in config.solver.collisions(draws)]][:count]
+    tool = forward_kinematics(config.chain, free)
+    return tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3])
+
+
+@pytest.mark.parametrize('params', ['panda.yaml', 'panda_shelf.yaml', 'ur5_table.yaml'])
+def test_answers_are_free_and_goals_with_a_free_answer_are_met(params, rng):
+    config = build_config(read_parameter_file(EXAMPLES / params), base_dir=EXAMPLES)
+    positions, quaternions = _free_goals(config, rng, 150)
+    seeds = config.chain.random_configurations(rng, len(positions))
+    batch = config.solver.solve_batch(positions, quaternions, seeds)
+    assert batch.converged.mean() >= 0.97
+    answers = batch.positions[batch.converged]
+    assert not any(_reference_contacts(config, answers))
+    # One at a time gives the same answers, bit for bit.
+    for index in range(0, len(positions), 25):
+        single = config.solver.solve(positions[index], quaternions[index], seeds[index])
+        np.testing.assert_array_equal(single.positions, batch.positions[index])
+
+
+def test_a_goal_met_only_in_collision_names_the_pair_and_gives_no_free_answer():
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    # The tool below the table top: only answers through the table meet it.
+    result = config.solver.solve([0.4, 0.1, -0.05], [1.0, 0.0, 0.0, 0.0])
+    assert not result.converged and result.reason == 'collision'
+    assert result.contact[1] == 'table/0' and result.contact[0] in config.collision.link_names
+    assert 'table/0' in result.message
+    unchecked = build_config({**read_parameter_file(EXAMPLES / 'ur5_table.yaml'),
+                              'collision_check': False}, base_dir=EXAMPLES)
+    assert unchecked.solver.solve([0.4, 0.1, -0.05], [1.0, 0.0, 0.0, 0.0]).converged
+    assert unchecked.collision_check == 'off (disabled by parameter)'
+
+
+def test_a_path_stops_before_the_first_point_in_collision():
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    start = config.initial_positions
+    here = forward_kinematics(config.chain, start)[:3, 3]
+    # Straight down through the table top.
+    result = solve_path(config.solver, [here - [0.0, 0.0, here[2] + 0.1]], None, start,
+                        config.path_settings)
+    assert result.reason == 'collision' and result.contact[1] == 'table/0'
+    assert 0.0 < result.fraction < 1.0
+    assert not any(_reference_contacts(config, result.positions[1:]))
+
+
+# --- inputs -------------------------------------------------------------------------------
+
+def test_sphere_files_in_curobos_layout_load(tmp_path):
+    path = tmp_path / 'spheres.yml'
+    path.write_text('collision_spheres:\n  panda_link1:\n    - center: [0.0, 0.0, -0.1]\n'
+                    '      radius: 0.08\n  panda_hand:\n    - {center: [0, 0, 0.05], '
+                    'radius: 0.06}\n')
+    spheres = read_sphere_file(path)
+    assert set(spheres) == {'panda_link1', 'panda_hand'}
+    config = _panda_config(collision_spheres_file=str(path))
+    assert config.collision.sphere_count == 2 and config.collision.source == 'sphere file'
+    assert config.collision_check == 'self'
+
+
+@pytest.mark.parametrize('body, fragment', [
+    ('panda_link1:\n  - {center: [0, 0, 0], radius: -0.1}\n', 'radius -0.1'),
+    ('panda_link1:\n  - {center: [0, 0, 0], radius: 0}\n', 'radius 0'),
+    ('panda_link1:\n  - {center: [0, 0, 0], radius: .nan}\n', 'radius nan'),
+    ('panda_link1:\n  - {center: [0, 0, 0], radius: 1000}\n', 'radius 1000'),
+    ('panda_link1:\n  - {center: [0, .nan, 0], radius: 0.1}\n', 'centre'),
+    ('panda_link1:\n  - {center: [0, 0], radius: 0.1}\n', 'centre'),
+    ('no_such_link:\n  - {center: [0, 0, 0], radius: 0.1}\n', "'no_such_link'"),
+    ('[1, 2]\n', 'must map link names'),
+    ('panda_link1: {a: 1\n', 'not valid YAML'),
+])
+def test_bad_sphere_files_are_refused_naming_the_problem(tmp_path, body, fragment):
+    path = tmp_path / 'spheres.yml'
+    path.write_text(body)
+    with pytest.raises(CollisionError, match='sphere file') as error:
+        _panda_config(collision_spheres_file=str(path))
+    assert fragment in str(error.value)
+
+
+def test_srdf_pairs_with_unknown_links_are_warned_and_ignored():
+    lines = []
+    pairs = srdf_disabled_pairs('<robot name="r"><disable_collisions link1="a" link2="b"/>'
+                                '<disable_collisions link1="a" link2="ghost"/></robot>',
+                                {'a', 'b'}, lines.append)
+    assert pairs == {frozenset(('a', 'b'))}
+    assert len(lines) == 1 and "'ghost'" in lines[0]
+    with pytest.raises(CollisionError, match='malformed SRDF'):
+        srdf_disabled_pairs('<robot', {'a'}, lines.append)
+
+
+def test_a_urdf_whose_meshes_are_missing_names_the_first_and_the_ways_out(tmp_path):
+    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/',
+                                          'package://ik_node/robots/nowhere/')
+    (tmp_path / 'panda.urdf').write_text(text)
+    with pytest.raises(CollisionError) as error:
+        _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
+    message = str(error.value)
+    assert 'nowhere/link0.stl' in message and 'collision_spheres_file' in message and \
+        'collision_check: false' in message
+    assert _panda_config(urdf_file=str(tmp_path / 'panda.urdf'),
+                         collision_check=False).chain.dof == 7
+
+
+@pytest.mark.parametrize('content, fragment', [
+    (b'', 'is empty'),
+    (b'solid nothing\nendsolid nothing\n', 'holds no triangles'),
+    (b'\x00\x01 not an stl at all', ''),
+])
+def test_bad_meshes_are_refused_naming_the_file(tmp_path, content, fragment):
+    (tmp_path / 'bad.stl').write_bytes(content)
+    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/link3.stl',
+                                          'bad.stl')
+    (tmp_path / 'panda.urdf').write_text(text)
+    with pytest.raises(CollisionError, match='bad.stl') as error:
+        _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
+    assert fragment in str(error.value) and 'panda_link3' in str(error.value)
+
+
+def test_a_fifo_mesh_is_refused_without_blocking(tmp_path):
+    os.mkfifo(tmp_path / 'fifo.stl')
+    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/link3.stl',
+                                          'fifo.stl')
+    (tmp_path / 'panda.urdf').write_text(text)
+    with pytest.raises(CollisionError, match='not a regular file'):
+        _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
+
+
+def test_a_mesh_over_the_size_limit_is_refused(tmp_path, monkeypatch):
+    import ik_node.core.collision as collision
+    monkeypatch.setattr(collision, 'MAX_MESH_BYTES', 1000)
+    with pytest.raises(CollisionError, match='larger than the limit of 1000 bytes'):
+        model_from_urdf(PANDA_URDF.read_text(),
+                        chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand'),
+                        resolve_path)
+
+
+def _marker(**fields):
+    marker = {'ns': 'n', 'id': 0, 'type': 1, 'action': 0, 'frame_id': '',
+              'position': [0.5, 0.0, 0.0], 'orientation': [0.0, 0.0, 0.0, 1.0],
+              'scale': [0.1, 0.1, 0.1]}
+    marker.update(fields)
+    return marker
+
+
+@pytest.mark.parametrize('fields, fragment', [
+    ({'scale': [0.1, math.nan, 0.1]}, 'scale'),
+    ({'scale': [0.1, 0.0, 0.1]}, 'scale'),
+    ({'scale': [-0.1, 0.1, 0.1]}, 'scale'),
+    ({'type': 10}, 'MESH_RESOURCE'),
+    ({'type': 99}, 'type 99'),
+    ({'frame_id': 'world'}, "frame 'world'"),
+    ({'position': [math.inf, 0.0, 0.0]}, 'position'),
+    ({'orientation': [0.0, 0.0, 0.0, 0.0]}, 'orientation'),
+    ({'action': 7}, 'action 7'),
+])
+def test_bad_markers_refuse_the_whole_change_naming_the_marker(fields, fragment):
+    current = apply_markers({}, [_marker(id=1)], 'base_link')
+    with pytest.raises(CollisionError) as error:
+        apply_markers(current, [_marker(id=2), _marker(ns='bad', id=5, **fields)], 'base_link')
+    assert 'bad/5' in str(error.value) and fragment in str(error.value)
+    assert 'the whole change is refused' in str(error.value)
+    assert list(current) == ['n/1']
+
+
+def test_markers_add_replace_delete_and_delete_all():
+    world = apply_markers({}, [_marker(id=1), _marker(id=2, type=2), _marker(id=3, type=3)],
+                          'base_link')
+    assert [world[name].kind for name in sorted(world)] == ['box', 'sphere', 'cylinder']
+    world = apply_markers(world, [_marker(id=1, scale=[1.0, 2.0, 3.0]), _marker(id=2, action=2)],
+                          'base_link')
+    assert sorted(world) == ['n/1', 'n/3'] and list(world['n/1'].size) == [1.0, 2.0, 3.0]
+    assert apply_markers(world, [_marker(action=3)], 'base_link') == {}
+
+
+def test_more_than_ten_thousand_obstacles_are_refused():
+    with pytest.raises(CollisionError, match='limit is 10000'):
+        apply_markers({}, [_marker(id=i) for i in range(10_001)], 'base_link')
+
+
+def test_the_shipped_obstacle_files_load(tmp_path):
+    table = read_obstacle_file(EXAMPLES / 'objects_table_ur5.yaml', 'base_link')
+    assert list(table) == ['table/0'] and table['table/0'].pose[2, 3] + 0.05 == 0.0
+    shelf = read_obstacle_file(EXAMPLES / 'objects_shelf_panda.yaml', 'panda_link0')
+    assert len(shelf) == 5
+    with pytest.raises(ParameterError, match='not the chain'):
+        build_config({**read_parameter_file(EXAMPLES / 'panda_shelf.yaml'),
+                      'collision_objects_file': str(EXAMPLES / 'objects_table_ur5.yaml')},
+                     base_dir=EXAMPLES)
+    (tmp_path / 'bad.yaml').write_text('markers: 3\n')
+    with pytest.raises(ParameterError, match='MarkerArray'):
+        read_obstacle_file(tmp_path / 'bad.yaml', 'base_link', ParameterError)
+
+
+def test_a_planar_chain_is_unchecked_and_says_why():
+    config = build_config({'link_lengths': [1.0, 1.0]})
+    assert config.collision is None
+    assert config.collision_check.startswith('off (a planar chain')
+
+
+def test_the_ur5_model_checks_against_the_table():
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    assert config.collision_check == 'self+world'
+    assert config.solver.collisions(config.initial_positions) == [None]
+    assert model_from_urdf(UR5_URDF.read_text(), config.chain, resolve_path).source == \
+        'URDF collision geometry'
