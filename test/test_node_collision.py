@@ -1,0 +1,152 @@
+"""Collision checking in the node as a user runs it: its console script over real DDS."""
+
+from conftest import EXAMPLES, free_configurations, ik_node_executable, spin_until
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ik_node.conversions import status_values
+from ik_node.core import forward_kinematics, matrix_to_quaternion
+from ik_node.params import build_config, read_parameter_file
+import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _pose_of(chain, configuration):
+    tool = forward_kinematics(chain, configuration)
+    return tool[:3, 3], matrix_to_quaternion(tool[:3, :3])
+
+
+def _box(marker_id, position, size, action=Marker.ADD, frame='panda_link0'):
+    marker = Marker(ns='test', id=marker_id, type=Marker.CUBE, action=action)
+    marker.header.frame_id = frame
+    marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = \
+        (float(v) for v in position)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in size)
+    return marker
+
+
+def test_the_shelf_scene_answers_free_goals_and_names_a_collision(start_node, ros_node, rng):
+    _, client = start_node('--params-file', str(EXAMPLES / 'panda_shelf.yaml'))
+    chain, configurations = free_configurations(EXAMPLES / 'panda_shelf.yaml', rng, 3)
+    config = build_config(read_parameter_file(EXAMPLES / 'panda_shelf.yaml'),
+                          base_dir=EXAMPLES)
+    for configuration in configurations:
+        answer = client.solve(*_pose_of(chain, configuration), timeout=10.0)
+        assert answer.converged, answer.values
+        assert answer.values['collision_check'] == 'self+world'
+        answered = np.array(answer.solution.position)
+        assert config.solver.collisions(answered) == [None]
+    # The hand inside the top board: every answer that meets it collides.
+    answer = client.solve([0.6, 0.0, 0.62], [0.0, 0.7071, 0.0, 0.7071], timeout=10.0)
+    assert not answer.converged and answer.values['reason'] == 'collision'
+    assert 'shelf/1' in answer.values['collision_pair'], answer.values
+    assert answer.solution is None
+
+
+def test_obstacles_on_collision_objects_take_effect_and_bad_ones_are_refused(
+        start_node, ros_node, rng):
+    process, client = start_node('--params-file', str(EXAMPLES / 'panda.yaml'))
+    chain, configurations = free_configurations(EXAMPLES / 'panda.yaml', rng, 1)
+    goal = _pose_of(chain, configurations[0])
+    assert client.solve(*goal, timeout=10.0).converged
+    reports = []
+    subscription = ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda array: reports.extend(
+            status for status in array.status if status.name == '/ik_node'), 10)
+    publisher = ros_node.create_publisher(MarkerArray, 'collision_objects', _LATCHED)
+    try:
+        # A box around the goal: the hand can meet the goal only inside it.
+        publisher.publish(MarkerArray(markers=[_box(1, goal[0], [0.3, 0.3, 0.3])]))
+
+        def blocked():
+            return client.solve(*goal, timeout=5.0).values.get('reason') == 'collision'
+        assert spin_until(ros_node, blocked, 20.0)
+        answer = client.solve(*goal, timeout=10.0)
+        assert answer.values['collision_pair'].endswith('test/1'), answer.values
+        assert answer.values['collision_check'] == 'self+world'
+        # A bad marker refuses the whole change: the box stays, the node says why.
+        bad = _box(2, [0.0, 0.0, 0.0], [float('nan'), 0.1, 0.1])
+        publisher.publish(MarkerArray(markers=[_box(1, goal[0], [0.3, 0.3, 0.3], Marker.DELETE),
+                                               bad]))
+        assert spin_until(ros_node, lambda: any(
+            status.level == DiagnosticStatus.ERROR and 'test/2' in status_values(status).get(
+                'last_refusal', '') for status in reports), 10.0)
+        assert client.solve(*goal, timeout=10.0).values['reason'] == 'collision'
+        # DELETE alone clears it.
+        publisher.publish(MarkerArray(markers=[_box(1, goal[0], [0.3, 0.3, 0.3],
+                                                    Marker.DELETE)]))
+        assert spin_until(ros_node, lambda: client.solve(*goal, timeout=5.0).converged, 20.0)
+        assert client.solve(*goal, timeout=10.0).values['collision_check'] == 'self'
+        assert process.alive()
+    finally:
+        ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(publisher)
+
+
+def test_obstacles_published_before_the_node_starts_reach_it(start_node, ros_node):
+    publisher = ros_node.create_publisher(MarkerArray, 'collision_objects', _LATCHED)
+    try:
+        publisher.publish(MarkerArray(markers=[_box(0, [0.0, 0.0, -0.05], [2.0, 2.0, 0.1],
+                                                    frame='base_link')]))
+        _, client = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'))
+        below = ([0.4, 0.1, -0.05], [1.0, 0.0, 0.0, 0.0])
+        assert spin_until(ros_node, lambda: client.solve(*below, timeout=5.0).values.get(
+            'reason') == 'collision', 20.0)
+    finally:
+        ros_node.destroy_publisher(publisher)
+
+
+def test_a_malformed_srdf_on_the_topic_is_refused_and_the_node_serves_on(
+        start_node, ros_node, rng):
+    process, client = start_node('-p', f'urdf_file:={EXAMPLES.parent / "robots/panda.urdf"}',
+                                 '-p', 'base_link:=panda_link0', '-p', 'tip_link:=panda_hand')
+    publisher = ros_node.create_publisher(String, 'robot_description_semantic', _LATCHED)
+    try:
+        publisher.publish(String(data='<robot name="panda"><disable_collisions'))
+        spin_until(ros_node, lambda: False, 1.0)
+        chain, configurations = free_configurations(EXAMPLES / 'panda.yaml', rng, 1)
+        answer = client.solve(*_pose_of(chain, configurations[0]), timeout=10.0)
+        assert answer.values['collision_check'] == 'self' and process.alive()
+    finally:
+        ros_node.destroy_publisher(publisher)
+    code, output = process.stop()
+    assert 'SRDF from robot_description_semantic refused' in output
+    assert 'malformed SRDF' in output
+
+
+def test_spheres_show_on_markers_when_asked(start_node, ros_node, rng):
+    _, client = start_node('--params-file', str(EXAMPLES / 'panda_shelf.yaml'),
+                           '-p', 'publish_collision_spheres:=true')
+    arrays = []
+    subscription = ros_node.create_subscription(MarkerArray, 'markers', arrays.append, 10)
+    try:
+        assert spin_until(ros_node, lambda: subscription.get_publisher_count() > 0, 10.0)
+        chain, configurations = free_configurations(EXAMPLES / 'panda.yaml', rng, 1)
+        client.solve(*_pose_of(chain, configurations[0]), timeout=10.0)
+        assert spin_until(ros_node, lambda: any(
+            any(m.ns == 'collision_spheres' for m in array.markers) for array in arrays), 10.0)
+        array = next(a for a in arrays if any(m.ns == 'collision_spheres' for m in a.markers))
+        namespaces = [marker.ns for marker in array.markers]
+        assert namespaces.count('obstacles') == 6  # DELETEALL and the shelf's five boxes
+        assert namespaces.count('collision_spheres') > 100
+    finally:
+        ros_node.destroy_subscription(subscription)
+
+
+def test_a_urdf_with_missing_meshes_is_refused_at_start_with_the_ways_out(tmp_path):
+    import subprocess
+    text = (EXAMPLES.parent / 'robots/panda.urdf').read_text().replace(
+        'package://ik_node/robots/meshes/panda/', 'missing/')
+    (tmp_path / 'panda.urdf').write_text(text)
+    done = subprocess.run([ik_node_executable(), '--ros-args', '-p',
+                           f'urdf_file:={tmp_path / "panda.urdf"}', '-p',
+                           'base_link:=panda_link0', '-p', 'tip_link:=panda_hand'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    output = done.stdout + done.stderr
+    assert 'missing/link0.stl' in output and 'collision_spheres_file' in output and \
+        'collision_check: false' in output
