@@ -1,5 +1,7 @@
 """
-Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only ik|node|path]``.
+Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only NAME]``.
+
+NAME is ik, node, path or collision.
 
 Each benchmark owns one section of RESULTS.md between markers, so one can be re-run
 alone without losing the other's numbers.
@@ -45,7 +47,9 @@ def _replace_section(text, name, body):
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(prog='python -m bench')
-    parser.add_argument('--only', choices=('ik', 'node', 'path'))
+    parser.add_argument('--only', choices=('ik', 'node', 'path', 'collision'))
+    parser.add_argument('--collision-goals', type=int, default=500,
+                        help='goals per scene (collision)')
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
     parser.add_argument('--seconds', type=float, default=2.0,
                         help='seconds per offered rate (node)')
@@ -63,6 +67,12 @@ def main():
         body = path_bench.run(arguments.paths)
         text = _replace_section(text, 'path', f'## Cartesian paths\n\nRun: {_machine()}.\n\n'
                                 f'{body}')
+        RESULTS.write_text(text)
+    if arguments.only in (None, 'collision'):
+        from bench import collision_bench
+        body = collision_bench.run(arguments.collision_goals)
+        text = _replace_section(text, 'collision', f'## Collision-free IK\n\nRun: '
+                                f'{_machine()}.\n\n{body}')
         RESULTS.write_text(text)
     if arguments.only in (None, 'node'):
         from bench import node_bench

@@ -52,6 +52,20 @@ def free_configurations(params_file, rng, count):
     return chain, np.array(found[:count])
 
 
+@pytest.fixture(scope='session', autouse=True)
+def fitted_robots():
+    """
+    Fit the shipped robots' collision spheres once, before any test starts a node.
+
+    A fit is cached on disk by content; on a fresh machine the first one takes tens of
+    seconds, which a node started by a test with a start-up timeout must not spend.
+    """
+    from ik_node.params import build_config, read_parameter_file
+    examples = Path(__file__).resolve().parent.parent / 'msg_examples'
+    for name in ('panda.yaml', 'ur5.yaml'):
+        build_config(read_parameter_file(examples / name), base_dir=examples)
+
+
 PLANAR_CHAINS = ('planar2', 'planar3', 'planar10', 'vectors3')
 SPATIAL_CHAINS = ('panda', 'ur5')
 ALL_CHAINS = PLANAR_CHAINS + SPATIAL_CHAINS

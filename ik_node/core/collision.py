@@ -52,6 +52,8 @@ ALWAYS_SAMPLES = 1000
 ALWAYS_FRACTION = 0.95
 _MESH_TYPES = {'.stl': 'stl', '.obj': 'obj', '.dae': 'dae', '.ply': 'ply', '.off': 'off',
                '.glb': 'glb', '.gltf': 'gltf'}
+#: Spheres of a link under one bounding sphere of the kernel's two-level check.
+GROUP_SIZE = 8
 #: Obstacle kinds, as the kernel numbers them.
 OBSTACLE_KINDS = ('box', 'sphere', 'cylinder')
 
@@ -92,27 +94,37 @@ class CollisionModel:
 
     def __post_init__(self):
         """Build the flat arrays the kernel reads."""
-        counts = [len(spheres) for spheres in self.link_spheres]
-        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        centers, radii = [], []
-        bounds = np.zeros((len(counts), 4))
+        centers, radii, groups, group_start, group_spheres = [], [], [], [0], [0]
+        bounds = np.zeros((len(self.link_spheres), 4))
         for link, spheres in enumerate(self.link_spheres):
             offset = self.link_offsets[link]
             placed = spheres[:, :3] @ offset[:3, :3].T + offset[:3, 3]
             padded = spheres[:, 3] + self.padding
+            # Along the link's longest direction, so that each group of GROUP_SIZE
+            # neighbouring spheres has a tight bounding sphere of its own.
+            if len(placed) > 1:
+                axis = np.linalg.svd(placed - placed.mean(axis=0))[2][0]
+                order = np.argsort(placed @ axis, kind='stable')
+                placed, padded = placed[order], padded[order]
             centers.append(placed)
             radii.append(padded)
-            # A bounding sphere of the link's spheres: one test rejects a far pair.
-            middle = 0.5 * (np.min(placed - padded[:, None], axis=0)
-                            + np.max(placed + padded[:, None], axis=0))
-            bounds[link, :3] = middle
-            bounds[link, 3] = np.max(np.linalg.norm(placed - middle, axis=1) + padded)
+            bounds[link] = _bounding_sphere(placed, padded)
+            for first in range(0, len(placed), GROUP_SIZE):
+                groups.append(_bounding_sphere(placed[first:first + GROUP_SIZE],
+                                               padded[first:first + GROUP_SIZE]))
+                group_spheres.append(group_spheres[-1] + len(placed[first:first + GROUP_SIZE]))
+            group_start.append(len(groups))
+        counts = [len(spheres) for spheres in self.link_spheres]
+        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         arrays = (
             np.ascontiguousarray(np.vstack(centers) if centers else np.zeros((0, 3))),
             np.ascontiguousarray(np.concatenate(radii) if radii else np.zeros(0)),
             start, np.ascontiguousarray(self.link_frames, dtype=np.int64),
             np.ascontiguousarray(bounds),
             np.ascontiguousarray(self.pairs, dtype=np.int64).reshape(-1, 2),
+            np.array(group_start, dtype=np.int64),
+            np.ascontiguousarray(np.array(groups).reshape(-1, 4)),
+            np.array(group_spheres, dtype=np.int64),
         )
         object.__setattr__(self, 'kernel_arrays', arrays)
 
@@ -139,6 +151,13 @@ class CollisionModel:
         return CollisionModel(self.link_names, self.link_frames, self.link_spheres,
                               self.link_offsets, self.pairs, self.skipped, padding,
                               self.source)
+
+
+def _bounding_sphere(centers, radii):
+    """Return (x, y, z, r) of a sphere holding every given sphere."""
+    middle = 0.5 * (np.min(centers - radii[:, None], axis=0)
+                    + np.max(centers + radii[:, None], axis=0))
+    return np.array([*middle, np.max(np.linalg.norm(centers - middle, axis=1) + radii)])
 
 
 def _no_world():

@@ -297,7 +297,10 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
 # --- collision ----------------------------------------------------------------------------
 # A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
 # sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
-# each link's bounding sphere (L, 4) in that frame, link pairs (P, 2)); a world is
+# each link's bounding sphere (L, 4) in that frame, link pairs (P, 2), each link's
+# first group (L + 1,), the groups' bounding spheres (G, 4), each group's first sphere
+# (G + 1,)): links, then groups of a few neighbouring spheres, then spheres, each level
+# tested only where the one above it touches. A world is
 # (kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
 # half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
 # bounding radii (O,)). See collision.py.
@@ -317,18 +320,41 @@ def _place(frames, frame, point, out):
 @njit(cache=True, nogil=True)
 def collision_scratch(collision):
     """Return the working arrays of ``collision_contact`` for a model."""
-    links = len(collision[3])
-    return np.empty((len(collision[1]), 3)), np.empty((links, 3)), np.zeros(links, np.bool_)
+    links, groups = len(collision[3]), len(collision[7])
+    return (np.empty((len(collision[1]), 3)), np.empty((links, 3)), np.zeros(links, np.bool_),
+            np.empty((groups, 3)), np.zeros(groups, np.bool_))
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _ensure_placed(collision, frames, link, placed, ready):
+def _ensure_placed(collision, frames, link, scratch):
+    """Place a link's group bounds in the base frame, once per configuration."""
+    ready, placed_groups, group_ready = scratch[2], scratch[3], scratch[4]
     if ready[link]:
         return
-    centers, start, link_frames = collision[0], collision[2], collision[3]
-    for sphere in range(start[link], start[link + 1]):
-        _place(frames, link_frames[link], centers[sphere], placed[sphere])
+    link_frames, group_start, groups = collision[3], collision[6], collision[7]
+    for group in range(group_start[link], group_start[link + 1]):
+        _place(frames, link_frames[link], groups[group], placed_groups[group])
+        group_ready[group] = False
     ready[link] = True
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _ensure_group_placed(collision, frames, link, group, scratch):
+    """Place a group's spheres in the base frame, once per configuration."""
+    placed, group_ready = scratch[0], scratch[4]
+    if group_ready[group]:
+        return
+    centers, link_frames, group_spheres = collision[0], collision[3], collision[8]
+    for sphere in range(group_spheres[group], group_spheres[group + 1]):
+        _place(frames, link_frames[link], centers[sphere], placed[sphere])
+    group_ready[group] = True
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _apart(p, q, reach):
+    """Tell whether two points are at least ``reach`` apart."""
+    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    return dx * dx + dy * dy + dz * dz >= reach * reach
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -353,19 +379,36 @@ def _obstacle_gap_squared(world, index, point):
 
 
 @njit(cache=True, nogil=True)
-def _links_touch(collision, frames, a, b, placed, ready):
-    """Tell whether any sphere of link a overlaps any sphere of link b."""
-    radii, start = collision[1], collision[2]
-    _ensure_placed(collision, frames, a, placed, ready)
-    _ensure_placed(collision, frames, b, placed, ready)
-    for i in range(start[a], start[a + 1]):
-        pi = placed[i]
-        for j in range(start[b], start[b + 1]):
-            pj = placed[j]
-            dx, dy, dz = pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]
-            reach = radii[i] + radii[j]
-            if dx * dx + dy * dy + dz * dz < reach * reach:
-                return True
+def _links_touch(collision, frames, a, b, scratch):
+    """
+    Tell whether any sphere of link a overlaps any sphere of link b.
+
+    A group of a that misses b's bounding sphere misses all of b; a pair of groups that
+    miss each other have no sphere pair that meets; only the rest are compared sphere
+    by sphere.
+    """
+    radii, bounds = collision[1], collision[4]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    _ensure_placed(collision, frames, a, scratch)
+    placed_b = False
+    for ga in range(group_start[a], group_start[a + 1]):
+        if _apart(placed_groups[ga], placed_bounds[b], groups[ga, 3] + bounds[b, 3]):
+            continue
+        if not placed_b:
+            _ensure_placed(collision, frames, b, scratch)
+            placed_b = True
+        for gb in range(group_start[b], group_start[b + 1]):
+            if _apart(placed_groups[ga], placed_groups[gb], groups[ga, 3] + groups[gb, 3]):
+                continue
+            _ensure_group_placed(collision, frames, a, ga, scratch)
+            _ensure_group_placed(collision, frames, b, gb, scratch)
+            for i in range(group_spheres[ga], group_spheres[ga + 1]):
+                if _apart(placed[i], placed_groups[gb], radii[i] + groups[gb, 3]):
+                    continue
+                for j in range(group_spheres[gb], group_spheres[gb + 1]):
+                    if not _apart(placed[i], placed[j], radii[i] + radii[j]):
+                        return True
     return False
 
 
@@ -375,8 +418,8 @@ def collision_contact(collision, world, frames, scratch, contact):
     Tell whether the robot, with joint frames ``frames``, collides with itself or the world.
 
     Each link's bounding sphere is placed first; only pairs whose bounding spheres
-    overlap place and compare their spheres, so a configuration far from any contact
-    costs one distance per pair.
+    overlap go down to groups and spheres (``_links_touch``), so a configuration far
+    from any contact costs one distance per pair.
 
     :param collision: the model's arrays (see above)
     :param world: the world's arrays
@@ -387,40 +430,38 @@ def collision_contact(collision, world, frames, scratch, contact):
     :return: True on a collision
     """
     radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
-    placed, placed_bounds, ready = scratch
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
     links = len(link_frames)
     for link in range(links):
         _place(frames, link_frames[link], bounds[link], placed_bounds[link])
         ready[link] = False
     for pair in range(len(pairs)):
         a, b = pairs[pair, 0], pairs[pair, 1]
-        pa, pb = placed_bounds[a], placed_bounds[b]
-        dx, dy, dz = pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]
-        reach = bounds[a, 3] + bounds[b, 3]
-        if dx * dx + dy * dy + dz * dz >= reach * reach:
+        if _apart(placed_bounds[a], placed_bounds[b], bounds[a, 3] + bounds[b, 3]):
             continue
-        if _links_touch(collision, frames, a, b, placed, ready):
+        if _links_touch(collision, frames, a, b, scratch):
             contact[0], contact[1] = a, b
             return True
-    start = collision[2]
     for link in range(links):
         if link_frames[link] < 0:
             continue
         for index in range(len(world[0])):
-            reach = bounds[link, 3] + world[3][index]
-            pb = placed_bounds[link]
-            dx = pb[0] - world[1][index][0, 3]
-            dy = pb[1] - world[1][index][1, 3]
-            dz = pb[2] - world[1][index][2, 3]
-            if dx * dx + dy * dy + dz * dz >= reach * reach:
+            if _apart(placed_bounds[link], world[1][index][:, 3],
+                      bounds[link, 3] + world[3][index]) or \
+                    _obstacle_gap_squared(world, index, placed_bounds[link]) >= \
+                    bounds[link, 3] ** 2:
                 continue
-            if _obstacle_gap_squared(world, index, pb) >= bounds[link, 3] ** 2:
-                continue
-            _ensure_placed(collision, frames, link, placed, ready)
-            for sphere in range(start[link], start[link + 1]):
-                if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
-                    contact[0], contact[1] = link, -1 - index
-                    return True
+            _ensure_placed(collision, frames, link, scratch)
+            for group in range(group_start[link], group_start[link + 1]):
+                if _obstacle_gap_squared(world, index, placed_groups[group]) >= \
+                        groups[group, 3] ** 2:
+                    continue
+                _ensure_group_placed(collision, frames, link, group, scratch)
+                for sphere in range(group_spheres[group], group_spheres[group + 1]):
+                    if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                        contact[0], contact[1] = link, -1 - index
+                        return True
     return False
 
 
@@ -430,13 +471,16 @@ def count_pair_contacts(chain, collision, positions, counts):
     origins, axes, prismatic, tool = chain
     dof = positions.shape[1]
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
-    placed, _, ready = collision_scratch(collision)
-    pairs = collision[5]
+    scratch = collision_scratch(collision)
+    placed_bounds, ready = scratch[1], scratch[2]
+    link_frames, bounds, pairs = collision[3], collision[4], collision[5]
     for row in range(len(positions)):
         forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
-        ready[:] = False
+        for link in range(len(link_frames)):
+            _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+            ready[link] = False
         for pair in range(len(pairs)):
-            if _links_touch(collision, frames, pairs[pair, 0], pairs[pair, 1], placed, ready):
+            if _links_touch(collision, frames, pairs[pair, 0], pairs[pair, 1], scratch):
                 counts[pair] += 1
 
 

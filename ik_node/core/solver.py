@@ -42,7 +42,8 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 NO_COLLISION = (np.zeros((0, 3)), np.zeros(0), np.zeros(1, dtype=np.int64),
-                np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 2), dtype=np.int64))
+                np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 2), dtype=np.int64),
+                np.zeros(1, dtype=np.int64), np.zeros((0, 4)), np.zeros(1, dtype=np.int64))
 NO_WORLD = (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), np.zeros(0))
 
 # Batches at least this large go to the parallel kernel; smaller ones are not worth

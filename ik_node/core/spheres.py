@@ -32,12 +32,12 @@ __all__ = ['cache_directory', 'fit_cached', 'fit_spheres', 'FIT_EDGE', 'FIT_EXCE
            'MOST_SPHERES', 'winding_numbers']
 
 #: Longest edge of the subdivided surface, in [m].
-FIT_EDGE = 0.005
+FIT_EDGE = 0.004
 #: How far a sphere may first reach beyond the surface, in [m].
-FIT_EXCESS = 0.01
+FIT_EXCESS = 0.005
 #: Most spheres for one geometry (a link may hold several geometries): this many, or one
 #: per ``_AREA_PER_SPHERE`` of surface for large ones, up to twice this many.
-MOST_SPHERES = 48
+MOST_SPHERES = 64
 _AREA_PER_SPHERE = 0.003
 # Grid candidates along the longest side of the geometry's box.
 _GRID = 20
