@@ -149,7 +149,7 @@ def test_obstacles_of_each_kind_against_a_reference(rng):
 
 def test_padding_grows_every_sphere():
     plain, padded = _panda_config(), _panda_config(collision_padding=0.05)
-    assert np.allclose(padded.collision.kernel_arrays[1] - plain.collision.kernel_arrays[1], 0.05)
+    assert np.allclose(padded.collision.radii - plain.collision.radii, 0.05)
     seeds = plain.chain.random_configurations(np.random.default_rng(3), 200)
     plain_hits = [hit is not None for hit in plain.solver.collisions(seeds)]
     padded_hits = [hit is not None for hit in padded.solver.collisions(seeds)]
@@ -164,7 +164,7 @@ def test_fingers_stand_where_joint_states_put_them():
     assert closed.standing_joints == ('panda_finger_joint1', 'panda_finger_joint2')
     q = closed.chain.middle_configuration()
     index = closed.collision.link_names.index('panda_leftfinger')
-    start, end = closed.collision.kernel_arrays[2][index:index + 2]
+    start, end = closed.collision.sphere_start[index:index + 2]
     moved = opened.solver.placed_spheres(q)[start:end, :3] - \
         closed.solver.placed_spheres(q)[start:end, :3]
     assert np.allclose(np.linalg.norm(moved, axis=1), 0.04)

@@ -91,6 +91,10 @@ class CollisionModel:
     padding: float
     source: str
     kernel_arrays: tuple = field(init=False, repr=False)
+    #: (S,) radii, padding included, and each link's first sphere (L + 1,), in the order
+    #: of the kernel's arrays
+    radii: np.ndarray = field(init=False, repr=False)
+    sphere_start: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         """Build the flat arrays the kernel reads."""
@@ -116,22 +120,23 @@ class CollisionModel:
             group_start.append(len(groups))
         counts = [len(spheres) for spheres in self.link_spheres]
         start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        arrays = (
-            np.ascontiguousarray(np.vstack(centers) if centers else np.zeros((0, 3))),
-            np.ascontiguousarray(np.concatenate(radii) if radii else np.zeros(0)),
-            start, np.ascontiguousarray(self.link_frames, dtype=np.int64),
-            np.ascontiguousarray(bounds),
-            np.ascontiguousarray(self.pairs, dtype=np.int64).reshape(-1, 2),
-            np.array(group_start, dtype=np.int64),
-            np.ascontiguousarray(np.array(groups).reshape(-1, 4)),
-            np.array(group_spheres, dtype=np.int64),
-        )
+        pairs = np.asarray(self.pairs, dtype=np.int64).reshape(-1, 2)
+        radii = np.concatenate(radii) if radii else np.zeros(0)
+        object.__setattr__(self, 'radii', radii)
+        object.__setattr__(self, 'sphere_start', start)
+        spheres = np.column_stack([np.vstack(centers), radii]) if centers else np.zeros((0, 4))
+        index = np.concatenate([[len(counts), len(groups), len(pairs)], start,
+                                np.asarray(self.link_frames, dtype=np.int64), pairs.ravel(),
+                                group_start, group_spheres]).astype(np.int64)
+        arrays = (np.ascontiguousarray(spheres),
+                  np.ascontiguousarray(np.vstack([bounds, np.array(groups).reshape(-1, 4)])),
+                  np.ascontiguousarray(index))
         object.__setattr__(self, 'kernel_arrays', arrays)
 
     @property
     def sphere_count(self):
         """Return the number of spheres."""
-        return int(self.kernel_arrays[2][-1])
+        return int(self.sphere_start[-1])
 
     def sphere_counts(self):
         """Return {link name: number of spheres}."""
@@ -161,7 +166,7 @@ def _bounding_sphere(centers, radii):
 
 
 def _no_world():
-    return (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), np.zeros(0))
+    return np.zeros((0, 5, 4))
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,13 +232,16 @@ class World:
             frames.append(pose[:3, :4])
             sizes.append(half)
             bounds.append(bound)
-        if not kinds:
-            self.kernel_arrays = _no_world()
-        else:
-            self.kernel_arrays = (np.array(kinds, dtype=np.int64),
-                                  np.ascontiguousarray(frames, dtype=float),
-                                  np.ascontiguousarray(sizes, dtype=float),
-                                  np.array(bounds, dtype=float))
+        #: (O, 5, 4) packed for the kernel: rotation and centre, (kind, half sizes),
+        #: (bounding radius, 0, 0, 0)
+        self.kernel_arrays = _no_world()
+        if kinds:
+            packed = np.zeros((len(kinds), 5, 4))
+            packed[:, :3, :] = frames
+            packed[:, 3, 0] = kinds
+            packed[:, 3, 1:] = sizes
+            packed[:, 4, 0] = bounds
+            self.kernel_arrays = packed
 
     def __len__(self):
         """Return the number of obstacles."""

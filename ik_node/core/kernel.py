@@ -295,6 +295,14 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
 
 
 # --- collision ----------------------------------------------------------------------------
+# Packed, a model is three arrays and a world one, so that a call's dispatch unboxes four
+# arrays rather than thirteen: spheres (S, 4) (centre in its carrying frame, radius),
+# boxes (L + G, 4) (the links' bounding spheres, then the groups'), and one int64 index
+# [L, G, P, first sphere of each link (L + 1), carrying frame of each link (L), the pairs
+# (2 P), first group of each link (L + 1), first sphere of each group (G + 1)]; a world
+# is (O, 5, 4): rows 0-2 the obstacle's rotation and centre, row 3 (kind, half sizes),
+# row 4 (bounding radius, 0, 0, 0). ``_views`` and ``_world_views`` unpack them into the
+# tuples below.
 # A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
 # sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
 # each link's bounding sphere (L, 4) in that frame, link pairs (P, 2), each link's
@@ -304,6 +312,31 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
 # (kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
 # half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
 # bounding radii (O,)). See collision.py.
+
+@njit(cache=True, nogil=True)
+def _views(collision):
+    """Return the unpacked model: (centres, radii, link starts, frames, bounds, pairs, ...)."""
+    spheres, boxes, index = collision
+    links, groups, pairs = index[0], index[1], index[2]
+    offset = 3
+    start = index[offset:offset + links + 1]
+    offset += links + 1
+    link_frames = index[offset:offset + links]
+    offset += links
+    pair_links = index[offset:offset + 2 * pairs]
+    offset += 2 * pairs
+    group_start = index[offset:offset + links + 1]
+    offset += links + 1
+    group_spheres = index[offset:offset + groups + 1]
+    return (spheres[:, :3], spheres[:, 3], start, link_frames, boxes[:links], pair_links,
+            group_start, boxes[links:], group_spheres)
+
+
+@njit(cache=True, nogil=True)
+def _world_views(world):
+    """Return the unpacked world: (kinds, frames (O, 3, 4), half sizes, bounding radii)."""
+    return world[:, 3, 0], world[:, :3, :], world[:, 3, 1:], world[:, 4, 0]
+
 
 @njit(cache=True, nogil=True, inline='always')
 def _place(frames, frame, point, out):
@@ -436,8 +469,8 @@ def collision_contact(collision, world, frames, scratch, contact):
     for link in range(links):
         _place(frames, link_frames[link], bounds[link], placed_bounds[link])
         ready[link] = False
-    for pair in range(len(pairs)):
-        a, b = pairs[pair, 0], pairs[pair, 1]
+    for pair in range(len(pairs) // 2):
+        a, b = pairs[2 * pair], pairs[2 * pair + 1]
         if _apart(placed_bounds[a], placed_bounds[b], bounds[a, 3] + bounds[b, 3]):
             continue
         if _links_touch(collision, frames, a, b, scratch):
@@ -466,8 +499,9 @@ def collision_contact(collision, world, frames, scratch, contact):
 
 
 @njit(cache=True, nogil=True)
-def count_pair_contacts(chain, collision, positions, counts):
+def count_pair_contacts(chain, packed, positions, counts):
     """Add 1 to ``counts[p]`` for every row of ``positions`` in which pair p touches."""
+    collision = _views(packed)
     origins, axes, prismatic, tool = chain
     dof = positions.shape[1]
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
@@ -479,18 +513,19 @@ def count_pair_contacts(chain, collision, positions, counts):
         for link in range(len(link_frames)):
             _place(frames, link_frames[link], bounds[link], placed_bounds[link])
             ready[link] = False
-        for pair in range(len(pairs)):
-            if _links_touch(collision, frames, pairs[pair, 0], pairs[pair, 1], scratch):
+        for pair in range(len(pairs) // 2):
+            if _links_touch(collision, frames, pairs[2 * pair], pairs[2 * pair + 1], scratch):
                 counts[pair] += 1
 
 
 @njit(cache=True, nogil=True)
-def configuration_contacts(chain, collision, world, positions, contacts):
+def configuration_contacts(chain, packed, packed_world, positions, contacts):
     """
     Check every row of ``positions``; write (link, link or -1 - obstacle, 1) or (0, 0, 0).
 
     :param contacts: (count, 3) result; column 2 is 1 where the row collides
     """
+    collision, world = _views(packed), _world_views(packed_world)
     origins, axes, prismatic, tool = chain
     dof = positions.shape[1]
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
@@ -505,8 +540,9 @@ def configuration_contacts(chain, collision, world, positions, contacts):
 
 
 @njit(cache=True, nogil=True)
-def placed_spheres(chain, collision, q, out):
+def placed_spheres(chain, packed, q, out):
     """Write every sphere of the model at configuration q: (S, 4) centre and radius."""
+    collision = _views(packed)
     origins, axes, prismatic, tool = chain
     dof = len(q)
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
@@ -1004,9 +1040,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     :param goal_position: (3,) goal in [m], or (2,) for PLANAR goals
     :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
         for POSE goals only
-    :param collision: the collision model's arrays (see the collision section); a model
-        with no sphere checks nothing
-    :param world: the world's arrays
+    :param collision: the collision model's packed arrays (see the collision section); a
+        model with no sphere checks nothing
+    :param world: the world's packed array
     :param kind: PLANAR, POSITION or POSE
     :param seed: (n,) start configuration
     :param real: float settings in the order of ``REAL_SETTINGS``
@@ -1036,7 +1072,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     iterations = 0
     restart = 0
     contact[0], contact[1], contact[2] = 0, 0, 1
-    if len(collision[1]) == 0:
+    if len(collision[0]) == 0:
         while True:
             status, attempt_iterations = _attempt(
                 chain, bounds, goal_position, goal_rotation, kind, real, method,
@@ -1046,6 +1082,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 return status, iterations, restart, best_errors[1], best_errors[2]
             restart += 1
             restart_configuration(random_seed, restart, sample_low, sample_high, q)
+    collision, world = _views(collision), _world_views(world)
     scratch = collision_scratch(collision)
     found = np.zeros(2, dtype=np.int64)
     attempt_best, attempt_errors = np.empty(len(seed)), np.empty(3)
@@ -1196,7 +1233,8 @@ def solve_path_points(chain, limits, collision, world, goal_positions, goal_quat
     best_errors = np.empty(3)
     hold = dof > _GOAL_ROWS[kind]
     max_restarts = min(max_restarts, _PATH_RESTARTS)
-    checking = len(collision[1]) > 0
+    checking = len(collision[0]) > 0
+    collision, world = _views(collision), _world_views(world)
     scratch = collision_scratch(collision)
     iterations = 0
     for point in range(len(goal_positions)):

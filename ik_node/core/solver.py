@@ -41,10 +41,8 @@ _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '',
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
-NO_COLLISION = (np.zeros((0, 3)), np.zeros(0), np.zeros(1, dtype=np.int64),
-                np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 2), dtype=np.int64),
-                np.zeros(1, dtype=np.int64), np.zeros((0, 4)), np.zeros(1, dtype=np.int64))
-NO_WORLD = (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 4)), np.zeros((0, 3)), np.zeros(0))
+NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
+NO_WORLD = np.zeros((0, 5, 4))
 
 # Batches at least this large go to the parallel kernel; smaller ones are not worth
 # waking the thread pool for. Either kernel gives the same answers.
