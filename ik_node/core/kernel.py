@@ -353,9 +353,12 @@ def _place(frames, frame, point, out):
 @njit(cache=True, nogil=True)
 def collision_scratch(collision):
     """Return the working arrays of ``collision_contact`` for a model."""
-    links, groups = len(collision[3]), len(collision[7])
-    return (np.empty((len(collision[1]), 3)), np.empty((links, 3)), np.zeros(links, np.bool_),
-            np.empty((groups, 3)), np.zeros(groups, np.bool_))
+    spheres, links, groups = len(collision[1]), len(collision[3]), len(collision[7])
+    # Two allocations, not five: a solve allocates this once.
+    points = np.empty((spheres + links + groups, 3))
+    flags = np.zeros(links + groups, np.bool_)
+    return (points[:spheres], points[spheres:spheres + links], flags[:links],
+            points[spheres + links:], flags[links:])
 
 
 @njit(cache=True, nogil=True, inline='always')
