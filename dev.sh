@@ -7,6 +7,7 @@
 #   bash dev.sh path --params P --waypoints W   offline Cartesian path, no ROS
 #   bash dev.sh test [pytest args]      run every test: core, node over DDS, lint, colcon
 #   bash dev.sh bench                   run the benchmarks, rewrite bench/RESULTS.md
+#   bash dev.sh fits                    refit the shipped robots' spheres (after the fit changes)
 #
 # DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). The node and request
 # commands use ROS_DOMAIN_ID from the environment, else 0; tests and benchmarks pick a
@@ -59,10 +60,23 @@ case "$command" in
         setup test
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
         exec "$VENV/bin/python" -m pytest "$@" ;;
+    fits)
+        setup run
+        rm -rf ik_node/core/fits && mkdir -p ik_node/core/fits
+        IK_NODE_CACHE="$(mktemp -d)" "$VENV/bin/python" - <<'PYTHON'
+import os, shutil
+from pathlib import Path
+from ik_node.params import build_config, read_parameter_file
+for name in ('panda.yaml', 'ur5.yaml'):
+    build_config(read_parameter_file(Path('msg_examples') / name), base_dir='msg_examples')
+for fit in (Path(os.environ['IK_NODE_CACHE']) / 'spheres').glob('*.npy'):
+    shutil.copy(fit, Path('ik_node/core/fits') / fit.name)
+PYTHON
+        ls ik_node/core/fits | wc -l ;;
     bench)
         setup bench
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
         exec "$VENV/bin/python" -m bench "$@" ;;
     *)
-        echo "usage: bash dev.sh {node|request|solve|path|test|bench} [args]" >&2; exit 2 ;;
+        echo "usage: bash dev.sh {node|request|solve|path|test|bench|fits} [args]" >&2; exit 2 ;;
 esac

@@ -1,15 +1,60 @@
 """Install ik_node as an ament_python package (colcon) or a plain Python package (pip)."""
 
 from glob import glob
+import os
+import subprocess
+import sys
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop
+from setuptools.command.install import install
 
 PACKAGE = 'ik_node'
+
+
+def _compile_kernels(library):
+    """
+    Compile the solver's kernels where they were installed, into numba's cache there.
+
+    numba keys its cache by the source file's path, so only a compile of the installed
+    files serves the first ``ros2 run``. A build that cannot compile (no numba yet, a
+    read-only tree) still installs: the node then compiles at its first start, and says
+    so.
+    """
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [library, os.environ.get('PYTHONPATH', '')]))
+    done = subprocess.run([sys.executable, '-m', PACKAGE, 'warm'], env=env, cwd=library,
+                          capture_output=True, text=True)
+    print(done.stderr.strip() or f'{PACKAGE}: kernels not compiled at install (exit '
+          f'{done.returncode}); they compile at the first start', file=sys.stderr)
+
+
+class InstallAndCompile(install):
+    """``setup.py install`` (colcon build), then the kernels compiled where installed."""
+
+    def run(self):
+        """Install, then compile unless this install only stages a wheel or a root."""
+        super().run()
+        if self.root is None:
+            _compile_kernels(self.install_lib)
+
+
+class DevelopAndCompile(develop):
+    """``setup.py develop`` (colcon build --symlink-install), then the kernels compiled."""
+
+    def run(self):
+        """Link the sources, then compile them in place."""
+        super().run()
+        if not self.uninstall:
+            _compile_kernels(os.path.abspath(os.path.dirname(__file__)))
+
 
 setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench', 'bench.*']),
+    # The sphere fits of the shipped robots (ik_node/core/spheres.py, SHIPPED_FITS).
+    package_data={'ik_node.core': ['fits/*.npy']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml', 'README.md']),
@@ -37,6 +82,7 @@ setup(
     description='Newton inverse kinematics for serial arms, served over ROS 2.',
     license='Apache-2.0',
     tests_require=['pytest'],
+    cmdclass={'install': InstallAndCompile, 'develop': DevelopAndCompile},
     entry_points={
         'console_scripts': [
             'ik_node = ik_node.node:main',

@@ -61,7 +61,23 @@ def _parser():
                            '(default initial_positions)')
     path.add_argument('--out', type=Path, help='output CSV (default: stdout)')
     path.add_argument('--method', choices=METHODS, help='override the method parameter')
+    commands.add_parser(
+        'warm', help="compile the solver's kernels into numba's cache (once per install)",
+        description="Compile the solver's kernels, or load them, into numba's on-disk "
+                    'cache, so that the first node start or solve after it loads them in a '
+                    'second. A colcon build does this itself; run it after pip install.')
     return parser
+
+
+def _warm():
+    import time
+    from ik_node.core.warm import kernels_cached, warm_up
+    cached = kernels_cached()
+    start = time.perf_counter()
+    warm_up()
+    words = 'loaded from the cache' if cached else 'compiled into the cache'
+    print(f'solver kernels {words} in {time.perf_counter() - start:.1f} s', file=sys.stderr)
+    return 0
 
 
 def main(argv=None):
@@ -73,6 +89,8 @@ def main(argv=None):
     """
     arguments = _parser().parse_args(argv)
     try:
+        if arguments.command == 'warm':
+            return _warm()
         if arguments.command == 'path':
             return _path(arguments)
         if not 1 <= arguments.batch_size <= MAX_BATCH_SIZE:

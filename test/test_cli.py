@@ -36,6 +36,11 @@ def _write_panda_goals(path, rng, count):
     return chain, goals
 
 
+def test_warm_fills_the_kernel_cache():
+    done = _run('warm')
+    assert done.returncode == 0 and 'solver kernels' in done.stderr, done.stderr
+
+
 def test_planar_example_file(tmp_path):
     out = tmp_path / 'out.csv'
     done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals',

@@ -56,6 +56,15 @@ def test_a_box_is_covered_by_few_spheres_that_stay_close():
     assert np.all(reach <= np.array([0.1, 0.05, 0.025]) + 0.025)
 
 
+def test_the_shipped_robots_fits_come_with_the_package(tmp_path, monkeypatch):
+    # With an empty cache, nothing is fitted: every fit is found among the shipped ones.
+    monkeypatch.setenv('IK_NODE_CACHE', str(tmp_path))
+    for name in ('panda.yaml', 'panda_shelf.yaml', 'ur5.yaml', 'ur5_table.yaml'):
+        build_config(read_parameter_file(EXAMPLES / name), base_dir=EXAMPLES)
+    stale = list((tmp_path / 'spheres').glob('*.npy'))
+    assert not stale, f'{len(stale)} shipped fits are stale: run bash dev.sh fits'
+
+
 def test_fits_are_cached_by_content(tmp_path):
     box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
     first = fit_cached(box.vertices, box.faces, tmp_path)

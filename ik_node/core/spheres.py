@@ -28,8 +28,8 @@ import tempfile
 
 import numpy as np
 
-__all__ = ['cache_directory', 'fit_cached', 'fit_spheres', 'FIT_EDGE', 'FIT_EXCESS',
-           'MOST_SPHERES', 'winding_numbers']
+__all__ = ['cache_directory', 'fit_cached', 'fit_name', 'fit_spheres', 'FIT_EDGE',
+           'FIT_EXCESS', 'MOST_SPHERES', 'SHIPPED_FITS', 'winding_numbers']
 
 #: Longest edge of the subdivided surface, in [m].
 FIT_EDGE = 0.004
@@ -42,8 +42,11 @@ _AREA_PER_SPHERE = 0.003
 # Grid candidates along the longest side of the geometry's box.
 _GRID = 20
 _SMALLEST_SPACING = 0.003
+#: Fits that come with the package: those of the shipped robots (``bash dev.sh fits``
+#: writes them anew after the fit changes; a test says when they are stale).
+SHIPPED_FITS = Path(__file__).resolve().parent / 'fits'
 # Bump when the fit changes, so that old cache entries are not read.
-_FIT_VERSION = 2
+_FIT_VERSION = 3
 
 
 def cache_directory():
@@ -119,10 +122,12 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     if not len(inside):
         # Too thin for the grid (or open): one sphere about the middle covers it.
         inside = 0.5 * (low + high)[None]
-    depth = np.sqrt(np.min([_squared_distances(inside, points[start:start + 4096]).min(axis=1)
-                            for start in range(0, len(points), 4096)], axis=0))
+    # Candidate-to-point distances, once for every retry (float32: a few hundred MB at most).
+    squared = np.concatenate([_squared_distances(inside, points[start:start + 4096]).astype(
+        np.float32) for start in range(0, len(points), 4096)], axis=1)
+    depth = np.sqrt(squared.min(axis=1).astype(float))
     while True:
-        spheres = _cover(points, inside, depth, excess)
+        spheres = _cover(points, inside, squared, depth, excess)
         if len(spheres) <= most:
             break
         excess *= 1.25
@@ -159,12 +164,10 @@ def _squared_distances(left, right):
     return np.maximum(squared, 0.0, out=squared)
 
 
-def _cover(points, candidates, depth, excess):
+def _cover(points, candidates, squared, depth, excess):
     """Return spheres from ``candidates`` that cover every point, chosen greedily."""
     radii = depth + excess
-    covers = np.concatenate([
-        _squared_distances(candidates, points[start:start + 4096]) <= (radii * radii)[:, None]
-        for start in range(0, len(points), 4096)], axis=1)
+    covers = squared <= (radii * radii).astype(np.float32)[:, None]
     gains = covers.sum(axis=1)
     uncovered = np.ones(len(points), dtype=bool)
     chosen = []
@@ -188,12 +191,25 @@ def _cover(points, candidates, depth, excess):
     return np.vstack([spheres, corners]) if corners else spheres
 
 
+def fit_name(vertices, faces):
+    """Return the cache file name of a mesh's fit: a hash of the fit and of the geometry."""
+    vertices = np.ascontiguousarray(vertices, dtype=float)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    digest = hashlib.sha256(repr((_FIT_VERSION, FIT_EDGE, FIT_EXCESS, MOST_SPHERES, _GRID,
+                                  vertices.shape, faces.shape)).encode())
+    digest.update(vertices.tobytes())
+    digest.update(faces.tobytes())
+    return f'{digest.hexdigest()[:32]}.npy'
+
+
 def fit_cached(vertices, faces, directory=None):
     """
     Return ``fit_spheres`` of a mesh, from the on-disk cache when it has been fitted before.
 
     The key is a hash of the fit's version and settings and of the geometry itself, so a
     changed mesh is fitted anew; a cache that cannot be written is only a slower start.
+    The fits of the shipped robots come with the package (``SHIPPED_FITS``), so their
+    first start on a new machine fits nothing.
 
     :param vertices: (v, 3) vertices in [m]
     :param faces: (f, 3) triangles
@@ -202,18 +218,16 @@ def fit_cached(vertices, faces, directory=None):
     """
     vertices = np.ascontiguousarray(vertices, dtype=float)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
-    digest = hashlib.sha256(repr((_FIT_VERSION, FIT_EDGE, FIT_EXCESS, MOST_SPHERES, _GRID,
-                                  vertices.shape, faces.shape)).encode())
-    digest.update(vertices.tobytes())
-    digest.update(faces.tobytes())
+    name = fit_name(vertices, faces)
     folder = Path(directory or cache_directory()) / 'spheres'
-    path = folder / f'{digest.hexdigest()[:32]}.npy'
-    try:
-        spheres = np.load(path, allow_pickle=False)
-        if spheres.ndim == 2 and spheres.shape[1] == 4 and np.all(np.isfinite(spheres)):
-            return spheres
-    except (OSError, ValueError):
-        pass
+    path = folder / name
+    for candidate in (path, SHIPPED_FITS / name):
+        try:
+            spheres = np.load(candidate, allow_pickle=False)
+            if spheres.ndim == 2 and spheres.shape[1] == 4 and np.all(np.isfinite(spheres)):
+                return spheres
+        except (OSError, ValueError):
+            pass
     spheres = fit_spheres(vertices, faces)
     try:
         folder.mkdir(parents=True, exist_ok=True)

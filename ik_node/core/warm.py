@@ -5,6 +5,8 @@ Beside the solver and the paths, which it exercises: the node calls it before it
 topics open, ``path.solve_path`` before its timed solve.
 """
 
+import os
+
 from ik_node.core.chain import Chain, Joint
 from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
@@ -12,10 +14,26 @@ from ik_node.core.settings import PathSettings
 from ik_node.core.solver import PARALLEL_BATCH, Solver
 import numpy as np
 
-__all__ = ['warm_up']
+__all__ = ['kernels_cached', 'warm_up']
 
 # Whether warm_up has run in this process.
 _warm = False
+
+
+def kernels_cached():
+    """
+    Tell whether numba's on-disk cache holds the solve kernel for this source file.
+
+    numba keys its cache by the source file's path and time stamp (and checks the CPU
+    when it loads), so a fresh install, a rebuild that copies the sources, or another
+    machine finds none and compiles. Reads numba's cache index by numba's own name for
+    it; should that ever change, this says False and the node only announces a compile.
+    """
+    from ik_node.core import kernel
+    try:
+        return os.path.exists(kernel.solve_goals_parallel._cache._cache_file._index_path)
+    except AttributeError:
+        return False
 
 
 def warm_up():
@@ -45,8 +63,10 @@ def warm_up():
     solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
     joint_frames(chain, np.zeros(2))
     kinematics(chain, np.zeros(2))
-    # The collision checks: a sphere on each joint frame and the tool, one box.
-    spheres = {name: np.array([[0.0, 0.0, 0.0, 0.05]]) for name in ('turn', 'slide', 'tool')}
+    # The collision checks: a sphere on the base, each joint frame and the tool (the base
+    # and the slide make a pair, so the sampling of always-colliding pairs runs), a box.
+    spheres = {name: np.array([[0.0, 0.0, 0.0, 0.05]])
+               for name in ('base_link', 'turn', 'slide', 'tool')}
     model = model_from_spheres(None, chain, spheres, source='warm-up')
     box = obstacle('warm/0', 'box', [2.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.1, 0.1, 0.1])
     checked = Solver(chain, collision=model, world=World([box]))

@@ -18,7 +18,7 @@ The node is glue: parameters -> ``Config`` (``params``), message -> goal array
 import time
 
 from ik_node.core import IKError
-from ik_node.core.warm import warm_up
+from ik_node.core.warm import kernels_cached, warm_up
 from ik_node.node.diagnostics import Diagnostics, Report
 from ik_node.node.goals import GoalServer
 from ik_node.node.paths import PathServer
@@ -30,8 +30,12 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-__all__ = ['DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'JOINT_STATE_MAX_AGE', 'main',
-           'PATH_QUEUE_DEPTH', 'QUEUE_DEPTH', 'spin_until_shutdown', 'topic_qos']
+__all__ = ['COMPILE_SECONDS', 'DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS',
+           'JOINT_STATE_MAX_AGE', 'main', 'PATH_QUEUE_DEPTH', 'QUEUE_DEPTH',
+           'spin_until_shutdown', 'topic_qos']
+
+#: What a first compile of the kernels takes on a 2-core machine, in [s], for the log.
+COMPILE_SECONDS = 40
 
 
 class IKNode(Node):
@@ -48,6 +52,10 @@ class IKNode(Node):
         self.robot = RobotModel(self, Report())
         # Compile the solver's kernels, or load them from numba's cache, before the goal
         # topics open: the first goal is answered as fast as the hundredth.
+        if not kernels_cached():
+            self.get_logger().info(
+                f'compiling solver kernels (first start on this machine, about '
+                f'{COMPILE_SECONDS} s; `python -m ik_node warm` fills the cache ahead)')
         start = time.perf_counter()
         warm_up()
         self.get_logger().info(f'solver kernels ready in {time.perf_counter() - start:.2f} s')
