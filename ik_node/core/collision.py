@@ -20,17 +20,15 @@ from dataclasses import dataclass, field
 import hashlib
 import io
 import math
-import os
 from pathlib import Path
-import stat
-import tempfile
 import xml.etree.ElementTree as ElementTree
 
 from ik_node.core import kernel
 from ik_node.core.errors import IKError
-from ik_node.core.limits import MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, shorten, shorten_text
+from ik_node.core.limits import (MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, read_bytes_file, shorten,
+                                 shorten_text)
 from ik_node.core.rotations import quaternion_to_matrix
-from ik_node.core.spheres import cache_directory, fit_cached
+from ik_node.core.spheres import cache_directory, fit_cached, save_atomically
 from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
 import numpy as np
 
@@ -349,17 +347,9 @@ def srdf_disabled_pairs(text, links, warn):
 def _read_mesh_bytes(path, link):
     """Read a mesh file of at most ``MAX_MESH_BYTES``, never blocking on a FIFO."""
     where = f'mesh {shorten(str(path))} of link {shorten(link)}'
-    try:
-        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as error:
-        raise CollisionError(f'cannot read {where}: {error.strerror}') from None
-    if not stat.S_ISREG(os.fstat(descriptor).st_mode):
-        os.close(descriptor)
-        raise CollisionError(f'{where} is not a regular file')
-    with os.fdopen(descriptor, 'rb') as stream:
-        data = stream.read(MAX_MESH_BYTES + 1)
-    if len(data) > MAX_MESH_BYTES:
-        raise CollisionError(f'{where} is larger than the limit of {MAX_MESH_BYTES} bytes')
+    # The limit read at call time, so that a test can lower it.
+    data = read_bytes_file(path, f'mesh of link {shorten(link)},', CollisionError,
+                           MAX_MESH_BYTES)
     if not data:
         raise CollisionError(f'{where} is empty')
     return data
@@ -680,13 +670,7 @@ def _always_colliding(chain, model, cache):
         positions = np.ascontiguousarray(chain.random_configurations(rng, ALWAYS_SAMPLES))
         counts = np.zeros(len(model.pairs), dtype=np.int64)
         kernel.count_pair_contacts(chain.kernel_arrays, model.kernel_arrays, positions, counts)
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.NamedTemporaryFile(dir=folder, suffix='.npy', delete=False) as stream:
-                np.save(stream, counts)
-            os.replace(stream.name, path)
-        except OSError:
-            pass
+        save_atomically(path, counts)
     return {int(index) for index in np.flatnonzero(counts >= ALWAYS_FRACTION * ALWAYS_SAMPLES)}
 
 

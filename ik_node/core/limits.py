@@ -12,7 +12,8 @@ import re
 import stat
 
 __all__ = ['MAX_BATCH_SIZE', 'MAX_ECHO', 'MAX_FILE_BYTES', 'MAX_GOAL_MAGNITUDE', 'MAX_JOINTS',
-           'MAX_PATH_POINTS', 'parse_decimal', 'read_text_file', 'shorten', 'shorten_text']
+           'MAX_PATH_POINTS', 'parse_decimal', 'read_bytes_file', 'read_text_file', 'shorten',
+           'shorten_text']
 
 #: Largest URDF or parameter file read, and the longest robot_description, in bytes.
 MAX_FILE_BYTES = 100_000_000
@@ -68,9 +69,9 @@ def shorten_text(text, limit=MAX_ECHO):
     return f'{text[:limit]}... ({len(text)} characters)'
 
 
-def read_text_file(path, what, error_type, limit=MAX_FILE_BYTES):
+def read_bytes_file(path, what, error_type, limit=MAX_FILE_BYTES):
     """
-    Read a regular UTF-8 file of at most ``limit`` bytes.
+    Read a regular file of at most ``limit`` bytes.
 
     Opened without blocking, so a FIFO cannot hang the caller, and read with a bound,
     so /dev/zero cannot fill memory.
@@ -79,8 +80,8 @@ def read_text_file(path, what, error_type, limit=MAX_FILE_BYTES):
     :param what: what the file is, for the error message ("URDF file")
     :param error_type: the ``IKError`` subclass to raise
     :param limit: largest size accepted, in bytes
-    :return: the file's text (a leading UTF-8 byte order mark removed)
-    :raises error_type: not a regular file, unreadable, too large, or not UTF-8
+    :return: the file's bytes
+    :raises error_type: not a regular file, unreadable, or too large
     """
     name = shorten(str(path))
     try:
@@ -97,6 +98,22 @@ def read_text_file(path, what, error_type, limit=MAX_FILE_BYTES):
             raise error_type(f'cannot read {what} {name}: {error.strerror}') from None
     if len(data) > limit:
         raise error_type(f'{what} {name} is larger than the limit of {limit} bytes')
+    return data
+
+
+def read_text_file(path, what, error_type, limit=MAX_FILE_BYTES):
+    """
+    Read a regular UTF-8 file of at most ``limit`` bytes (``read_bytes_file``).
+
+    :param path: file path
+    :param what: what the file is, for the error message ("URDF file")
+    :param error_type: the ``IKError`` subclass to raise
+    :param limit: largest size accepted, in bytes
+    :return: the file's text (a leading UTF-8 byte order mark removed)
+    :raises error_type: not a regular file, unreadable, too large, or not UTF-8
+    """
+    name = shorten(str(path))
+    data = read_bytes_file(path, what, error_type, limit)
     try:
         return data.decode('utf-8-sig')
     except UnicodeDecodeError as error:

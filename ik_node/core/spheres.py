@@ -29,7 +29,7 @@ import tempfile
 import numpy as np
 
 __all__ = ['cache_directory', 'fit_cached', 'fit_name', 'fit_spheres', 'FIT_EDGE',
-           'FIT_EXCESS', 'MOST_SPHERES', 'SHIPPED_FITS', 'winding_numbers']
+           'FIT_EXCESS', 'MOST_SPHERES', 'save_atomically', 'SHIPPED_FITS', 'winding_numbers']
 
 #: Longest edge of the subdivided surface, in [m].
 FIT_EDGE = 0.004
@@ -191,6 +191,21 @@ def _cover(points, candidates, squared, depth, excess):
     return np.vstack([spheres, corners]) if corners else spheres
 
 
+def save_atomically(path, array):
+    """
+    Write an array to ``path`` through a temporary file, so a reader never sees half.
+
+    A cache that cannot be written is only a slower next start: errors are ignored.
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, suffix='.npy', delete=False) as stream:
+            np.save(stream, array)
+        os.replace(stream.name, path)
+    except OSError:
+        pass
+
+
 def fit_name(vertices, faces):
     """Return the cache file name of a mesh's fit: a hash of the fit and of the geometry."""
     vertices = np.ascontiguousarray(vertices, dtype=float)
@@ -229,11 +244,5 @@ def fit_cached(vertices, faces, directory=None):
         except (OSError, ValueError):
             pass
     spheres = fit_spheres(vertices, faces)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, suffix='.npy', delete=False) as stream:
-            np.save(stream, spheres)
-        os.replace(stream.name, path)
-    except OSError:
-        pass
+    save_atomically(path, spheres)
     return spheres

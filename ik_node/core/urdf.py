@@ -101,22 +101,28 @@ def urdf_joints(root):
     """
     joints = []
     for index, element in enumerate(root.findall('joint')):
-        name = element.get('name')
-        if not name:
-            raise URDFError(f'joint number {index + 1} of the URDF has no name')
-        ends = [element.find(end) for end in ('parent', 'child')]
-        if any(end is None or not end.get('link') for end in ends):
-            raise URDFError(f'joint {shorten(name)} needs <parent link="..."/> and '
-                            f'<child link="..."/>')
+        name, parent, child = _joint_ends(element, index)
         joint_type = element.get('type')
         if joint_type in _MOVABLE:
             axis = _axis(element, name)
             lower, upper = _limits(element, name, joint_type)
         else:
             axis, lower, upper = np.array([1.0, 0.0, 0.0]), 0.0, 0.0
-        joints.append(TreeJoint(name, joint_type, ends[0].get('link'), ends[1].get('link'),
-                                _origin(element, name), axis, lower, upper))
+        joints.append(TreeJoint(name, joint_type, parent, child, _origin(element, name), axis,
+                                lower, upper))
     return joints
+
+
+def _joint_ends(element, index):
+    """Return (name, parent link, child link) of a ``<joint>``, or raise naming it."""
+    name = element.get('name')
+    if not name:
+        raise URDFError(f'joint number {index + 1} of the URDF has no name')
+    ends = [element.find(end) for end in ('parent', 'child')]
+    if any(end is None or not end.get('link') for end in ends):
+        raise URDFError(f'joint {shorten(name)} needs <parent link="..."/> and '
+                        f'<child link="..."/>')
+    return name, ends[0].get('link'), ends[1].get('link')
 
 
 def urdf_links(text):
@@ -145,14 +151,7 @@ def chain_from_urdf(text, base_link, tip_link):
     links = {link.get('name') for link in root.findall('link')}
     joint_to_child = {}
     for index, element in enumerate(root.findall('joint')):
-        name = element.get('name')
-        if not name:
-            raise URDFError(f'joint number {index + 1} of the URDF has no name')
-        ends = [element.find(end) for end in ('parent', 'child')]
-        if any(end is None or not end.get('link') for end in ends):
-            raise URDFError(f'joint {shorten(name)} needs <parent link="..."/> and '
-                            f'<child link="..."/>')
-        parent, child = (end.get('link') for end in ends)
+        name, parent, child = _joint_ends(element, index)
         if child in joint_to_child:
             raise URDFError(f'link {shorten(child)} is the child of two joints, '
                             f'{shorten(joint_to_child[child].get("name"))} and {shorten(name)}: '
