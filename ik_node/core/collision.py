@@ -21,12 +21,12 @@ import hashlib
 import io
 import math
 from pathlib import Path
-import xml.etree.ElementTree as ElementTree
 
 from ik_node.core import kernel
+from ik_node.core.chain import Chain, Joint, JOINT_TYPES
 from ik_node.core.errors import IKError
-from ik_node.core.limits import (MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, read_bytes_file, shorten,
-                                 shorten_text)
+from ik_node.core.kinematics import joint_frames
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_bytes_file, shorten, shorten_text
 from ik_node.core.rotations import quaternion_to_matrix
 from ik_node.core.spheres import cache_directory, fit_cached, save_atomically
 from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
@@ -321,15 +321,7 @@ def srdf_disabled_pairs(text, links, warn):
     :return: set of frozensets of two link names
     :raises CollisionError: not XML, larger than ``MAX_FILE_BYTES``, or another root
     """
-    if len(text) > MAX_FILE_BYTES:
-        raise CollisionError(f'SRDF of {len(text)} characters is larger than the limit of '
-                             f'{MAX_FILE_BYTES}')
-    try:
-        root = ElementTree.fromstring(text)
-    except ElementTree.ParseError as error:
-        raise CollisionError(f'malformed SRDF XML: {error}') from None
-    if root.tag != 'robot':
-        raise CollisionError(f'SRDF root element must be <robot>, got <{root.tag}>')
+    root = parse_urdf(text, 'SRDF', CollisionError)
     pairs = set()
     for element in root.iter('disable_collisions'):
         first, second = element.get('link1'), element.get('link2')
@@ -447,19 +439,13 @@ class MissingMesh(CollisionError):
 
 
 def _joint_motion(joint, value):
-    """Return the transform of a tree joint at ``value``: origin @ motion."""
-    motion = np.eye(4)
-    if joint.joint_type == 'prismatic':
-        motion[:3, 3] = joint.axis * value
-    elif joint.joint_type in ('revolute', 'continuous'):
-        x, y, z = joint.axis
-        cosine, sine = math.cos(value), math.sin(value)
-        versine = 1.0 - cosine
-        motion[:3, :3] = [
-            [cosine + versine * x * x, versine * x * y - sine * z, versine * x * z + sine * y],
-            [versine * x * y + sine * z, cosine + versine * y * y, versine * y * z - sine * x],
-            [versine * x * z - sine * y, versine * y * z + sine * x, cosine + versine * z * z]]
-    return joint.origin @ motion
+    """Return the transform of a tree joint at ``value``: origin @ motion, by the kernel's FK."""
+    if joint.joint_type not in JOINT_TYPES:
+        return joint.origin
+    alone = Chain([Joint(joint.name, joint.joint_type, joint.origin, joint.axis,
+                         joint.lower if joint.joint_type != 'continuous' else -math.inf,
+                         joint.upper if joint.joint_type != 'continuous' else math.inf)])
+    return joint_frames(alone, [value])[0][0]
 
 
 def _standing_value(joint, joint_positions):

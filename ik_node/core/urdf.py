@@ -38,28 +38,30 @@ def chain_from_urdf_file(path, base_link, tip_link):
     return chain_from_urdf(read_text_file(path, 'URDF file', URDFError), base_link, tip_link)
 
 
-def _parse(text):
+def _parse(text, what='URDF', error_type=URDFError):
     if len(text) > MAX_FILE_BYTES:
-        raise URDFError(f'URDF text of {len(text)} characters is larger than the limit of '
-                        f'{MAX_FILE_BYTES}')
+        raise error_type(f'{what} text of {len(text)} characters is larger than the limit of '
+                         f'{MAX_FILE_BYTES}')
     try:
         root = ElementTree.fromstring(text)
     except ElementTree.ParseError as error:
-        raise URDFError(f'malformed URDF XML: {error}') from None
+        raise error_type(f'malformed {what} XML: {error}') from None
     if root.tag != 'robot':
-        raise URDFError(f'URDF root element must be <robot>, got <{root.tag}>')
+        raise error_type(f'{what} root element must be <robot>, got <{root.tag}>')
     return root
 
 
-def parse_urdf(text):
+def parse_urdf(text, what='URDF', error_type=URDFError):
     """
-    Parse URDF XML and return its ``<robot>`` element.
+    Parse URDF XML (or an SRDF, whose root is ``<robot>`` too); return its ``<robot>``.
 
-    :param text: URDF XML
+    :param text: the XML
+    :param what: what it is, for the error message
+    :param error_type: the ``IKError`` subclass to raise
     :return: ``xml.etree.ElementTree.Element``
-    :raises URDFError: larger than ``MAX_FILE_BYTES``, malformed XML or another root
+    :raises error_type: larger than ``MAX_FILE_BYTES``, malformed XML or another root
     """
-    return _parse(text)
+    return _parse(text, what, error_type)
 
 
 @dataclass(frozen=True, eq=False)
