@@ -73,8 +73,9 @@ setup(
         'test': ['pytest', 'hypothesis', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
                  'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
                  'flake8-quotes', 'pydocstyle'],
-        # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth.
-        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib', 'pin'],
+        # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
+        # eaik: the UR5's analytic branches, the truth of solve_all.
+        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib', 'pin', 'eaik'],
     },
     zip_safe=True,
     maintainer='ik_node developers',

@@ -1,7 +1,7 @@
 """
 Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only NAME]``.
 
-NAME is ik, node, path or collision.
+NAME is ik, node, path, collision, prefer or startup.
 
 Each benchmark owns one section of RESULTS.md between markers, so one can be re-run
 alone without losing the other's numbers.
@@ -47,10 +47,13 @@ def _replace_section(text, name, body):
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(prog='python -m bench')
-    parser.add_argument('--only', choices=('ik', 'node', 'path', 'collision'))
+    parser.add_argument('--only', choices=('ik', 'node', 'path', 'collision', 'prefer',
+                                                 'startup'))
     parser.add_argument('--collision-goals', type=int, default=500,
                         help='goals per scene (collision)')
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
+    parser.add_argument('--prefer-goals', type=int, default=500,
+                        help='offset goals per arm (prefer)')
     parser.add_argument('--seconds', type=float, default=2.0,
                         help='seconds per offered rate (node)')
     parser.add_argument('--paths', type=int, default=100, help='paths per arm (path)')
@@ -73,6 +76,18 @@ def main():
         body = collision_bench.run(arguments.collision_goals)
         text = _replace_section(text, 'collision', f'## Collision-free IK\n\nRun: '
                                 f'{_machine()}.\n\n{body}')
+        RESULTS.write_text(text)
+    if arguments.only in (None, 'prefer'):
+        from bench import prefer_bench
+        body = prefer_bench.run(arguments.prefer_goals)
+        text = _replace_section(text, 'prefer', f'## Which answer\n\nRun: {_machine()}.\n\n'
+                                f'{body}')
+        RESULTS.write_text(text)
+    if arguments.only in (None, 'startup'):
+        from bench import startup_bench
+        body = startup_bench.run()
+        text = _replace_section(text, 'startup', f'## Start-up\n\nRun: {_machine()}.\n\n'
+                                f'{body}')
         RESULTS.write_text(text)
     if arguments.only in (None, 'node'):
         from bench import node_bench

@@ -26,12 +26,13 @@ class TracIK:
     name = 'TRAC-IK'
     detail = f'pytracik, {TRAC_IK_TIMEOUT * 1e3:g} ms, eps {TRAC_IK_EPSILON:g}, Speed'
 
-    def __init__(self, bench_chain):
+    def __init__(self, bench_chain, mode='Speed'):
+        """Load the chain; ``mode`` is TRAC-IK's SolveType: Speed, Distance, Manip1, ..."""
         import pytracik
         self._pytracik = pytracik
         self._solver = pytracik.TRAC_IK(bench_chain.base, bench_chain.tip, bench_chain.urdf,
                                         TRAC_IK_TIMEOUT, TRAC_IK_EPSILON,
-                                        pytracik.SolveType.Speed)
+                                        getattr(pytracik.SolveType, mode))
         # pytracik's parser can read limits as zero (the Panda's <safety_controller>).
         chain = bench_chain.chain
         pytracik.set_joint_limits(self._solver, list(chain.lower), list(chain.upper))

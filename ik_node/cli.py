@@ -1,8 +1,9 @@
 """
-The offline commands: goal files and Cartesian paths solved without ROS.
+The offline commands: goal files, every answer of a goal, and Cartesian paths, no ROS.
 
-``python -m ik_node solve`` solves a CSV file of goals, ``python -m ik_node path`` a file
-of path waypoints into a timed joint trajectory.
+``python -m ik_node solve`` solves a CSV file of goals, ``python -m ik_node solutions``
+lists the distinct answers of one goal, ``python -m ik_node path`` solves a file of path
+waypoints into a timed joint trajectory.
 
 It reads the node's own parameter file, so a chain tried offline is the chain the node
 will serve. ``solve`` solves the file a batch at a time, so memory stays bounded however
@@ -16,7 +17,7 @@ from pathlib import Path
 import stat
 import sys
 
-from ik_node.core import IKError, METHODS
+from ik_node.core import IKError, METHODS, PREFERENCES
 from ik_node.core.limits import MAX_BATCH_SIZE, shorten_text
 from ik_node.core.path import solve_path
 from ik_node.files import (batches, CommandError, numbers, POSE_HEADER as _POSE_HEADER,
@@ -42,6 +43,7 @@ def _parser():
                        help='CSV with one column per joint, headed by joint names')
     solve.add_argument('--out', type=Path, help='output CSV (default: stdout)')
     solve.add_argument('--method', choices=METHODS, help='override the method parameter')
+    solve.add_argument('--prefer', choices=PREFERENCES, help='override the prefer parameter')
     solve.add_argument('--batch-size', type=int, default=DEFAULT_BATCH_SIZE,
                        help=f'goals per parallel batch solve (default {DEFAULT_BATCH_SIZE}; '
                             '1 solves one goal at a time)')
@@ -61,6 +63,28 @@ def _parser():
                            '(default initial_positions)')
     path.add_argument('--out', type=Path, help='output CSV (default: stdout)')
     path.add_argument('--method', choices=METHODS, help='override the method parameter')
+    solutions = commands.add_parser(
+        'solutions', help='list the distinct answers of one goal',
+        description='Find the distinct answers of one goal within a time budget. Writes '
+                    'one row per answer, the preferred first (joint positions, position '
+                    "and orientation errors, the preference's measure); the count goes to "
+                    'stderr. Exit status 0 when an answer was found, 1 when none, 2 on '
+                    'bad input.')
+    solutions.add_argument('--params', required=True, type=Path,
+                           help='ROS 2 parameter file (ik_node: ros__parameters: ...)')
+    solutions.add_argument('--goal', required=True, type=float, nargs='+',
+                           metavar='VALUE',
+                           help='X Y (planar), X Y Z, or X Y Z QX QY QZ QW')
+    solutions.add_argument('--seed', type=Path,
+                           help='CSV headed by joint names with one row: the reference of '
+                                'nearest and the first start (default initial_positions)')
+    solutions.add_argument('--timeout', type=float, default=0.02,
+                           help='time budget in [s] (default 0.02)')
+    solutions.add_argument('--out', type=Path, help='output CSV (default: stdout)')
+    solutions.add_argument('--method', choices=METHODS,
+                           help='override the method parameter')
+    solutions.add_argument('--prefer', choices=PREFERENCES,
+                           help='override the prefer parameter (the order of the rows)')
     commands.add_parser(
         'warm', help="compile the solver's kernels into numba's cache (once per install)",
         description="Compile the solver's kernels, or load them, into numba's on-disk "
@@ -93,6 +117,8 @@ def main(argv=None):
             return _warm()
         if arguments.command == 'path':
             return _path(arguments)
+        if arguments.command == 'solutions':
+            return _solutions(arguments)
         if not 1 <= arguments.batch_size <= MAX_BATCH_SIZE:
             raise CommandError(f'--batch-size must be within 1 .. {MAX_BATCH_SIZE}, got '
                                f'{arguments.batch_size}')
@@ -108,11 +134,54 @@ def main(argv=None):
 
 
 def _config(arguments):
-    """Return the ``Config`` of ``--params``, with ``--method`` over its method."""
+    """Return the ``Config`` of ``--params``, with ``--method`` and ``--prefer`` over it."""
     values = read_parameter_file(arguments.params)
-    if arguments.method:
-        values['method'] = arguments.method
+    for name in ('method', 'prefer'):
+        if getattr(arguments, name, None):
+            values[name] = getattr(arguments, name)
     return build_config(values, base_dir=arguments.params.resolve().parent)
+
+
+def _seed(arguments, config):
+    """Return the ``--seed`` file's configuration, or the configuration's initial one."""
+    if not arguments.seed:
+        return config.initial_positions
+    with open(arguments.seed, newline='', encoding='utf-8-sig') as seed_file:
+        return _seed_reader(seed_file, config.chain, arguments.seed)(1, 1)[0]
+
+
+def _solutions(arguments):
+    config = _config(arguments)
+    chain = config.chain
+    _refuse_overwriting_inputs(arguments, (('--seed', arguments.seed),
+                                           ('--params', arguments.params)))
+    sizes = (2,) if chain.planar else (3, 7)
+    if len(arguments.goal) not in sizes:
+        raise CommandError(f'--goal takes {" or ".join(map(str, sizes))} numbers for this '
+                           f'chain ({"X Y" if chain.planar else "X Y Z [QX QY QZ QW]"}), got '
+                           f'{len(arguments.goal)}')
+    if not 0.0 < arguments.timeout <= 60.0:
+        raise CommandError(f'--timeout must be within (0, 60] s, got {arguments.timeout}')
+    goal = arguments.goal
+    size = chain.goal_size
+    found = config.solver.solve_all(goal[:size], goal[size:] or None, _seed(arguments, config),
+                                    budget=arguments.timeout)
+    out_file = _Output(arguments.out) if arguments.out else sys.stdout
+    try:
+        writer = csv.writer(out_file, lineterminator='\n')
+        writer.writerow([*chain.joint_names, 'position_error', 'orientation_error',
+                         PREFERENCES[found.preference]])
+        for index in range(len(found)):
+            writer.writerow([*(repr(float(v)) for v in found.positions[index]),
+                             repr(float(found.position_error[index])),
+                             repr(float(found.orientation_error[index])),
+                             repr(float(found.preference_values[index]))])
+    finally:
+        if arguments.out:
+            out_file.close()
+    print(f'{len(found)} distinct answer{"" if len(found) == 1 else "s"} in '
+          f'{found.attempts} attempts (prefer {found.preference})', file=sys.stderr)
+    return 0 if len(found) else 1
 
 
 def _path(arguments):
@@ -129,11 +198,8 @@ def _path(arguments):
                            f'{"x,y" if chain.planar else "x,y,z or x,y,z,qx,qy,qz,qw"}')
     if config.path_positions_only:
         orientations = None
-    seed = config.initial_positions
-    if arguments.seed:
-        with open(arguments.seed, newline='', encoding='utf-8-sig') as seed_file:
-            seed = _seed_reader(seed_file, chain, arguments.seed)(1, 1)[0]
-    result = solve_path(config.solver, positions, orientations, seed, config.path_settings)
+    result = solve_path(config.solver, positions, orientations, _seed(arguments, config),
+                        config.path_settings)
     out_file = _Output(arguments.out) if arguments.out else sys.stdout
     try:
         writer = csv.writer(out_file, lineterminator='\n')

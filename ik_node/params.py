@@ -20,7 +20,7 @@ from ik_node.core import (Chain, chain_from_urdf, IKError, METHODS, planar_chain
 from ik_node.core.collision import (model_from_spheres, model_from_urdf, NoCollisionGeometry,
                                     read_sphere_file, standing_joints, World)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
-from ik_node.core.settings import PathSettings
+from ik_node.core.settings import PathSettings, PREFERENCES
 import numpy as np
 
 __all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'loader_without_aliases',
@@ -118,6 +118,11 @@ PARAMETERS = (
                   0, 2 ** 31 - 1),
     ParameterSpec('respect_limits', 'bool', True, '',
                   'Keep every answer within the joint limits.'),
+    ParameterSpec('prefer', 'string', 'nearest', '',
+                  'Which answer of a goal: nearest (the smallest largest joint change from '
+                  'the seed), centered (farthest from the joint limits), manipulability '
+                  '(largest sqrt(det(J J^T))), first (the first met, fastest).',
+                  choices=tuple(PREFERENCES)),
     ParameterSpec('initial_positions', 'double_array', [], 'rad or m',
                   'Seed of the first goal (and of every goal with seed initial); empty '
                   "means the middle of each joint's range."),

@@ -261,7 +261,7 @@ start = time.perf_counter()
 from ik_node.core import kernel
 from ik_node.core.warm import warm_up
 warm_up()
-stats = kernel.solve_goals_parallel.stats
+stats = kernel.solve_goal.stats
 print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_path,
                   'hits': sum(stats.cache_hits.values()),
                   'misses': sum(stats.cache_misses.values()), 'module': kernel.__file__}))

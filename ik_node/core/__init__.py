@@ -13,13 +13,14 @@ from ik_node.core.chain import Chain, Joint, link_vector_chain, planar_chain
 from ik_node.core.errors import ChainError, GoalError, IKError, SettingsError, URDFError
 from ik_node.core.kinematics import forward_kinematics, jacobian, joint_frames, kinematics
 from ik_node.core.rotations import matrix_to_quaternion, quaternion_to_matrix, rotation_error
-from ik_node.core.settings import METHODS, SolverSettings
-from ik_node.core.solver import BatchResult, IKResult, REASONS, Solver
+from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
+from ik_node.core.solver import BatchResult, IKResult, REASONS, Solutions, Solver
 from ik_node.core.urdf import chain_from_urdf, chain_from_urdf_file
 
 __all__ = [
     'BatchResult', 'Chain', 'ChainError', 'GoalError', 'IKError', 'IKResult', 'Joint',
-    'METHODS', 'REASONS', 'SettingsError', 'Solver', 'SolverSettings', 'URDFError',
+    'METHODS', 'PREFERENCES', 'REASONS', 'SettingsError', 'Solutions', 'Solver',
+    'SolverSettings', 'URDFError',
     'chain_from_urdf', 'chain_from_urdf_file', 'forward_kinematics', 'jacobian',
     'joint_frames', 'kinematics', 'link_vector_chain', 'matrix_to_quaternion',
     'planar_chain', 'quaternion_to_matrix', 'rotation_error',

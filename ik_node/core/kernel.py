@@ -21,18 +21,18 @@ import math
 import time
 
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE
-from numba import config, njit, prange
+from numba import config, njit
 import numpy as np
 
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
            'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONVERGED',
-           'count_pair_contacts', 'placed_spheres',
-           'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS',
-           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map', 'monotonic_seconds', 'newton_step',
-           'NOT_STARTED', 'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
-           'restart_configuration', 'singular_value_decomposition', 'solve_goal',
-           'solve_goals', 'solve_goals_parallel', 'solve_path_points', 'STALLED',
-           'time_path', 'TIME_BUDGET']
+           'count_pair_contacts', 'first_invalid_goal', 'FIRST', 'forward_kinematics',
+           'GOAL_KINDS', 'INTEGER_SETTINGS', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
+           'manipulability', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
+           'placed_spheres', 'preference', 'preference_values', 'project',
+           'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
+           'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
+           'solve_path_points', 'STALLED', 'time_path', 'TIME_BUDGET']
 
 # How a solve ended; the INVALID_* codes refuse a goal before any iteration.
 CONVERGED, ITERATION_LIMIT, STALLED, TIME_BUDGET = 0, 1, 2, 3
@@ -49,11 +49,13 @@ GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
 _GOAL_ROWS = (2, 3, 6)
 # The methods, in the order of settings.METHODS.
 LM, DLS, PINV, SVD, TRANSPOSE = 0, 1, 2, 3, 4
+# Which answer a solve returns, in the order of settings.PREFERENCES.
+FIRST, NEAREST, CENTERED, MANIPULABILITY = 0, 1, 2, 3
 
 # Layout of the two settings arrays a solve takes.
 REAL_SETTINGS = ('position_tolerance', 'orientation_tolerance', 'orientation_weight',
                  'damping', 'singular_value_cutoff', 'max_joint_step', 'timeout')
-INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed')
+INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed', 'prefer')
 
 # An attempt has stalled once its cost has not fallen by this fraction for this many
 # iterations: the Newton step then circles a local minimum or presses against a limit.
@@ -74,6 +76,29 @@ _ERROR_DAMPING = 0.1
 _SVD_RESOLUTION = 1e-13
 _JACOBI_SWEEPS = 30
 _TWO_PI = 2.0 * math.pi
+# ``nearest``: restarts after a failed first attempt start within this distance of the
+# seed on every joint, doubled every second restart until the whole range is covered, so
+# the near branches are tried before the far ones. After the first answer of a restart,
+# this many more restarts look for a nearer one, within the answer's own distance.
+_NEIGHBOURHOOD = 0.25
+_NEAREST_CHECKS = 4
+# ``centered`` and ``manipulability`` compare this many answers (the first attempt's and
+# those of restarts).
+_CANDIDATES = 4
+# ``solve_all_goal`` ends once this many attempts in a row found no new answer.
+_ALL_PATIENCE = 256
+# On a redundant chain each answer is then moved along its self-motion towards the
+# preference (``_polish``): at most this many rounds of a null-space step and Newton
+# iterations back onto the goal. The step of ``nearest`` and ``centered`` descends the
+# p-norm of the (scaled) change, p = _POLISH_EXPONENT, a smooth stand-in for its largest
+# joint; that of ``manipulability`` climbs log(manipulability), at most
+# _MANIPULABILITY_STEP on any joint.
+_POLISH_ROUNDS = 2
+_POLISH_HALVINGS = 1
+_POLISH_ITERATIONS = 10
+_POLISH_EXPONENT = 64
+_MANIPULABILITY_STEP = 0.2
+_GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 
 # --- the clock --------------------------------------------------------------------------
 # nopython mode has no time.perf_counter. CLOCK_MONOTONIC from libc's clock_gettime is
@@ -900,6 +925,287 @@ def first_invalid_goal(goal_positions, goal_quaternions, kind, seeds):
     return -1, 0
 
 
+# --- preferences among answers ----------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def manipulability(axes, prismatic, frames, tip, kind, pulling):
+    """
+    Return Yoshikawa's manipulability sqrt(det(J J^T)) over a goal's rows, at ``frames``.
+
+    J is the geometric Jacobian, unweighted: the position rows for POSITION and PLANAR
+    goals, all six for POSE. Leaves J in ``pulling[0]``, J J^T in ``pulling[1]`` and its
+    Cholesky factor in ``pulling[2]`` for ``_manipulability_gradient``.
+
+    :return: the manipulability, 0 at a singularity
+    """
+    geometric, gram, factor, column, solved = (pulling[0], pulling[1], pulling[2],
+                                               pulling[3], pulling[4][0])
+    jacobian(axes, prismatic, frames, tip, POSE, 1.0, geometric)
+    rows, dof = len(column), len(axes)
+    for a in range(rows):
+        for b in range(a + 1):
+            total = 0.0
+            for c in range(dof):
+                total += geometric[a, c] * geometric[b, c]
+            gram[a, b], gram[b, a] = total, total
+    column[:] = 0.0
+    if not cholesky_solve(gram, column, factor, solved):
+        return 0.0
+    value = 1.0
+    for a in range(rows):
+        value *= factor[a, a]
+    return value
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _cross_dot(weight, a, b, ak, bk):
+    """Return weight . (a[:, ak] x b[:, bk]) over the first three rows of a and b."""
+    return (weight[0] * (a[1, ak] * b[2, bk] - a[2, ak] * b[1, bk])
+            + weight[1] * (a[2, ak] * b[0, bk] - a[0, ak] * b[2, bk])
+            + weight[2] * (a[0, ak] * b[1, bk] - a[1, ak] * b[0, bk]))
+
+
+@njit(cache=True, nogil=True)
+def _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling):
+    """
+    Write the gradient of log(manipulability) into ``pulling[5]`` (zeros at a singularity).
+
+    d log m / dq_k = trace((J J^T)^-1 (dJ/dq_k) J^T) = sum over a, c of B[a, c] H[a, c, k]
+    with B = (J J^T)^-1 J and H the kinematic Hessian, whose columns follow from J alone
+    (Haviland and Corke 2020): for k <= c, dJ_c/dq_k = (w_k x v_c, w_k x w_c); for k > c,
+    (w_c x v_k, 0), where v and w are a column's linear and angular rows (w = 0 for a
+    slide). O(n^2) cross products, no finite differences.
+    """
+    geometric, gram, factor, column, inverse_rows, gradient = pulling
+    gradient[:] = 0.0
+    if manipulability(axes, prismatic, frames, tip, kind, pulling) == 0.0:
+        return
+    rows, dof = len(column), len(axes)
+    for c in range(dof):
+        for a in range(rows):
+            column[a] = geometric[a, c]
+        cholesky_solve(gram, column, factor, inverse_rows[c])
+    # Row views: linear rows 0-2 and angular rows 3-5 of J; B's rows likewise.
+    linear, angular = geometric[:3], geometric[3:]
+    weight = np.zeros(3)
+    for k in range(dof):
+        total = 0.0
+        for c in range(dof):
+            weight[:] = 0.0
+            for a in range(min(rows, 3)):
+                weight[a] = inverse_rows[c, a]
+            if k <= c:
+                total += _cross_dot(weight, angular, linear, k, c)
+                if rows == 6:
+                    for a in range(3):
+                        weight[a] = inverse_rows[c, 3 + a]
+                    total += _cross_dot(weight, angular, angular, k, c)
+            else:
+                total += _cross_dot(weight, angular, linear, c, k)
+        gradient[k] = total
+
+
+@njit(cache=True, nogil=True)
+def nearest_copy(q, seed, wrapped, wrap_lower, wrap_upper):
+    """Turn each full-turn joint of q by whole turns to its copy nearest the seed, in range."""
+    for j in range(len(q)):
+        if not wrapped[j]:
+            continue
+        value = q[j] + _TWO_PI * round((seed[j] - q[j]) / _TWO_PI)
+        while value > wrap_upper[j]:
+            value -= _TWO_PI
+        while value < wrap_lower[j]:
+            value += _TWO_PI
+        if abs(value - seed[j]) < abs(q[j] - seed[j]):
+            q[j] = value
+
+
+@njit(cache=True, nogil=True)
+def preference(prefer, q, seed, lower, upper, axes, prismatic, frames, tip, kind, pulling):
+    """
+    Return (value, score) of an answer q under a preference; a higher score is preferred.
+
+    The value is what a status reports: ``joint_change``, the largest change of any joint
+    from the seed (``first`` and ``nearest``, whose ties the sum of the changes breaks);
+    ``limit_margin``, the smallest distance of a joint from its nearer limit relative to
+    its range (``centered``: 0.5 in the middle of every range, 0 on a limit); or
+    ``manipulability`` (its value at ``frames``, the frames of q).
+    """
+    if prefer == CENTERED:
+        margin = 0.5
+        for j in range(len(q)):
+            span = upper[j] - lower[j]
+            if math.isfinite(span) and span > 0.0:
+                margin = min(margin, min(q[j] - lower[j], upper[j] - q[j]) / span)
+        return margin, margin
+    if prefer == MANIPULABILITY:
+        value = manipulability(axes, prismatic, frames, tip, kind, pulling)
+        return value, value
+    largest, total = 0.0, 0.0
+    for j in range(len(q)):
+        change = abs(q[j] - seed[j])
+        largest, total = max(largest, change), total + change
+    return largest, -(largest + total * 1e-6 / len(q))
+
+
+@njit(cache=True, nogil=True)
+def _largest_scaled(q, anchor, scale):
+    """Return max_j scale_j |q_j - anchor_j|: ``nearest``'s and ``centered``'s objective."""
+    largest = 0.0
+    for j in range(len(q)):
+        largest = max(largest, scale[j] * abs(q[j] - anchor[j]))
+    return largest
+
+
+@njit(cache=True, nogil=True)
+def _null_projection(jacobian_rows, direction, pulling, out):
+    """
+    Write (I - J^T (J J^T)^-1 J) direction: its part in J's null space.
+
+    Exact, whatever the solve's method (``transpose`` has no pseudo-inverse to project
+    with). :return: False at a singularity (J J^T not positive definite)
+    """
+    gram, factor, column, solved = pulling[1], pulling[2], pulling[3], pulling[4][0]
+    rows, dof = jacobian_rows.shape
+    for a in range(rows):
+        for b in range(a + 1):
+            total = 0.0
+            for c in range(dof):
+                total += jacobian_rows[a, c] * jacobian_rows[b, c]
+            gram[a, b], gram[b, a] = total, total
+        total = 0.0
+        for c in range(dof):
+            total += jacobian_rows[a, c] * direction[c]
+        column[a] = total
+    if not cholesky_solve(gram, column, factor, solved):
+        return False
+    for c in range(dof):
+        total = direction[c]
+        for a in range(rows):
+            total -= jacobian_rows[a, c] * solved[a]
+        out[c] = total
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _line_minimum(q, anchor, scale, direction, longest):
+    """
+    Return the t in [0, longest] that minimizes max_j scale_j |q_j + t d_j - anchor_j|.
+
+    The function is convex in t (a maximum of absolute values of lines), so a golden-
+    section search finds its minimum; 30 sections narrow it to 1e-6 of ``longest``.
+    """
+    low, high = 0.0, longest
+    for _ in range(30):
+        left = high - _GOLDEN * (high - low)
+        right = low + _GOLDEN * (high - low)
+        value_left, value_right = 0.0, 0.0
+        for j in range(len(q)):
+            value_left = max(value_left, scale[j] * abs(q[j] + left * direction[j] - anchor[j]))
+            value_right = max(value_right,
+                              scale[j] * abs(q[j] + right * direction[j] - anchor[j]))
+        if value_left <= value_right:
+            high = right
+        else:
+            low = left
+    return 0.5 * (low + high)
+
+
+@njit(cache=True, nogil=True)
+def _polish(chain, bounds, goal_position, goal_rotation, kind, real, method, deadline,
+            prefer, anchor, scale, q, work, q_errors):
+    """
+    Move a converged answer q along its self-motion towards the preference, in place.
+
+    A redundant chain meets a goal with a whole family of configurations. Each round
+    takes a step z in J's null space -- the Newton step dq = z + J^-1 (r - J z) with the
+    residual r already met -- towards the preference: down the largest scaled change
+    from ``anchor`` (``nearest``: from the seed; ``centered``: from the middle of each
+    range, relative to it), or up log(manipulability); then Newton iterations bring the
+    tool back onto the goal, which the step's curvature left. A round that does not
+    improve the preference's measure, or does not return to the goal, is undone and
+    ends the polish. Starting from an answer rather than from the seed keeps the pull
+    from fighting the attempt's convergence (it cost the Panda 12 % of first attempts).
+
+    :param anchor, scale: (n,) of ``_largest_scaled`` (unused for ``manipulability``)
+    :param q: (n,) converged answer; ``work``'s frames and J are those of q on entry
+        and on return
+    :param q_errors: (3,) cost, position and orientation errors of q, on entry and on
+        return
+    """
+    frames, tip, local, jacobian_rows, pulling = work[0], work[1], work[2], work[4], work[8]
+    axes, prismatic = chain[1], chain[2]
+    dof = len(q)
+    saved, direction, projected = np.empty(dof), np.empty(dof), np.empty(dof)
+    best, errors = np.empty(dof), np.empty(3)
+    upward = prefer == MANIPULABILITY
+    if upward:
+        current = -manipulability(axes, prismatic, frames, tip, kind, pulling)
+    else:
+        current = _largest_scaled(q, anchor, scale)
+    for _ in range(_POLISH_ROUNDS):
+        if upward:
+            _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling)
+            direction[:] = pulling[5]
+        elif current <= 0.0:
+            return
+        else:
+            for j in range(dof):
+                change = scale[j] * (q[j] - anchor[j])
+                direction[j] = -scale[j] * math.copysign(
+                    (abs(change) / current) ** (_POLISH_EXPONENT - 1), change)
+        if not _null_projection(jacobian_rows, direction, pulling, projected):
+            return
+        largest = 0.0
+        for j in range(dof):
+            largest = max(largest, abs(projected[j]))
+        if largest < 1e-12:
+            return
+        if upward:
+            step = _MANIPULABILITY_STEP / largest
+        else:
+            step = _line_minimum(q, anchor, scale, projected, real[5] / largest)
+        saved[:] = q
+        improved = False
+        # The step was chosen on the tangent; where the self-motion curves away from it,
+        # a shorter one may still gain.
+        for _ in range(_POLISH_HALVINGS + 1):
+            for j in range(dof):
+                q[j] = saved[j] + step * projected[j]
+            errors[0] = np.inf
+            status, _ = _attempt(chain, bounds, goal_position, goal_rotation, kind, real,
+                                 method, np.int64(_POLISH_ITERATIONS), deadline, q, dof < 0, q,
+                                 work, best, errors)
+            if status == CONVERGED:
+                if upward:
+                    value = -manipulability(axes, prismatic, frames, tip, kind, pulling)
+                else:
+                    value = _largest_scaled(q, anchor, scale)
+                if value < current - 1e-9 * max(1.0, abs(current)):
+                    current, improved = value, True
+                    q_errors[:] = errors
+                    break
+            step *= 0.5
+        if not improved:
+            q[:] = saved
+            _evaluate(chain, q, goal_position, goal_rotation, kind, real[2], frames, tip,
+                      local, jacobian_rows, work[5])
+            return
+
+
+@njit(cache=True, nogil=True)
+def _enough_answers(prefer, answers, restart, first_answer_restart):
+    """Tell whether a solve has compared enough answers to stop, given its preference."""
+    if prefer == FIRST:
+        return True
+    if prefer == NEAREST:
+        # An answer of the seed's own attempt is the seed's nearest in practice (from the
+        # seed, Newton heads for the nearest branch; on redundant chains the pull holds
+        # the seed's posture); one found by a restart may be a far branch's.
+        return first_answer_restart == 0 or restart - first_answer_restart >= _NEAREST_CHECKS
+    return answers >= _CANDIDATES
+
+
 # --- one goal's solve -------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
@@ -941,14 +1247,13 @@ def _attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, ma
     a chain without redundancy the step is the plain one.
 
     :param bounds: (lower, upper, wrapped, wrap_lower, wrap_upper), see ``project``
-    :param work: (frames, tip, local, scratch, jacobian_rows, residual, delta, shifted)
-        working arrays, see ``solve_goal``
+    :param work: working arrays, see ``_workspace``
     :param best_errors: (3,) cost, position error [m] and orientation error [rad] of
         ``best``; a cost of inf before any
     :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
     """
     lower, upper, wrapped, wrap_lower, wrap_upper = bounds
-    frames, tip, local, scratch, jacobian_rows, residual, delta, shifted = work
+    frames, tip, local, scratch, jacobian_rows, residual, delta, shifted = work[:8]
     position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
     damping, cutoff, max_joint_step = real[3], real[4], real[5]
     if method == TRANSPOSE:
@@ -1014,23 +1319,47 @@ def _attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, ma
 
 @njit(cache=True, nogil=True)
 def _workspace(dof, kind):
-    """Return the working arrays of ``_attempt`` for a chain of ``dof`` joints."""
+    """
+    Return the working arrays of ``_attempt`` for a chain of ``dof`` joints.
+
+    (frames, tip, local, scratch (newton_step's), jacobian_rows, residual, delta,
+    shifted, pulling (``_manipulability_gradient``'s, whose last array is the pull z))
+    """
     rows = _GOAL_ROWS[kind]
     scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
                np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
+    pulling = (np.empty((6, dof)), np.empty((rows, rows)), np.empty((rows, rows)),
+               np.empty(rows), np.empty((dof, rows)), np.empty(dof))
     return (np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), scratch,
-            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows))
+            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows), pulling)
+
+
+@njit(cache=True, nogil=True)
+def _chain_frames(chain, q, work):
+    """
+    Write the frames of q into ``_workspace`` arrays, off the attempt's hot loop.
+
+    ``forward_kinematics`` is inlined wherever it is called, at a compile cost per call
+    site; the rare calls of a solve share this one.
+    """
+    origins, axes, prismatic, tool = chain
+    forward_kinematics(origins, axes, prismatic, tool, q, work[0], work[1], work[2])
 
 
 @njit(cache=True, nogil=True)
 def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
                real, integer, out, contact):
     """
-    Solve one goal by Newton's method with restarts; write the best configuration.
+    Solve one goal by Newton's method with restarts; write the preferred configuration.
 
     Attempts (``_attempt``) run from the seed, then from seeded random configurations,
-    until one meets the goal, ``max_restarts`` are used or the time budget ends. The
-    answer is the converged configuration, else the lowest-cost one seen.
+    until the preference has its answer, ``max_restarts`` are used or the time budget
+    ends. ``first`` takes the first answer met. ``nearest`` restarts near the seed
+    before far from it (``_NEIGHBOURHOOD``) and, when the seed's own attempt fails,
+    compares a restart's answer with a few more (``_enough_answers``); ``centered`` and
+    ``manipulability`` compare ``_CANDIDATES`` answers. On a redundant chain every
+    answer but ``first``'s is first moved along its self-motion towards the preference
+    (``_polish``). Unconverged, the answer is the lowest-cost configuration seen.
 
     With a collision model, an attempt that converges into a collision is no answer: the
     solve goes on with the next restart. Unconverged, the answer is then the lowest-cost
@@ -1038,8 +1367,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
-        sample_high): the clipping bounds, the full-turn joints and their limits, and the
-        range restarts are drawn from
+        sample_high): the clipping bounds, the full-turn joints and the chain's limits,
+        and the range restarts are drawn from
     :param goal_position: (3,) goal in [m], or (2,) for PLANAR goals
     :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
         for POSE goals only
@@ -1053,133 +1382,262 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     :param out: (n,) result: the answer
     :param contact: (3,) result: the pair of the last collision met (link, link or -1 -
         obstacle), and 1 when ``out`` is free (converged, checked, or nothing to check)
-    :return: (status, iterations, restarts, position error [m], orientation error [rad]);
-        status is an INVALID_* code, and nothing else is set, for a goal ``check_goal``
-        refuses; COLLISION when every converged attempt collided; the errors are those
-        of the lowest-cost configuration seen
+    :return: (status, iterations, restarts, position error [m], orientation error [rad],
+        preference value of the answer, see ``preference``); status is an INVALID_*
+        code, and nothing else is set, for a goal ``check_goal`` refuses; COLLISION when
+        every converged attempt collided; unconverged, the errors are those of the
+        lowest-cost configuration seen
     """
     goal_rotation = np.empty((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
-        return code, 0, 0, 0.0, 0.0
+        return code, 0, 0, 0.0, 0.0, 0.0
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
+    wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
     sample_low, sample_high = limits[5], limits[6]
-    method, max_iterations, max_restarts, random_seed = (integer[0], integer[1], integer[2],
-                                                         integer[3])
+    method, max_iterations, max_restarts, random_seed, prefer = (
+        integer[0], integer[1], integer[2], integer[3], integer[4])
     deadline = monotonic_seconds() + real[6]
+    dof = len(seed)
+    axes, prismatic = chain[1], chain[2]
     # Working memory, allocated once per goal, never per iteration.
-    work = _workspace(len(seed), kind)
-    best_errors = np.array([np.inf, 0.0, 0.0])
-    q = seed.copy()
-    out[:] = seed
-    iterations = 0
-    restart = 0
-    contact[0], contact[1], contact[2] = 0, 0, 1
-    if len(collision[0]) == 0:
-        while True:
-            status, attempt_iterations = _attempt(
-                chain, bounds, goal_position, goal_rotation, kind, real, method,
-                max_iterations, deadline, seed, False, q, work, out, best_errors)
-            iterations += attempt_iterations
-            if status == CONVERGED or status == TIME_BUDGET or restart >= max_restarts:
-                return status, iterations, restart, best_errors[1], best_errors[2]
-            restart += 1
-            restart_configuration(random_seed, restart, sample_low, sample_high, q)
+    work = _workspace(dof, kind)
+    frames, tip, pulling = work[0], work[1], work[8]
+    checking = len(collision[0]) > 0
     collision, world = _views(collision), _world_views(world)
     scratch = collision_scratch(collision)
     found = np.zeros(2, dtype=np.int64)
-    attempt_best, attempt_errors = np.empty(len(seed)), np.empty(3)
-    free_cost = np.inf
+    best_errors = np.array([np.inf, 0.0, 0.0])
+    attempt_best, attempt_errors, answer_errors = np.empty(dof), np.empty(3), np.empty(3)
+    low, high = np.empty(dof), np.empty(dof)
+    # What _polish moves answers towards: the seed, or the middle of each range relative
+    # to the range (a joint without limits has no middle and counts for nothing).
+    polishing = prefer != FIRST and dof > _GOAL_ROWS[kind]
+    anchor, scale = seed.copy(), np.ones(dof)
+    unpolished, unpolished_errors = np.empty(dof), np.empty(3)
+    if prefer == CENTERED:
+        for j in range(dof):
+            span = chain_upper[j] - chain_lower[j]
+            finite = math.isfinite(span) and span > 0.0
+            anchor[j] = 0.5 * (chain_lower[j] + chain_upper[j]) if finite else 0.0
+            scale[j] = 1.0 / span if finite else 0.0
+    q = seed.copy()
+    out[:] = seed
+    contact[0], contact[1], contact[2] = 0, 0, 0 if checking else 1
+    iterations, restart = 0, 0
+    answers, first_answer_restart = 0, -1
+    chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
     collided = False
-    contact[2] = 0
-    origins, axes, prismatic, tool = chain
     while True:
         attempt_errors[0] = np.inf
         status, attempt_iterations = _attempt(
             chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, seed, False, q, work, attempt_best, attempt_errors)
+            deadline, seed, dof < 0, q, work, attempt_best, attempt_errors)
         iterations += attempt_iterations
         if attempt_errors[0] < best_errors[0]:
             best_errors[:] = attempt_errors
         if status == CONVERGED:
-            # work[0] holds the joint frames of q, the converged configuration.
-            if not collision_contact(collision, world, work[0], scratch, found):
-                out[:] = q
-                contact[2] = 1
-                return CONVERGED, iterations, restart, attempt_errors[1], attempt_errors[2]
-            collided = True
-            contact[0], contact[1] = found[0], found[1]
-        elif attempt_errors[0] < free_cost:
-            forward_kinematics(origins, axes, prismatic, tool, attempt_best, work[0], work[1],
-                               work[2])
-            if not collision_contact(collision, world, work[0], scratch, found):
-                free_cost = attempt_errors[0]
+            if polishing:
+                nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+                unpolished[:], unpolished_errors[:] = q, attempt_errors
+                _polish(chain, bounds, goal_position, goal_rotation, kind, real, method,
+                        deadline, prefer, anchor, scale, q, work, attempt_errors)
+            # frames hold the joint frames of q, the converged (or polished) configuration.
+            hit = checking and collision_contact(collision, world, frames, scratch, found)
+            if hit and polishing:
+                # The polish moved into a collision: take the answer as it converged.
+                q[:], attempt_errors[:] = unpolished, unpolished_errors
+                _chain_frames(chain, q, work)
+                hit = collision_contact(collision, world, frames, scratch, found)
+            if hit:
+                collided = True
+                contact[0], contact[1] = found[0], found[1]
+            else:
+                if prefer != FIRST:
+                    nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+                value, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
+                                          prismatic, frames, tip, kind, pulling)
+                if score > chosen:
+                    chosen, chosen_value = score, value
+                    out[:] = q
+                    answer_errors[:] = attempt_errors
+                if answers == 0:
+                    first_answer_restart = restart
+                answers += 1
+                if _enough_answers(prefer, answers, restart, first_answer_restart):
+                    break
+        elif answers == 0 and attempt_errors[0] < fallback_cost:
+            # No answer yet: keep the closest configuration of this attempt, if free.
+            _chain_frames(chain, attempt_best, work)
+            if not checking or not collision_contact(collision, world, frames, scratch,
+                                                     found):
+                fallback_cost = attempt_errors[0]
                 out[:] = attempt_best
                 contact[2] = 1
         if status == TIME_BUDGET or restart >= max_restarts:
-            if collided:
-                status = COLLISION
-            return status, iterations, restart, best_errors[1], best_errors[2]
+            break
         restart += 1
-        restart_configuration(random_seed, restart, sample_low, sample_high, q)
+        if prefer == NEAREST:
+            radius = _NEIGHBOURHOOD * 2.0 ** ((restart - 1) // 2)
+            if answers:
+                radius = min(radius, -chosen)
+            for j in range(dof):
+                low[j] = max(sample_low[j], seed[j] - radius)
+                high[j] = min(sample_high[j], seed[j] + radius)
+            restart_configuration(random_seed, restart, low, high, q)
+        else:
+            restart_configuration(random_seed, restart, sample_low, sample_high, q)
+    if answers:
+        contact[2] = 1
+        return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value
+    if collided:
+        status = COLLISION
+    _chain_frames(chain, out, work)
+    value, _ = preference(prefer, out, seed, chain_lower, chain_upper, axes, prismatic, frames,
+                          tip, kind, pulling)
+    return status, iterations, restart, best_errors[1], best_errors[2], value
 
 
 @njit(cache=True, nogil=True)
-def _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
-               seeds, real, integer, start_by, positions, status, counts, errors, contacts,
-               goal):
-    """Solve goal ``goal`` of a batch into its rows; the first goal always begins."""
-    if goal > 0 and start_by < math.inf and monotonic_seconds() > start_by:
-        status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
-        errors[goal, 0], errors[goal, 1] = 0.0, 0.0
-        positions[goal, :] = seeds[goal]
-        contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
-        return
-    outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
-                         goal_quaternions[goal], kind, seeds[goal], real, integer,
-                         positions[goal], contacts[goal])
-    status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
-    errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+def _same_answer(a, b, wrapped, distinct):
+    """Tell whether two answers differ by less than ``distinct`` on every joint (turns aside)."""
+    for j in range(len(a)):
+        difference = a[j] - b[j]
+        if wrapped[j]:
+            difference = (difference + math.pi) % _TWO_PI - math.pi
+        if abs(difference) >= distinct:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
+                   real, integer, budget, distinct, answers, errors):
+    """
+    Find the distinct answers of one goal by many attempts, within a time budget.
+
+    Attempts run from the seed, then from the seeded random restarts of ``solve_goal``,
+    until ``budget`` seconds have passed, ``answers`` is full, or _ALL_PATIENCE attempts
+    in a row found nothing new. Each converged, collision-free answer is turned to the
+    copy of its full-turn joints nearest the seed, and kept unless an answer already
+    kept is the same (``_same_answer``), in which case the nearer of the two to the seed
+    stays. Answers are not polished: on a redundant chain they are samples of the
+    self-motion, as many as fit.
+
+    :param budget: time in [s]; ``timeout`` and ``max_restarts`` do not apply
+    :param distinct: two answers are one when every joint differs by less than this
+        (full-turn joints modulo 2 pi), in [rad] or [m]
+    :param answers: (capacity, n) result: the answers, in the order found
+    :param errors: (capacity, 2) result: their position [m] and orientation [rad] errors
+    :return: (code, count, attempts): code 0, or the INVALID_* code of ``check_goal``
+    """
+    goal_rotation = np.empty((3, 3))
+    code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
+    if code:
+        return code, 0, 0
+    bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
+    wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
+    method, max_iterations, random_seed = integer[0], integer[1], integer[3]
+    deadline = monotonic_seconds() + budget
+    dof = len(seed)
+    work = _workspace(dof, kind)
+    checking = len(collision[0]) > 0
+    collision, world = _views(collision), _world_views(world)
+    scratch = collision_scratch(collision)
+    found = np.zeros(2, dtype=np.int64)
+    best, attempt_errors = np.empty(dof), np.empty(3)
+    q = seed.copy()
+    count, attempts, stale = 0, 0, 0
+    while count < len(answers) and stale < _ALL_PATIENCE:
+        attempt_errors[0] = np.inf
+        status, _ = _attempt(chain, bounds, goal_position, goal_rotation, kind, real, method,
+                             max_iterations, deadline, seed, dof < 0, q, work, best,
+                             attempt_errors)
+        attempts += 1
+        stale += 1
+        if status == CONVERGED and not (checking and collision_contact(
+                collision, world, work[0], scratch, found)):
+            nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+            same = -1
+            for other in range(count):
+                if _same_answer(q, answers[other], wrapped, distinct):
+                    same = other
+                    break
+            if same < 0:
+                same, count, stale = count, count + 1, 0
+            elif _change(q, seed) >= _change(answers[same], seed):
+                same = -1
+            if same >= 0:
+                answers[same] = q
+                errors[same, 0], errors[same, 1] = attempt_errors[1], attempt_errors[2]
+        if status == TIME_BUDGET or monotonic_seconds() > deadline:
+            break
+        restart_configuration(random_seed, attempts, limits[5], limits[6], q)
+    return 0, count, attempts
+
+
+@njit(cache=True, nogil=True)
+def _change(q, seed):
+    """Return the largest change of any joint from the seed."""
+    largest = 0.0
+    for j in range(len(q)):
+        largest = max(largest, abs(q[j] - seed[j]))
+    return largest
+
+
+@njit(cache=True, nogil=True)
+def preference_values(chain, limits, prefer, kind, seed, positions, values, scores):
+    """Write ``preference``'s (value, score) of each configuration, at its own frames."""
+    origins, axes, prismatic, tool = chain
+    work = _workspace(len(seed), kind)
+    for row in range(len(positions)):
+        forward_kinematics(origins, axes, prismatic, tool, positions[row], work[0], work[1],
+                           work[2])
+        values[row], scores[row] = preference(prefer, positions[row], seed, limits[3],
+                                              limits[4], axes, prismatic, work[0], work[1],
+                                              kind, work[8])
 
 
 @njit(cache=True, nogil=True)
 def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
-                seeds, real, integer, start_by, positions, status, counts, errors, contacts):
+                seeds, real, integer, start_by, first_begins, positions, status, counts,
+                errors, contacts, values):
     """
-    Solve goals one after another on this thread; see ``solve_goals_parallel``.
+    Solve goals one after another, each by the same ``solve_goal`` call.
+
+    Without the GIL: the solver runs slices of a batch on several threads at once, and
+    since each goal's answer depends on nothing but the goal, answers never depend on
+    the number of threads or on which goals share a batch.
 
     :param goal_positions: (count, 3) goals in [m], or (count, 2) for PLANAR goals
     :param goal_quaternions: (count, 4) goal orientations (POSE goals only)
     :param seeds: (count, n) start configurations
-    :param start_by: ``monotonic_seconds()`` after which no goal but the first is begun
-        (status NOT_STARTED), so a caller can bound a batch's time and still make
-        progress; ``inf`` for none
+    :param start_by: ``monotonic_seconds()`` after which no goal is begun (status
+        NOT_STARTED), so a caller can bound a batch's time and still make progress;
+        ``inf`` for none
+    :param first_begins: whether the first goal begins even after ``start_by``
     :param positions: (count, n) result: answers
     :param status: (count,) result: status codes
     :param counts: (count, 2) result: iterations and restarts
     :param errors: (count, 2) result: position [m] and orientation [rad] errors
     :param contacts: (count, 3) result: ``solve_goal``'s contact of each goal
+    :param values: (count,) result: the preference value of each answer
     """
     for goal in range(len(seeds)):
-        _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
-                   seeds, real, integer, start_by, positions, status, counts, errors, contacts,
-                   goal)
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def solve_goals_parallel(chain, limits, collision, world, goal_positions, goal_quaternions,
-                         kind, seeds, real, integer, start_by, positions, status, counts,
-                         errors, contacts):
-    """
-    Solve goals on every numba thread, with the arguments of ``solve_goals``.
-
-    Each goal is the same ``solve_goal`` call, so answers never depend on the number of
-    threads or on which goals share a batch.
-    """
-    for goal in prange(len(seeds)):
-        _solve_row(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
-                   seeds, real, integer, start_by, positions, status, counts, errors, contacts,
-                   goal)
+        if (goal > 0 or not first_begins) and start_by < math.inf and \
+                monotonic_seconds() > start_by:
+            status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
+            errors[goal, 0], errors[goal, 1] = 0.0, 0.0
+            positions[goal, :] = seeds[goal]
+            contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
+            values[goal] = 0.0
+            continue
+        outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
+                             goal_quaternions[goal], kind, seeds[goal], real, integer,
+                             positions[goal], contacts[goal])
+        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
+        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+        values[goal] = outcome[5]
 
 
 # --- paths ------------------------------------------------------------------------------

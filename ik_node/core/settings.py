@@ -5,10 +5,13 @@ import math
 
 from ik_node.core.errors import SettingsError
 
-__all__ = ['METHODS', 'PathSettings', 'SolverSettings']
+__all__ = ['METHODS', 'PathSettings', 'PREFERENCES', 'SolverSettings']
 
 #: The Jacobian inverses the Newton step can use, by name.
 METHODS = ('lm', 'dls', 'pinv', 'svd', 'transpose')
+#: Which answer of a goal a solve returns, by name, with the measure each reports.
+PREFERENCES = {'first': 'joint_change', 'nearest': 'joint_change', 'centered': 'limit_margin',
+               'manipulability': 'manipulability'}
 
 
 class _Settings:
@@ -43,6 +46,9 @@ class SolverSettings(_Settings):
     :param timeout: time budget of one solve in [s]; a batch gets this per goal
     :param random_seed: seed of the restart configurations, so results are reproducible
     :param respect_limits: keep every iterate, hence every answer, within joint limits
+    :param prefer: which answer, one of ``PREFERENCES``: ``nearest`` the smallest largest
+        joint change from the seed; ``centered`` the farthest from the joint limits;
+        ``manipulability`` the largest sqrt(det(J J^T)); ``first`` the first met (fastest)
     """
 
     method: str = 'lm'
@@ -57,12 +63,16 @@ class SolverSettings(_Settings):
     timeout: float = 0.05
     random_seed: int = 0
     respect_limits: bool = True
+    prefer: str = 'nearest'
 
     def __post_init__(self):
         """Check every value; raise ``SettingsError`` naming the first bad one."""
         if self.method not in METHODS:
             raise SettingsError(f'unknown method {self.method!r}; valid methods are: '
                                 f'{", ".join(METHODS)}')
+        if self.prefer not in PREFERENCES:
+            raise SettingsError(f'unknown prefer {self.prefer!r}; valid preferences are: '
+                                f'{", ".join(PREFERENCES)}')
         for name in ('position_tolerance', 'orientation_tolerance', 'orientation_weight',
                      'max_joint_step', 'timeout', 'damping'):
             _require_positive(name, getattr(self, name))

@@ -15,17 +15,20 @@ configurations (the KDL-RR idea behind TRAC-IK), until the restart or time budge
 spent. The answer is the best configuration seen over all attempts.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+import itertools
 import threading
 
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
-from ik_node.core.settings import METHODS, SolverSettings
+from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
 import numba
 import numpy as np
 
-__all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solver']
+__all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solutions',
+           'Solver']
 
 #: Why a solve ended, with words for people.
 REASONS = {
@@ -44,13 +47,49 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
-# Batches at least this large go to the parallel kernel; smaller ones are not worth
-# waking the thread pool for. Either kernel gives the same answers.
-PARALLEL_BATCH = 4
+# A batch runs in slices of at least this many goals on numba.get_num_threads()
+# threads, up to 4 slices a thread so that a slow slice does not hold up the others; a
+# smaller batch is not worth a thread. Any split gives the same answers.
+PARALLEL_BATCH = 16
+_SLICES_PER_THREAD = 4
 _NO_ORIENTATION = np.zeros(4)
 _DIAGNOSIS_RESTARTS = 20
-# numba's default (workqueue) thread pool must not be entered by two threads at once.
-_PARALLEL_LOCK = threading.Lock()
+_POOL = None
+_POOL_LOCK = threading.Lock()
+
+
+def _run_in_slices(solve_slice, count):
+    """
+    Call ``solve_slice(start, stop)`` over [0, count) in slices on several threads.
+
+    The kernel releases the GIL, so Python threads run it in parallel. A thread pool of
+    our own rather than numba's ``parallel=True``: its parfor compile took 5-10 s of the
+    kernels' first compile, for the same speed.
+    """
+    global _POOL
+    threads = numba.get_num_threads()
+    slices = min(threads * _SLICES_PER_THREAD, count // (PARALLEL_BATCH // 2))
+    if threads < 2 or slices < 2:
+        solve_slice(0, count)
+        return
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS,
+                                       thread_name_prefix='ik_node_batch')
+        pool = _POOL
+    edges = np.linspace(0, count, slices + 1).astype(int)
+    taken = itertools.count()  # next() on it is atomic under the GIL
+
+    def take_slices():
+        index = next(taken)
+        while index < slices:
+            solve_slice(edges[index], edges[index + 1])
+            index = next(taken)
+    # The caller is one of the get_num_threads() threads; the pool's others stay idle.
+    waiting = [pool.submit(take_slices) for _ in range(threads - 1)]
+    take_slices()
+    for future in waiting:
+        future.result()
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +108,9 @@ class IKResult:
         obstacle), empty when none was
     :param free: False when answers are collision-checked and this one could not be
         shown free (it must not be sent to a robot); True otherwise
+    :param preference: the settings' ``prefer``
+    :param preference_value: the answer's measure under it (``PREFERENCES``: the
+        largest joint change from the seed, the limit margin, or the manipulability)
     """
 
     positions: np.ndarray
@@ -80,6 +122,13 @@ class IKResult:
     orientation_error: float
     contact: tuple = ()
     free: bool = True
+    preference: str = 'nearest'
+    preference_value: float = 0.0
+
+    @property
+    def preference_measure(self):
+        """Return the name of ``preference_value``: joint_change, limit_margin, ..."""
+        return PREFERENCES[self.preference]
 
     @property
     def message(self):
@@ -103,6 +152,8 @@ class BatchResult:
     :param orientation_error: (count,) orientation errors in [rad]
     :param contacts: (count,) tuples, see ``IKResult.contact``
     :param free: (count,) booleans, see ``IKResult.free``
+    :param preference: see ``IKResult.preference``
+    :param preference_values: (count,) see ``IKResult.preference_value``
     """
 
     positions: np.ndarray
@@ -114,6 +165,8 @@ class BatchResult:
     orientation_error: np.ndarray
     contacts: tuple = ()
     free: np.ndarray = None
+    preference: str = 'nearest'
+    preference_values: np.ndarray = None
 
     def __len__(self):
         """Return the number of goals."""
@@ -125,7 +178,34 @@ class BatchResult:
                         str(self.reasons[index]), int(self.iterations[index]),
                         int(self.restarts[index]), float(self.position_error[index]),
                         float(self.orientation_error[index]), self.contacts[index],
-                        bool(self.free[index]))
+                        bool(self.free[index]), self.preference,
+                        float(self.preference_values[index]))
+
+
+@dataclass(frozen=True, eq=False)
+class Solutions:
+    """
+    The distinct answers of one goal (``Solver.solve_all``), the preferred first.
+
+    :param positions: (count, dof) answers, each converged and collision-free when
+        answers are checked
+    :param position_error: (count,) position errors in [m]
+    :param orientation_error: (count,) orientation errors in [rad]
+    :param preference: the ``prefer`` they are ordered by
+    :param preference_values: (count,) their measures under it (``IKResult``)
+    :param attempts: attempts made
+    """
+
+    positions: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    preference: str
+    preference_values: np.ndarray
+    attempts: int
+
+    def __len__(self):
+        """Return the number of distinct answers."""
+        return len(self.positions)
 
 
 class Solver:
@@ -178,11 +258,13 @@ class Solver:
         self._real = np.array([float(getattr(settings, name))
                                for name in kernel.REAL_SETTINGS])
         self._integer = np.array([METHODS.index(settings.method), settings.max_iterations,
-                                  settings.max_restarts, settings.random_seed], dtype=np.int64)
+                                  settings.max_restarts, settings.random_seed,
+                                  tuple(PREFERENCES).index(settings.prefer)], dtype=np.int64)
         # Telling a jump from an unreachable point is worth a few restarts, not the
-        # whole budget of a goal.
+        # whole budget of a goal, and any answer will do.
         self._diagnosis_integer = self._integer.copy()
         self._diagnosis_integer[2] = min(settings.max_restarts, _DIAGNOSIS_RESTARTS)
+        self._diagnosis_integer[4] = kernel.FIRST
         self._middle = chain.middle_configuration()
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
@@ -219,15 +301,67 @@ class Solver:
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(chain.dof)
         contact = np.empty(3, dtype=np.int64)
-        status, iterations, restarts, position_error, orientation_error = kernel.solve_goal(
-            chain.kernel_arrays, self._limits, *self._model, target, quaternion, kind, start,
-            self._real, self._integer, answer, contact)
+        status, iterations, restarts, position_error, orientation_error, value = \
+            kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
+                              quaternion, kind, start, self._real, self._integer, answer,
+                              contact)
         if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
             raise self._invalid(0, status, target[None], quaternion[None], start[None])
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error,
                         self.contact_names(contact) if status == kernel.COLLISION else (),
-                        bool(contact[2]))
+                        bool(contact[2]), self.settings.prefer, value)
+
+    def solve_all(self, position, orientation=None, seed=None, budget=0.02, distinct=1e-2,
+                  limit=64):
+        """
+        Find the distinct answers of one goal within a time budget, the preferred first.
+
+        Attempts from the seed and from the seeded random restarts, as many as the budget
+        allows (or until 256 in a row find nothing new); two answers are the same when
+        every joint differs by less than ``distinct``, a full-turn joint modulo 2 pi, and
+        of such copies the one nearest the seed is kept. ``max_restarts`` and
+        ``timeout`` do not apply. On a redundant chain the answers are samples of a
+        continuous family, as many as ``limit``.
+
+        :param position: goal position, see ``solve``
+        :param orientation: optional goal quaternion (x, y, z, w)
+        :param seed: (dof,) start configuration and reference of ``nearest``; default the
+            middle of the joint ranges
+        :param budget: time in [s]
+        :param distinct: joint difference in [rad] or [m] that makes two answers two
+        :param limit: most answers returned
+        :return: ``Solutions`` ordered by the settings' ``prefer`` (``first``: in the
+            order found)
+        :raises GoalError: see ``solve``; or a budget, distinct or limit that is not a
+            positive number
+        """
+        for name, value in (('budget', budget), ('distinct', distinct), ('limit', limit)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not np.isfinite(value) or value <= 0:
+                raise GoalError(f'{name} must be a positive number, got {value!r}')
+        goal_positions, quaternions, kind = self._goal_arrays(
+            np.atleast_2d(np.asarray(position, dtype=float)),
+            None if orientation is None else np.atleast_2d(np.asarray(orientation, dtype=float)))
+        if len(goal_positions) != 1:
+            raise GoalError(f'solve_all takes one goal, got {len(goal_positions)}')
+        start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)[0]
+        answers = np.empty((int(limit), self.chain.dof))
+        errors = np.empty((int(limit), 2))
+        code, count, attempts = kernel.solve_all_goal(
+            self.chain.kernel_arrays, self._limits, *self._model, goal_positions[0],
+            quaternions[0], kind, start, self._real, self._integer, float(budget),
+            float(distinct), answers, errors)
+        if code:
+            raise self._invalid(0, code, goal_positions, quaternions, start[None])
+        answers, errors = answers[:count], errors[:count]
+        values, scores = np.empty(count), np.empty(count)
+        kernel.preference_values(self.chain.kernel_arrays, self._limits,
+                                 int(self._integer[4]), kind, start, answers, values, scores)
+        order = np.arange(count) if self.settings.prefer == 'first' else \
+            np.argsort(-scores, kind='stable')
+        return Solutions(answers[order], errors[order, 0], errors[order, 1],
+                         self.settings.prefer, values[order], int(attempts))
 
     @property
     def checking(self):
@@ -299,21 +433,23 @@ class Solver:
         counts = np.empty((count, 2), dtype=np.int64)
         errors = np.empty((count, 2))
         contacts = np.empty((count, 3), dtype=np.int64)
-        arguments = (self.chain.kernel_arrays, self._limits, *self._model, goal_positions,
-                     quaternions, kind, initial, self._real, self._integer, start_by, answers,
-                     status, counts, errors, contacts)
-        if count >= PARALLEL_BATCH and numba.get_num_threads() > 1:
-            with _PARALLEL_LOCK:
-                kernel.solve_goals_parallel(*arguments)
-        else:
-            kernel.solve_goals(*arguments)
+        values = np.empty(count)
+        model = (self.chain.kernel_arrays, self._limits, *self._model)
+        rows = (goal_positions, quaternions, initial)
+        results = (answers, status, counts, errors, contacts, values)
+
+        def solve_slice(start, stop):
+            kernel.solve_goals(*model, *(a[start:stop] for a in rows[:2]), kind,
+                               initial[start:stop], self._real, self._integer, start_by,
+                               start == 0, *(a[start:stop] for a in results))
+        _run_in_slices(solve_slice, count)
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
                            errors[:, 1].copy(),
                            tuple(self.contact_names(contact) if code == kernel.COLLISION else ()
                                  for contact, code in zip(contacts, status)),
-                           contacts[:, 2] == 1)
+                           contacts[:, 2] == 1, self.settings.prefer, values)
 
     def path_arrays(self, positions, orientations=None, seed=None):
         """

@@ -31,7 +31,7 @@ def kernels_cached():
     """
     from ik_node.core import kernel
     try:
-        return os.path.exists(kernel.solve_goals_parallel._cache._cache_file._index_path)
+        return os.path.exists(kernel.solve_goal._cache._cache_file._index_path)
     except AttributeError:
         return False
 
@@ -55,6 +55,8 @@ def warm_up():
     goals = np.tile([0.5, 0.1, 0.0], (PARALLEL_BATCH, 1))
     solver.solve_batch(goals)
     solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    solver.solve_all(goals[0], budget=1e-3)
+    solver.solve_all(goals[0], [0.0, 0.0, 0.0, 1.0], budget=1e-3)
     # Imported here: path.py warms up through this module before its timed solve.
     from ik_node.core.path import solve_path
     # A budget no compile can spend, so that the paths reach their timing.
@@ -72,6 +74,7 @@ def warm_up():
     checked = Solver(chain, collision=model, world=World([box]))
     checked.solve_batch(goals)
     checked.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    checked.solve_all(goals[0], budget=1e-3)
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
     checked.placed_spheres(np.zeros(2))

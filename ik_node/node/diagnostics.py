@@ -108,8 +108,8 @@ class Diagnostics:
             **values, 'converged': False, 'reason': reason, 'solution_published': False,
             'iterations': 0, 'restarts': 0,
             'position_error': float('nan'), 'orientation_error': float('nan'),
-            'method': config.settings.method, 'solve_time_ms': 0.0,
-            'collision_check': config.collision_check})
+            'method': config.settings.method, 'prefer': config.settings.prefer,
+            'solve_time_ms': 0.0, 'collision_check': config.collision_check})
 
     def report_failure(self, where):
         """Log an unexpected exception: with its traceback the first time it is seen."""

@@ -257,7 +257,8 @@ class GoalServer:
             'iterations': result.iterations, 'restarts': result.restarts,
             'position_error': result.position_error,
             'orientation_error': result.orientation_error,
-            'method': config.settings.method, 'solve_time_ms': solve_time_ms,
+            'method': config.settings.method, 'prefer': result.preference,
+            result.preference_measure: result.preference_value, 'solve_time_ms': solve_time_ms,
             'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
             **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})})

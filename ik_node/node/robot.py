@@ -147,7 +147,8 @@ class RobotModel:
         return (f'{kind} chain {shorten_text(chain.base_frame)} -> '
                 f'{shorten_text(chain.tip_frame)} with {chain.dof} joints '
                 f'({shorten_text(", ".join(chain.joint_names))}), method '
-                f'{config.settings.method}, {config.describe_collision()}')
+                f'{config.settings.method}, prefer {config.settings.prefer}, '
+                f'{config.describe_collision()}')
 
     def _build(self, values, semantic=None):
         """
