@@ -212,6 +212,17 @@ def forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local):
     compose(frames[len(q) - 1], tool, tip)
 
 
+@njit(cache=True, nogil=True)
+def placed_frames(origins, axes, prismatic, tool, q, frames, tip, local):
+    """
+    ``forward_kinematics`` as a function of its own, for every caller off the hot loop.
+
+    Inlined, forward kinematics costs each caller 1-2 s of compile: only the Newton
+    iteration (``_evaluate``) inlines it; the rest call this one copy.
+    """
+    forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
+
+
 @njit(cache=True, nogil=True, inline='always')
 def jacobian(axes, prismatic, frames, tip, kind, angular_weight, out):
     """
@@ -304,8 +315,8 @@ def chain_frames(origins, axes, prismatic, tool, positions, frames, tips):
     """Write the joint and tool frames of every row of ``positions`` (count, n)."""
     local = np.empty((4, 4))
     for row in range(len(positions)):
-        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames[row],
-                           tips[row], local)
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames[row],
+                      tips[row], local)
 
 
 @njit(cache=True, nogil=True)
@@ -314,8 +325,8 @@ def chain_kinematics(origins, axes, prismatic, tool, positions, tips, jacobians)
     frames = np.empty((positions.shape[1], 4, 4))
     local = np.empty((4, 4))
     for row in range(len(positions)):
-        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tips[row],
-                           local)
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tips[row],
+                      local)
         jacobian(axes, prismatic, frames, tips[row], POSE, 1.0, jacobians[row])
 
 
@@ -537,7 +548,7 @@ def count_pair_contacts(chain, packed, positions, counts):
     placed_bounds, ready = scratch[1], scratch[2]
     link_frames, bounds, pairs = collision[3], collision[4], collision[5]
     for row in range(len(positions)):
-        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
         for link in range(len(link_frames)):
             _place(frames, link_frames[link], bounds[link], placed_bounds[link])
             ready[link] = False
@@ -560,7 +571,7 @@ def configuration_contacts(chain, packed, packed_world, positions, contacts):
     scratch = collision_scratch(collision)
     contact = np.zeros(2, dtype=np.int64)
     for row in range(len(positions)):
-        forward_kinematics(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
         hit = collision_contact(collision, world, frames, scratch, contact)
         contacts[row, 0] = contact[0] if hit else 0
         contacts[row, 1] = contact[1] if hit else 0
@@ -574,7 +585,7 @@ def placed_spheres(chain, packed, q, out):
     origins, axes, prismatic, tool = chain
     dof = len(q)
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
-    forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
+    placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
     centers, radii, start, link_frames = collision[0], collision[1], collision[2], collision[3]
     for link in range(len(link_frames)):
         for sphere in range(start[link], start[link + 1]):
@@ -1336,14 +1347,9 @@ def _workspace(dof, kind):
 
 @njit(cache=True, nogil=True)
 def _chain_frames(chain, q, work):
-    """
-    Write the frames of q into ``_workspace`` arrays, off the attempt's hot loop.
-
-    ``forward_kinematics`` is inlined wherever it is called, at a compile cost per call
-    site; the rare calls of a solve share this one.
-    """
+    """Write the frames of q into ``_workspace`` arrays (``placed_frames``)."""
     origins, axes, prismatic, tool = chain
-    forward_kinematics(origins, axes, prismatic, tool, q, work[0], work[1], work[2])
+    placed_frames(origins, axes, prismatic, tool, q, work[0], work[1], work[2])
 
 
 @njit(cache=True, nogil=True)
@@ -1591,8 +1597,8 @@ def preference_values(chain, limits, prefer, kind, seed, positions, values, scor
     origins, axes, prismatic, tool = chain
     work = _workspace(len(seed), kind)
     for row in range(len(positions)):
-        forward_kinematics(origins, axes, prismatic, tool, positions[row], work[0], work[1],
-                           work[2])
+        placed_frames(origins, axes, prismatic, tool, positions[row], work[0], work[1],
+                      work[2])
         values[row], scores[row] = preference(prefer, positions[row], seed, limits[3],
                                               limits[4], axes, prismatic, work[0], work[1],
                                               kind, work[8])
