@@ -144,7 +144,8 @@ def run(count=500, log=print):
     warm_up()
     sections = []
     for title, file in SCENES:
-        values = read_parameter_file(EXAMPLES / file)
+        # The first answer met, as TRAC-IK's Speed mode returns (see ik_bench).
+        values = {**read_parameter_file(EXAMPLES / file), 'prefer': 'first'}
         config = build_config(values, base_dir=EXAMPLES)
         unchecked = build_config({**values, 'collision_check': False}, base_dir=EXAMPLES)
         srdf = (ROOT / values['srdf_file'].replace('package://ik_node/', ''))

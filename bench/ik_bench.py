@@ -5,8 +5,10 @@ Per chain and solver: success rate (judged by ``bench.chains.check``), time per 
 (mean, median, p95) and mean iterations, on goals made by FK of uniformly random in-limit
 configurations, seeded once from the middle of the joint ranges (the TRAC-IK protocol)
 and once from other random in-limit configurations; then batch throughput. Every solver
-sees the same goals and seeds in the same run. Compare ratios, not absolute times: the
-machines are shared.
+sees the same goals and seeds in the same run. ik_node runs with ``prefer: first`` (the
+first answer met, as TRAC-IK's Speed mode returns): this benchmark measures how fast and
+how often a solver meets a goal; which answer it gives is ``prefer_bench``'s. Compare
+ratios, not absolute times: the machines are shared.
 """
 
 import resource
@@ -22,6 +24,7 @@ import numpy as np
 SEEDINGS = ('middle', 'random')
 BATCH_SIZES = (1, 100, 10000, 100000)
 CHAIN_LENGTHS = (3, 10, 30, 100)
+FIRST = 'first'
 
 
 def _summary(name, seeding, successes, times, iterations=None):
@@ -34,7 +37,7 @@ def _summary(name, seeding, successes, times, iterations=None):
 
 def bench_method(bench_chain, goals, method, seeding):
     """Time ik_node's single solves of every goal with one method and seeding."""
-    solver = Solver(bench_chain.chain, SolverSettings(method=method))
+    solver = Solver(bench_chain.chain, SolverSettings(method=method, prefer=FIRST))
     seeds = goals.seeds[seeding]
     orientations = goals.quaternions if bench_chain.pose_goals else [None] * len(seeds)
     successes, times, iterations = [], [], []
@@ -66,7 +69,7 @@ def batch_throughput(bench_chain, goals):
     loop of single solves. Success is judged by ``check``; the process's peak resident
     memory is read after each run.
     """
-    solver = Solver(bench_chain.chain, SolverSettings())
+    solver = Solver(bench_chain.chain, SolverSettings(prefer=FIRST))
     orientations = goals.quaternions if bench_chain.pose_goals else None
     seeds = goals.seeds['random']
     cores = numba.config.NUMBA_NUM_THREADS
@@ -109,7 +112,7 @@ def iteration_cost(lengths=CHAIN_LENGTHS, goals=200):
     rows = []
     for length in lengths:
         chain = planar_chain([1.0 / length] * length)
-        solver = Solver(chain, SolverSettings(max_restarts=50, timeout=10.0))
+        solver = Solver(chain, SolverSettings(max_restarts=50, timeout=10.0, prefer=FIRST))
         angles = np.linspace(0.0, 2 * np.pi, goals, endpoint=False)
         targets = 2.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
         best = np.inf
@@ -153,7 +156,7 @@ def convergence_trace(bench_chain, goals, index, method, iterations=60):
     orientation = goals.quaternions[index] if bench_chain.pose_goals else None
     for cap in range(1, iterations + 1):
         settings = SolverSettings(method=method, max_iterations=cap, max_restarts=0,
-                                  timeout=10.0)
+                                  timeout=10.0, prefer=FIRST)
         result = Solver(bench_chain.chain, settings).solve(
             goals.positions[index], orientation, goals.seeds['middle'][index])
         trace.append(result.position_error + result.orientation_error)
@@ -167,7 +170,7 @@ def convergence_plot(bench_chain, goals, path):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    solver = Solver(bench_chain.chain, SolverSettings(max_restarts=0))
+    solver = Solver(bench_chain.chain, SolverSettings(max_restarts=0, prefer=FIRST))
     orientations = goals.quaternions if bench_chain.pose_goals else [None] * len(goals.positions)
     iterations = []
     for index in range(min(200, len(goals.positions))):

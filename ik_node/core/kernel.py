@@ -81,7 +81,7 @@ _TWO_PI = 2.0 * math.pi
 # the near branches are tried before the far ones. After the first answer of a restart,
 # this many more restarts look for a nearer one, within the answer's own distance.
 _NEIGHBOURHOOD = 0.25
-_NEAREST_CHECKS = 4
+_NEAREST_CHECKS = 2
 # ``centered`` and ``manipulability`` compare this many answers (the first attempt's and
 # those of restarts).
 _CANDIDATES = 4
@@ -1484,7 +1484,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
             break
         restart += 1
         if prefer == NEAREST:
-            radius = _NEIGHBOURHOOD * 2.0 ** ((restart - 1) // 2)
+            radius = _NEIGHBOURHOOD * 2.0 ** (restart - 1)
             if answers:
                 radius = min(radius, -chosen)
             for j in range(dof):
