@@ -39,6 +39,9 @@ setup() {
             -r requirements-ros.txt -e ".[$extras]"
         echo "$digest" > "$stamp"
     fi
+    # An editable install runs no build step: compile the kernels here (once; later a
+    # second to load them), so that the node's first start does not.
+    "$VENV/bin/python" -m ik_node warm
 }
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
