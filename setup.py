@@ -74,8 +74,10 @@ setup(
                  'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
                  'flake8-quotes', 'pydocstyle'],
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
-        # eaik: the UR5's analytic branches, the truth of solve_all.
-        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib', 'pin', 'eaik'],
+        # eaik: the UR5's analytic branches, the truth of solve_all; toppra: the reference
+        # of the trajectory timing (the node's own TOPP-RA is in the kernel).
+        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib', 'pin', 'eaik',
+                  'toppra'],
     },
     zip_safe=True,
     maintainer='ik_node developers',

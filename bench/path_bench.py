@@ -89,8 +89,79 @@ def bench_ik_node(bench_chain, paths):
                   for k in range(len(result) - 1))
         jumps, _ = _jumps(start, result.positions[1:])
         rows.append((result.fraction, jumps, result.fraction if jumps == 0 else 0.0,
-                     elapsed / len(points), bad))
+                     elapsed / len(points), bad, result))
     return rows
+
+
+def _quintic_peaks(result, samples=200):
+    """Return the (dof,) peaks of |velocity| and |acceleration| on the controller's curve."""
+    h = np.diff(result.times)[:, None, None]
+    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
+    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
+    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
+    d = q1 - q0
+    c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
+    c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
+    c5 = (12 * d - 6 * (v1 + v0) * h + (a1 - a0) * h ** 2) / (2 * h ** 5)
+    t = np.linspace(0.0, 1.0, samples + 1)[None, :, None] * h
+    velocity = v0 + a0 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
+    acceleration = a0 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
+    return np.abs(velocity).max(axis=(0, 1)), np.abs(acceleration).max(axis=(0, 1))
+
+
+def _toppra(positions, velocity_limits, acceleration_limits):
+    """Return (duration, seconds to compute) of TOPP-RA on the natural spline, 10x grid."""
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+    toppra.setup_logging('WARNING')
+    began = time.perf_counter()
+    knots = np.arange(len(positions), dtype=float)
+    path = toppra.SplineInterpolator(knots, positions, bc_type='natural')
+    constraints = [
+        toppra.constraint.JointVelocityConstraint(np.stack([-velocity_limits,
+                                                            velocity_limits], axis=1)),
+        toppra.constraint.JointAccelerationConstraint(np.stack([-acceleration_limits,
+                                                                acceleration_limits], axis=1))]
+    grid = np.linspace(0.0, knots[-1], 10 * (len(positions) - 1) + 1)
+    instance = toppra.algorithm.TOPPRA(constraints, path, gridpoints=grid,
+                                       parametrizer='ParametrizeConstAccel')
+    trajectory = instance.compute_trajectory(0.0, 0.0)
+    return trajectory.duration, time.perf_counter() - began
+
+
+def _timing_rows(bench_chain, rows):
+    """Return the timing table's row of one arm: ik_node's timing against TOPP-RA's."""
+    from ik_node.core import kernel
+    chain = bench_chain.chain
+    settings = PathSettings()
+    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
+                               chain.velocity_limits) * settings.velocity_scaling
+    acceleration_limits = np.full(chain.dof, settings.max_acceleration *
+                                  settings.acceleration_scaling)
+    ratios, velocity_peaks, acceleration_peaks, ours, theirs = [], [], [], [], []
+    for row in rows:
+        result = row[5]
+        if len(result) < 3:
+            continue
+        duration, seconds = _toppra(result.positions, velocity_limits, acceleration_limits)
+        ratios.append(result.times[-1] / duration)
+        velocity, acceleration = _quintic_peaks(result)
+        velocity_peaks.append(np.max(velocity / velocity_limits))
+        acceleration_peaks.append(np.max(acceleration / acceleration_limits))
+        durations = np.empty(len(result) - 1)
+        scratch = np.empty_like(result.positions), np.empty_like(result.positions)
+        began = time.perf_counter()
+        for _ in range(5):
+            kernel.time_path(result.positions, velocity_limits, acceleration_limits,
+                             np.zeros(chain.dof), durations, *scratch)
+        ours.append((time.perf_counter() - began) / 5 / len(result))
+        theirs.append(seconds / len(result))
+    ratios = np.array(ratios)
+    return (f'| {bench_chain.name} | {len(ratios)} | {np.median(ratios):.4f} | '
+            f'{ratios.min():.4f} - {ratios.max():.4f} | {max(velocity_peaks):.4f} | '
+            f'{max(acceleration_peaks):.4f} | {np.mean(ours) * 1e6:.1f} | '
+            f'{np.mean(theirs) * 1e6:.0f} |'), ratios
 
 
 def bench_trac_ik(bench_chain, paths, seeding, rng):
@@ -142,7 +213,7 @@ def run(count=100):
              'paths | paths with a jump | jumps > 0.2 rad | time per point (us) | answers '
              'failing the check |',
              '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
-    targets = []
+    targets, timing, timing_targets = [], [], []
     rng = np.random.default_rng(797)
     for bench_chain in bench_chains():
         if bench_chain.chain.planar:
@@ -153,6 +224,13 @@ def run(count=100):
                        bench_trac_ik(bench_chain, paths, 'previous', rng),
                    'TRAC-IK, seeded at random each point':
                        bench_trac_ik(bench_chain, paths, 'random', rng)}
+        timing_row, ratios = _timing_rows(bench_chain, results['ik_node solve_path'])
+        timing.append(timing_row)
+        timing_targets.append(
+            f'- {bench_chain.name}: duration <= 1.05x TOPP-RA on every path: '
+            f'{"MET" if ratios.max() <= 1.05 else "NOT MET"} (max {ratios.max():.4f}); '
+            f'median <= 1.02x: {"MET" if np.median(ratios) <= 1.02 else "NOT MET"} '
+            f'({np.median(ratios):.4f})')
         for name, rows in results.items():
             fraction, jumps, clean, per_point, bad = (np.array([row[i] for row in rows])
                                                       for i in range(5))
@@ -182,4 +260,20 @@ def run(count=100):
             'bounded by construction; its time per point includes interpolation, the jump '
             'checks and the timing of the trajectory). TRAC-IK: pytracik, 5 ms, 1e-5, '
             'Speed.\n\n' + '\n'.join(lines) + '\n\nTargets (this run):\n\n' +
-            '\n'.join(targets))
+            '\n'.join(targets) + '\n\n' + _TIMING_HEADER + '\n'.join(timing) +
+            '\n\nTargets (this run):\n\n' + '\n'.join(timing_targets))
+
+
+_TIMING_HEADER = (
+    '### Trajectory timing\n\n'
+    "The same ik_node trajectories (paths of 3 points or more), default limits (the URDF's "
+    'velocity limits, 2 rad/s^2). Duration against TOPP-RA (PyPI `toppra`, its '
+    '`ParametrizeConstAccel` profile) on the same joint points: the same natural cubic '
+    'spline through them, the same limits, a grid 10x finer than the points. Peaks: the '
+    "largest velocity and acceleration of the controller's curve (quintic segments through "
+    "the points' positions, velocities and accelerations, sampled 200 times a segment), "
+    "relative to each joint's limit. Time: ik_node's `time_path` per point, and TOPP-RA's "
+    '(spline, constraints and solve) per point.\n\n'
+    '| arm | paths | duration / TOPP-RA, median | min - max | velocity peak / limit | '
+    'acceleration peak / limit | ik_node timing [us/point] | TOPP-RA [us/point] |\n'
+    '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n')

@@ -50,7 +50,8 @@ def _parser():
     path = commands.add_parser(
         'path', help='solve a Cartesian path into a timed joint trajectory',
         description='Solve a Cartesian path. Writes one row per trajectory point '
-                    '(time_from_start, joint positions, joint velocities); the fraction '
+                    '(time_from_start, joint positions, velocities, accelerations); the '
+                    'fraction '
                     'achieved and the stop reason go to stderr. Exit status 0 when the '
                     'whole path is achieved, 1 when only part of it, 2 on bad input.')
     path.add_argument('--params', required=True, type=Path,
@@ -204,10 +205,12 @@ def _path(arguments):
     try:
         writer = csv.writer(out_file, lineterminator='\n')
         writer.writerow(['time_from_start', *chain.joint_names,
-                         *(f'{name}_velocity' for name in chain.joint_names)])
-        for seconds, joints, speeds in zip(result.times, result.positions, result.velocities):
-            writer.writerow([repr(float(seconds)), *(repr(float(v)) for v in joints),
-                             *(repr(float(v)) for v in speeds)])
+                         *(f'{name}_velocity' for name in chain.joint_names),
+                         *(f'{name}_acceleration' for name in chain.joint_names)])
+        for row in zip(result.times, result.positions, result.velocities,
+                       result.accelerations):
+            writer.writerow([repr(float(row[0])),
+                             *(repr(float(v)) for values in row[1:] for v in values)])
     finally:
         if arguments.out:
             out_file.close()

@@ -146,7 +146,7 @@ def _duration(seconds):
 
 def joint_trajectory(chain, result, stamp):
     """
-    Return a ``JointTrajectory`` of a path result: positions, velocities, times.
+    Return a ``JointTrajectory`` of a path result: positions, velocities, accelerations.
 
     :param chain: ``Chain``
     :param result: ``PathResult``; its first point, the seed, is at ``time_from_start`` 0
@@ -159,9 +159,10 @@ def joint_trajectory(chain, result, stamp):
     message.joint_names = list(chain.joint_names)
     message.points = [
         JointTrajectoryPoint(positions=positions.tolist(), velocities=velocities.tolist(),
+                             accelerations=accelerations.tolist(),
                              time_from_start=_duration(seconds))
-        for positions, velocities, seconds in zip(result.positions, result.velocities,
-                                                  result.times.tolist())]
+        for positions, velocities, accelerations, seconds in zip(
+            result.positions, result.velocities, result.accelerations, result.times.tolist())]
     return message
 
 

@@ -155,7 +155,13 @@ PARAMETERS = (
                   'Paths: velocity limit of joints whose URDF gives none (planar chains).',
                   1e-4, 100.0),
     ParameterSpec('path_max_acceleration', 'double', 2.0, 'rad/s^2 or m/s^2',
-                  'Paths: acceleration limit of every joint.', 1e-4, 1000.0),
+                  'Paths: acceleration limit of every joint (URDF has none).', 1e-4, 1000.0),
+    ParameterSpec('path_max_accelerations', 'double_array', [], 'rad/s^2 or m/s^2',
+                  'Paths: acceleration limit of each joint, in chain order; empty means '
+                  'path_max_acceleration for every joint.'),
+    ParameterSpec('path_max_jerk', 'double', 0.0, 'rad/s^3 or m/s^3',
+                  "Paths: jerk limit of every joint on the controller's curve; 0 for none.",
+                  0.0, 1e6),
     ParameterSpec('path_velocity_scaling', 'double', 1.0, '',
                   'Paths: fraction of the velocity limits the trajectory uses.', 0.001, 1.0),
     ParameterSpec('path_acceleration_scaling', 'double', 1.0, '',
@@ -342,6 +348,10 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
                              f'got {shorten(merged["seed"])}')
     path_settings = PathSettings(**{name: merged[f'path_{name}']
                                     for name in PathSettings.field_names()})
+    accelerations = path_settings.max_accelerations
+    if accelerations and len(accelerations) != chain.dof:
+        raise ParameterError(f'path_max_accelerations has {len(accelerations)} entries for '
+                             f'{chain.dof} joints ({shorten(", ".join(chain.joint_names))})')
     standing = () if collision is None or not urdf_text else standing_joints(urdf_text, chain)
     return Config(merged, chain, solver, initial_positions, merged['seed'],
                   merged['publish_unconverged'], path_settings, merged['path_positions_only'],

@@ -183,9 +183,13 @@ def test_path_command_writes_a_timed_trajectory(tmp_path):
     positions = np.array([[float(row[name]) for name in chain.joint_names] for row in rows])
     velocities = np.array([[float(row[f'{name}_velocity']) for name in chain.joint_names]
                            for row in rows])
+    accelerations = np.array([[float(row[f'{name}_acceleration']) for name in chain.joint_names]
+                              for row in rows])
     assert times[0] == 0.0 and np.all(np.diff(times) > 0.0)
     np.testing.assert_array_equal(velocities[[0, -1]], 0.0)
     assert np.all(np.abs(velocities) <= chain.velocity_limits)
+    # panda.yaml's path_max_acceleration.
+    assert np.all(np.abs(accelerations) <= 2.0 * (1 + 1e-9)) and np.abs(accelerations).max() > 1
     # The start is initial_positions (here the middle of the ranges); the end the last
     # waypoint of the example: (0.307, 0.1, 0.59), hand down.
     np.testing.assert_allclose(positions[0], chain.middle_configuration())

@@ -61,9 +61,11 @@ def test_a_trajectory_message_holds_the_result():
     assert (message.header.stamp.sec, message.header.stamp.nanosec) == (12, 345)
     assert list(message.joint_names) == ['joint1', 'joint2', 'joint3']
     assert len(message.points) == len(result)
-    for point, positions, velocities, seconds in zip(message.points, result.positions,
-                                                     result.velocities, result.times):
+    for point, positions, velocities, accelerations, seconds in zip(
+            message.points, result.positions, result.velocities, result.accelerations,
+            result.times):
         assert list(point.positions) == positions.tolist()
         assert list(point.velocities) == velocities.tolist()
+        assert list(point.accelerations) == accelerations.tolist()
         assert point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 == \
             pytest.approx(seconds, abs=1e-9)

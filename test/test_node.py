@@ -737,7 +737,10 @@ def test_a_path_request_is_answered_with_a_timed_trajectory(start_node, ros_node
     assert times[-1] == pytest.approx(float(values['duration']), abs=1e-8)
     positions = np.array([p.positions for p in trajectory.points])
     velocities = np.array([p.velocities for p in trajectory.points])
-    assert velocities.shape == positions.shape
+    accelerations = np.array([p.accelerations for p in trajectory.points])
+    assert velocities.shape == positions.shape == accelerations.shape
+    # From rest, accelerating: a controller runs quintic segments through these.
+    assert np.abs(accelerations[0]).max() > 0.0
     assert np.abs(np.diff(positions, axis=0)).max() <= 0.2
     assert float(values['largest_joint_step']) == pytest.approx(
         np.abs(np.diff(positions, axis=0)).max())

@@ -187,8 +187,39 @@ def test_relative_jump_factor_cuts_before_a_long_step():
     np.testing.assert_array_equal(cut.positions, whole.positions[:len(cut)])
 
 
-@pytest.mark.parametrize('name', ['panda', 'planar3'])
-def test_timing_keeps_every_limit_by_finite_differences(name):
+def _controller_curve(result, samples=200):
+    """
+    Sample the quintic segments joint_trajectory_controller runs through the points.
+
+    :return: (velocity, acceleration, jerk) arrays (segments, samples + 1, dof), by the
+        quintic's own derivatives, and the (segments, samples, dof) velocities by finite
+        differences of its positions
+    """
+    h = np.diff(result.times)[:, None, None]
+    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
+    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
+    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
+    d = q1 - q0
+    c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
+    c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
+    c5 = (12 * d - 6 * (v1 + v0) * h + (a1 - a0) * h ** 2) / (2 * h ** 5)
+    t = np.linspace(0.0, 1.0, samples + 1)[None, :, None] * h
+    position = q0 + v0 * t + a0 / 2 * t ** 2 + c3 * t ** 3 + c4 * t ** 4 + c5 * t ** 5
+    velocity = v0 + a0 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
+    acceleration = a0 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
+    jerk = 6 * c3 + 24 * c4 * t + 60 * c5 * t ** 2
+    return velocity, acceleration, jerk, np.diff(position, axis=1) / (h / samples)
+
+
+def _limits(chain, settings):
+    velocity = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
+                        chain.velocity_limits) * settings.velocity_scaling
+    acceleration = (np.array(settings.max_accelerations) if settings.max_accelerations else
+                    np.full(chain.dof, settings.max_acceleration))
+    return velocity, acceleration * settings.acceleration_scaling
+
+
+def _timed_path(name, **settings):
     if name == 'panda':
         chain, waypoints, quaternions = _circle('panda')
         seed = READY['panda']
@@ -196,55 +227,67 @@ def test_timing_keeps_every_limit_by_finite_differences(name):
         chain, waypoints, quaternions = planar_chain([1.0, 1.0, 1.0]), \
             np.array([[2.0, 1.0], [1.0, 2.0], [1.5, 0.5]]), None
         seed = np.array([0.3, 0.3, 0.3])
-    settings = PathSettings(max_velocity=0.8, max_acceleration=1.5, velocity_scaling=0.5,
-                            acceleration_scaling=0.4)
+    settings = PathSettings(**settings)
     result = solve_path(Solver(chain), waypoints, quaternions, seed, settings)
     assert result.complete
-    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
-                               chain.velocity_limits) * settings.velocity_scaling
-    acceleration_limit = settings.max_acceleration * settings.acceleration_scaling
-    times, positions, velocities = result.times, result.positions, result.velocities
+    return chain, settings, result
+
+
+@pytest.mark.parametrize('name', ['panda', 'planar3'])
+def test_the_controllers_curve_keeps_every_limit_sampled_densely(name):
+    chain, settings, result = _timed_path(name, max_velocity=0.8, max_acceleration=1.5,
+                                          velocity_scaling=0.5, acceleration_scaling=0.4)
+    velocity_limits, acceleration_limits = _limits(chain, settings)
+    times = result.times
     assert times[0] == 0.0 and np.all(np.diff(times) > 0.0)
-    np.testing.assert_array_equal(velocities[[0, -1]], 0.0)
-    assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
-    # Finite differences of the points ...
-    durations = np.diff(times)[:, None]
-    assert np.all(np.abs(np.diff(positions, axis=0)) / durations <= velocity_limits * (1 + 1e-9))
-    assert np.all(np.abs(np.diff(velocities, axis=0)) / durations <=
-                  acceleration_limit * (1 + 1e-9))
-    # ... and of the cubic curve a controller runs through them, sampled finely.
-    samples = 64
-    share = np.linspace(0.0, 1.0, samples + 1)[None, :, None]
-    h = durations[:, :, None]
-    p0, p1 = positions[:-1, None], positions[1:, None]
-    v0, v1 = velocities[:-1, None], velocities[1:, None]
-    curve = ((2 * share ** 3 - 3 * share ** 2 + 1) * p0 + (share ** 3 - 2 * share ** 2 + share)
-             * h * v0 + (-2 * share ** 3 + 3 * share ** 2) * p1 + (share ** 3 - share ** 2) * h
-             * v1)
-    dt = h / samples
-    speed = np.diff(curve, axis=1) / dt
-    acceleration = np.diff(curve, n=2, axis=1) / dt ** 2
-    assert np.all(np.abs(speed) <= velocity_limits * (1 + 1e-6))
-    assert np.all(np.abs(acceleration) <= acceleration_limit * (1 + 1e-3))
-    # The limits bind somewhere: the timing is not slower than it must be by far.
-    assert max(np.max(np.abs(speed) / velocity_limits),
-               np.max(np.abs(acceleration)) / acceleration_limit) > 0.5
+    # From rest to rest.
+    np.testing.assert_array_equal(result.velocities[[0, -1]], 0.0)
+    velocity, acceleration, _, differences = _controller_curve(result)
+    # The quintic's own derivatives, and its positions by finite differences: within
+    # every limit (0.5 % is the target; the curve is checked at 13 instants a segment).
+    assert np.all(np.abs(velocity) <= velocity_limits * 1.005)
+    assert np.all(np.abs(differences) <= velocity_limits * 1.005)
+    assert np.all(np.abs(acceleration) <= acceleration_limits * 1.005)
+    # The positions the curve passes are the path's points, and the limits bind: the
+    # timing is near the fastest the limits allow, not slowed by a margin.
+    assert max(np.max(np.abs(velocity) / velocity_limits),
+               np.max(np.abs(acceleration) / acceleration_limits)) > 0.99
 
 
-def test_timing_of_a_straight_joint_ramp_is_near_the_optimum():
+def test_per_joint_accelerations_and_a_jerk_limit_are_kept():
+    accelerations = (1.0, 0.5, 2.0, 1.5, 3.0, 3.0, 3.0)
+    chain, settings, result = _timed_path('panda', max_accelerations=accelerations,
+                                          max_jerk=4.0)
+    velocity_limits, acceleration_limits = _limits(chain, settings)
+    np.testing.assert_array_equal(acceleration_limits, accelerations)
+    velocity, acceleration, jerk, _ = _controller_curve(result)
+    assert np.all(np.abs(velocity) <= velocity_limits * 1.005)
+    assert np.all(np.abs(acceleration) <= acceleration_limits * 1.005)
+    assert np.abs(jerk).max() <= 4.0 * 1.005
+    free = _timed_path('panda', max_accelerations=accelerations)[2]
+    # The jerk limit costs time; without it the jerk is higher.
+    assert result.times[-1] > free.times[-1]
+    assert np.abs(_controller_curve(free)[2]).max() > 4.0
+
+
+def test_timing_of_a_straight_joint_ramp_is_the_optimum():
     from ik_node.core import kernel
     positions = np.linspace(0.0, 1.0, 201)[:, None]
-    durations, velocities = np.empty(200), np.empty((201, 1))
-    kernel.time_path(positions, np.ones(1), np.full(1, 2.0), durations, velocities)
+    durations, velocities, accelerations = np.empty(200), np.empty((201, 1)), np.empty((201, 1))
+    kernel.time_path(positions, np.ones(1), np.full(1, 2.0), np.zeros(1), durations, velocities,
+                     accelerations)
     # Bang-coast-bang at 1 rad/s and 2 rad/s^2 takes 1.5 s for 1 rad.
-    assert 1.5 <= durations.sum() <= 1.5 * 1.6
+    assert durations.sum() == pytest.approx(1.5, rel=1e-3)
+    assert velocities.max() == pytest.approx(1.0, rel=1e-3)
+    assert np.abs(accelerations).max() == pytest.approx(2.0, rel=1e-3)
 
 
 def test_paths_are_deterministic_bit_for_bit():
     chain, waypoints, quaternions = _circle('ur5')
     first = solve_path(Solver(chain), waypoints, quaternions, READY['ur5'])
     second = solve_path(Solver(chain), waypoints, quaternions, READY['ur5'])
-    for field in ('positions', 'velocities', 'times', 'tool_points', 'tool_orientations'):
+    for field in ('positions', 'velocities', 'accelerations', 'times', 'tool_points',
+                  'tool_orientations'):
         np.testing.assert_array_equal(getattr(first, field), getattr(second, field))
     assert (first.fraction, first.reason, first.iterations) == \
         (second.fraction, second.reason, second.iterations)

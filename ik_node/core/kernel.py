@@ -1750,154 +1750,279 @@ def solve_path_points(chain, limits, collision, world, goal_positions, goal_quat
     return CONVERGED, len(goal_positions), iterations, 0.0, 0.0
 
 
-@njit(cache=True, nogil=True)
-def _point_velocities(positions, durations, velocities):
-    """
-    Write the joint velocities at the points.
+# --- path timing ------------------------------------------------------------------------
+# Time-optimal path parameterization by reachability analysis (TOPP-RA, Pham and Pham
+# 2018) on the natural cubic spline through the path points, then the curve the
+# controller builds from positions, velocities and accelerations (quintic segments,
+# joint_trajectory_controller) checked and, where it overshoots, re-timed.
 
-    At rest at both ends; in between, the slope of the parabola through the point and
-    its neighbours, or 0 where the joint turns back (so no joint overshoots a point).
+# The squared path rate x = (ds/dt)^2 (s counts grid steps) stays below this, so a path
+# whose points do not move still takes a finite, tiny time.
+_HIGHEST_RATE_SQUARED = 1e12
+# Grid steps per path segment: at least this many in all, so that a path of few points
+# can speed up and slow down (TOPP-RA's rate is constant over a step from rest).
+_SHORTEST_GRID = 16
+_GRID_STEPS = 4
+# Samples of each quintic segment in the check of the controller's curve; and the rounds
+# of lowering the acceleration bound of a segment that overshoots, before the whole
+# trajectory is slowed by what remains.
+_CURVE_SAMPLES = 12
+_REPAIR_ROUNDS = 8
+
+
+@njit(cache=True, nogil=True)
+def _spline(positions, steps, grid, first, second):
+    """
+    Write q, q' and q'' on a grid of ``steps`` points a segment, of the natural spline.
+
+    The natural cubic spline through the points in s = point index (unit spacing): per
+    joint the knots' second derivatives M solve M[k-1] + 4 M[k] + M[k+1] =
+    6 (q[k+1] - 2 q[k] + q[k-1]) with M = 0 at both ends (the Thomas algorithm). The
+    derivatives are per grid step (s / steps).
     """
     count, dof = positions.shape
-    velocities[0, :] = 0.0
-    velocities[count - 1, :] = 0.0
-    for k in range(1, count - 1):
-        before, after = durations[k - 1], durations[k]
-        for j in range(dof):
-            slope_before = (positions[k, j] - positions[k - 1, j]) / before
-            slope_after = (positions[k + 1, j] - positions[k, j]) / after
-            if slope_before * slope_after <= 0.0:
-                velocities[k, j] = 0.0
-            else:
-                velocities[k, j] = (slope_before * after + slope_after * before) / \
-                    (before + after)
+    segments = count - 1
+    moments = np.zeros(count)
+    factor = np.empty(count)
+    for j in range(dof):
+        moments[:] = 0.0
+        if segments >= 2:
+            # Forward elimination over the interior knots 1 .. count - 2.
+            factor[1] = 0.25
+            moments[1] = 6.0 * (positions[2, j] - 2.0 * positions[1, j] + positions[0, j]) / 4.0
+            for k in range(2, segments):
+                pivot = 4.0 - factor[k - 1]
+                factor[k] = 1.0 / pivot
+                right = 6.0 * (positions[k + 1, j] - 2.0 * positions[k, j] + positions[k - 1, j])
+                moments[k] = (right - moments[k - 1]) / pivot
+            for k in range(segments - 2, 0, -1):
+                moments[k] -= factor[k] * moments[k + 1]
+        for k in range(segments):
+            q0, q1, m0, m1 = positions[k, j], positions[k + 1, j], moments[k], moments[k + 1]
+            for i in range(steps):
+                t = i / steps
+                node = k * steps + i
+                grid[node, j] = ((1.0 - t) * q0 + t * q1
+                                 + ((1.0 - t) ** 3 - (1.0 - t)) * m0 / 6.0
+                                 + (t ** 3 - t) * m1 / 6.0)
+                first[node, j] = (q1 - q0 - (3.0 * (1.0 - t) ** 2 - 1.0) * m0 / 6.0
+                                  + (3.0 * t * t - 1.0) * m1 / 6.0) / steps
+                second[node, j] = ((1.0 - t) * m0 + t * m1) / (steps * steps)
+        last = segments * steps
+        grid[last, j] = positions[segments, j]
+        first[last, j] = (positions[segments, j] - positions[segments - 1, j]
+                          + (moments[segments - 1] + 2.0 * moments[segments]) / 6.0) / steps
+        second[last, j] = moments[segments] / (steps * steps)
 
 
 @njit(cache=True, nogil=True)
-def _segment_excess(positions, durations, velocities, k, max_velocity, max_acceleration):
+def _rate_bounds(first, second, max_velocity, acceleration, x, next_rate):
     """
-    Return how many times too short segment k is for the limits: 1 or less when it fits.
+    Return the interval [low, high] of u = d(x)/ds / 2 allowed at rate x at a grid point.
 
-    The segment is the cubic Hermite curve through the points' positions and velocities
-    (what joint_trajectory_controller runs): its acceleration is linear, so extreme at
-    the ends, and its velocity peaks at the ends or where the acceleration crosses 0.
-    Stretching the time of every segment by the returned factor c divides each velocity
-    by c and each acceleration by c^2.
+    Joint j's acceleration q' u + q'' x must lie within +-acceleration[j]; the next
+    point's rate x + 2 u within [0, next_rate]. low > high: x is not controllable.
     """
-    h = durations[k]
-    worst = 0.0
-    for j in range(positions.shape[1]):
-        distance = positions[k + 1, j] - positions[k, j]
-        v0, v1 = velocities[k, j], velocities[k + 1, j]
-        a0 = (6.0 * distance - h * (4.0 * v0 + 2.0 * v1)) / (h * h)
-        a1 = (-6.0 * distance + h * (2.0 * v0 + 4.0 * v1)) / (h * h)
-        speed = max(abs(v0), abs(v1))
-        if a0 * a1 < 0.0:
-            t = a0 * h / (a0 - a1)
-            speed = max(speed, abs(v0 + a0 * t + (a1 - a0) * t * t / (2.0 * h)))
-        worst = max(worst, speed / max_velocity[j],
-                    math.sqrt(max(abs(a0), abs(a1)) / max_acceleration[j]))
-    return worst
-
-
-_SHORTEST_SEGMENT = 1e-6
-
-
-@njit(cache=True, nogil=True)
-def _turn_bound(before, after, max_acceleration):
-    """
-    Return the highest squared rate at which a corner of the path can be turned.
-
-    With the path parameter s counting segments and x = (ds/dt)^2, a joint accelerates
-    by q'' x + q' dx/ds / 2 at a corner, q' the mean of the steps before and after it and
-    q'' their difference: at a steady rate the turn alone must fit, |q''| x <= A.
-    """
-    bound = np.inf
-    for j in range(len(after)):
-        curvature = abs(after[j] - before[j])
-        if curvature > 0.0:
-            bound = min(bound, max_acceleration[j] / curvature)
-    return bound
-
-
-@njit(cache=True, nogil=True)
-def _speed_change(before, after, squared, max_acceleration):
-    """
-    Return how much the squared rate may change across a corner taken at ``squared``.
-
-    What the turn leaves of each joint's acceleration, |q'| |dx| / 2 <= A - |q''| x,
-    bounds the change dx (see ``_turn_bound``); at or below the turn bound it is >= 0.
-    """
-    change = np.inf
-    for j in range(len(after)):
-        slope = 0.5 * abs(after[j] + before[j])
+    low, high = -0.5 * x, 0.5 * (next_rate - x)
+    for j in range(len(first)):
+        slope, curve, limit = first[j], second[j], acceleration[j]
         if slope > 0.0:
-            spare = max(max_acceleration[j] - abs(after[j] - before[j]) * squared, 0.0)
-            change = min(change, 2.0 * spare / slope)
-    return change
+            low = max(low, (-limit - curve * x) / slope)
+            high = min(high, (limit - curve * x) / slope)
+        elif slope < 0.0:
+            low = max(low, (limit - curve * x) / slope)
+            high = min(high, (-limit - curve * x) / slope)
+    return low, high
 
 
 @njit(cache=True, nogil=True)
-def time_path(positions, max_velocity, max_acceleration, durations, velocities):
+def _highest_controllable(first, second, max_velocity, acceleration, next_rate):
     """
-    Time a joint path within velocity and acceleration limits, from rest to rest.
+    Return the largest rate x at a grid point from which the next point's set is reached.
 
-    Each segment gets the highest rate its velocity limits and its corners' turns
-    allow (``_turn_bound``), lowered by a forward pass (speeding up from rest) and a
-    backward pass (slowing down to rest) (``_speed_change``): the two passes of
-    time-optimal path parameterization (TOPP-RA's idea, on this coarse grid). Where
-    the cubic curve through the points still breaks a limit (``_segment_excess``), the
-    whole path is slowed by the largest excess, which brings every segment within
-    every limit.
+    The one-step set of TOPP-RA: the largest x with some u meeting every constraint of
+    ``_rate_bounds`` and the velocity limits |q' sqrt(x)| <= v. Every lower bound on u
+    and every upper bound is linear in x, so each pair bounds x linearly: exact, no LP.
+    """
+    dof = len(first)
+    best = _HIGHEST_RATE_SQUARED
+    for j in range(dof):
+        slope, curve = abs(first[j]), second[j]
+        if slope > 0.0:
+            best = min(best, (max_velocity[j] / slope) ** 2)
+        elif curve != 0.0:
+            best = min(best, acceleration[j] / abs(curve))
+    # u >= alpha + beta x (lower) and u <= gamma + delta x (upper), as lists.
+    lows = np.empty((dof + 1, 2))
+    highs = np.empty((dof + 1, 2))
+    lows[0, 0], lows[0, 1] = 0.0, -0.5
+    highs[0, 0], highs[0, 1] = 0.5 * next_rate, -0.5
+    count = 1
+    for j in range(dof):
+        slope, curve, limit = first[j], second[j], acceleration[j]
+        if slope == 0.0:
+            continue
+        lower_limit, upper_limit = (-limit, limit) if slope > 0.0 else (limit, -limit)
+        lows[count, 0], lows[count, 1] = lower_limit / slope, -curve / slope
+        highs[count, 0], highs[count, 1] = upper_limit / slope, -curve / slope
+        count += 1
+    for a in range(count):
+        for b in range(count):
+            # alpha_a + beta_a x <= gamma_b + delta_b x
+            grow = lows[a, 1] - highs[b, 1]
+            if grow > 0.0:
+                best = min(best, (highs[b, 0] - lows[a, 0]) / grow)
+    return max(best, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _quintic_excess(q0, v0, a0, q1, v1, a1, h, max_velocity, max_acceleration, max_jerk):
+    """
+    Return (velocity, acceleration, jerk) peaks of a quintic segment over their limits.
+
+    The quintic through positions, velocities and accelerations at both ends is the
+    curve joint_trajectory_controller runs between two points that carry accelerations.
+    Its jerk is a parabola and its acceleration a cubic: their peaks are exact, at the
+    ends or where their derivative vanishes; the velocity (a quartic) is sampled at
+    _CURVE_SAMPLES + 1 instants and at the acceleration's zeros. A jerk limit of 0 is
+    none (ratio 0).
+    """
+    distance = q1 - q0
+    c2 = 0.5 * a0
+    c3 = (20.0 * distance - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h * h) / (2.0 * h ** 3)
+    c4 = (-30.0 * distance + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h * h) / \
+        (2.0 * h ** 4)
+    c5 = (12.0 * distance - 6.0 * (v1 + v0) * h + (a1 - a0) * h * h) / (2.0 * h ** 5)
+    speed = max(abs(v0), abs(v1))
+    for i in range(1, _CURVE_SAMPLES):
+        t = h * i / _CURVE_SAMPLES
+        velocity = v0 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+        speed = max(speed, abs(velocity))
+    push = max(abs(a0), abs(a1))
+    # jerk = 6 c3 + 24 c4 t + 60 c5 t^2: its zeros are the acceleration's extremes.
+    a, b, c = 60.0 * c5, 24.0 * c4, 6.0 * c3
+    jerk = max(abs(c), abs(c + h * (b + h * a)))
+    if a != 0.0:
+        vertex = -b / (2.0 * a)
+        if 0.0 < vertex < h:
+            jerk = max(jerk, abs(c + vertex * (b + vertex * a)))
+        discriminant = b * b - 4.0 * a * c
+        if discriminant >= 0.0:
+            root = math.sqrt(discriminant)
+            for t in ((-b - root) / (2.0 * a), (-b + root) / (2.0 * a)):
+                if 0.0 < t < h:
+                    value = 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
+                    push = max(push, abs(value))
+    elif b != 0.0:
+        t = -c / b
+        if 0.0 < t < h:
+            push = max(push, abs(2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))))
+    return (speed / max_velocity, push / max_acceleration,
+            jerk / max_jerk if max_jerk > 0.0 else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _parameterize(first, second, max_velocity, acceleration, scale, rates, pushes):
+    """
+    Write TOPP-RA's time-optimal squared rates x and path accelerations u on the grid.
+
+    A backward pass finds, from the end at rest, the largest controllable rate at every
+    point (``_highest_controllable``); a forward pass from rest takes at every point the
+    largest u that keeps the next rate controllable. ``scale`` lowers the acceleration
+    bounds of each step (the repair of ``time_path``).
+    """
+    nodes, dof = first.shape
+    limits = np.empty(dof)
+    controllable = np.empty(nodes)
+    controllable[nodes - 1] = 0.0
+    for k in range(nodes - 2, -1, -1):
+        for j in range(dof):
+            limits[j] = acceleration[j] * scale[k]
+        controllable[k] = _highest_controllable(first[k], second[k], max_velocity, limits,
+                                                controllable[k + 1])
+    rates[0] = 0.0
+    for k in range(nodes - 1):
+        for j in range(dof):
+            limits[j] = acceleration[j] * scale[k]
+        low, high = _rate_bounds(first[k], second[k], max_velocity, limits, rates[k],
+                                 controllable[k + 1])
+        push = max(high, -0.5 * rates[k])
+        pushes[k] = push
+        rates[k + 1] = min(max(rates[k] + 2.0 * push, 0.0), controllable[k + 1])
+    pushes[nodes - 1] = pushes[nodes - 2]
+
+
+@njit(cache=True, nogil=True)
+def time_path(positions, max_velocity, max_acceleration, max_jerk, durations, velocities,
+              accelerations):
+    """
+    Time a joint path within velocity, acceleration (and jerk) limits, rest to rest.
+
+    The path is the natural cubic spline through the points; TOPP-RA
+    (``_parameterize``) times it on a grid of the points (subdivided for short paths),
+    and each point gets the velocity q' ds/dt and the acceleration q' d2s/dt2 + q''
+    (ds/dt)^2 of that timing. The controller's quintic between two points
+    (``_quintic_excess``) may still overshoot where the optimal acceleration switches;
+    the acceleration bound of such a segment is lowered by its overshoot and the path
+    timed again, up to _REPAIR_ROUNDS times; what overshoot remains (and any jerk above
+    ``max_jerk``) slows the whole trajectory by one factor: scaling time by c divides
+    velocities by c, accelerations by c^2 and jerks by c^3, and keeps the shape.
 
     :param positions: (count, n) joint positions in [rad] or [m], count >= 2
     :param max_velocity: (n,) velocity limits in [rad/s] or [m/s], > 0
     :param max_acceleration: (n,) acceleration limits in [rad/s^2] or [m/s^2], > 0
+    :param max_jerk: (n,) jerk limits in [rad/s^3] or [m/s^3]; 0 for none
     :param durations: (count - 1,) result: the time of each segment in [s]
     :param velocities: (count, n) result: the joint velocities at the points
+    :param accelerations: (count, n) result: the joint accelerations at the points
     """
     count, dof = positions.shape
     segments = count - 1
-    steps = np.empty((segments, dof))
-    highest = np.empty(segments)
-    for k in range(segments):
-        slowest = _SHORTEST_SEGMENT
-        for j in range(dof):
-            steps[k, j] = positions[k + 1, j] - positions[k, j]
-            slowest = max(slowest, abs(steps[k, j]) / max_velocity[j])
-        highest[k] = 1.0 / slowest
-    # Squared rates (segments per second)^2: up to the velocity limits and the turns,
-    # then a forward pass from rest and a backward pass to rest bound their changes.
-    squared = np.empty(segments)
-    for k in range(segments):
-        squared[k] = highest[k] * highest[k]
-    for corner in range(1, segments):
-        turn = _turn_bound(steps[corner - 1], steps[corner], max_acceleration)
-        squared[corner - 1] = min(squared[corner - 1], turn)
-        squared[corner] = min(squared[corner], turn)
-    # The cubic from rest across the first segment (and into rest across the last)
-    # accelerates by 4 d / h^2 at its resting end, with d the step and h = 1 / rate.
-    for j in range(dof):
-        for k in (0, segments - 1):
-            if steps[k, j] != 0.0:
-                squared[k] = min(squared[k], max_acceleration[j] / (4.0 * abs(steps[k, j])))
-    for k in range(1, segments):
-        squared[k] = min(squared[k], squared[k - 1] + _speed_change(
-            steps[k - 1], steps[k], squared[k - 1], max_acceleration))
-    for k in range(segments - 2, -1, -1):
-        squared[k] = min(squared[k], squared[k + 1] + _speed_change(
-            steps[k], steps[k + 1], squared[k + 1], max_acceleration))
-    for k in range(segments):
-        durations[k] = 1.0 / math.sqrt(squared[k])
-    # Stretching every segment by the same factor c divides every velocity by c and
-    # every acceleration by c^2 (``_point_velocities`` is homogeneous in time), so one
-    # factor brings the whole cubic curve within the limits. Stretching segments one
-    # at a time instead changes their neighbours' velocities, and cascades.
-    _point_velocities(positions, durations, velocities)
+    steps = max(_GRID_STEPS, -(-_SHORTEST_GRID // segments))
+    nodes = segments * steps + 1
+    grid, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), np.empty((nodes, dof))
+    _spline(positions, steps, grid, first, second)
+    rates, pushes = np.empty(nodes), np.empty(nodes)
+    scale = np.ones(nodes)
     worst = 1.0
-    for k in range(segments):
-        worst = max(worst, _segment_excess(positions, durations, velocities, k, max_velocity,
-                                           max_acceleration))
-    for k in range(segments):
-        durations[k] *= worst * (1.0 + 1e-12)
-    _point_velocities(positions, durations, velocities)
+    for round_ in range(_REPAIR_ROUNDS + 1):
+        _parameterize(first, second, max_velocity, max_acceleration, scale, rates, pushes)
+        for k in range(segments):
+            time = 0.0
+            for i in range(steps):
+                node = k * steps + i
+                time += 2.0 / max(math.sqrt(rates[node]) + math.sqrt(rates[node + 1]),
+                                  2.0 / _HIGHEST_RATE_SQUARED)
+            durations[k] = time
+        for k in range(count):
+            node = k * steps
+            rate = math.sqrt(rates[node])
+            # The path acceleration at a point: the mean of the steps' on either side.
+            push = pushes[node] if k == 0 else (pushes[node - 1] if k == segments else
+                                                0.5 * (pushes[node - 1] + pushes[node]))
+            for j in range(dof):
+                velocities[k, j] = first[node, j] * rate
+                accelerations[k, j] = first[node, j] * push + second[node, j] * rates[node]
+        worst, repaired = 1.0, False
+        for k in range(segments):
+            segment_worst = 1.0
+            for j in range(dof):
+                speed, push, jerk = _quintic_excess(
+                    positions[k, j], velocities[k, j], accelerations[k, j], positions[k + 1, j],
+                    velocities[k + 1, j], accelerations[k + 1, j], durations[k],
+                    max_velocity[j], max_acceleration[j], max_jerk[j])
+                segment_worst = max(segment_worst, speed, push)
+                worst = max(worst, speed, math.sqrt(push), jerk ** (1.0 / 3.0))
+            if segment_worst > 1.0 + 1e-9 and round_ < _REPAIR_ROUNDS:
+                repaired = True
+                for node in range(k * steps, (k + 1) * steps + 1):
+                    scale[node] = min(scale[node], scale[node] / segment_worst)
+        if not repaired:
+            break
+    if worst > 1.0:
+        for k in range(segments):
+            durations[k] *= worst * (1.0 + 1e-12)
+        for k in range(count):
+            for j in range(dof):
+                velocities[k, j] /= worst
+                accelerations[k, j] /= worst * worst

@@ -12,8 +12,11 @@ Cartesian paths: waypoints in, a timed joint path without joint-space jumps out.
    path ends before such a point, or before a point that cannot be met, and says why.
 3. Optionally, MoveIt's relative check cuts the path before the first step longer
    than ``jump_factor`` times the mean step.
-4. The joint path is timed within every joint's velocity limit and a maximum
-   acceleration, both scaled, from rest to rest (``kernel.time_path``).
+4. The joint path is timed time-optimally within every joint's velocity and
+   acceleration limits (and a jerk limit, if set), all scaled, from rest to rest, on
+   the natural cubic spline through its points; each point gets a position, velocity
+   and acceleration, and the quintic curve a controller runs between two such points
+   keeps the limits too (``kernel.time_path``).
 
 The trajectory's first point is the seed itself, at t = 0. ``fraction`` is MoveIt's:
 each waypoint's segment counts 1 / (number of waypoints), a partly solved segment its
@@ -60,6 +63,7 @@ class PathResult:
 
     :param positions: (points, dof) joint positions; row 0 is the seed
     :param velocities: (points, dof) joint velocities in [rad/s] or [m/s]
+    :param accelerations: (points, dof) joint accelerations in [rad/s^2] or [m/s^2]
     :param times: (points,) time from start of each point in [s]; 0 for the seed
     :param fraction: share of the path achieved, 0 .. 1, as MoveIt defines it
     :param reason: a key of ``PATH_REASONS``
@@ -79,6 +83,7 @@ class PathResult:
 
     positions: np.ndarray
     velocities: np.ndarray
+    accelerations: np.ndarray
     times: np.ndarray
     fraction: float
     reason: str
@@ -250,8 +255,9 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
             tool_orientations = None if tool_orientations is None else tool_orientations[:cut]
             reason, position_error = 'relative_jump', 0.0
     fraction = 1.0 if reason == 'complete' else float(done[cut - 1][3])
-    times, velocities = _timing(chain, joint_path, settings)
-    return PathResult(joint_path, velocities, times, fraction, reason, tool_points,
+    times, velocities, accelerations = _timing(chain, joint_path, settings)
+    return PathResult(joint_path, velocities, accelerations, times, fraction, reason,
+                      tool_points,
                       tool_orientations,
                       float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
                       time.perf_counter() - started,
@@ -289,16 +295,19 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
 
 
 def _timing(chain, joint_path, settings):
-    """Return (times, velocities) of a joint path within the scaled limits."""
+    """Return (times, velocities, accelerations) of a joint path within the scaled limits."""
     count = len(joint_path)
-    velocities = np.zeros_like(joint_path)
+    velocities, accelerations = np.zeros_like(joint_path), np.zeros_like(joint_path)
     if count < 2:
-        return np.zeros(count), velocities
+        return np.zeros(count), velocities, accelerations
     velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
                                chain.velocity_limits) * settings.velocity_scaling
-    acceleration_limits = np.full(chain.dof, settings.max_acceleration *
-                                  settings.acceleration_scaling)
+    acceleration_limits = (np.array(settings.max_accelerations, dtype=float)
+                           if settings.max_accelerations else
+                           np.full(chain.dof, settings.max_acceleration))
+    acceleration_limits = acceleration_limits * settings.acceleration_scaling
     durations = np.empty(count - 1)
     kernel.time_path(np.ascontiguousarray(joint_path), velocity_limits, acceleration_limits,
-                     durations, velocities)
-    return np.concatenate([[0.0], np.cumsum(durations)]), velocities
+                     np.full(chain.dof, settings.max_jerk), durations, velocities,
+                     accelerations)
+    return np.concatenate([[0.0], np.cumsum(durations)]), velocities, accelerations

@@ -105,6 +105,9 @@ class PathSettings(_Settings):
     :param max_velocity: velocity limit of joints whose URDF gives none (planar chains),
         in [rad/s] or [m/s]
     :param max_acceleration: acceleration limit of every joint, in [rad/s^2] or [m/s^2]
+    :param max_accelerations: acceleration limit of each joint, in chain order; empty for
+        ``max_acceleration`` everywhere
+    :param max_jerk: jerk limit of every joint, in [rad/s^3] or [m/s^3]; 0 for none
     :param velocity_scaling: fraction of the velocity limits the trajectory may use
     :param acceleration_scaling: fraction of the acceleration limit it may use
     :param timeout: time budget of the whole path solve, in [s]
@@ -120,12 +123,18 @@ class PathSettings(_Settings):
     velocity_scaling: float = 1.0
     acceleration_scaling: float = 1.0
     timeout: float = 1.0
+    max_accelerations: tuple = ()
+    max_jerk: float = 0.0
 
     def __post_init__(self):
         """Check every value; raise ``SettingsError`` naming the first bad one."""
+        object.__setattr__(self, 'max_accelerations', tuple(self.max_accelerations))
         for name in self.field_names():
-            if name == 'jump_factor':
-                _require_non_negative(name, self.jump_factor)
+            if name in ('jump_factor', 'max_jerk'):
+                _require_non_negative(name, getattr(self, name))
+            elif name == 'max_accelerations':
+                for value in self.max_accelerations:
+                    _require_positive(name, value)
             else:
                 _require_positive(name, getattr(self, name))
         for name in ('velocity_scaling', 'acceleration_scaling'):
