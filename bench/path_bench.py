@@ -127,7 +127,9 @@ def _toppra(positions, velocity_limits, acceleration_limits):
     instance = toppra.algorithm.TOPPRA(constraints, path, gridpoints=grid,
                                        parametrizer='ParametrizeConstAccel')
     trajectory = instance.compute_trajectory(0.0, 0.0)
-    return trajectory.duration, time.perf_counter() - began
+    # None: TOPP-RA's solver found the path infeasible or failed.
+    duration = None if trajectory is None else trajectory.duration
+    return duration, time.perf_counter() - began
 
 
 def _timing_rows(bench_chain, rows):
@@ -140,11 +142,15 @@ def _timing_rows(bench_chain, rows):
     acceleration_limits = np.full(chain.dof, settings.max_acceleration *
                                   settings.acceleration_scaling)
     ratios, velocity_peaks, acceleration_peaks, ours, theirs = [], [], [], [], []
+    failed = 0
     for row in rows:
         result = row[5]
         if len(result) < 3:
             continue
         duration, seconds = _toppra(result.positions, velocity_limits, acceleration_limits)
+        if duration is None:
+            failed += 1
+            continue
         ratios.append(result.times[-1] / duration)
         velocity, acceleration = _quintic_peaks(result)
         velocity_peaks.append(np.max(velocity / velocity_limits))
@@ -158,7 +164,7 @@ def _timing_rows(bench_chain, rows):
         ours.append((time.perf_counter() - began) / 5 / len(result))
         theirs.append(seconds / len(result))
     ratios = np.array(ratios)
-    return (f'| {bench_chain.name} | {len(ratios)} | {np.median(ratios):.4f} | '
+    return (f'| {bench_chain.name} | {len(ratios)} ({failed}) | {np.median(ratios):.4f} | '
             f'{ratios.min():.4f} - {ratios.max():.4f} | {max(velocity_peaks):.4f} | '
             f'{max(acceleration_peaks):.4f} | {np.mean(ours) * 1e6:.1f} | '
             f'{np.mean(theirs) * 1e6:.0f} |'), ratios
@@ -274,6 +280,7 @@ _TIMING_HEADER = (
     "the points' positions, velocities and accelerations, sampled 200 times a segment), "
     "relative to each joint's limit. Time: ik_node's `time_path` per point, and TOPP-RA's "
     '(spline, constraints and solve) per point.\n\n'
-    '| arm | paths | duration / TOPP-RA, median | min - max | velocity peak / limit | '
+    '| arm | paths (TOPP-RA failed) | duration / TOPP-RA, median | min - max | '
+    'velocity peak / limit | '
     'acceleration peak / limit | ik_node timing [us/point] | TOPP-RA [us/point] |\n'
     '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n')

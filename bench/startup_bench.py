@@ -173,7 +173,7 @@ def run(log=print):
         'measured in the same run. Own time of each kernel, without the kernels it calls; '
         'rows under 0.3 s folded into the last but one.', '', table, '',
         f'In all {before:.1f} s before, {after:.1f} s now ({after / before:.2f}x), with the '
-        'kernels of `prefer` and `solve_all` added since.', '',
+        'kernels of `prefer`, `solve_all` and the TOPP-RA timing added since.', '',
         '### A new user', '',
         '`colcon build` of the package in a fresh workspace, then `ros2 run ik_node ik_node '
         '--ros-args --params-file install/ik_node/share/ik_node/msg_examples/panda.yaml`, '

@@ -1759,10 +1759,12 @@ def solve_path_points(chain, limits, collision, world, goal_positions, goal_quat
 # The squared path rate x = (ds/dt)^2 (s counts grid steps) stays below this, so a path
 # whose points do not move still takes a finite, tiny time.
 _HIGHEST_RATE_SQUARED = 1e12
-# Grid steps per path segment: at least this many in all, so that a path of few points
-# can speed up and slow down (TOPP-RA's rate is constant over a step from rest).
+# Grid steps: _GRID_STEPS a path segment, and at least _SHORTEST_GRID in all, so that a
+# path of few points can speed up and slow down (TOPP-RA's rate is constant over a step
+# from rest). In the benchmark 8 steps a segment against 4 brought the median duration
+# from 1.025x to 1.010x TOPP-RA's on a 10x finer grid (Panda), at 14 against 8 us a point.
 _SHORTEST_GRID = 16
-_GRID_STEPS = 4
+_GRID_STEPS = 8
 # Samples of each quintic segment in the check of the controller's curve; and the rounds
 # of lowering the acceleration bound of a segment that overshoots, before the whole
 # trajectory is slowed by what remains.
