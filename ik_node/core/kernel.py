@@ -938,6 +938,17 @@ def first_invalid_goal(goal_positions, goal_quaternions, kind, seeds):
 
 # --- preferences among answers ----------------------------------------------------------
 
+@njit(cache=True, nogil=True, inline='always')
+def _gram(matrix, rows, out):
+    """Write the (rows, rows) matrix M M^T of the first ``rows`` rows of ``matrix``."""
+    for a in range(rows):
+        for b in range(a + 1):
+            total = 0.0
+            for c in range(matrix.shape[1]):
+                total += matrix[a, c] * matrix[b, c]
+            out[a, b], out[b, a] = total, total
+
+
 @njit(cache=True, nogil=True)
 def manipulability(axes, prismatic, frames, tip, kind, pulling):
     """
@@ -952,13 +963,8 @@ def manipulability(axes, prismatic, frames, tip, kind, pulling):
     geometric, gram, factor, column, solved = (pulling[0], pulling[1], pulling[2],
                                                pulling[3], pulling[4][0])
     jacobian(axes, prismatic, frames, tip, POSE, 1.0, geometric)
-    rows, dof = len(column), len(axes)
-    for a in range(rows):
-        for b in range(a + 1):
-            total = 0.0
-            for c in range(dof):
-                total += geometric[a, c] * geometric[b, c]
-            gram[a, b], gram[b, a] = total, total
+    rows = len(column)
+    _gram(geometric, rows, gram)
     column[:] = 0.0
     if not cholesky_solve(gram, column, factor, solved):
         return 0.0
@@ -1078,12 +1084,8 @@ def _null_projection(jacobian_rows, direction, pulling, out):
     """
     gram, factor, column, solved = pulling[1], pulling[2], pulling[3], pulling[4][0]
     rows, dof = jacobian_rows.shape
+    _gram(jacobian_rows, rows, gram)
     for a in range(rows):
-        for b in range(a + 1):
-            total = 0.0
-            for c in range(dof):
-                total += jacobian_rows[a, c] * jacobian_rows[b, c]
-            gram[a, b], gram[b, a] = total, total
         total = 0.0
         for c in range(dof):
             total += jacobian_rows[a, c] * direction[c]
