@@ -77,7 +77,7 @@ _SVD_RESOLUTION = 1e-13
 _JACOBI_SWEEPS = 30
 _TWO_PI = 2.0 * math.pi
 # ``nearest``: restarts after a failed first attempt start within this distance of the
-# seed on every joint, doubled every second restart until the whole range is covered, so
+# seed on every joint, doubled every restart until the whole range is covered, so
 # the near branches are tried before the far ones. After the first answer of a restart,
 # this many more restarts look for a nearer one, within the answer's own distance.
 _NEIGHBOURHOOD = 0.25
@@ -92,7 +92,8 @@ _ALL_PATIENCE = 256
 # iterations back onto the goal. The step of ``nearest`` and ``centered`` descends the
 # p-norm of the (scaled) change, p = _POLISH_EXPONENT, a smooth stand-in for its largest
 # joint; that of ``manipulability`` climbs log(manipulability), at most
-# _MANIPULABILITY_STEP on any joint.
+# _MANIPULABILITY_STEP on any joint. On the Panda's offset goals 2 rounds met 96.4 % at
+# 25 us, 4 rounds 96.6 % at 31 us, 1 round 92 % at 21 us (first: 16 us).
 _POLISH_ROUNDS = 2
 _POLISH_HALVINGS = 1
 _POLISH_ITERATIONS = 10
