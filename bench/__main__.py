@@ -9,6 +9,7 @@ alone without losing the other's numbers.
 
 import argparse
 import datetime
+import importlib
 import os
 from pathlib import Path
 import platform
@@ -47,8 +48,7 @@ def _replace_section(text, name, body):
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(prog='python -m bench')
-    parser.add_argument('--only', choices=('ik', 'node', 'path', 'collision', 'prefer',
-                                                 'startup'))
+    parser.add_argument('--only', choices=[benchmark[0] for benchmark in _BENCHMARKS])
     parser.add_argument('--collision-goals', type=int, default=500,
                         help='goals per scene (collision)')
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
@@ -59,42 +59,26 @@ def main():
     parser.add_argument('--paths', type=int, default=100, help='paths per arm (path)')
     arguments = parser.parse_args()
     text = RESULTS.read_text() if RESULTS.exists() else HEADER
-    if arguments.only in (None, 'ik'):
-        from bench import ik_bench
-        body, _ = ik_bench.run(arguments.goals, HERE / 'convergence.png')
-        text = _replace_section(text, 'ik', f'## Solver\n\nRun: {_machine()}; '
-                                f'{arguments.goals} goals per chain.\n\n{body}')
-        RESULTS.write_text(text)
-    if arguments.only in (None, 'path'):
-        from bench import path_bench
-        body = path_bench.run(arguments.paths)
-        text = _replace_section(text, 'path', f'## Cartesian paths\n\nRun: {_machine()}.\n\n'
-                                f'{body}')
-        RESULTS.write_text(text)
-    if arguments.only in (None, 'collision'):
-        from bench import collision_bench
-        body = collision_bench.run(arguments.collision_goals)
-        text = _replace_section(text, 'collision', f'## Collision-free IK\n\nRun: '
-                                f'{_machine()}.\n\n{body}')
-        RESULTS.write_text(text)
-    if arguments.only in (None, 'prefer'):
-        from bench import prefer_bench
-        body = prefer_bench.run(arguments.prefer_goals)
-        text = _replace_section(text, 'prefer', f'## Which answer\n\nRun: {_machine()}.\n\n'
-                                f'{body}')
-        RESULTS.write_text(text)
-    if arguments.only in (None, 'startup'):
-        from bench import startup_bench
-        body = startup_bench.run()
-        text = _replace_section(text, 'startup', f'## Start-up\n\nRun: {_machine()}.\n\n'
-                                f'{body}')
-        RESULTS.write_text(text)
-    if arguments.only in (None, 'node'):
-        from bench import node_bench
-        body = node_bench.run(arguments.seconds)
-        text = _replace_section(text, 'node', f'## Node\n\nRun: {_machine()}.\n\n{body}')
-        RESULTS.write_text(text)
+    for name, title, run, detail in _BENCHMARKS:
+        if arguments.only in (None, name):
+            body = run(importlib.import_module(f'bench.{name}_bench'), arguments)
+            text = _replace_section(text, name, f'## {title}\n\nRun: {_machine()}'
+                                    f'{detail(arguments)}.\n\n{body}')
+            RESULTS.write_text(text)
 
+
+# Each benchmark in the order they run: its name (module bench.<name>_bench and section
+# marker), its section's title, how it runs on the arguments, and what the run line adds.
+_BENCHMARKS = (
+    ('ik', 'Solver', lambda module, a: module.run(a.goals, HERE / 'convergence.png')[0],
+     lambda a: f'; {a.goals} goals per chain'),
+    ('path', 'Cartesian paths', lambda module, a: module.run(a.paths), lambda a: ''),
+    ('collision', 'Collision-free IK', lambda module, a: module.run(a.collision_goals),
+     lambda a: ''),
+    ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),
+    ('startup', 'Start-up', lambda module, a: module.run(), lambda a: ''),
+    ('node', 'Node', lambda module, a: module.run(a.seconds), lambda a: ''),
+)
 
 if __name__ == '__main__':
     main()
