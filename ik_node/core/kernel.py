@@ -1446,8 +1446,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
         if attempt_errors[0] < best_errors[0]:
             best_errors[:] = attempt_errors
         if status == CONVERGED:
-            if polishing:
+            if prefer != FIRST:
                 nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+            if polishing:
                 unpolished[:], unpolished_errors[:] = q, attempt_errors
                 _polish(chain, bounds, goal_position, goal_rotation, kind, real, method,
                         deadline, prefer, anchor, scale, q, work, attempt_errors)
@@ -1462,8 +1463,6 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 collided = True
                 contact[0], contact[1] = found[0], found[1]
             else:
-                if prefer != FIRST:
-                    nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
                 value, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
                                           prismatic, frames, tip, kind, pulling)
                 if score > chosen:
@@ -1489,7 +1488,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
         if prefer == NEAREST:
             radius = _NEIGHBOURHOOD * 2.0 ** (restart - 1)
             if answers:
-                radius = min(radius, -chosen)
+                radius = min(radius, chosen_value)  # nearest's value: the joint change
             for j in range(dof):
                 low[j] = max(sample_low[j], seed[j] - radius)
                 high[j] = min(sample_high[j], seed[j] + radius)

@@ -47,10 +47,12 @@ assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BU
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
-# A batch runs in slices of at least this many goals on numba.get_num_threads()
+# A batch runs in slices of at least _SLICE_GOALS goals on numba.get_num_threads()
 # threads, up to 4 slices a thread so that a slow slice does not hold up the others; a
-# smaller batch is not worth a thread. Any split gives the same answers.
-PARALLEL_BATCH = 16
+# batch smaller than two slices (PARALLEL_BATCH) is not worth a thread. Any split gives
+# the same answers.
+_SLICE_GOALS = 8
+PARALLEL_BATCH = 2 * _SLICE_GOALS
 _SLICES_PER_THREAD = 4
 _NO_ORIENTATION = np.zeros(4)
 _DIAGNOSIS_RESTARTS = 20
@@ -68,7 +70,7 @@ def _run_in_slices(solve_slice, count):
     """
     global _POOL
     threads = numba.get_num_threads()
-    slices = min(threads * _SLICES_PER_THREAD, count // (PARALLEL_BATCH // 2))
+    slices = min(threads * _SLICES_PER_THREAD, count // _SLICE_GOALS)
     if threads < 2 or slices < 2:
         solve_slice(0, count)
         return
