@@ -1775,9 +1775,9 @@ _REPAIR_ROUNDS = 8
 
 
 @njit(cache=True, nogil=True)
-def _spline(positions, steps, grid, first, second):
+def _spline(positions, steps, first, second):
     """
-    Write q, q' and q'' on a grid of ``steps`` points a segment, of the natural spline.
+    Write q' and q'' on a grid of ``steps`` points a segment, of the natural spline.
 
     The natural cubic spline through the points in s = point index (unit spacing): per
     joint the knots' second derivatives M solve M[k-1] + 4 M[k] + M[k+1] =
@@ -1806,63 +1806,30 @@ def _spline(positions, steps, grid, first, second):
             for i in range(steps):
                 t = i / steps
                 node = k * steps + i
-                grid[node, j] = ((1.0 - t) * q0 + t * q1
-                                 + ((1.0 - t) ** 3 - (1.0 - t)) * m0 / 6.0
-                                 + (t ** 3 - t) * m1 / 6.0)
                 first[node, j] = (q1 - q0 - (3.0 * (1.0 - t) ** 2 - 1.0) * m0 / 6.0
                                   + (3.0 * t * t - 1.0) * m1 / 6.0) / steps
                 second[node, j] = ((1.0 - t) * m0 + t * m1) / (steps * steps)
         last = segments * steps
-        grid[last, j] = positions[segments, j]
         first[last, j] = (positions[segments, j] - positions[segments - 1, j]
                           + (moments[segments - 1] + 2.0 * moments[segments]) / 6.0) / steps
         second[last, j] = moments[segments] / (steps * steps)
 
 
 @njit(cache=True, nogil=True)
-def _rate_bounds(first, second, max_velocity, acceleration, x, next_rate):
+def _push_bounds(first, second, acceleration, next_rate, lows, highs):
     """
-    Return the interval [low, high] of u = d(x)/ds / 2 allowed at rate x at a grid point.
+    Write the bounds on u = d(x)/ds / 2 at a grid point, each linear in the rate x.
 
     Joint j's acceleration q' u + q'' x must lie within +-acceleration[j]; the next
-    point's rate x + 2 u within [0, next_rate]. low > high: x is not controllable.
-    """
-    low, high = -0.5 * x, 0.5 * (next_rate - x)
-    for j in range(len(first)):
-        slope, curve, limit = first[j], second[j], acceleration[j]
-        if slope > 0.0:
-            low = max(low, (-limit - curve * x) / slope)
-            high = min(high, (limit - curve * x) / slope)
-        elif slope < 0.0:
-            low = max(low, (limit - curve * x) / slope)
-            high = min(high, (-limit - curve * x) / slope)
-    return low, high
+    point's rate x + 2 u within [0, next_rate]. Row i of ``lows`` is (alpha, beta) of
+    u >= alpha + beta x, of ``highs`` (gamma, delta) of u <= gamma + delta x.
 
-
-@njit(cache=True, nogil=True)
-def _highest_controllable(first, second, max_velocity, acceleration, next_rate):
+    :return: the number of rows written (a joint with q' = 0 bounds x alone, not u)
     """
-    Return the largest rate x at a grid point from which the next point's set is reached.
-
-    The one-step set of TOPP-RA: the largest x with some u meeting every constraint of
-    ``_rate_bounds`` and the velocity limits |q' sqrt(x)| <= v. Every lower bound on u
-    and every upper bound is linear in x, so each pair bounds x linearly: exact, no LP.
-    """
-    dof = len(first)
-    best = _HIGHEST_RATE_SQUARED
-    for j in range(dof):
-        slope, curve = abs(first[j]), second[j]
-        if slope > 0.0:
-            best = min(best, (max_velocity[j] / slope) ** 2)
-        elif curve != 0.0:
-            best = min(best, acceleration[j] / abs(curve))
-    # u >= alpha + beta x (lower) and u <= gamma + delta x (upper), as lists.
-    lows = np.empty((dof + 1, 2))
-    highs = np.empty((dof + 1, 2))
     lows[0, 0], lows[0, 1] = 0.0, -0.5
     highs[0, 0], highs[0, 1] = 0.5 * next_rate, -0.5
     count = 1
-    for j in range(dof):
+    for j in range(len(first)):
         slope, curve, limit = first[j], second[j], acceleration[j]
         if slope == 0.0:
             continue
@@ -1870,6 +1837,28 @@ def _highest_controllable(first, second, max_velocity, acceleration, next_rate):
         lows[count, 0], lows[count, 1] = lower_limit / slope, -curve / slope
         highs[count, 0], highs[count, 1] = upper_limit / slope, -curve / slope
         count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _highest_controllable(first, second, max_velocity, acceleration, next_rate, lows, highs):
+    """
+    Return the largest rate x at a grid point from which the next point's set is reached.
+
+    The one-step set of TOPP-RA: the largest x with some u meeting every bound of
+    ``_push_bounds`` and the velocity limits |q' sqrt(x)| <= v. Every lower bound on u
+    and every upper bound is linear in x, so each pair bounds x linearly: exact, no LP.
+
+    :param lows, highs: (n + 1, 2) scratch for ``_push_bounds``
+    """
+    best = _HIGHEST_RATE_SQUARED
+    for j in range(len(first)):
+        slope, curve = abs(first[j]), second[j]
+        if slope > 0.0:
+            best = min(best, (max_velocity[j] / slope) ** 2)
+        elif curve != 0.0:
+            best = min(best, acceleration[j] / abs(curve))
+    count = _push_bounds(first, second, acceleration, next_rate, lows, highs)
     for a in range(count):
         for b in range(count):
             # alpha_a + beta_a x <= gamma_b + delta_b x
@@ -1937,19 +1926,23 @@ def _parameterize(first, second, max_velocity, acceleration, scale, rates, pushe
     """
     nodes, dof = first.shape
     limits = np.empty(dof)
+    lows, highs = np.empty((dof + 1, 2)), np.empty((dof + 1, 2))
     controllable = np.empty(nodes)
     controllable[nodes - 1] = 0.0
     for k in range(nodes - 2, -1, -1):
         for j in range(dof):
             limits[j] = acceleration[j] * scale[k]
         controllable[k] = _highest_controllable(first[k], second[k], max_velocity, limits,
-                                                controllable[k + 1])
+                                                controllable[k + 1], lows, highs)
     rates[0] = 0.0
     for k in range(nodes - 1):
         for j in range(dof):
             limits[j] = acceleration[j] * scale[k]
-        low, high = _rate_bounds(first[k], second[k], max_velocity, limits, rates[k],
-                                 controllable[k + 1])
+        # The largest u of the upper bounds; the next rate stays controllable.
+        count = _push_bounds(first[k], second[k], limits, controllable[k + 1], lows, highs)
+        high = np.inf
+        for i in range(count):
+            high = min(high, highs[i, 0] + highs[i, 1] * rates[k])
         push = max(high, -0.5 * rates[k])
         pushes[k] = push
         rates[k + 1] = min(max(rates[k] + 2.0 * push, 0.0), controllable[k + 1])
@@ -1984,8 +1977,8 @@ def time_path(positions, max_velocity, max_acceleration, max_jerk, durations, ve
     segments = count - 1
     steps = max(_GRID_STEPS, -(-_SHORTEST_GRID // segments))
     nodes = segments * steps + 1
-    grid, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), np.empty((nodes, dof))
-    _spline(positions, steps, grid, first, second)
+    first, second = np.empty((nodes, dof)), np.empty((nodes, dof))
+    _spline(positions, steps, first, second)
     rates, pushes = np.empty(nodes), np.empty(nodes)
     scale = np.ones(nodes)
     worst = 1.0
