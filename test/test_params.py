@@ -60,6 +60,14 @@ def test_urdf_from_the_description_string():
     ({'initial_positions': [0.0]}, ParameterError, '1 values but the chain has 3 joints'),
     ({'initial_positions': [0.0, float('nan'), 0.0]}, ParameterError, 'finite'),
     ({'joint_names': ['a', 'b']}, ChainError, '3 links need 3 joint names'),
+    ({'prefer': 'closest'}, SettingsError, "unknown prefer 'closest'; valid preferences are"),
+    ({'path_max_accelerations': [1.0, 2.0]}, ParameterError,
+     'path_max_accelerations has 2 entries for 3 joints'),
+    ({'path_max_accelerations': [1.0, -2.0, 1.0]}, SettingsError,
+     'max_accelerations must be a finite number > 0'),
+    ({'path_max_accelerations': [1.0, float('nan'), 1.0]}, SettingsError,
+     'max_accelerations must be a finite number > 0'),
+    ({'path_max_jerk': -1.0}, ParameterError, "'path_max_jerk' must be within"),
 ])
 def test_bad_values_are_refused_with_a_reason(values, error, fragment):
     with pytest.raises(error, match=fragment.replace('[', r'\[').replace(']', r'\]')):

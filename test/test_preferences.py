@@ -215,6 +215,12 @@ def test_the_solutions_command_writes_one_row_per_distinct_answer(tmp_path):
                      '--timeout', '0.005', '--prefer', 'centered')
     assert far.returncode == 1 and far.stdout.splitlines() == [
         ','.join([*chain.joint_names, 'position_error', 'orientation_error', 'limit_margin'])]
-    bad = _solutions('--params', str(EXAMPLES / 'ur5.yaml'), '--goal', '1', '2')
-    assert bad.returncode == 2 and 'takes 3 or 7 numbers' in bad.stderr
-    assert len(bad.stderr.splitlines()) == 1
+    for arguments, words in ((('--goal', '1', '2'), 'takes 3 or 7 numbers'),
+                             (('--goal', 'nan', '0', '0.5'), 'not finite'),
+                             (('--goal', '0.4', '0', '0.5', '0', '0', '0', '0'),
+                              'zero quaternion'),
+                             (('--goal', '0.4', '0', '0.5', '--timeout', '0'),
+                              '--timeout must be within')):
+        bad = _solutions('--params', str(EXAMPLES / 'ur5.yaml'), *arguments)
+        assert bad.returncode == 2 and words in bad.stderr, bad.stderr
+        assert len(bad.stderr.splitlines()) == 1
