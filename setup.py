@@ -10,6 +10,7 @@ from setuptools.command.develop import develop
 from setuptools.command.install import install
 
 PACKAGE = 'ik_node'
+MAPS = ['h5py', 'matplotlib', 'dask[distributed]']
 
 
 def _compile_kernels(library):
@@ -69,8 +70,11 @@ setup(
     # collision meshes a URDF names (ik_node/core/collision.py).
     install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh'],
     extras_require={
-        'run': [],
-        'test': ['pytest', 'hypothesis', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
+        # Reachability maps (python -m ik_node reach): the file, its picture, clusters.
+        # Extras, not dependencies: the node and the other commands never import them.
+        'maps': MAPS,
+        'run': MAPS,
+        'test': [*MAPS, 'pytest', 'hypothesis', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
                  'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
                  'flake8-quotes', 'pydocstyle'],
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
@@ -90,6 +94,7 @@ setup(
         'console_scripts': [
             'ik_node = ik_node.node:main',
             'ik_request = ik_node.client:main',
+            'reach_markers = ik_node.reach_markers:main',
         ],
     },
 )

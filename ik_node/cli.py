@@ -16,17 +16,21 @@ import os
 from pathlib import Path
 import stat
 import sys
+import time
 
 from ik_node.core import IKError, METHODS, PREFERENCES
-from ik_node.core.limits import MAX_BATCH_SIZE, shorten_text
+from ik_node.core.limits import MAX_BATCH_SIZE, parse_decimal, shorten_text
 from ik_node.core.path import solve_path
 from ik_node.files import (batches, CommandError, numbers, POSE_HEADER as _POSE_HEADER,
                            POSITION_HEADERS as _POSITION_HEADERS, read_waypoints)
 from ik_node.params import build_config, read_parameter_file
+import numba
+import numpy as np
 
 __all__ = ['CommandError', 'main']
 
 DEFAULT_BATCH_SIZE = 4096
+DEFAULT_MAP_RESTARTS = 3
 
 
 def _parser():
@@ -86,6 +90,36 @@ def _parser():
                            help='override the method parameter')
     solutions.add_argument('--prefer', choices=PREFERENCES,
                            help='override the prefer parameter (the order of the rows)')
+    reach = commands.add_parser(
+        'reach', help='compute a reachability map into an HDF5 file',
+        description='Solve every voxel of a grid at many tool orientations and write the '
+                    "reachability index of each voxel (Reuleaux's HDF5 layout). A summary "
+                    'line goes to stderr. Exit status 0 on success, 2 on bad input, 130 when '
+                    'interrupted (no output file is left).')
+    reach.add_argument('--params', required=True, type=Path,
+                       help='ROS 2 parameter file (ik_node: ros__parameters: ...)')
+    reach.add_argument('--resolution', type=float, default=0.05,
+                       help='voxel edge in [m] (default 0.05)')
+    reach.add_argument('--orientations', type=int, default=50,
+                       help='tool orientations per voxel (default 50)')
+    reach.add_argument('--extent', nargs='+', default=['auto'], metavar='VALUE',
+                       help='auto (the box of the chain\'s reach) or X0 X1 Y0 Y1 Z0 Z1 in [m]')
+    reach.add_argument('--restarts', type=int, default=DEFAULT_MAP_RESTARTS,
+                       help='restarts per pose from seeded random configurations (default '
+                            f'{DEFAULT_MAP_RESTARTS}); more finds more of the hard poses')
+    reach.add_argument('--out', required=True, type=Path, help='output HDF5 file')
+    reach.add_argument('--plot', type=Path, help='also draw the map into this PNG file')
+    reach.add_argument('--scheduler', default=os.environ.get('DASK_SCHEDULER_ADDRESS'),
+                       help='Dask scheduler address (default $DASK_SCHEDULER_ADDRESS); '
+                            'without it the map is solved on this machine\'s cores')
+    reach.add_argument('--quiet', action='store_true',
+                       help='no progress bar and no summary line')
+    markers = commands.add_parser(
+        'markers', help='publish a map as RViz markers (needs ROS)',
+        description='Publish a reachability map as a visualization_msgs/MarkerArray on '
+                    'reachability (transient local), one cube per voxel coloured by its '
+                    'index, until Ctrl-C. The same as ros2 run ik_node reach_markers.')
+    markers.add_argument('map', type=Path, help='HDF5 map written by reach (or Reuleaux)')
     commands.add_parser(
         'warm', help="compile the solver's kernels into numba's cache (once per install)",
         description="Compile the solver's kernels, or load them, into numba's on-disk "
@@ -120,10 +154,18 @@ def main(argv=None):
             return _path(arguments)
         if arguments.command == 'solutions':
             return _solutions(arguments)
+        if arguments.command == 'reach':
+            return _reach(arguments)
+        if arguments.command == 'markers':
+            from ik_node.reach_markers import main as markers_main
+            return markers_main([str(arguments.map)])
         if not 1 <= arguments.batch_size <= MAX_BATCH_SIZE:
             raise CommandError(f'--batch-size must be within 1 .. {MAX_BATCH_SIZE}, got '
                                f'{arguments.batch_size}')
         return _solve(arguments)
+    except KeyboardInterrupt:
+        print(f'ik_node {arguments.command}: interrupted', file=sys.stderr)
+        return 130
     except OSError as error:
         message = f'{error.strerror}: {error.filename}' if error.filename else str(error)
     except UnicodeDecodeError as error:
@@ -265,6 +307,105 @@ def _solve(arguments):
     return 0
 
 
+def _reach(arguments):
+    from ik_node.core.reach import map_solver, plan_map
+    from ik_node.maps import chain_json, MapWriter, plot_map, read_map, settings_json
+    for option, path in (('--out', arguments.out), ('--plot', arguments.plot)):
+        if path is not None:
+            _check_writable(option, path)
+    _refuse_overwriting_inputs(arguments, (('--params', arguments.params),))
+    if arguments.plot is not None and arguments.plot.exists() and arguments.params.exists() \
+            and os.path.samefile(arguments.plot, arguments.params):
+        raise CommandError('--plot is the --params file; drawing there would destroy it')
+    if not 0 <= arguments.restarts <= 1000:
+        raise CommandError(f'--restarts must be within 0 .. 1000, got {arguments.restarts}')
+    extent = _extent(arguments.extent)
+    config = _config(arguments)
+    plan = plan_map(config.chain, arguments.resolution, arguments.orientations, extent,
+                    config.solver.settings.random_seed)
+    solver = map_solver(config.solver, arguments.restarts)
+    client = None
+    if arguments.scheduler:
+        from ik_node.cluster import connect
+        client = connect(arguments.scheduler)
+    chain = config.chain
+    attributes = {
+        'base_frame': chain.base_frame, 'tool_frame': chain.tip_frame,
+        'joint_names': list(chain.joint_names), 'chain': chain_json(chain),
+        'settings': settings_json(solver.settings), 'resolution': plan.resolution,
+        'orientations': len(plan.orientations), 'grid_origin': plan.origin,
+        'grid_shape': np.asarray(plan.shape), 'extent': np.concatenate(
+            [[plan.origin[i], plan.origin[i] + plan.shape[i] * plan.resolution]
+             for i in range(3)]),
+        'voxels': plan.voxel_count, 'poses': plan.pose_count,
+        'max_restarts': arguments.restarts, 'random_seed': plan.random_seed,
+        'collision_check': solver.checking,
+        'obstacles': list(solver.world.names()) if solver.world and solver.checking else [],
+        'parameter_file': str(arguments.params)}
+    progress = None if arguments.quiet or not sys.stderr.isatty() else \
+        _Progress(plan.pose_count, 'poses')
+    start = time.perf_counter()
+    writer = MapWriter(arguments.out, plan, attributes)
+    try:
+        chunks = range(plan.chunk_count)
+        if client is None:
+            from ik_node.core.reach import solve_chunk
+            answers = ((index, solve_chunk(solver, plan, index)) for index in chunks)
+        else:
+            from ik_node.cluster import run_chunks
+            answers = run_chunks(client, solver, plan, chunks)
+        done = 0
+        for index, reached in answers:
+            writer.add_chunk(index, reached)
+            done += len(reached)
+            if progress:
+                progress.update(done)
+        writer.finish()
+    except BaseException:
+        writer.discard()
+        raise
+    finally:
+        if progress:
+            progress.finish()
+        if client is not None:
+            client.close()
+    seconds = time.perf_counter() - start
+    if arguments.plot is not None:
+        plot_map(read_map(arguments.out), arguments.plot)
+    if not arguments.quiet:
+        share = writer.reached.sum(dtype=np.int64) / max(plan.pose_count, 1)
+        where = f'Dask at {arguments.scheduler}' if client is not None else \
+            f'{numba.get_num_threads()} threads'
+        print(f'reach: {plan.voxel_count} voxels, {plan.pose_count} poses, {100 * share:.1f} % '
+              f'reached, {seconds:.1f} s, {plan.pose_count / max(seconds, 1e-9):.0f} poses/s '
+              f'({where}) -> {arguments.out}', file=sys.stderr)
+    return 0
+
+
+def _extent(words):
+    """Return None for ``auto``, else the six numbers of ``--extent``."""
+    if words == ['auto']:
+        return None
+    values = [parse_decimal(word) for word in words]
+    if len(values) != 6 or None in values:
+        raise CommandError(f'--extent takes auto or 6 numbers X0 X1 Y0 Y1 Z0 Z1 in [m], got '
+                           f'{shorten_text(" ".join(words))}')
+    return values
+
+
+def _check_writable(option, path):
+    """Refuse, before any work, an output whose folder is missing or not writable."""
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise CommandError(f'{option} {shorten_text(str(path))}: the folder {folder} does not '
+                           f'exist')
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CommandError(f'{option} {shorten_text(str(path))}: the folder {folder} is not '
+                           f'writable')
+    if path.is_dir():
+        raise CommandError(f'{option} {shorten_text(str(path))} is a folder, not a file')
+
+
 def _refuse_overwriting_inputs(arguments, inputs):
     """Refuse an ``--out`` that names an input: opening it for writing would empty it."""
     if not arguments.out or not arguments.out.exists():
@@ -335,10 +476,13 @@ def _seed_reader(stream, chain, path):
 
 
 class _Progress:
-    """A one-line progress bar on stderr, for terminals only."""
+    """A one-line progress bar on stderr (for terminals only): done, rate, time left."""
 
-    def __init__(self, total):
+    def __init__(self, total, unit='goals'):
         self.total = max(total, 1)
+        self.unit = unit
+        self.start = time.perf_counter()
+        self.shown = 0.0
 
     @classmethod
     def for_file(cls, path):
@@ -346,12 +490,21 @@ class _Progress:
         if not stat.S_ISREG(os.stat(path).st_mode):
             return None
         with open(path, 'rb') as stream:
-            return cls(sum(1 for _ in stream) - 1)
+            return cls(sum(block.count(b'\n') for block in iter(lambda: stream.read(1 << 20),
+                                                                 b'')) - 1)
 
     def update(self, done):
+        """Redraw the bar, at most ten times a second."""
+        now = time.perf_counter()
+        if now - self.shown < 0.1 and done < self.total:
+            return
+        self.shown = now
         width = 30
-        filled = int(width * done / self.total)
-        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{self.total} goals')
+        filled = int(width * min(done, self.total) / self.total)
+        rate = done / max(now - self.start, 1e-9)
+        left = (self.total - done) / rate if rate > 0 else float('inf')
+        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{self.total} '
+                         f'{self.unit}, {rate:.0f}/s, {left:.0f} s left ')
         sys.stderr.flush()
 
     def finish(self):

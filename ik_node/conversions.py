@@ -17,6 +17,7 @@ from ik_node.core import GoalError, joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, MAX_PATH_POINTS, shorten
 import numpy as np
 from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -315,6 +316,40 @@ def sphere_markers(spheres, frame, stamp, namespace='collision_spheres'):
         marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.9, 0.3, 0.3
         result.append(marker)
     return result
+
+
+# Viridis at five stops, so that the markers match the map's picture without matplotlib.
+_VIRIDIS = np.array([[0.267, 0.005, 0.329], [0.230, 0.322, 0.546], [0.128, 0.567, 0.551],
+                     [0.369, 0.789, 0.383], [0.993, 0.906, 0.144]])
+
+
+def reachability_markers(centres, index, resolution, frame, stamp, namespace='reachability'):
+    """
+    Return a reachability map as markers: one cube per voxel, coloured by its index.
+
+    One ``CUBE_LIST`` marker holds every voxel (RViz draws it as one object, so a map
+    of 10^5 voxels stays fluid), each cube coloured by the index on viridis.
+
+    :param centres: (V, 3) voxel centres in [m] in ``frame``
+    :param index: (V,) reachability index, 0 .. 100
+    :param resolution: voxel edge in [m]
+    :param frame: the map's base frame
+    :param stamp: stamp of the markers
+    :return: ``visualization_msgs/MarkerArray``: a DELETEALL, then the cubes (id 0)
+    """
+    clear = Marker(ns=namespace, action=Marker.DELETEALL)
+    clear.header.frame_id = frame
+    cubes = Marker(ns=namespace, id=0, type=Marker.CUBE_LIST, action=Marker.ADD)
+    cubes.header.frame_id = frame
+    cubes.header.stamp = stamp
+    cubes.pose.orientation.w = 1.0
+    cubes.scale.x = cubes.scale.y = cubes.scale.z = 0.9 * float(resolution)
+    fraction = np.clip(np.asarray(index, dtype=float) / 100.0, 0.0, 1.0)
+    stops = np.linspace(0.0, 1.0, len(_VIRIDIS))
+    colours = np.stack([np.interp(fraction, stops, _VIRIDIS[:, k]) for k in range(3)], axis=1)
+    cubes.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(centres, dtype=float).tolist()]
+    cubes.colors = [ColorRGBA(r=r, g=g, b=b, a=0.8) for r, g, b in colours.tolist()]
+    return MarkerArray(markers=[clear, cubes])
 
 
 def _set_pose(marker, pose):

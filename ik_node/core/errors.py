@@ -5,7 +5,7 @@ Invalid input raises one of these, with the offending value in the message. Fail
 converge is never an exception: it is a result with ``converged=False``.
 """
 
-__all__ = ['ChainError', 'GoalError', 'IKError', 'SettingsError', 'URDFError']
+__all__ = ['ChainError', 'GoalError', 'IKError', 'MapError', 'SettingsError', 'URDFError']
 
 
 class IKError(ValueError):
@@ -26,3 +26,7 @@ class GoalError(IKError):
 
 class SettingsError(IKError):
     """A solver setting is out of range or unknown."""
+
+
+class MapError(IKError):
+    """A reachability map's resolution, extent or orientation count is out of range."""
