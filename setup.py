@@ -74,13 +74,13 @@ setup(
         # Extras, not dependencies: the node and the other commands never import them.
         'maps': MAPS,
         'run': MAPS,
-        'test': [*MAPS, 'pytest', 'hypothesis', 'colcon-common-extensions', 'flake8', 'flake8-builtins',
-                 'flake8-comprehensions', 'flake8-docstrings', 'flake8-import-order',
-                 'flake8-quotes', 'pydocstyle'],
+        'test': [*MAPS, 'pytest', 'hypothesis', 'colcon-common-extensions', 'flake8',
+                 'flake8-builtins', 'flake8-comprehensions', 'flake8-docstrings',
+                 'flake8-import-order', 'flake8-quotes', 'pydocstyle'],
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
         # eaik: the UR5's analytic branches, the truth of solve_all; toppra: the reference
         # of the trajectory timing (the node's own TOPP-RA is in the kernel).
-        'bench': ['pytracik', 'ikpy', 'roboticstoolbox-python', 'matplotlib', 'pin', 'eaik',
+        'bench': [*MAPS, 'pytracik', 'ikpy', 'roboticstoolbox-python', 'pin', 'eaik',
                   'toppra'],
     },
     zip_safe=True,

@@ -11,6 +11,7 @@ long the file is and the answers are the same whatever the batch size.
 """
 
 import argparse
+from concurrent.futures import ThreadPoolExecutor
 import csv
 import os
 from pathlib import Path
@@ -21,8 +22,9 @@ import time
 from ik_node.core import IKError, METHODS, PREFERENCES
 from ik_node.core.limits import MAX_BATCH_SIZE, parse_decimal, shorten_text
 from ik_node.core.path import solve_path
-from ik_node.files import (batches, CommandError, numbers, POSE_HEADER as _POSE_HEADER,
-                           POSITION_HEADERS as _POSITION_HEADERS, read_waypoints)
+from ik_node.files import (CommandError, decimal_column, format_rows, number_blocks, numbers,
+                           POSE_HEADER as _POSE_HEADER, POSITION_HEADERS as _POSITION_HEADERS,
+                           read_waypoints)
 from ik_node.params import build_config, read_parameter_file
 import numba
 import numpy as np
@@ -30,7 +32,7 @@ import numpy as np
 __all__ = ['CommandError', 'main']
 
 DEFAULT_BATCH_SIZE = 4096
-DEFAULT_MAP_RESTARTS = 3
+DEFAULT_MAP_RESTARTS = 0
 
 
 def _parser():
@@ -103,7 +105,7 @@ def _parser():
     reach.add_argument('--orientations', type=int, default=50,
                        help='tool orientations per voxel (default 50)')
     reach.add_argument('--extent', nargs='+', default=['auto'], metavar='VALUE',
-                       help='auto (the box of the chain\'s reach) or X0 X1 Y0 Y1 Z0 Z1 in [m]')
+                       help="auto (the box of the chain's reach) or X0 X1 Y0 Y1 Z0 Z1 in [m]")
     reach.add_argument('--restarts', type=int, default=DEFAULT_MAP_RESTARTS,
                        help='restarts per pose from seeded random configurations (default '
                             f'{DEFAULT_MAP_RESTARTS}); more finds more of the hard poses')
@@ -111,7 +113,7 @@ def _parser():
     reach.add_argument('--plot', type=Path, help='also draw the map into this PNG file')
     reach.add_argument('--scheduler', default=os.environ.get('DASK_SCHEDULER_ADDRESS'),
                        help='Dask scheduler address (default $DASK_SCHEDULER_ADDRESS); '
-                            'without it the map is solved on this machine\'s cores')
+                            "without it the map is solved on this machine's cores")
     reach.add_argument('--quiet', action='store_true',
                        help='no progress bar and no summary line')
     markers = commands.add_parser(
@@ -281,22 +283,11 @@ def _solve(arguments):
             writer.writerow(['converged', 'iterations', 'position_error', 'orientation_error',
                              *chain.joint_names])
             progress = _Progress.for_file(arguments.goals) if sys.stderr.isatty() else None
-            line = 1
-            for rows in batches(goals, arguments.batch_size):
-                goal_array = numbers(rows, len(header), arguments.goals, line)
-                seed_array = config.initial_positions if seeds is None else seeds(len(rows), line)
-                result = config.solver.solve_batch(
-                    goal_array[:, :chain.goal_size], goal_array[:, 3:] if pose else None,
-                    seed_array)
-                for index in range(len(result)):
-                    writer.writerow([
-                        'true' if result.converged[index] else 'false',
-                        int(result.iterations[index]), repr(float(result.position_error[index])),
-                        repr(float(result.orientation_error[index])),
-                        *(repr(float(v)) for v in result.positions[index])])
-                line += len(rows)
+            for done in _solve_blocks(config, pose, seeds, out_file,
+                                      number_blocks(goals_file, len(header),
+                                                    arguments.batch_size, arguments.goals)):
                 if progress:
-                    progress.update(line - 1)
+                    progress.update(done)
             if progress:
                 progress.finish()
         finally:
@@ -406,6 +397,48 @@ def _check_writable(option, path):
         raise CommandError(f'{option} {shorten_text(str(path))} is a folder, not a file')
 
 
+def _solve_blocks(config, pose, seeds, out_file, blocks):
+    """
+    Solve blocks of goals and write their answers, reading and writing while solving.
+
+    Writing the answers costs about a third of solving them (``repr`` of each number),
+    so one block is solved on a thread of its own while the one before it is written
+    and the next is read: the kernel releases the GIL. The output is the same as one
+    block after another, and a bad row is reported after every row before it is
+    written, as before. Yields the number of goals written so far.
+    """
+    chain = config.chain
+    done = 0
+    pending = None
+
+    def write(result):
+        out_file.write(format_rows([
+            np.where(result.converged, 'true', 'false').tolist(),
+            list(map(str, result.iterations.tolist())),
+            decimal_column(result.position_error), decimal_column(result.orientation_error),
+            *(decimal_column(result.positions[:, joint]) for joint in range(chain.dof))]))
+        return len(result)
+
+    with ThreadPoolExecutor(1, thread_name_prefix='ik_node_solve') as pool:
+        try:
+            for goal_array in blocks:
+                seed_array = config.initial_positions if seeds is None else \
+                    seeds(len(goal_array), done + (len(pending[1]) if pending else 0) + 1)
+                future = pool.submit(config.solver.solve_batch, goal_array[:, :chain.goal_size],
+                                     goal_array[:, 3:] if pose else None, seed_array)
+                if pending:
+                    done += write(pending[0].result())
+                    yield done
+                pending = (future, goal_array)
+        except (CommandError, csv.Error, UnicodeDecodeError):
+            if pending:
+                write(pending[0].result())
+            raise
+        if pending:
+            done += write(pending[0].result())
+            yield done
+
+
 def _refuse_overwriting_inputs(arguments, inputs):
     """Refuse an ``--out`` that names an input: opening it for writing would empty it."""
     if not arguments.out or not arguments.out.exists():
@@ -490,8 +523,8 @@ class _Progress:
         if not stat.S_ISREG(os.stat(path).st_mode):
             return None
         with open(path, 'rb') as stream:
-            return cls(sum(block.count(b'\n') for block in iter(lambda: stream.read(1 << 20),
-                                                                 b'')) - 1)
+            blocks = iter(lambda: stream.read(1 << 20), b'')
+            return cls(sum(block.count(b'\n') for block in blocks) - 1)
 
     def update(self, done):
         """Redraw the bar, at most ten times a second."""

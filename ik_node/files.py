@@ -6,6 +6,7 @@ Glue beside ``conversions.py``: files in, numpy arrays out, each problem a
 """
 
 import csv
+import itertools
 from pathlib import Path
 
 from ik_node.core.limits import MAX_PATH_POINTS, parse_decimal, read_text_file, shorten, \
@@ -13,8 +14,8 @@ from ik_node.core.limits import MAX_PATH_POINTS, parse_decimal, read_text_file, 
 from ik_node.params import loader_without_aliases
 import numpy as np
 
-__all__ = ['batches', 'CommandError', 'numbers', 'POSE_HEADER', 'POSITION_HEADERS',
-           'read_waypoints']
+__all__ = ['batches', 'CommandError', 'decimal_column', 'format_rows', 'number_blocks',
+           'numbers', 'POSE_HEADER', 'POSITION_HEADERS', 'read_waypoints']
 
 POSITION_HEADERS = {2: ['x', 'y'], 3: ['x', 'y', 'z']}
 POSE_HEADER = ['x', 'y', 'z', 'qx', 'qy', 'qz', 'qw']
@@ -87,6 +88,73 @@ def _waypoints_from_yaml(path):
                                        f'got {shorten(value)}')
                 target[index, column] = value
     return positions, orientations if have_orientation else None
+
+
+# The bytes of plain decimal CSV: a block of only these parses at C speed (below).
+_DECIMAL_CSV_BYTES = b'0123456789+-.eE, \t\r\n'
+
+
+def number_blocks(stream, width, size, path, first_line=1):
+    """
+    Read a CSV of numbers a block of lines at a time, at the speed of ``float``.
+
+    A block of plain decimals (only digits, signs, points, exponents, commas and
+    spaces, ``width`` cells a row, no blank line) is split and converted whole; any
+    other block goes through ``csv`` and ``numbers`` row by row, which give its error,
+    so both ways accept and refuse the same text with the same words.
+
+    :param stream: text file positioned after the header
+    :param width: cells per row
+    :param size: lines per block
+    :param path: the file's name, for errors
+    :param first_line: the number of the first data row, for errors
+    :return: iterator of (count, width) arrays; blank rows skipped
+    :raises CommandError: a row that is not ``width`` plain decimals
+    """
+    line = first_line
+    while True:
+        lines = list(itertools.islice(stream, size))
+        if not lines:
+            return
+        text = ''.join(lines)
+        values = _plain_block(text, width) if text.isascii() else None
+        if values is None:
+            rows = next(batches(csv.reader(lines), len(lines)), [])
+            values = numbers(rows, width, path, line) if rows else np.zeros((0, width))
+        line += len(values)
+        if len(values):
+            yield values
+
+
+def _plain_block(text, width):
+    data = text.encode('ascii').rstrip()
+    if data.translate(None, _DECIMAL_CSV_BYTES) or not data:
+        return None
+    rows = data.split(b'\n')
+    if any(row.count(b',') != width - 1 for row in rows):
+        return None
+    try:
+        return np.array(list(map(float, data.replace(b'\n', b',').split(b','))),
+                        dtype=float).reshape(len(rows), width)
+    except ValueError:
+        return None
+
+
+def format_rows(columns):
+    """
+    Return CSV lines of columns, as ``csv.writer`` writes them, at a fraction of its cost.
+
+    :param columns: sequence of lists of str, one list per column, all as long
+    :return: str of one line per row, each ended by a newline
+    """
+    if not columns or not columns[0]:
+        return ''
+    return '\n'.join(map(','.join, zip(*columns))) + '\n'
+
+
+def decimal_column(values):
+    """Return numbers as ``repr`` writes them: the shortest text that reads back exactly."""
+    return list(map(repr, np.asarray(values, dtype=float).tolist()))
 
 
 def batches(reader, size):
