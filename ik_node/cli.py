@@ -50,6 +50,9 @@ def _parser():
     solve.add_argument('--out', type=Path, help='output CSV (default: stdout)')
     solve.add_argument('--method', choices=METHODS, help='override the method parameter')
     solve.add_argument('--prefer', choices=PREFERENCES, help='override the prefer parameter')
+    solve.add_argument('--scheduler', default=os.environ.get('DASK_SCHEDULER_ADDRESS'),
+                       help='Dask scheduler address (default $DASK_SCHEDULER_ADDRESS): solve '
+                            "the batches on the cluster's workers")
     solve.add_argument('--batch-size', type=int, default=DEFAULT_BATCH_SIZE,
                        help=f'goals per parallel batch solve (default {DEFAULT_BATCH_SIZE}; '
                             '1 solves one goal at a time)')
@@ -276,6 +279,10 @@ def _solve(arguments):
         pose = _check_goal_header(header, chain, arguments.goals)
         seeds_file = open(arguments.seeds, newline='', encoding='utf-8-sig') \
             if arguments.seeds else None
+        client = None
+        if arguments.scheduler:
+            from ik_node.cluster import connect
+            client = connect(arguments.scheduler)
         out_file = _Output(arguments.out) if arguments.out else sys.stdout
         try:
             seeds = _seed_reader(seeds_file, chain, arguments.seeds) if seeds_file else None
@@ -283,9 +290,14 @@ def _solve(arguments):
             writer.writerow(['converged', 'iterations', 'position_error', 'orientation_error',
                              *chain.joint_names])
             progress = _Progress.for_file(arguments.goals) if sys.stderr.isatty() else None
-            for done in _solve_blocks(config, pose, seeds, out_file,
-                                      number_blocks(goals_file, len(header),
-                                                    arguments.batch_size, arguments.goals)):
+            blocks = number_blocks(goals_file, len(header), arguments.batch_size,
+                                   arguments.goals)
+            if client is None:
+                written = _solve_blocks(config, pose, seeds, out_file, blocks)
+            else:
+                written = _solve_blocks_on_cluster(client, config, pose, seeds, out_file,
+                                                   blocks)
+            for done in written:
                 if progress:
                     progress.update(done)
             if progress:
@@ -295,6 +307,8 @@ def _solve(arguments):
                 seeds_file.close()
             if arguments.out:
                 out_file.close()
+            if client is not None:
+                client.close()
     return 0
 
 
@@ -343,8 +357,8 @@ def _reach(arguments):
             from ik_node.core.reach import solve_chunk
             answers = ((index, solve_chunk(solver, plan, index)) for index in chunks)
         else:
-            from ik_node.cluster import run_chunks
-            answers = run_chunks(client, solver, plan, chunks)
+            from ik_node.cluster import Cluster
+            answers = Cluster(client, solver).map_chunks(plan, chunks)
         done = 0
         for index, reached in answers:
             writer.add_chunk(index, reached)
@@ -412,12 +426,7 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
     pending = None
 
     def write(result):
-        out_file.write(format_rows([
-            np.where(result.converged, 'true', 'false').tolist(),
-            list(map(str, result.iterations.tolist())),
-            decimal_column(result.position_error), decimal_column(result.orientation_error),
-            *(decimal_column(result.positions[:, joint]) for joint in range(chain.dof))]))
-        return len(result)
+        return _write_answers(out_file, result)
 
     with ThreadPoolExecutor(1, thread_name_prefix='ik_node_solve') as pool:
         try:
@@ -437,6 +446,47 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
         if pending:
             done += write(pending[0].result())
             yield done
+
+
+def _write_answers(out_file, result):
+    """Write a ``BatchResult`` as rows of the solve command's output; return the count."""
+    out_file.write(format_rows([
+        np.where(result.converged, 'true', 'false').tolist(),
+        list(map(str, result.iterations.tolist())),
+        decimal_column(result.position_error), decimal_column(result.orientation_error),
+        *(decimal_column(result.positions[:, joint])
+          for joint in range(result.positions.shape[1]))]))
+    return len(result)
+
+
+def _solve_blocks_on_cluster(client, config, pose, seeds, out_file, blocks):
+    """
+    Solve blocks of goals as tasks on a Dask cluster; write the answers in file order.
+
+    The output is byte for byte the local one; a bad row is reported after the rows
+    before it are written, as locally.
+    """
+    from ik_node.cluster import Cluster, solve_goal_block
+    chain = config.chain
+    failure = []
+
+    def tasks():
+        taken = 0
+        try:
+            for goal_array in blocks:
+                seed_array = config.initial_positions if seeds is None else \
+                    seeds(len(goal_array), taken + 1)
+                taken += len(goal_array)
+                yield (solve_goal_block, goal_array[:, :chain.goal_size],
+                       goal_array[:, 3:] if pose else None, seed_array)
+        except (CommandError, csv.Error, UnicodeDecodeError) as error:
+            failure.append(error)
+    done = 0
+    for result in Cluster(client, config.solver).in_order(tasks()):
+        done += _write_answers(out_file, result)
+        yield done
+    if failure:
+        raise failure[0]
 
 
 def _refuse_overwriting_inputs(arguments, inputs):

@@ -19,7 +19,7 @@ import threading
 from ik_node.files import CommandError
 import numpy as np
 
-__all__ = ['connect', 'run_chunks']
+__all__ = ['Cluster', 'connect', 'solve_goal_block', 'solve_map_chunk']
 
 #: Seconds to reach the scheduler before giving up.
 CONNECT_TIMEOUT = 5.0
@@ -50,7 +50,33 @@ def connect(address):
             from None
 
 
-def _worker_solver(parts_key, parts):
+def solve_map_chunk(parts_key, parts, plan, index):
+    """
+    Solve one chunk of a map on a worker: a task, a plain function of data.
+
+    :param parts_key: digest of ``parts``, the worker's cache key of its ``Solver``
+    :param parts: (chain, settings, collision model, world) of the solver
+    :param plan: ``reach.MapPlan``
+    :param index: chunk number
+    :return: (P,) reached poses, packed 8 to a byte
+    """
+    from ik_node.core.reach import solve_chunk
+    return np.packbits(solve_chunk(_task_solver(parts_key, parts), plan, index))
+
+
+def solve_goal_block(parts_key, parts, positions, orientations, seeds):
+    """
+    Solve one block of a goal file on a worker: a task, a plain function of data.
+
+    :return: ``BatchResult``, as ``Solver.solve_batch`` gives it
+    """
+    return _task_solver(parts_key, parts).solve_batch(positions, orientations, seeds)
+
+
+def _task_solver(parts_key, parts):
+    import numba
+    # One thread per task: a worker runs as many tasks at once as it has Dask threads.
+    numba.set_num_threads(1)
     with _SOLVERS_LOCK:
         solver = _SOLVERS.get(parts_key)
         if solver is None:
@@ -59,63 +85,93 @@ def _worker_solver(parts_key, parts):
     return solver
 
 
-def solve_map_chunk(parts_key, parts, plan, index):
+class Cluster:
     """
-    Solve one chunk of a map on a worker: the task, a plain function of data.
+    A solver's work on a Dask cluster: its parts sent once, tasks answered in order.
 
-    :param parts_key: digest of ``parts``, the worker's cache key of its ``Solver``
-    :param parts: (chain, settings, collision model, world) of ``reach.map_solver``
-    :param plan: ``reach.MapPlan``
-    :param index: chunk number
-    :return: (P,) reached poses, packed 8 to a byte
+    At most ``window`` tasks are in flight (four per worker thread), so the client's
+    memory stays bounded however long the work.
     """
-    import numba
-    from ik_node.core.reach import solve_chunk
-    numba.set_num_threads(1)
-    return np.packbits(solve_chunk(_worker_solver(parts_key, parts), plan, index))
+
+    def __init__(self, client, solver):
+        """
+        Check the workers and send them the solver's parts.
+
+        :param client: ``distributed.Client``
+        :param solver: ``Solver``
+        :raises CommandError: no worker, or a worker that cannot import ik_node
+        """
+        threads = sum(client.nthreads().values())
+        if not threads:
+            raise CommandError(f'the Dask cluster at {client.scheduler.address} has no '
+                               f'worker')
+        _check_workers(client)
+        self.client = client
+        self.window = 4 * threads
+        parts = (solver.chain, solver.settings, solver.collision, solver.world)
+        self.parts_key = hashlib.sha256(pickle.dumps(parts)).hexdigest()[:16]
+        self.parts = client.scatter([parts], broadcast=True, hash=False)[0]
+
+    def in_order(self, tasks):
+        """
+        Run tasks on the cluster; yield their results in the order given.
+
+        :param tasks: iterator of (function, *arguments after the solver's parts)
+        :return: iterator of results
+        :raises CommandError: a worker lost ik_node on the way
+        """
+        pending = deque()
+        try:
+            for function, *arguments in tasks:
+                pending.append(self.client.submit(function, self.parts_key, self.parts,
+                                                  *arguments, pure=False))
+                if len(pending) >= self.window:
+                    yield _result(pending.popleft())
+            while pending:
+                yield _result(pending.popleft())
+        finally:
+            self.client.cancel(list(pending))
+
+    def map_chunks(self, plan, indices):
+        """
+        Solve chunks of a map; yield (index, (P,) bool reached) in the order given.
+
+        :param plan: ``reach.MapPlan``
+        :param indices: chunk numbers
+        """
+        shared_plan = self.client.scatter([plan], broadcast=True, hash=False)[0]
+        indices = list(indices)
+        results = self.in_order((solve_map_chunk, shared_plan, index) for index in indices)
+        for index, packed in zip(indices, results):
+            start, stop = plan.chunk_range(index)
+            count = (stop - start) * len(plan.orientations)
+            yield index, np.unpackbits(packed, count=count).astype(bool)
 
 
-def run_chunks(client, solver, plan, indices, window=None):
+def _check_workers(client):
     """
-    Solve chunks of a map on the cluster; yield their answers in chunk order.
+    Refuse a cluster whose workers cannot import ik_node (or import another release).
 
-    At most ``window`` chunks are in flight (default four per worker thread), so the
-    client's memory stays bounded however big the map.
-
-    :param client: ``distributed.Client``
-    :param solver: ``Solver`` from ``reach.map_solver``
-    :param plan: ``reach.MapPlan``
-    :param indices: chunk numbers, in the order wanted
-    :return: iterator of (index, (P,) bool reached)
-    :raises CommandError: the cluster has no worker, or a worker cannot import ik_node
+    The probe is ``eval`` of a string, so that nothing of ik_node has to be unpickled
+    on the worker to ask whether it has ik_node; a worker without it would otherwise
+    fail deep inside Dask's scatter with the import error in its text.
     """
-    threads = sum(client.nthreads().values())
-    if not threads:
-        raise CommandError(f'the Dask cluster at {client.scheduler.address} has no worker')
-    parts = (solver.chain, solver.settings, solver.collision, solver.world)
-    parts_key = hashlib.sha256(pickle.dumps(parts)).hexdigest()[:16]
-    shared = client.scatter([parts, plan], broadcast=True, hash=False)
-    pending = deque()
-    chunks = iter(indices)
-    window = window or 4 * threads
+    from ik_node import __version__
+    found = client.run(eval, "__import__('ik_node').__version__", {}, on_error='return')
+    for address, answer in sorted(found.items()):
+        if isinstance(answer, BaseException):
+            raise CommandError(f'the Dask worker at {address} cannot import ik_node '
+                               f'({type(answer).__name__}: {answer}); install ik_node on '
+                               f'every worker')
+        if answer != __version__:
+            raise CommandError(f'the Dask worker at {address} has ik_node {answer}, this '
+                               f'machine {__version__}; install the same release on every '
+                               f'worker')
+
+
+def _result(future):
     try:
-        for index in chunks:
-            pending.append((index, client.submit(solve_map_chunk, parts_key, shared[0],
-                                                 shared[1], index, pure=False)))
-            if len(pending) >= window:
-                yield _collect(plan, *pending.popleft())
-        while pending:
-            yield _collect(plan, *pending.popleft())
-    finally:
-        client.cancel([future for _, future in pending])
-
-
-def _collect(plan, index, future):
-    try:
-        packed = future.result()
-    except (ImportError, ModuleNotFoundError) as error:
+        return future.result()
+    except ImportError as error:
         raise CommandError(f'a Dask worker cannot import ik_node ({error}); install ik_node '
                            f'on every worker') from None
-    start, stop = plan.chunk_range(index)
-    count = (stop - start) * len(plan.orientations)
-    return index, np.unpackbits(packed, count=count).astype(bool)
