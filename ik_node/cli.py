@@ -314,7 +314,9 @@ def _solve(arguments):
 
 def _reach(arguments):
     from ik_node.core.reach import map_solver, plan_map
-    from ik_node.maps import chain_json, MapWriter, plot_map, read_map, settings_json
+    from ik_node.maps import chain_json, check_extras, MapWriter, plot_map, read_map, \
+        settings_json
+    check_extras(arguments.plot is not None)
     for option, path in (('--out', arguments.out), ('--plot', arguments.plot)):
         if path is not None:
             _check_writable(option, path)

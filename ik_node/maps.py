@@ -18,7 +18,8 @@ from ik_node import __version__
 from ik_node.files import CommandError
 import numpy as np
 
-__all__ = ['MapWriter', 'plot_map', 'read_map', 'ReachMap']
+__all__ = ['chain_json', 'check_extras', 'MapWriter', 'plot_map', 'read_map', 'ReachMap',
+           'settings_json']
 
 _POSE_COLUMNS = 'sphere_x,sphere_y,sphere_z,x,y,z,qx,qy,qz,qw'
 _FORMAT = 'ik_node reachability map 1'
@@ -31,6 +32,28 @@ def _h5py():
         raise CommandError("reachability maps need h5py: pip install 'ik_node[maps]'") \
             from None
     return h5py
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise CommandError("--plot needs matplotlib: pip install 'ik_node[maps]'") from None
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+    return pyplot
+
+
+def check_extras(plot):
+    """
+    Refuse, before any work, a map whose file or picture could not be written.
+
+    :param plot: True when a picture is asked for
+    :raises CommandError: h5py, or matplotlib for a picture, is not installed
+    """
+    _h5py()
+    if plot:
+        _pyplot()
 
 
 class MapWriter:
@@ -188,12 +211,7 @@ def plot_map(reach_map, path, slices=6):
     :param path: PNG file to write
     :param slices: number of horizontal slices
     """
-    try:
-        import matplotlib
-    except ImportError:
-        raise CommandError("--plot needs matplotlib: pip install 'ik_node[maps]'") from None
-    matplotlib.use('Agg')
-    from matplotlib import pyplot
+    pyplot = _pyplot()
     grid, origin = reach_map.dense()
     resolution = reach_map.resolution
     shape = grid.shape

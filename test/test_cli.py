@@ -242,3 +242,33 @@ def test_path_command_refuses_a_yaml_alias_bomb(tmp_path):
     waypoints.write_text('a: &a [1, 1]\nb: &b [*a, *a]\nposes: [*b, *b]\n')
     done = _run('path', '--params', EXAMPLES / 'planar3.yaml', '--waypoints', waypoints)
     assert done.returncode == 2 and 'alias' in done.stderr
+
+
+def test_fast_and_careful_reading_give_the_same_answers_as_csv_row_by_row(tmp_path):
+    # Blocks of plain decimals take the fast road; quotes, blank lines, CRLF, spaces and
+    # exponents the careful one; the output must be what csv.writer wrote row by row.
+    import csv as csv_module
+    from ik_node.core.limits import parse_decimal
+    from ik_node.params import build_config, read_parameter_file
+    lines = ['1.5,1.0', ' 1.2 , 0.5 ', '"1.0",1.0', '', '1e0,5e-1', '+1.1,-0.2', '.9,1.',
+             '1.4,1.0', '0.3,2.0', '1.0,1.0']
+    goals = tmp_path / 'g.csv'
+    goals.write_bytes(('x,y\r\n' + '\r\n'.join(lines) + '\r\n').encode())
+    done = _run('solve', '--params', EXAMPLES / 'planar3.yaml', '--goals', goals,
+                '--batch-size', 3)
+    assert done.returncode == 0, done.stderr
+    config = build_config(read_parameter_file(EXAMPLES / 'planar3.yaml'), base_dir=EXAMPLES)
+    rows = [row for row in csv_module.reader(io.StringIO('\n'.join(lines))) if row]
+    result = config.solver.solve_batch(
+        np.array([[parse_decimal(cell) for cell in row] for row in rows]),
+        seeds=config.initial_positions)
+    expected = io.StringIO()
+    writer = csv_module.writer(expected, lineterminator='\n')
+    writer.writerow(['converged', 'iterations', 'position_error', 'orientation_error',
+                     *config.chain.joint_names])
+    for index in range(len(result)):
+        writer.writerow(['true' if result.converged[index] else 'false',
+                         int(result.iterations[index]), repr(float(result.position_error[index])),
+                         repr(float(result.orientation_error[index])),
+                         *(repr(float(v)) for v in result.positions[index])])
+    assert done.stdout == expected.getvalue()
