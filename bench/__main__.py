@@ -1,7 +1,7 @@
 """
 Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only NAME]``.
 
-NAME is ik, node, path, collision, prefer or startup.
+NAME is ik, node, path, collision, prefer, startup, reach or throughput.
 
 Each benchmark owns one section of RESULTS.md between markers, so one can be re-run
 alone without losing the other's numbers.
@@ -57,6 +57,8 @@ def main():
     parser.add_argument('--seconds', type=float, default=2.0,
                         help='seconds per offered rate (node)')
     parser.add_argument('--paths', type=int, default=100, help='paths per arm (path)')
+    parser.add_argument('--throughput-goals', type=int, default=1_000_000,
+                        help='rows of the goal file (throughput)')
     arguments = parser.parse_args()
     text = RESULTS.read_text() if RESULTS.exists() else HEADER
     for name, title, run, detail in _BENCHMARKS:
@@ -78,6 +80,9 @@ _BENCHMARKS = (
     ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),
     ('startup', 'Start-up', lambda module, a: module.run(), lambda a: ''),
     ('node', 'Node', lambda module, a: module.run(a.seconds), lambda a: ''),
+    ('reach', 'Reachability maps', lambda module, a: module.run(), lambda a: ''),
+    ('throughput', 'Offline throughput', lambda module, a: module.run(a.throughput_goals),
+     lambda a: f'; {a.throughput_goals} Panda pose goals'),
 )
 
 if __name__ == '__main__':
