@@ -32,6 +32,16 @@ ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / 'msg_examples'
 PICTURE = Path(__file__).resolve().parent / 'reach_panda.png'
 ARMS = (('Panda', 'panda.yaml'), ('UR5 on its table', 'ur5_table.yaml'))
+# Linux keeps a process's peak RSS across fork and exec: a child of this big process
+# would report at least this process's size. A small launcher starts the command and
+# prints its peak RSS in [MB] from wait4.
+LAUNCHER = r"""
+import os, subprocess, sys
+child = subprocess.Popen(sys.argv[1:])
+_, status, usage = os.wait4(child.pid, 0)
+print(usage.ru_maxrss / 1024.0)
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
 _SUMMARY = re.compile(r'reach: (\d+) voxels, (\d+) poses, ([\d.]+) % reached, ([\d.]+) s')
 
 
@@ -54,16 +64,14 @@ def _reach(params, resolution, out, threads=None, scheduler=None, plot=None):
         command += ['--scheduler', scheduler]
     if plot:
         command += ['--plot', str(plot)]
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env)
-    errors = process.stderr.read()
-    _, status, usage = os.wait4(process.pid, 0)
-    process.returncode = os.waitstatus_to_exitcode(status)
-    found = _SUMMARY.search(errors)
-    if process.returncode or not found:
-        raise RuntimeError(f'reach failed ({process.returncode}): {errors}')
+    done = subprocess.run([sys.executable, '-c', LAUNCHER, *command], capture_output=True,
+                          text=True, env=env)
+    found = _SUMMARY.search(done.stderr)
+    if done.returncode or not found:
+        raise RuntimeError(f'reach failed ({done.returncode}): {done.stderr}')
     voxels, poses, share, seconds = found.groups()
     return {'voxels': int(voxels), 'poses': int(poses), 'share': float(share),
-            'seconds': float(seconds), 'rss': usage.ru_maxrss / 1024.0}
+            'seconds': float(seconds), 'rss': float(done.stdout.split()[-1])}
 
 
 def _maps_equal(first, second):

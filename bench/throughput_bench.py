@@ -60,16 +60,16 @@ def _goals(folder, count):
 
 def _command(tree, goals, out):
     """Run a tree's solve command; return (wall seconds, peak RSS in [MB])."""
+    from bench.reach_bench import LAUNCHER
     env = dict(os.environ, PYTHONPATH=str(tree))
     start = time.perf_counter()
-    process = subprocess.Popen([sys.executable, '-m', 'ik_node', 'solve', '--params',
-                                str(PARAMS), '--goals', str(goals), '--out', str(out)],
-                               env=env, cwd=tree)
-    _, status, usage = os.wait4(process.pid, 0)
+    done = subprocess.run([sys.executable, '-c', LAUNCHER, sys.executable, '-m', 'ik_node',
+                           'solve', '--params', str(PARAMS), '--goals', str(goals), '--out',
+                           str(out)], env=env, cwd=tree, capture_output=True, text=True)
     seconds = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status):
-        raise RuntimeError(f'solve failed in {tree}')
-    return seconds, usage.ru_maxrss / 1024.0
+    if done.returncode:
+        raise RuntimeError(f'solve failed in {tree}: {done.stderr}')
+    return seconds, float(done.stdout.split()[-1])
 
 
 def _library_rate(folder):

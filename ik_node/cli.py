@@ -53,6 +53,7 @@ def _parser():
     solve.add_argument('--scheduler', default=os.environ.get('DASK_SCHEDULER_ADDRESS'),
                        help='Dask scheduler address (default $DASK_SCHEDULER_ADDRESS): solve '
                             "the batches on the cluster's workers")
+    solve.add_argument('--quiet', action='store_true', help='no progress bar on a terminal')
     solve.add_argument('--batch-size', type=int, default=DEFAULT_BATCH_SIZE,
                        help=f'goals per parallel batch solve (default {DEFAULT_BATCH_SIZE}; '
                             '1 solves one goal at a time)')
@@ -289,7 +290,8 @@ def _solve(arguments):
             writer = csv.writer(out_file, lineterminator='\n')
             writer.writerow(['converged', 'iterations', 'position_error', 'orientation_error',
                              *chain.joint_names])
-            progress = _Progress.for_file(arguments.goals) if sys.stderr.isatty() else None
+            progress = _Progress.for_file(arguments.goals) \
+                if sys.stderr.isatty() and not arguments.quiet else None
             blocks = number_blocks(goals_file, len(header), arguments.batch_size,
                                    arguments.goals)
             if client is None:

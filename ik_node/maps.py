@@ -213,6 +213,8 @@ def plot_map(reach_map, path, slices=6):
     """
     pyplot = _pyplot()
     grid, origin = reach_map.dense()
+    # Voxels with nothing reached stay blank, so the reached region stands out.
+    shown = np.ma.masked_equal(grid, 0.0)
     resolution = reach_map.resolution
     shape = grid.shape
     heights = origin[2] + (np.arange(shape[2]) + 0.5) * resolution
@@ -227,21 +229,23 @@ def plot_map(reach_map, path, slices=6):
            origin[1], origin[1] + shape[1] * resolution)
     image = None
     for axis, level in zip(axes.flat, levels):
-        image = axis.imshow(grid[:, :, level].T, origin='lower', extent=box, vmin=0, vmax=100,
+        image = axis.imshow(shown[:, :, level].T, origin='lower', extent=box, vmin=0, vmax=100,
                             cmap='viridis', interpolation='nearest')
         axis.plot(0.0, 0.0, marker='+', color='red', markersize=12, mew=2)
         axis.set_title(f'z = {heights[level]:.3f} m')
+        axis.set_facecolor('0.92')
         axis.set_xlabel('x [m]')
         axis.set_ylabel('y [m]')
     # The vertical slice through the base: the x-z plane at y = 0.
     vertical = axes.flat[len(levels)]
     row = int(np.clip(np.floor((0.0 - origin[1]) / resolution), 0, shape[1] - 1))
-    image = vertical.imshow(grid[:, row, :].T, origin='lower', vmin=0, vmax=100,
+    image = vertical.imshow(shown[:, row, :].T, origin='lower', vmin=0, vmax=100,
                             extent=(box[0], box[1], origin[2],
                                     origin[2] + shape[2] * resolution),
                             cmap='viridis', interpolation='nearest')
     vertical.plot(0.0, 0.0, marker='+', color='red', markersize=12, mew=2)
     vertical.set_title('vertical slice y = 0 (through the base)')
+    vertical.set_facecolor('0.92')
     vertical.set_xlabel('x [m]')
     vertical.set_ylabel('z [m]')
     for axis in list(axes.flat)[len(levels) + 1:]:
@@ -251,7 +255,7 @@ def plot_map(reach_map, path, slices=6):
     figure.suptitle(f'reachability of {attributes.get("tool_frame", "the tool")} in '
                     f'{reach_map.base_frame}: {resolution * 100:g} cm voxels, '
                     f'{attributes.get("orientations", "?")} orientations each '
-                    f'(+ marks the base)')
+                    f'(+ marks the base; grey: nothing reached)')
     figure.savefig(path, dpi=90)
     pyplot.close(figure)
 
