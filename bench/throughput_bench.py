@@ -108,5 +108,6 @@ def run(count):
         lines.append(f'| {index} | {library:,.0f} | {now:,.0f} | {now / library:.2f} | '
                      f'{now_rss:.0f} | {old:,.0f} | {old / library:.2f} | {old_rss:.0f} | '
                      f'{"yes" if same else "NO"} |')
-    return ('The `solve` rates count the whole command, from process start to exit '
-            '(start-up of about 1.5 s included).\n\n' + '\n'.join(lines))
+    return ('The `solve` rates count the whole command, from process start to exit, '
+            'start-up (about 2 s: imports, the Panda model, the kernels) included.\n\n' +
+            '\n'.join(lines))
