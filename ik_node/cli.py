@@ -326,6 +326,9 @@ def _reach(arguments):
     if arguments.plot is not None and arguments.plot.exists() and arguments.params.exists() \
             and os.path.samefile(arguments.plot, arguments.params):
         raise CommandError('--plot is the --params file; drawing there would destroy it')
+    if arguments.plot is not None and arguments.plot.resolve() == arguments.out.resolve():
+        raise CommandError('--plot and --out name the same file; the picture would replace '
+                           'the map')
     if not 0 <= arguments.restarts <= 1000:
         raise CommandError(f'--restarts must be within 0 .. 1000, got {arguments.restarts}')
     extent = _extent(arguments.extent)

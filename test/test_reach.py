@@ -396,3 +396,18 @@ def test_the_node_starts_and_serves_without_the_maps_extras(start_node, monkeypa
     _, client = start_node('-p', 'link_lengths:=[1.0, 1.0, 1.0]')
     answer = client.solve([1.5, 1.0, 0.0], timeout=30.0)
     assert answer.converged
+
+
+def test_nearest_orientations_in_blocks_equal_the_whole_matrix():
+    from ik_node.core.reach import nearest_orientations
+    quaternions = tool_orientations(300)
+    similarity = np.abs(quaternions @ quaternions.T)
+    np.fill_diagonal(similarity, -1.0)
+    expected = np.argsort(-similarity, axis=1, kind='stable')[:, :4]
+    assert np.array_equal(nearest_orientations(quaternions, block=64), expected)
+    assert nearest_orientations(tool_orientations(1)).shape == (1, 0)
+
+
+def test_the_picture_may_not_replace_the_map(tmp_path):
+    done = _reach(*_args(tmp_path, **{'--plot': str(tmp_path / 'm.h5')}))
+    assert done.returncode == 2 and '--plot and --out name the same file' in done.stderr

@@ -23,7 +23,7 @@ from ik_node.core.rotations import matrix_to_quaternion
 import numpy as np
 
 __all__ = ['CHUNK_POSES', 'MapPlan', 'MAX_ORIENTATIONS', 'MAX_POSES', 'chain_reach',
-           'map_solver', 'plan_map', 'solve_chunk', 'tool_orientations']
+           'map_solver', 'nearest_orientations', 'plan_map', 'solve_chunk', 'tool_orientations']
 
 #: Most poses a map may ask for; more is refused before any work.
 MAX_POSES = 10**9
@@ -81,6 +81,28 @@ def tool_orientations(count):
     return matrix_to_quaternion(np.stack(frames, axis=1).reshape(-1, 3, 3))
 
 
+def nearest_orientations(quaternions, count=_NEAREST_ORIENTATIONS, block=512):
+    """
+    Return each orientation's ``count`` nearest others (by |q1 . q2|), nearest first.
+
+    Row blocks keep memory at ``block`` x N numbers: 10,000 orientations would
+    otherwise make a matrix of 800 MB.
+
+    :param quaternions: (N, 4) unit quaternions
+    :return: (N, min(count, N - 1)) orientation numbers
+    """
+    total = len(quaternions)
+    nearest = min(count, total - 1)
+    result = np.empty((total, nearest), dtype=np.int64)
+    for start in range(0, total, block):
+        similarity = np.abs(quaternions[start:start + block] @ quaternions.T)
+        rows = np.arange(len(similarity))
+        similarity[rows, start + rows] = -1.0
+        # A stable sort of the negated similarity: ties go to the lower number, always.
+        result[start:start + block] = np.argsort(-similarity, axis=1, kind='stable')[:, :nearest]
+    return result
+
+
 def chain_reach(chain):
     """
     Return a ball no tool position can leave: the first joint's origin and a radius.
@@ -111,6 +133,7 @@ class MapPlan:
     :param columns: (C, 3) the x and y voxel index of each column holding a voxel within
         reach, and the first such z index
     :param offsets: (C + 1,) number of voxels before each column; the last is the total
+    :param neighbours: (N, k) each orientation's nearest others, nearest first
     :param random_seed: seed of the start configurations
     """
 
@@ -120,6 +143,7 @@ class MapPlan:
     orientations: np.ndarray
     columns: np.ndarray
     offsets: np.ndarray
+    neighbours: np.ndarray
     random_seed: int = 0
 
     @property
@@ -162,18 +186,6 @@ class MapPlan:
     def centres(self, indices):
         """Return the centres in [m] of voxels given by (k, 3) grid indices."""
         return self.origin + (np.asarray(indices) + 0.5) * self.resolution
-
-    @property
-    def neighbours(self):
-        """
-        Return each orientation's nearest others, nearest first.
-
-        :return: (N, k) orientation numbers; k = min(4, N - 1)
-        """
-        similarity = np.abs(self.orientations @ self.orientations.T)
-        np.fill_diagonal(similarity, -1.0)
-        nearest = min(_NEAREST_ORIENTATIONS, len(self.orientations) - 1)
-        return np.argsort(-similarity, axis=1, kind='stable')[:, :nearest]
 
     def chunk_poses(self, index):
         """
@@ -249,8 +261,9 @@ def plan_map(chain, resolution, orientation_count, extent=None, random_seed=0):
     counts = (z_high - z_low + 1)[keep].astype(np.int64)
     columns = np.stack([ix[keep], iy[keep], z_low[keep].astype(np.int64)], axis=1)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    plan = MapPlan(float(resolution), origin, shape, tool_orientations(orientation_count),
-                   columns.astype(np.int64), offsets, int(random_seed))
+    orientations = tool_orientations(orientation_count)
+    plan = MapPlan(float(resolution), origin, shape, orientations, columns.astype(np.int64),
+                   offsets, nearest_orientations(orientations), int(random_seed))
     if plan.pose_count > MAX_POSES:
         raise MapError(f'resolution {resolution:g} m makes {plan.pose_count} poses '
                        f'({plan.voxel_count} voxels x {orientation_count} orientations); the '
