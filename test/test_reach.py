@@ -105,6 +105,7 @@ def test_an_extent_bounds_the_grid():
     (0.05, 50, (0, 0, -1, 1, -1, 1), 'x min 0 must be below x max 0'),
     (0.05, 50, (0, 1, -1, 1, 2, 1), 'z min 2 must be below z max 1'),
     (0.05, 50, (0, 1, 2), 'extent must be 6 finite numbers'),
+    (0.01, 1, (0, 800, 0, 800, 0, 0.01), 'columns of voxels; the limit is 1e+07'),
 ])
 def test_bad_map_requests_are_refused(resolution, orientations, extent, words):
     with pytest.raises(MapError, match=words.replace('+', r'\+').replace('.', r'\.')):

@@ -36,6 +36,9 @@ CHUNK_POSES = 8192
 #: a loaded machine gives the same map.
 _UNTIMED = 3600.0
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+#: Most x-y columns of a grid: the layout holds a few numbers per column (a flat extent
+#: could otherwise ask for billions of columns of one voxel).
+_MAX_COLUMNS = 10**7
 #: Rounds of seeding missed poses from reached neighbours, and the orientations that
 #: count as neighbours.
 _NEIGHBOUR_ROUNDS = 8
@@ -243,6 +246,9 @@ def plan_map(chain, resolution, orientation_count, extent=None, random_seed=0):
         raise MapError(f'resolution {resolution:g} m makes about '
                        f'{float(np.prod(cells)) * orientation_count:.3g} poses; the limit is '
                        f'{MAX_POSES:.0e}')
+    if cells[0] * cells[1] > _MAX_COLUMNS:
+        raise MapError(f'resolution {resolution:g} m makes {cells[0]:.0f} x {cells[1]:.0f} '
+                       f'columns of voxels; the limit is {_MAX_COLUMNS:.0e}')
     shape = tuple(int(c) for c in cells)
     origin = low.astype(float)
     # Per x-y column, the run of z indices whose centres lie within reach (a ball cuts a
@@ -294,9 +300,10 @@ def solve_chunk(solver, plan, index):
 
     First every pose from a seeded random configuration (with the solver's restarts).
     Then, round after round, each pose still missed starts once more from the answer of
-    a reached neighbour: the same orientation one voxel up or down, or one of the
-    nearest orientations in the same voxel. Nearby poses have nearby answers, so this
-    finds in one attempt most of what many random restarts would (measured on the
+    a reached neighbour: the same orientation in the voxel numbered one below or above
+    (up or down its column, or the end of the next column), or one of the nearest
+    orientations in the same voxel. Nearby poses have nearby answers, so this finds in
+    one attempt most of what many random restarts would (measured on 8 chunks of the
     Panda at 5 cm: 49.7 % of poses reached at 51,000 poses/s, against 51.4 % at 7,200/s
     with 20 random restarts and no neighbours). It uses nothing outside the chunk.
 
