@@ -93,7 +93,7 @@ def run(count):
         subprocess.run([sys.executable, '-m', 'ik_node', 'warm'], cwd=before, check=True,
                        env=dict(os.environ, PYTHONPATH=str(before)), capture_output=True)
         rows = []
-        for attempt in range(2):
+        for attempt in range(3):
             library = _library_rate(folder)
             now, now_rss = _command(ROOT, goals, folder / 'now.csv')
             old, old_rss = _command(before, goals, folder / 'before.csv')

@@ -11,6 +11,7 @@ long the file is and the answers are the same whatever the batch size.
 """
 
 import argparse
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 import csv
 import os
@@ -33,6 +34,9 @@ __all__ = ['CommandError', 'main']
 
 DEFAULT_BATCH_SIZE = 4096
 DEFAULT_MAP_RESTARTS = 0
+#: Blocks of a goal file (or chunks of a map) solved at once while the one before them
+#: is written: two, so that the cores a block's last slices leave idle start on the next.
+SOLVING_BLOCKS = 2
 
 
 def _parser():
@@ -361,8 +365,7 @@ def _reach(arguments):
     try:
         chunks = range(plan.chunk_count)
         if client is None:
-            from ik_node.core.reach import solve_chunk
-            answers = ((index, solve_chunk(solver, plan, index)) for index in chunks)
+            answers = _local_chunks(solver, plan, chunks)
         else:
             from ik_node.cluster import Cluster
             answers = Cluster(client, solver).map_chunks(plan, chunks)
@@ -392,6 +395,29 @@ def _reach(arguments):
               f'reached, {seconds:.1f} s, {plan.pose_count / max(seconds, 1e-9):.0f} poses/s '
               f'({where}) -> {arguments.out}', file=sys.stderr)
     return 0
+
+
+def _local_chunks(solver, plan, chunks):
+    """
+    Solve a map's chunks on this machine; yield (index, reached) in chunk order.
+
+    ``SOLVING_BLOCKS`` chunks at once, each on every core, so that the cores a chunk's
+    last slices (and its small rounds of neighbour seeding) leave idle start on the next.
+    """
+    from ik_node.core.reach import solve_chunk
+    pending = deque()
+    pool = ThreadPoolExecutor(SOLVING_BLOCKS, thread_name_prefix='ik_node_reach')
+    try:
+        for index in chunks:
+            pending.append((index, pool.submit(solve_chunk, solver, plan, index)))
+            if len(pending) > SOLVING_BLOCKS:
+                index, future = pending.popleft()
+                yield index, future.result()
+        while pending:
+            index, future = pending.popleft()
+            yield index, future.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _extent(words):
@@ -430,28 +456,30 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
     """
     chain = config.chain
     done = 0
-    pending = None
+    pending = deque()
+    taken = 0
 
     def write(result):
         return _write_answers(out_file, result)
 
-    with ThreadPoolExecutor(1, thread_name_prefix='ik_node_solve') as pool:
+    with ThreadPoolExecutor(SOLVING_BLOCKS, thread_name_prefix='ik_node_solve') as pool:
         try:
             for goal_array in blocks:
                 seed_array = config.initial_positions if seeds is None else \
-                    seeds(len(goal_array), done + (len(pending[1]) if pending else 0) + 1)
-                future = pool.submit(config.solver.solve_batch, goal_array[:, :chain.goal_size],
-                                     goal_array[:, 3:] if pose else None, seed_array)
-                if pending:
-                    done += write(pending[0].result())
+                    seeds(len(goal_array), taken + 1)
+                taken += len(goal_array)
+                pending.append(pool.submit(config.solver.solve_batch,
+                                           goal_array[:, :chain.goal_size],
+                                           goal_array[:, 3:] if pose else None, seed_array))
+                if len(pending) > SOLVING_BLOCKS:
+                    done += write(pending.popleft().result())
                     yield done
-                pending = (future, goal_array)
         except (CommandError, csv.Error, UnicodeDecodeError):
-            if pending:
-                write(pending[0].result())
+            while pending:
+                write(pending.popleft().result())
             raise
-        if pending:
-            done += write(pending[0].result())
+        while pending:
+            done += write(pending.popleft().result())
             yield done
 
 
