@@ -2,8 +2,9 @@
 Offline throughput: ``python -m ik_node solve`` on a goal file of a million rows.
 
 The same goals three ways, in fresh processes, on the same machine in the same run:
-the library's batch (``Solver.solve_batch`` over blocks of 4096 goals, the goals
-already in memory: the kernel's rate), the ``solve`` command of this tree (wall time
+the library's batch (``Solver.solve_batch`` over blocks of 4096 goals, and in one call
+of all the goals, the goals already in memory: the kernel's rate, the faster of the
+two counts), the ``solve`` command of this tree (wall time
 from start to exit, start-up and all), and the ``solve`` command of ``BEFORE`` (the
 commit before this work, checked out into a temporary folder), whose output this
 tree's must equal byte for byte. Goals: tool poses of random collision-free Panda
@@ -34,7 +35,10 @@ start = time.perf_counter()
 for first in range(0, len(goals), 4096):
     block = goals[first:first + 4096]
     config.solver.solve_batch(block[:, :3], block[:, 3:], config.initial_positions)
-print(len(goals) / (time.perf_counter() - start))
+blocks = len(goals) / (time.perf_counter() - start)
+start = time.perf_counter()
+config.solver.solve_batch(goals[:, :3], goals[:, 3:], config.initial_positions)
+print(blocks, len(goals) / (time.perf_counter() - start))
 """
 
 
@@ -76,7 +80,7 @@ def _library_rate(folder):
     done = subprocess.run([sys.executable, '-c', _LIBRARY, str(PARAMS), str(folder / 'goals.npy'),
                            str(PARAMS.parent)], capture_output=True, text=True, check=True,
                           cwd=ROOT)
-    return float(done.stdout)
+    return tuple(map(float, done.stdout.split()))
 
 
 def run(count):
@@ -94,20 +98,24 @@ def run(count):
                        env=dict(os.environ, PYTHONPATH=str(before)), capture_output=True)
         rows = []
         for attempt in range(3):
-            library = _library_rate(folder)
+            blocks, whole = _library_rate(folder)
+            library = max(blocks, whole)
             now, now_rss = _command(ROOT, goals, folder / 'now.csv')
             old, old_rss = _command(before, goals, folder / 'before.csv')
             same = (folder / 'now.csv').read_bytes() == (folder / 'before.csv').read_bytes()
-            rows.append((library, count / now, now_rss, count / old, old_rss, same))
+            rows.append((blocks, whole, library, count / now, now_rss, count / old, old_rss,
+                         same))
             print('throughput', rows[-1], file=sys.stderr)
-    lines = ['| run | library batch [goals/s] | `solve` now [goals/s] | now / library | peak '
-             'RSS now [MB] | `solve` before [goals/s] | before / library | peak RSS before '
-             '[MB] | output byte for byte the same |',
-             '| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |']
-    for index, (library, now, now_rss, old, old_rss, same) in enumerate(rows, 1):
-        lines.append(f'| {index} | {library:,.0f} | {now:,.0f} | {now / library:.2f} | '
-                     f'{now_rss:.0f} | {old:,.0f} | {old / library:.2f} | {old_rss:.0f} | '
-                     f'{"yes" if same else "NO"} |')
+    lines = ['| run | library, blocks of 4096 [goals/s] | library, one batch [goals/s] | '
+             '`solve` now [goals/s] | now / library (the faster) | peak RSS now [MB] | '
+             '`solve` before [goals/s] | before / library | peak RSS before [MB] | output '
+             'byte for byte the same |',
+             '| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |']
+    for index, (blocks, whole, library, now, now_rss, old, old_rss, same) in \
+            enumerate(rows, 1):
+        lines.append(f'| {index} | {blocks:,.0f} | {whole:,.0f} | {now:,.0f} | '
+                     f'{now / library:.2f} | {now_rss:.0f} | {old:,.0f} | {old / library:.2f} | '
+                     f'{old_rss:.0f} | {"yes" if same else "NO"} |')
     return ('The `solve` rates count the whole command, from process start to exit, '
             'start-up (about 2 s: imports, the Panda model, the kernels) included.\n\n' +
             '\n'.join(lines))
