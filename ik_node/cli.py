@@ -39,6 +39,11 @@ DEFAULT_MAP_RESTARTS = 0
 SOLVING_BLOCKS = 2
 
 
+def _blocks_at_once():
+    """Return the blocks to solve at once: one when numba may use one thread only."""
+    return SOLVING_BLOCKS if numba.get_num_threads() > 1 else 1
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog='python -m ik_node',
@@ -401,16 +406,18 @@ def _local_chunks(solver, plan, chunks):
     """
     Solve a map's chunks on this machine; yield (index, reached) in chunk order.
 
-    ``SOLVING_BLOCKS`` chunks at once, each on every core, so that the cores a chunk's
-    last slices (and its small rounds of neighbour seeding) leave idle start on the next.
+    ``SOLVING_BLOCKS`` chunks at once, each on every core numba may use, so that the
+    cores a chunk's last slices (and its small rounds of neighbour seeding) leave idle
+    start on the next; one at a time when numba may use one thread only.
     """
     from ik_node.core.reach import solve_chunk
     pending = deque()
-    pool = ThreadPoolExecutor(SOLVING_BLOCKS, thread_name_prefix='ik_node_reach')
+    at_once = _blocks_at_once()
+    pool = ThreadPoolExecutor(at_once, thread_name_prefix='ik_node_reach')
     try:
         for index in chunks:
             pending.append((index, pool.submit(solve_chunk, solver, plan, index)))
-            if len(pending) > SOLVING_BLOCKS:
+            if len(pending) > at_once:
                 index, future = pending.popleft()
                 yield index, future.result()
         while pending:
@@ -449,10 +456,10 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
     Solve blocks of goals and write their answers, reading and writing while solving.
 
     Writing the answers costs about a third of solving them (``repr`` of each number),
-    so one block is solved on a thread of its own while the one before it is written
-    and the next is read: the kernel releases the GIL. The output is the same as one
-    block after another, and a bad row is reported after every row before it is
-    written, as before. Yields the number of goals written so far.
+    so ``SOLVING_BLOCKS`` blocks solve on threads of their own (the kernel releases the
+    GIL) while the one before them is written and the next is read. The output is the
+    same as one block after another, and a bad row is reported after every row of the
+    blocks before its block is written, as before. Yields the number of goals written.
     """
     chain = config.chain
     done = 0
@@ -462,7 +469,8 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
     def write(result):
         return _write_answers(out_file, result)
 
-    with ThreadPoolExecutor(SOLVING_BLOCKS, thread_name_prefix='ik_node_solve') as pool:
+    at_once = _blocks_at_once()
+    with ThreadPoolExecutor(at_once, thread_name_prefix='ik_node_solve') as pool:
         try:
             for goal_array in blocks:
                 seed_array = config.initial_positions if seeds is None else \
@@ -471,7 +479,7 @@ def _solve_blocks(config, pose, seeds, out_file, blocks):
                 pending.append(pool.submit(config.solver.solve_batch,
                                            goal_array[:, :chain.goal_size],
                                            goal_array[:, 3:] if pose else None, seed_array))
-                if len(pending) > SOLVING_BLOCKS:
+                if len(pending) > at_once:
                     done += write(pending.popleft().result())
                     yield done
         except (CommandError, csv.Error, UnicodeDecodeError):
