@@ -23,6 +23,7 @@ __all__ = ['Cluster', 'connect', 'solve_goal_block', 'solve_map_chunk']
 
 #: Seconds to reach the scheduler before giving up.
 CONNECT_TIMEOUT = 5.0
+_KEPT_SOLVERS = 4
 _SOLVERS = {}
 _SOLVERS_LOCK = threading.Lock()
 
@@ -81,6 +82,9 @@ def _task_solver(parts_key, parts):
         solver = _SOLVERS.get(parts_key)
         if solver is None:
             from ik_node.core.solver import Solver
+            if len(_SOLVERS) >= _KEPT_SOLVERS:
+                # A long-lived worker serves many maps: forget the oldest solver.
+                _SOLVERS.pop(next(iter(_SOLVERS)))
             solver = _SOLVERS[parts_key] = Solver(*parts)
     return solver
 

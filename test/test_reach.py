@@ -226,6 +226,21 @@ def test_the_same_file_and_settings_give_the_same_map(tmp_path):
             assert np.array_equal(first, second)
 
 
+def test_one_thread_and_every_thread_give_the_same_map_file(tmp_path):
+    maps = []
+    for threads in ('1', str(numba.config.NUMBA_NUM_THREADS)):
+        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+        out = tmp_path / f'{threads}.h5'
+        done = subprocess.run([sys.executable, '-m', 'ik_node', 'reach', '--params',
+                               str(EXAMPLES / 'ur5.yaml'), '--resolution', '0.15',
+                               '--orientations', '8', '--out', str(out)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert done.returncode == 0 and f'({threads} threads)' in done.stderr, done.stderr
+        maps.append(_read(out))
+    assert maps[0][0].tobytes() == maps[1][0].tobytes()
+    assert maps[0][1].tobytes() == maps[1][1].tobytes()
+
+
 def _args(tmp_path, **changes):
     values = {'--params': str(EXAMPLES / 'ur5.yaml'), '--resolution': '0.1',
               '--orientations': '12', '--out': str(tmp_path / 'm.h5')}
