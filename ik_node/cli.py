@@ -289,10 +289,7 @@ def _solve(arguments):
         pose = _check_goal_header(header, chain, arguments.goals)
         seeds_file = open(arguments.seeds, newline='', encoding='utf-8-sig') \
             if arguments.seeds else None
-        client = None
-        if arguments.scheduler:
-            from ik_node.cluster import connect
-            client = connect(arguments.scheduler)
+        runner = _runner(arguments.scheduler, config.solver)
         out_file = _Output(arguments.out) if arguments.out else sys.stdout
         try:
             seeds = _seed_reader(seeds_file, chain, arguments.seeds) if seeds_file else None
@@ -303,11 +300,7 @@ def _solve(arguments):
                 if sys.stderr.isatty() and not arguments.quiet else None
             blocks = number_blocks(goals_file, len(header), arguments.batch_size,
                                    arguments.goals)
-            if client is None:
-                written = _solve_blocks(config, pose, seeds, out_file, blocks)
-            else:
-                written = _solve_blocks_on_cluster(client, config, pose, seeds, out_file,
-                                                   blocks)
+            written = _solve_blocks(runner, config, pose, seeds, out_file, blocks)
             for done in written:
                 if progress:
                     progress.update(done)
@@ -318,8 +311,7 @@ def _solve(arguments):
                 seeds_file.close()
             if arguments.out:
                 out_file.close()
-            if client is not None:
-                client.close()
+            runner.close()
     return 0
 
 
@@ -345,10 +337,7 @@ def _reach(arguments):
     plan = plan_map(config.chain, arguments.resolution, arguments.orientations, extent,
                     config.solver.settings.random_seed)
     solver = map_solver(config.solver, arguments.restarts)
-    client = None
-    if arguments.scheduler:
-        from ik_node.cluster import connect
-        client = connect(arguments.scheduler)
+    runner = _runner(arguments.scheduler, solver)
     chain = config.chain
     attributes = {
         'base_frame': chain.base_frame, 'tool_frame': chain.tip_frame,
@@ -366,16 +355,15 @@ def _reach(arguments):
     progress = None if arguments.quiet or not sys.stderr.isatty() else \
         _Progress(plan.pose_count, 'poses')
     start = time.perf_counter()
-    writer = MapWriter(arguments.out, plan, attributes)
     try:
-        chunks = range(plan.chunk_count)
-        if client is None:
-            answers = _local_chunks(solver, plan, chunks)
-        else:
-            from ik_node.cluster import Cluster
-            answers = Cluster(client, solver).map_chunks(plan, chunks)
+        writer = MapWriter(arguments.out, plan, attributes)
+    except BaseException:
+        runner.close()
+        raise
+    try:
+        tasks = (runner.solve_chunk(plan, index) for index in range(plan.chunk_count))
         done = 0
-        for index, reached in answers:
+        for index, reached in enumerate(_in_order(tasks, runner.window)):
             writer.add_chunk(index, reached)
             done += len(reached)
             if progress:
@@ -387,14 +375,13 @@ def _reach(arguments):
     finally:
         if progress:
             progress.finish()
-        if client is not None:
-            client.close()
+        runner.close()
     seconds = time.perf_counter() - start
     if arguments.plot is not None:
         plot_map(read_map(arguments.out), arguments.plot)
     if not arguments.quiet:
         share = writer.reached.sum(dtype=np.int64) / max(plan.pose_count, 1)
-        where = f'Dask at {arguments.scheduler}' if client is not None else \
+        where = f'Dask at {arguments.scheduler}' if arguments.scheduler else \
             f'{numba.get_num_threads()} threads'
         print(f'reach: {plan.voxel_count} voxels, {plan.pose_count} poses, {100 * share:.1f} % '
               f'reached, {seconds:.1f} s, {plan.pose_count / max(seconds, 1e-9):.0f} poses/s '
@@ -402,29 +389,68 @@ def _reach(arguments):
     return 0
 
 
-def _local_chunks(solver, plan, chunks):
-    """
-    Solve a map's chunks on this machine; yield (index, reached) in chunk order.
-
-    ``SOLVING_BLOCKS`` chunks at once, each on every core numba may use, so that the
-    cores a chunk's last slices (and its small rounds of neighbour seeding) leave idle
-    start on the next; one at a time when numba may use one thread only.
-    """
-    from ik_node.core.reach import solve_chunk
-    pending = deque()
-    at_once = _blocks_at_once()
-    pool = ThreadPoolExecutor(at_once, thread_name_prefix='ik_node_reach')
+def _runner(scheduler, solver):
+    """Return where the solves run: this machine's threads, or the Dask cluster named."""
+    if not scheduler:
+        return _Threads(solver)
+    from ik_node.cluster import Cluster, connect
+    client = connect(scheduler)
     try:
-        for index in chunks:
-            pending.append((index, pool.submit(solve_chunk, solver, plan, index)))
-            if len(pending) > at_once:
-                index, future = pending.popleft()
-                yield index, future.result()
+        return Cluster(client, solver)
+    except BaseException:
+        client.close()
+        raise
+
+
+class _Threads:
+    """
+    The solves of an offline command on this machine, with the face of ``cluster.Cluster``.
+
+    ``SOLVING_BLOCKS`` blocks (or chunks of a map) at once, each on every core numba may
+    use, so that the cores a block's last slices (and a chunk's small rounds of
+    neighbour seeding) leave idle start on the next; one at a time when numba may use
+    one thread only.
+    """
+
+    def __init__(self, solver):
+        """Start the threads that run ``solver``'s solves."""
+        self.solver = solver
+        self.window = _blocks_at_once()
+        self.pool = ThreadPoolExecutor(self.window, thread_name_prefix='ik_node_solve')
+
+    def solve_batch(self, positions, orientations, seeds):
+        """Return a future of ``Solver.solve_batch`` of these goals."""
+        return self.pool.submit(self.solver.solve_batch, positions, orientations, seeds)
+
+    def solve_chunk(self, plan, index):
+        """Return a future of ``reach.solve_chunk`` of one chunk of a map."""
+        from ik_node.core.reach import solve_chunk
+        return self.pool.submit(solve_chunk, self.solver, plan, index)
+
+    def close(self):
+        """Wait for the solves under way; drop those not begun."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _in_order(tasks, window):
+    """
+    Yield the results of futures in the order given, with ``window`` more in flight.
+
+    :param tasks: iterator of futures (each submitted as it is drawn)
+    :param window: futures drawn ahead of the one whose result is awaited
+    :return: iterator of their results
+    """
+    pending = deque()
+    try:
+        for future in tasks:
+            pending.append(future)
+            if len(pending) > window:
+                yield pending.popleft().result()
         while pending:
-            index, future = pending.popleft()
-            yield index, future.result()
+            yield pending.popleft().result()
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for future in pending:
+            future.cancel()
 
 
 def _extent(words):
@@ -451,44 +477,36 @@ def _check_writable(option, path):
         raise CommandError(f'{option} {shorten_text(str(path))} is a folder, not a file')
 
 
-def _solve_blocks(config, pose, seeds, out_file, blocks):
+def _solve_blocks(runner, config, pose, seeds, out_file, blocks):
     """
-    Solve blocks of goals and write their answers, reading and writing while solving.
+    Solve blocks of goals and write their answers in file order, reading while solving.
 
     Writing the answers costs about a third of solving them (``repr`` of each number),
-    so ``SOLVING_BLOCKS`` blocks solve on threads of their own (the kernel releases the
-    GIL) while the one before them is written and the next is read. The output is the
-    same as one block after another, and a bad row is reported after every row of the
-    blocks before its block is written, as before. Yields the number of goals written.
+    so blocks solve on the runner's threads or workers (the kernel releases the GIL)
+    while the one before them is written and the next is read. The output is the same
+    as one block after another, and a bad row is reported after the rows of every block
+    before its own are written, as before. Yields the number of goals written.
     """
     chain = config.chain
-    done = 0
-    pending = deque()
-    taken = 0
+    failure = []
 
-    def write(result):
-        return _write_answers(out_file, result)
-
-    at_once = _blocks_at_once()
-    with ThreadPoolExecutor(at_once, thread_name_prefix='ik_node_solve') as pool:
+    def tasks():
+        taken = 0
         try:
             for goal_array in blocks:
                 seed_array = config.initial_positions if seeds is None else \
                     seeds(len(goal_array), taken + 1)
                 taken += len(goal_array)
-                pending.append(pool.submit(config.solver.solve_batch,
-                                           goal_array[:, :chain.goal_size],
-                                           goal_array[:, 3:] if pose else None, seed_array))
-                if len(pending) > at_once:
-                    done += write(pending.popleft().result())
-                    yield done
-        except (CommandError, csv.Error, UnicodeDecodeError):
-            while pending:
-                write(pending.popleft().result())
-            raise
-        while pending:
-            done += write(pending.popleft().result())
-            yield done
+                yield runner.solve_batch(goal_array[:, :chain.goal_size],
+                                         goal_array[:, 3:] if pose else None, seed_array)
+        except (CommandError, csv.Error, UnicodeDecodeError) as error:
+            failure.append(error)
+    done = 0
+    for result in _in_order(tasks(), runner.window):
+        done += _write_answers(out_file, result)
+        yield done
+    if failure:
+        raise failure[0]
 
 
 def _write_answers(out_file, result):
@@ -500,36 +518,6 @@ def _write_answers(out_file, result):
         *(decimal_column(result.positions[:, joint])
           for joint in range(result.positions.shape[1]))]))
     return len(result)
-
-
-def _solve_blocks_on_cluster(client, config, pose, seeds, out_file, blocks):
-    """
-    Solve blocks of goals as tasks on a Dask cluster; write the answers in file order.
-
-    The output is byte for byte the local one; a bad row is reported after the rows
-    before it are written, as locally.
-    """
-    from ik_node.cluster import Cluster, solve_goal_block
-    chain = config.chain
-    failure = []
-
-    def tasks():
-        taken = 0
-        try:
-            for goal_array in blocks:
-                seed_array = config.initial_positions if seeds is None else \
-                    seeds(len(goal_array), taken + 1)
-                taken += len(goal_array)
-                yield (solve_goal_block, goal_array[:, :chain.goal_size],
-                       goal_array[:, 3:] if pose else None, seed_array)
-        except (CommandError, csv.Error, UnicodeDecodeError) as error:
-            failure.append(error)
-    done = 0
-    for result in Cluster(client, config.solver).in_order(tasks()):
-        done += _write_answers(out_file, result)
-        yield done
-    if failure:
-        raise failure[0]
 
 
 def _refuse_overwriting_inputs(arguments, inputs):

@@ -11,13 +11,11 @@ with ``--nthreads T`` runs T tasks at a time, T threads in all, whatever
 ``NUMBA_NUM_THREADS`` says. Answers come back to the client, which writes the file.
 """
 
-from collections import deque
 import hashlib
 import pickle
 import threading
 
 from ik_node.files import CommandError
-import numpy as np
 
 __all__ = ['Cluster', 'connect', 'solve_goal_block', 'solve_map_chunk']
 
@@ -59,10 +57,10 @@ def solve_map_chunk(parts_key, parts, plan, index):
     :param parts: (chain, settings, collision model, world) of the solver
     :param plan: ``reach.MapPlan``
     :param index: chunk number
-    :return: (P,) reached poses, packed 8 to a byte
+    :return: (P,) bool reached, as ``reach.solve_chunk`` gives it
     """
     from ik_node.core.reach import solve_chunk
-    return np.packbits(solve_chunk(_task_solver(parts_key, parts), plan, index))
+    return solve_chunk(_task_solver(parts_key, parts), plan, index)
 
 
 def solve_goal_block(parts_key, parts, positions, orientations, seeds):
@@ -91,10 +89,11 @@ def _task_solver(parts_key, parts):
 
 class Cluster:
     """
-    A solver's work on a Dask cluster: its parts sent once, tasks answered in order.
+    A solver's work as tasks on a Dask cluster: its parts sent once, one task per call.
 
-    At most ``window`` tasks are in flight (four per worker thread), so the client's
-    memory stays bounded however long the work.
+    The same face as the offline commands' local threads: ``solve_batch`` and
+    ``solve_chunk`` return futures, ``window`` says how many may be in flight (four
+    per worker thread, so that no worker waits and the client's memory stays bounded).
     """
 
     def __init__(self, client, solver):
@@ -115,41 +114,44 @@ class Cluster:
         parts = (solver.chain, solver.settings, solver.collision, solver.world)
         self.parts_key = hashlib.sha256(pickle.dumps(parts)).hexdigest()[:16]
         self.parts = client.scatter([parts], broadcast=True, hash=False)[0]
+        self._plan = (None, None)
 
-    def in_order(self, tasks):
-        """
-        Run tasks on the cluster; yield their results in the order given.
+    def solve_batch(self, positions, orientations, seeds):
+        """Return a future of ``Solver.solve_batch`` of these goals, solved on a worker."""
+        return self._submit(solve_goal_block, positions, orientations, seeds)
 
-        :param tasks: iterator of (function, *arguments after the solver's parts)
-        :return: iterator of results
-        :raises CommandError: a worker lost ik_node on the way
-        """
-        pending = deque()
+    def solve_chunk(self, plan, index):
+        """Return a future of ``reach.solve_chunk`` of one chunk, solved on a worker."""
+        if self._plan[0] is not plan:
+            self._plan = (plan, self.client.scatter([plan], broadcast=True, hash=False)[0])
+        return self._submit(solve_map_chunk, self._plan[1], index)
+
+    def close(self):
+        """Close the connection to the scheduler (the cluster goes on)."""
+        self.client.close()
+
+    def _submit(self, function, *arguments):
+        return _Task(self.client.submit(function, self.parts_key, self.parts, *arguments,
+                                        pure=False))
+
+
+class _Task:
+    """A Dask future whose result tells a worker without ik_node in words."""
+
+    def __init__(self, future):
+        self.future = future
+
+    def result(self):
+        """Return the task's result; a worker that cannot import ik_node is a CommandError."""
         try:
-            for function, *arguments in tasks:
-                pending.append(self.client.submit(function, self.parts_key, self.parts,
-                                                  *arguments, pure=False))
-                if len(pending) >= self.window:
-                    yield _result(pending.popleft())
-            while pending:
-                yield _result(pending.popleft())
-        finally:
-            self.client.cancel(list(pending))
+            return self.future.result()
+        except ImportError as error:
+            raise CommandError(f'a Dask worker cannot import ik_node ({error}); install '
+                               f'ik_node on every worker') from None
 
-    def map_chunks(self, plan, indices):
-        """
-        Solve chunks of a map; yield (index, (P,) bool reached) in the order given.
-
-        :param plan: ``reach.MapPlan``
-        :param indices: chunk numbers
-        """
-        shared_plan = self.client.scatter([plan], broadcast=True, hash=False)[0]
-        indices = list(indices)
-        results = self.in_order((solve_map_chunk, shared_plan, index) for index in indices)
-        for index, packed in zip(indices, results):
-            start, stop = plan.chunk_range(index)
-            count = (stop - start) * len(plan.orientations)
-            yield index, np.unpackbits(packed, count=count).astype(bool)
+    def cancel(self):
+        """Cancel the task if it has not run."""
+        self.future.cancel()
 
 
 def _check_workers(client):
@@ -171,11 +173,3 @@ def _check_workers(client):
             raise CommandError(f'the Dask worker at {address} has ik_node {answer}, this '
                                f'machine {__version__}; install the same release on every '
                                f'worker')
-
-
-def _result(future):
-    try:
-        return future.result()
-    except ImportError as error:
-        raise CommandError(f'a Dask worker cannot import ik_node ({error}); install ik_node '
-                           f'on every worker') from None
