@@ -18,7 +18,7 @@ import time
 from bench.chains import bench_chains, check, Goals, make_goals
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion, Solver
-from ik_node.core.path import PathSettings, solve_path
+from ik_node.core.path import controller_curve, PathSettings, solve_path, timing_limits
 from ik_node.core.warm import warm_up
 import numpy as np
 
@@ -95,17 +95,7 @@ def bench_ik_node(bench_chain, paths):
 
 def _quintic_peaks(result, samples=200):
     """Return the (dof,) peaks of |velocity| and |acceleration| on the controller's curve."""
-    h = np.diff(result.times)[:, None, None]
-    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
-    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
-    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
-    d = q1 - q0
-    c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
-    c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
-    c5 = (12 * d - 6 * (v1 + v0) * h + (a1 - a0) * h ** 2) / (2 * h ** 5)
-    t = np.linspace(0.0, 1.0, samples + 1)[None, :, None] * h
-    velocity = v0 + a0 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
-    acceleration = a0 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
+    _, velocity, acceleration, _ = controller_curve(result, samples)
     return np.abs(velocity).max(axis=(0, 1)), np.abs(acceleration).max(axis=(0, 1))
 
 
@@ -136,11 +126,7 @@ def _timing_rows(bench_chain, rows):
     """Return the timing table's row of one arm: ik_node's timing against TOPP-RA's."""
     from ik_node.core import kernel
     chain = bench_chain.chain
-    settings = PathSettings()
-    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
-                               chain.velocity_limits) * settings.velocity_scaling
-    acceleration_limits = np.full(chain.dof, settings.max_acceleration *
-                                  settings.acceleration_scaling)
+    velocity_limits, acceleration_limits = timing_limits(chain, PathSettings())
     ratios, velocity_peaks, acceleration_peaks, ours, theirs = [], [], [], [], []
     failed = 0
     for row in rows:

@@ -5,7 +5,7 @@ import math
 from conftest import build_chain
 from ik_node.core import GoalError, planar_chain, SettingsError, Solver, SolverSettings
 from ik_node.core.kinematics import forward_kinematics
-from ik_node.core.path import interpolate, PathSettings, solve_path
+from ik_node.core.path import controller_curve, interpolate, PathSettings, solve_path
 from ik_node.core.rotations import matrix_to_quaternion, quaternion_to_matrix
 import numpy as np
 import pytest
@@ -195,19 +195,8 @@ def _controller_curve(result, samples=200):
         quintic's own derivatives, and the (segments, samples, dof) velocities by finite
         differences of its positions
     """
+    position, velocity, acceleration, jerk = controller_curve(result, samples)
     h = np.diff(result.times)[:, None, None]
-    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
-    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
-    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
-    d = q1 - q0
-    c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
-    c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
-    c5 = (12 * d - 6 * (v1 + v0) * h + (a1 - a0) * h ** 2) / (2 * h ** 5)
-    t = np.linspace(0.0, 1.0, samples + 1)[None, :, None] * h
-    position = q0 + v0 * t + a0 / 2 * t ** 2 + c3 * t ** 3 + c4 * t ** 4 + c5 * t ** 5
-    velocity = v0 + a0 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
-    acceleration = a0 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
-    jerk = 6 * c3 + 24 * c4 * t + 60 * c5 * t ** 2
     return velocity, acceleration, jerk, np.diff(position, axis=1) / (h / samples)
 
 

@@ -35,7 +35,8 @@ from ik_node.core.settings import PathSettings
 from ik_node.core.warm import warm_up
 import numpy as np
 
-__all__ = ['interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings', 'solve_path']
+__all__ = ['controller_curve', 'interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings',
+           'solve_path', 'timing_limits']
 
 #: Why a path ended, with words for people.
 PATH_REASONS = {
@@ -294,18 +295,57 @@ def _reason(solver, status, points, quaternions, kind, answers, start, reach, de
     return 'jump' if met else 'unreachable'
 
 
+def timing_limits(chain, settings):
+    """
+    Return the limits a path's timing keeps, scaled as the settings say.
+
+    :param chain: ``Chain``
+    :param settings: ``PathSettings``
+    :return: ((dof,) velocity limits: the URDF's, else ``max_velocity``; (dof,)
+        acceleration limits: ``max_accelerations``, else ``max_acceleration``), in
+        [rad/s] or [m/s] and [rad/s^2] or [m/s^2]
+    """
+    velocity = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
+                        chain.velocity_limits) * settings.velocity_scaling
+    acceleration = np.array(settings.max_accelerations, dtype=float) \
+        if settings.max_accelerations else np.full(chain.dof, settings.max_acceleration)
+    return velocity, acceleration * settings.acceleration_scaling
+
+
+def controller_curve(result, samples=200):
+    """
+    Sample the quintic segments joint_trajectory_controller runs through a trajectory.
+
+    Each segment is the quintic that meets both points' positions, velocities and
+    accelerations, as the controller builds it when accelerations are given.
+
+    :param result: ``PathResult`` (times, positions, velocities, accelerations)
+    :param samples: intervals per segment
+    :return: (position, velocity, acceleration, jerk), each (segments, samples + 1, dof)
+    """
+    h = np.diff(result.times)[:, None, None]
+    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
+    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
+    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
+    d = q1 - q0
+    c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
+    c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
+    c5 = (12 * d - 6 * (v1 + v0) * h + (a1 - a0) * h ** 2) / (2 * h ** 5)
+    t = np.linspace(0.0, 1.0, samples + 1)[None, :, None] * h
+    position = q0 + v0 * t + a0 / 2 * t ** 2 + c3 * t ** 3 + c4 * t ** 4 + c5 * t ** 5
+    velocity = v0 + a0 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
+    acceleration = a0 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
+    jerk = 6 * c3 + 24 * c4 * t + 60 * c5 * t ** 2
+    return position, velocity, acceleration, jerk
+
+
 def _timing(chain, joint_path, settings):
     """Return (times, velocities, accelerations) of a joint path within the scaled limits."""
     count = len(joint_path)
     velocities, accelerations = np.zeros_like(joint_path), np.zeros_like(joint_path)
     if count < 2:
         return np.zeros(count), velocities, accelerations
-    velocity_limits = np.where(np.isnan(chain.velocity_limits), settings.max_velocity,
-                               chain.velocity_limits) * settings.velocity_scaling
-    acceleration_limits = (np.array(settings.max_accelerations, dtype=float)
-                           if settings.max_accelerations else
-                           np.full(chain.dof, settings.max_acceleration))
-    acceleration_limits = acceleration_limits * settings.acceleration_scaling
+    velocity_limits, acceleration_limits = timing_limits(chain, settings)
     durations = np.empty(count - 1)
     kernel.time_path(np.ascontiguousarray(joint_path), velocity_limits, acceleration_limits,
                      np.full(chain.dof, settings.max_jerk), durations, velocities,
