@@ -112,8 +112,7 @@ class MapWriter:
         plan = self.plan
         index = 100.0 * self.reached / len(plan.orientations)
         kept = np.flatnonzero(self.reached)
-        centres = plan.centres(plan.voxel_indices(0, plan.voxel_count)[kept]) if len(kept) \
-            else np.zeros((0, 3))
+        centres = plan.centres(plan.indices_of(kept))
         spheres = self.file.create_group('Spheres').create_dataset(
             'sphere_dataset', data=np.column_stack([centres, index[kept]]), dtype=np.float64,
             track_times=False)

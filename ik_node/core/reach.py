@@ -180,7 +180,16 @@ class MapPlan:
 
         :return: (stop - start, 3) integer x, y, z indices
         """
-        numbers = np.arange(start, stop)
+        return self.indices_of(np.arange(start, stop))
+
+    def indices_of(self, numbers):
+        """
+        Return the grid indices of the voxels of the given numbers.
+
+        :param numbers: (k,) voxel numbers, 0 .. ``voxel_count - 1``
+        :return: (k, 3) integer x, y, z indices
+        """
+        numbers = np.asarray(numbers, dtype=np.int64)
         column = np.searchsorted(self.offsets, numbers, side='right') - 1
         indices = self.columns[column].copy()
         indices[:, 2] += numbers - self.offsets[column]
