@@ -27,7 +27,7 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-__all__ = ['IKAnswer', 'IKClient', 'IKRequestTimeout', 'main', 'PathAnswer']
+__all__ = ['IKAnswer', 'IKClient', 'IKRequestTimeout', 'main', 'MAX_RESENDS', 'PathAnswer']
 
 _LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
                 DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}
@@ -97,6 +97,8 @@ class PathAnswer(_Answer):
 
 # Stamps are unique to a client modulo this many nanoseconds (1 ms).
 _TAG_SPACE = 1_000_000
+#: Most copies of a request sent again while its answer is awaited.
+MAX_RESENDS = 3
 
 
 class _Pending:
@@ -263,15 +265,18 @@ class IKClient:
 
     def _await(self, future, deadline, timeout, what):
         # Discovery is not symmetric: we may see the node's answer topics before its
-        # publishers see us, and an answer sent then is lost. So the same goal (same
-        # stamp, answered at most once here) is sent again after 0.5 s, 1 s, 2 s, ...
-        interval = 0.5
-        while True:
-            self._wait(future, max(min(interval, deadline - time.monotonic()), 0.0))
-            if future.done() or time.monotonic() >= deadline:
+        # publishers see us, and an answer sent then is lost. So the same request (same
+        # stamp, same content: the node answers a copy from its memory and never solves it
+        # twice) is sent again, at most MAX_RESENDS times, spread evenly over what is
+        # left of the timeout, so a slow node is not buried in copies.
+        interval = max(deadline - time.monotonic(), 0.0) / (MAX_RESENDS + 1)
+        for resends in range(MAX_RESENDS + 1):
+            until = min(time.monotonic() + interval, deadline)
+            while not future.done() and time.monotonic() < until:
+                self._wait(future, until - time.monotonic())
+            if future.done() or resends == MAX_RESENDS:
                 break
             future.resend()
-            interval *= 2.0
         if not future.done():
             with self._lock:
                 self._pending.pop(future.key, None)

@@ -9,7 +9,8 @@ Four rooms, each a module of this package:
   batches, long solves);
 - ``paths.PathServer`` serves ``goal_path`` on ``trajectory``;
 - ``diagnostics.Diagnostics`` answers every goal and path on ``status`` with its stamp
-  and reports on /diagnostics.
+  and reports on /diagnostics; ``answers.AnswerMemory`` keeps the recent answers, so a
+  resent request is answered again, not solved again.
 
 The node is glue: parameters -> ``Config`` (``params``), message -> goal array
 (``conversions``), solve (``core``), result -> messages (``conversions``).

@@ -2,8 +2,9 @@
 The node's voice: the status of every answer, /diagnostics once a second, failure logs.
 
 Every goal and path, good or bad, is answered on ``status`` with its stamp (how a
-requester matches an answer to its request); ``Report`` keeps the counts and times that
-the /diagnostics report says.
+requester matches an answer to its request), and the answer is remembered for a resend
+of the same request (``answers``); ``Report`` keeps the counts and times that the
+/diagnostics report says.
 """
 
 import threading
@@ -14,6 +15,7 @@ from ik_node.conversions import diagnostic_status
 from ik_node.core.limits import shorten_text
 from ik_node.node.topics import DIAGNOSTICS_PERIOD, topic_qos
 import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
 
 __all__ = ['Diagnostics', 'Report']
 
@@ -29,6 +31,9 @@ class Report:
         self._refused = 0
         self._total = 0
         self._dropped = 0
+        self._dropped_total = 0
+        self._repeated = 0
+        self._in_flight = 0
         self._chain_refusal = None
 
     def answered(self, converged, solve_time_ms):
@@ -47,6 +52,17 @@ class Report:
         """Count one goal or path dropped from a full queue."""
         with self._lock:
             self._dropped += 1
+            self._dropped_total += 1
+
+    def repeated(self):
+        """Count one resent request answered from memory."""
+        with self._lock:
+            self._repeated += 1
+
+    def in_flight(self):
+        """Count one resent request dropped because its first copy is still being solved."""
+        with self._lock:
+            self._in_flight += 1
 
     def chain_refused(self, reason):
         """Remember the last refused chain change (None: the last change was taken)."""
@@ -57,13 +73,17 @@ class Report:
         """Return (level, words, values) and start a new period."""
         with self._lock:
             times, converged, refused = self._times, self._converged, self._refused
+            dropped, repeated, in_flight = self._dropped, self._repeated, self._in_flight
             self._times, self._converged, self._refused = [], 0, 0
-            total, dropped, chain_refusal = self._total, self._dropped, self._chain_refusal
+            self._dropped, self._repeated, self._in_flight = 0, 0, 0
+            total, dropped_total = self._total, self._dropped_total
+            chain_refusal = self._chain_refusal
         served = len(times)
         share = converged / served if served else 1.0
         values = {'goals_served': served, 'goals_converged_share': share,
-                  'goals_refused': refused, 'goals_dropped_total': dropped,
-                  'goals_served_total': total,
+                  'goals_refused': refused, 'goals_dropped': dropped,
+                  'goals_dropped_total': dropped_total, 'goals_served_total': total,
+                  'requests_repeated': repeated, 'resends_in_flight': in_flight,
                   'mean_solve_time_ms': float(np.mean(times)) if times else 0.0,
                   'p99_solve_time_ms': float(np.percentile(times, 99)) if times else 0.0}
         if chain_refusal:
@@ -94,22 +114,53 @@ class Diagnostics:
         self._diagnostics_publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         node.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
-    def publish_status(self, level, words, stamp, values):
-        """Publish one answer's status."""
-        self._status_publisher.publish(diagnostic_status(self.name, level, words, stamp, values))
+    def answer(self, request, level, words, values, messages=(), remember=True):
+        """
+        Publish one request's answer: its messages, then its status; remember them.
 
-    def refuse(self, config, stamp, words, reason, path=False):
+        :param request: the ``answers.Request`` answered
+        :param level: ``'ok'``, ``'warn'`` or ``'error'``
+        :param words: the status message
+        :param values: the status values (``request`` is added: new or stamp_reused)
+        :param messages: (publisher, message) pairs to publish before the status
+        :param remember: False for an answer a resend must not get (a dropped request)
+        """
+        status = diagnostic_status(self.name, level, words, request.stamp,
+                                   {**values, 'request': request.kind})
+        answer = [(publisher, serialize_message(message))
+                  for publisher, message in (*messages, (self._status_publisher, status))]
+        for publisher, data in answer:
+            publisher.publish(data)
+        if remember:
+            request.answered(answer)
+        else:
+            request.forget()
+
+    def repeat(self, request, answer):
+        """Publish a remembered answer again, its status saying ``request: repeat``."""
+        self.report.repeated()
+        *published, (status_publisher, data) = answer
+        status = deserialize_message(data, DiagnosticStatus)
+        for pair in status.values:
+            if pair.key == 'request':
+                pair.value = 'repeat'
+        for publisher, message in published:
+            publisher.publish(message)
+        status_publisher.publish(status)
+
+    def refuse(self, config, request, words, reason, path=False, remember=True):
         """Answer a goal or path that is not solved: an ERROR status, nothing published."""
         self.report.refused()
         self._node.get_logger().warn(f'{"path" if path else "goal"} refused: {words}',
                                      throttle_duration_sec=1.0)
         values = {'kind': 'path', 'fraction': 0.0, 'points': 0} if path else {}
-        self.publish_status('error', words, stamp, {
+        self.answer(request, 'error', words, {
             **values, 'converged': False, 'reason': reason, 'solution_published': False,
             'iterations': 0, 'restarts': 0,
             'position_error': float('nan'), 'orientation_error': float('nan'),
             'method': config.settings.method, 'prefer': config.settings.prefer,
-            'solve_time_ms': 0.0, 'collision_check': config.collision_check})
+            'solve_time_ms': 0.0, 'collision_check': config.collision_check},
+            remember=remember)
 
     def report_failure(self, where):
         """Log an unexpected exception: with its traceback the first time it is seen."""

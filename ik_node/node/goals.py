@@ -17,6 +17,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (goal_from_point, goal_from_pose, joint_state, markers,
                                  obstacle_markers, sphere_markers, stamp_is_zero)
 from ik_node.core import GoalError
+from ik_node.node.answers import AnswerMemory, IN_FLIGHT, NEW, REPEAT, Request
 from ik_node.node.topics import INLINE_SECONDS, QUEUE_DEPTH, topic_qos
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -84,6 +85,7 @@ class GoalServer:
         self._solver_thread = threading.Thread(target=self._solve_long, name='ik_node solver',
                                                daemon=True)
         self._solver_thread.start()
+        self._point_answers, self._pose_answers = AnswerMemory(), AnswerMemory()
         self._point_subscription = node.create_subscription(
             PointStamped, 'goal', self._on_point_goal, goal_qos)
         self._pose_subscription = node.create_subscription(
@@ -97,12 +99,12 @@ class GoalServer:
         self._solver_thread.join(timeout=5.0)
 
     def _on_point_goal(self, message):
-        self._serve(self._point_subscription, message, _parse_point)
+        self._serve(self._point_subscription, self._point_answers, message, _parse_point)
 
     def _on_pose_goal(self, message):
-        self._serve(self._pose_subscription, message, goal_from_pose)
+        self._serve(self._pose_subscription, self._pose_answers, message, goal_from_pose)
 
-    def _serve(self, subscription, first, parse):
+    def _serve(self, subscription, memory, first, parse):
         """Check a goal, and every goal queued behind it, and queue them for the solver."""
         config = self._robot.config
         goals = []
@@ -110,27 +112,40 @@ class GoalServer:
         try:
             messages = _drain(subscription, first)
             for message in messages:
-                stamp = answer_stamp(self._node, message.header.stamp)
+                request, answer = Request.arrived(memory, message, self._now)
+                if request.kind == REPEAT:
+                    self._diagnostics.repeat(request, answer)
+                    continue
+                if request.kind == IN_FLIGHT:
+                    self._diagnostics.report.in_flight()
+                    continue
                 try:
                     position, orientation = parse(message, config.chain)
                 except GoalError as error:
-                    self._diagnostics.refuse(config, stamp, f'invalid goal: {error}',
+                    self._diagnostics.refuse(config, request, f'invalid goal: {error}',
                                              'invalid_goal')
                     continue
-                goals.append((config, stamp, position, orientation))
+                goals.append((config, request, position, orientation))
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
             reason = self._diagnostics.report_failure('taking a goal')
             for message in messages:
-                self._diagnostics.refuse(config, answer_stamp(self._node, message.header.stamp),
-                                         f'internal error: {reason}', 'internal_error')
+                request = Request(answer_stamp(self._node, message.header.stamp), None, None,
+                                  NEW, memory)
+                self._diagnostics.refuse(config, request, f'internal error: {reason}',
+                                         'internal_error')
+            for _, request, _, _ in goals:
+                request.forget()
             return
         self._queue.extend(goals)
         # Past QUEUE_DEPTH goals waiting, the oldest go, as the middleware's keep-last
         # queue would drop them: memory stays bounded and the newest goals are served.
         while len(self._queue) > QUEUE_DEPTH:
-            self._queue.popleft()
+            self._queue.popleft()[1].forget()
             self._diagnostics.report.dropped()
         self._solve_chunk()
+
+    def _now(self):
+        return self._node.get_clock().now().to_msg()
 
     def _solve_chunk(self):
         """Solve the queued goals on the executor's thread for a while, or hand them over."""
@@ -174,9 +189,9 @@ class GoalServer:
             return self._solve(config, goals, start_within)
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
             reason = self._diagnostics.report_failure('solving a goal')
-            for stamp, _, _ in goals:
-                self._diagnostics.refuse(config, stamp, f'internal error: {reason}',
-                                         'internal_error')
+            for request, _, _ in goals:
+                self._diagnostics.refuse(config, request, f'internal error: {reason}',
+                                         'internal_error', remember=False)
             return []
 
     def _solve(self, config, goals, start_within=None):
@@ -203,15 +218,15 @@ class GoalServer:
                                    if result.reason != 'not_started'])
         # A batch's time is shared out: each goal reports its part of it.
         solve_time_ms = (time.perf_counter() - start) * 1e3 / max(len(goals), 1)
-        for (stamp, position, _), result in zip(goals, results):
-            self._answer(config, stamp, position, pose, result, solve_time_ms, len(goals),
+        for (request, position, _), result in zip(goals, results):
+            self._answer(config, request, position, pose, result, solve_time_ms, len(goals),
                          seed_words)
             if result.converged:
                 self._robot.previous_solution = result.positions
         if goals and self._marker_publisher.get_subscription_count() > 0:
-            stamp, position, _ = goals[-1]
+            request, position, _ = goals[-1]
             self._marker_publisher.publish(self._markers(config, results[-1].positions,
-                                                         position, stamp))
+                                                         position, request.stamp))
         return later
 
     def _markers(self, config, positions, goal_position, stamp):
@@ -234,14 +249,16 @@ class GoalServer:
         here = forward_kinematics(config.chain, positions)[:config.chain.goal_size, 3]
         self._marker_publisher.publish(self._markers(config, positions, here, stamp))
 
-    def _answer(self, config, stamp, position, pose, result, solve_time_ms, batch_size,
+    def _answer(self, config, request, position, pose, result, solve_time_ms, batch_size,
                 seed_words):
         self._diagnostics.report.answered(result.converged, solve_time_ms)
         # An unconverged answer is published only when it is known free: never a
         # configuration in collision.
         published = result.converged or (config.publish_unconverged and result.free)
+        messages = []
         if published:
-            self._solution_publisher.publish(joint_state(config.chain, result.positions, stamp))
+            messages.append((self._solution_publisher,
+                             joint_state(config.chain, result.positions, request.stamp)))
         if result.converged:
             level, words = 'ok', f'converged in {result.iterations} iterations'
         else:
@@ -251,7 +268,7 @@ class GoalServer:
                         if pose else ''))
             self._node.get_logger().warn(f'goal {position.tolist()} not met: {words}',
                                          throttle_duration_sec=1.0)
-        self._diagnostics.publish_status(level, words, stamp, {
+        self._diagnostics.answer(request, level, words, {
             'converged': result.converged, 'reason': result.reason,
             'solution_published': published,
             'iterations': result.iterations, 'restarts': result.restarts,
@@ -261,4 +278,5 @@ class GoalServer:
             result.preference_measure: result.preference_value, 'solve_time_ms': solve_time_ms,
             'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
-            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})})
+            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
+            messages)

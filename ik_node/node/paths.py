@@ -11,6 +11,7 @@ import threading
 from ik_node.conversions import joint_trajectory, waypoints_from_path
 from ik_node.core import GoalError
 from ik_node.core.path import solve_path
+from ik_node.node.answers import AnswerMemory, IN_FLIGHT, NEW, REPEAT, Request
 from ik_node.node.goals import answer_stamp
 from ik_node.node.topics import PATH_QUEUE_DEPTH, topic_qos
 from nav_msgs.msg import Path
@@ -38,6 +39,7 @@ class PathServer:
                                                            goal_qos)
         self._paths = collections.deque()
         self._paths_ready = threading.Condition()
+        self._answers = AnswerMemory()
         self._stopping = False
         self._path_thread = threading.Thread(target=self._solve_paths, name='ik_node paths',
                                              daemon=True)
@@ -53,28 +55,42 @@ class PathServer:
 
     def _on_path(self, message):
         config = self._robot.config
-        stamp = answer_stamp(self._node, message.header.stamp)
         diagnostics = self._diagnostics
+        request = None
         try:
+            request, answer = Request.arrived(self._answers, message, self._now)
+            if request.kind == REPEAT:
+                diagnostics.repeat(request, answer)
+                return
+            if request.kind == IN_FLIGHT:
+                diagnostics.report.in_flight()
+                return
             try:
                 positions, orientations = waypoints_from_path(message, config.chain,
                                                               config.path_positions_only)
             except GoalError as error:
-                diagnostics.refuse(config, stamp, f'invalid path: {error}', 'invalid_path',
+                diagnostics.refuse(config, request, f'invalid path: {error}', 'invalid_path',
                                    path=True)
                 return
             with self._paths_ready:
-                self._paths.append((config, stamp, positions, orientations))
+                self._paths.append((config, request, positions, orientations))
                 dropped = self._paths.popleft() if len(self._paths) > PATH_QUEUE_DEPTH else None
                 self._paths_ready.notify()
             if dropped:
                 diagnostics.report.dropped()
                 diagnostics.refuse(dropped[0], dropped[1], f'path dropped: more than '
-                                   f'{PATH_QUEUE_DEPTH} paths waiting', 'dropped', path=True)
+                                   f'{PATH_QUEUE_DEPTH} paths waiting', 'dropped', path=True,
+                                   remember=False)
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
             reason = diagnostics.report_failure('taking a path')
-            diagnostics.refuse(config, stamp, f'internal error: {reason}', 'internal_error',
-                               path=True)
+            if request is None:
+                request = Request(answer_stamp(self._node, message.header.stamp), None, None,
+                                  NEW, self._answers)
+            diagnostics.refuse(config, request, f'internal error: {reason}', 'internal_error',
+                               path=True, remember=False)
+
+    def _now(self):
+        return self._node.get_clock().now().to_msg()
 
     def _solve_paths(self):
         """Solve queued paths until the node is destroyed: the path thread's loop."""
@@ -84,27 +100,29 @@ class PathServer:
                     self._paths_ready.wait()
                 if self._stopping:
                     return
-                config, stamp, positions, orientations = self._paths.popleft()
+                config, request, positions, orientations = self._paths.popleft()
             try:
-                self._solve_path(config, stamp, positions, orientations)
+                self._solve_path(config, request, positions, orientations)
             except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, solving goes on
                 reason = self._diagnostics.report_failure('solving a path')
-                self._diagnostics.refuse(config, stamp, f'internal error: {reason}',
-                                         'internal_error', path=True)
+                self._diagnostics.refuse(config, request, f'internal error: {reason}',
+                                         'internal_error', path=True, remember=False)
 
-    def _solve_path(self, config, stamp, positions, orientations):
+    def _solve_path(self, config, request, positions, orientations):
         seed, seed_words = self._robot.seed(config)
         try:
             result = solve_path(config.solver, positions, orientations, seed,
                                 config.path_settings)
         except GoalError as error:
-            self._diagnostics.refuse(config, stamp, f'invalid path: {error}', 'invalid_path',
+            self._diagnostics.refuse(config, request, f'invalid path: {error}', 'invalid_path',
                                      path=True)
             return
         self._diagnostics.report.answered(result.complete, result.solve_time * 1e3)
         published = result.complete or config.publish_unconverged
+        messages = []
         if published:
-            self._trajectory_publisher.publish(joint_trajectory(config.chain, result, stamp))
+            messages.append((self._trajectory_publisher,
+                             joint_trajectory(config.chain, result, request.stamp)))
         if result.complete:
             self._robot.previous_solution = result.positions[-1]
             level = 'ok'
@@ -115,7 +133,7 @@ class PathServer:
                      f'error there {result.position_error:.3g} m')
             self._node.get_logger().warn(f'path not achieved: {words}',
                                          throttle_duration_sec=1.0)
-        self._diagnostics.publish_status(level, words, stamp, {
+        self._diagnostics.answer(request, level, words, {
             'kind': 'path', 'converged': result.complete, 'reason': result.reason,
             'fraction': result.fraction, 'points': len(result),
             'largest_joint_step': result.largest_step,
@@ -124,4 +142,5 @@ class PathServer:
             'method': config.settings.method, 'solve_time_ms': result.solve_time * 1e3,
             'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
-            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})})
+            **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
+            messages)
