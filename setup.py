@@ -15,12 +15,12 @@ MAPS = ['h5py', 'matplotlib', 'dask[distributed]']
 
 def _compile_kernels(library):
     """
-    Compile the solver's kernels where they were installed, into numba's cache there.
+    Compile the solver's kernels for the installed files, or load them from the cache.
 
-    numba keys its cache by the source file's path, so only a compile of the installed
-    files serves the first ``ros2 run``. A build that cannot compile (no numba yet, a
-    read-only tree) still installs: the node then compiles at its first start, and says
-    so.
+    The compiled cache is keyed by a digest of the kernel sources (ik_node/core/
+    kernel_cache.py), so an install of sources compiled before loads in a second, and
+    the first ``ros2 run`` of new sources does not compile. A build that cannot compile
+    (no numba yet) still installs: the node then compiles at its first start, and says so.
     """
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [library, os.environ.get('PYTHONPATH', '')]))

@@ -2,8 +2,8 @@
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
-from ik_node.node.answers import (ANSWER_MEMORY_SECONDS, ANSWER_MEMORY_SIZE, AnswerMemory,
-                                  Request)
+from ik_node.node.answers import (_content, ANSWER_MEMORY_SECONDS, ANSWER_MEMORY_SIZE,
+                                  AnswerMemory, Request)
 
 
 class _Clock:
@@ -23,6 +23,42 @@ def _goal(sec, nanosec, x=1.0):
 
 def _arrive(memory, message):
     return Request.arrived(memory, message, lambda: Time(sec=7, nanosec=7))
+
+
+def _path(z=0.0, frame=''):
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    message = Path()
+    message.header.stamp.sec = 5
+    for index in range(3):
+        pose = PoseStamped()
+        pose.header.frame_id = frame
+        pose.pose.position.x, pose.pose.position.z = 0.1 * index, z
+        pose.pose.orientation.w = 1.0
+        message.poses.append(pose)
+    return message
+
+
+def test_the_content_of_a_request_is_every_field_and_survives_a_round_trip():
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    pose = PoseStamped()
+    pose.header.stamp.sec = 5
+    pose.pose.orientation.w = 1.0
+    messages = [_goal(5, 42), _goal(5, 42, x=float('nan')), pose, _path()]
+    for message in messages:
+        copy = deserialize_message(serialize_message(message), type(message))
+        assert _content(copy) == _content(message)
+    changed = [_goal(5, 42, x=1.0 + 2e-16 * 2), _goal(5, 42, x=-0.0), _path(z=1e-12),
+               _path(frame='elsewhere')]
+    framed = _goal(5, 42)
+    framed.header.frame_id = 'world'
+    turned = PoseStamped()
+    turned.header.stamp.sec = 5
+    turned.pose.orientation.z = 1.0
+    for one, other in zip([_goal(5, 42), _goal(5, 0, x=0.0), _path(), _path(), _goal(5, 42),
+                           pose], changed + [framed, turned]):
+        assert _content(one) != _content(other)
 
 
 def test_a_copy_is_in_flight_until_answered_then_a_repeat_of_that_answer():

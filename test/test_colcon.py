@@ -58,14 +58,20 @@ def test_colcon_install_is_where_ros2_run_looks(colcon_install):
     assert (prefix / 'share' / 'ik_node' / 'msg_examples' / 'panda.yaml').exists()
 
 
-def test_colcon_build_compiles_the_kernels_where_they_are_installed(colcon_install):
-    site = Path(sysconfig.get_path('purelib', vars={'base': str(colcon_install / 'ik_node')}))
-    # numba's cache index of the solve kernel, keyed by the installed file's path.
-    indexes = list((site / 'ik_node' / 'core' / '__pycache__').glob('kernel.solve_goal*.nbi'))
-    assert indexes, sorted(p.name for p in (site / 'ik_node' / 'core').rglob('*'))[:20]
+def test_colcon_build_shares_the_kernels_compiled_for_the_same_sources(colcon_install):
+    from ik_node.core.kernel_cache import kernel_cache_directory
+    env = _sourced_env(colcon_install)
     # From the install space, not the source tree, which python -m would find first.
-    warm = subprocess.run([sys.executable, '-m', 'ik_node', 'warm'], env=_sourced_env(
-        colcon_install), cwd=colcon_install, capture_output=True, text=True, timeout=600)
+    where = subprocess.run(
+        [sys.executable, '-c', 'from ik_node.core import kernel_cache;'
+         'print(kernel_cache.__file__); print(kernel_cache.kernel_cache_directory())'],
+        env=env, cwd=colcon_install, capture_output=True, text=True, timeout=60)
+    assert where.returncode == 0, where.stderr
+    module, directory = where.stdout.split()
+    assert module.startswith(str(colcon_install))
+    assert directory == str(kernel_cache_directory())
+    warm = subprocess.run([sys.executable, '-m', 'ik_node', 'warm'], env=env,
+                          cwd=colcon_install, capture_output=True, text=True, timeout=600)
     assert warm.returncode == 0 and 'loaded from the cache' in warm.stderr, warm.stderr
 
 

@@ -255,61 +255,6 @@ def test_the_same_source_runs_as_plain_python():
     assert np.allclose([float(w) for w in words[1:]], compiled.positions, atol=1e-9)
 
 
-_CACHE_PROBE = """
-import json, time
-start = time.perf_counter()
-from ik_node.core import kernel
-from ik_node.core.warm import warm_up
-warm_up()
-stats = kernel.solve_goal.stats
-print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_path,
-                  'hits': sum(stats.cache_hits.values()),
-                  'misses': sum(stats.cache_misses.values()), 'module': kernel.__file__}))
-"""
-
-
-def test_compiled_kernels_are_cached_when_the_package_is_read_only():
-    """As in an installed colcon workspace: numba falls back to the user's cache dir."""
-    import json
-    import shutil
-    import tempfile
-    top = Path(tempfile.mkdtemp(prefix='ik_node_read_only_'))
-    try:
-        site, home = top / 'site', top / 'home'
-        shutil.copytree(ROOT / 'ik_node', site / 'ik_node',
-                        ignore=shutil.ignore_patterns('__pycache__'))
-        home.mkdir()
-        env = {**os.environ, 'PYTHONPATH': str(site), 'HOME': str(home)}
-        env.pop('NUMBA_CACHE_DIR', None)
-        env.pop('XDG_CACHE_HOME', None)
-        command = [sys.executable, '-c', _CACHE_PROBE]
-        if os.geteuid() == 0:
-            # Root writes through permission bits: mount the package read-only instead,
-            # in a mount namespace of the child's own.
-            command = ['unshare', '--mount', 'sh', '-c',
-                       'mount --bind "$0" "$0" && mount -o remount,ro,bind "$0" && exec "$@"',
-                       str(site), *command]
-        else:
-            for path in [site, *site.rglob('*')]:
-                os.chmod(path, 0o555 if path.is_dir() else 0o444)
-        runs = []
-        for _ in range(2):
-            done = subprocess.run(command, capture_output=True, text=True, timeout=300,
-                                  env=env, cwd=top)
-            assert done.returncode == 0, done.stderr
-            runs.append(json.loads(done.stdout.splitlines()[-1]))
-        assert all(run['module'].startswith(str(site)) for run in runs)
-        assert runs[0]['path'].startswith(str(home)), runs[0]
-        assert not list(site.rglob('__pycache__'))
-        assert runs[1]['hits'] >= 1 and runs[1]['misses'] == 0, runs[1]
-        print(f'first compile {runs[0]["seconds"]:.1f} s, cached load {runs[1]["seconds"]:.2f} s')
-    finally:
-        for path in [top, *top.rglob('*')]:
-            if path.is_dir():
-                os.chmod(path, 0o755)
-        shutil.rmtree(top, ignore_errors=True)
-
-
 def test_a_batch_begins_no_goal_after_its_start_within():
     chain = build_chain('planar3')
     solver = Solver(chain, SolverSettings(max_iterations=100000, max_restarts=100000,

@@ -13,16 +13,20 @@ from them (eq. 17-25, O(n)); ``solve_goal`` is Newton's method
 ``theta <- theta + J^-1 (g - e)`` with a choice of what J^-1 means.
 
 With ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python (slowly), for
-debugging; only the clock then comes from ``time.monotonic``.
+debugging; only the clock then comes from ``time.monotonic``. The compiled cache is
+keyed by a digest of this file and of what it imports (``kernel_cache``).
 """
 
 import ctypes
 import math
 import time
 
+from ik_node.core import kernel_cache
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE
 from numba import config, njit
 import numpy as np
+
+kernel_cache.register()
 
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
            'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONVERGED',

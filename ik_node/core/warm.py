@@ -22,12 +22,12 @@ _warm = False
 
 def kernels_cached():
     """
-    Tell whether numba's on-disk cache holds the solve kernel for this source file.
+    Tell whether the compiled cache holds the solve kernel for these sources.
 
-    numba keys its cache by the source file's path and time stamp (and checks the CPU
-    when it loads), so a fresh install, a rebuild that copies the sources, or another
-    machine finds none and compiles. Reads numba's cache index by numba's own name for
-    it; should that ever change, this says False and the node only announces a compile.
+    The cache is keyed by a digest of the kernel sources (``kernel_cache``), so a first
+    install of new sources, an edit or a numba upgrade finds none and compiles. Reads
+    numba's cache index by numba's own name for it; should that ever change, this says
+    False and the node only announces a compile.
     """
     from ik_node.core import kernel
     try:

@@ -19,11 +19,14 @@ Requests with an unset stamp have no key and are always new.
 import collections
 from dataclasses import dataclass
 import hashlib
+import struct
 import threading
 import time
 
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import stamp_is_zero, stamp_key
+from nav_msgs.msg import Path
 
 __all__ = ['ANSWER_MEMORY_SECONDS', 'ANSWER_MEMORY_SIZE', 'AnswerMemory', 'Request']
 
@@ -35,6 +38,36 @@ ANSWER_MEMORY_SECONDS = 10.0
 
 # What ``AnswerMemory.take`` tells.
 NEW, REPEAT, IN_FLIGHT, STAMP_REUSED = 'new', 'repeat', 'in_flight', 'stamp_reused'
+
+
+def _pose_bytes(pose):
+    p, q = pose.position, pose.orientation
+    return struct.pack('7d', p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+
+
+def _content(message):
+    """
+    Return every field of a goal, pose goal or path as bytes, floats to the last bit.
+
+    Not the serialized message: CDR leaves its alignment padding unset, so two copies of
+    one message can serialize to different bytes. Not ``repr``: exact too, but 20x the
+    cost at a thousand goals a second.
+    """
+    frame = message.header.frame_id.encode()
+    if isinstance(message, PointStamped):
+        point = message.point
+        return struct.pack('3d', point.x, point.y, point.z) + frame
+    if isinstance(message, PoseStamped):
+        return _pose_bytes(message.pose) + frame
+    if isinstance(message, Path):
+        parts = [frame, b'\0']
+        for waypoint in message.poses:
+            header = waypoint.header
+            parts += [_pose_bytes(waypoint.pose),
+                      struct.pack('iI', header.stamp.sec, header.stamp.nanosec),
+                      header.frame_id.encode(), b'\0']
+        return b''.join(parts)
+    return repr(message).encode()
 
 
 @dataclass(frozen=True)
@@ -69,10 +102,7 @@ class Request:
         if stamp_is_zero(stamp):
             return cls(now(), None, None, NEW, memory), None
         key = stamp_key(stamp)
-        # The message's text, not its serialized bytes: CDR leaves its alignment padding
-        # unset, so two copies of one message serialize to different bytes. A message's
-        # repr holds every field, floats to the last bit.
-        digest = hashlib.blake2b(repr(message).encode(), digest_size=16).digest()
+        digest = hashlib.blake2b(_content(message), digest_size=16).digest()
         kind, answer = memory.take(key, digest)
         return cls(stamp, key, digest, kind, memory), answer
 

@@ -1,0 +1,123 @@
+"""
+One compiled cache for the kernels, keyed by a digest of every source they are built from.
+
+numba caches a compiled function under its own file's path and checks only that file's
+content when it loads it. Two traps follow. A compiled kernel freezes what it calls and
+the module constants it reads, so an edit to another file (a callee, a limit in
+``limits.py``) or an upgrade that leaves the file itself alone serves stale machine code.
+And the same sources installed at another path (a colcon install space, a read-only
+site-packages, a copy) compile again from nothing.
+
+So the kernels' cache lives in one folder per digest of all ``KERNEL_SOURCES`` and of
+numba's and llvmlite's versions: any change to any of them is a new folder, and every
+copy of the same sources shares one. The folder is under ``$NUMBA_CACHE_DIR/ik_node``
+when that is set, else ``$XDG_CACHE_HOME/ik_node/kernels`` (``~/.cache/ik_node/kernels``);
+where it cannot be written, numba's own locators take over.
+"""
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+__all__ = ['KERNEL_SOURCES', 'kernel_cache_directory', 'kernel_digest', 'register']
+
+_CORE = Path(__file__).resolve().parent
+#: The files, relative to ``ik_node/core``, whose content the compiled kernels depend on:
+#: the kernels' own modules and every ik_node module they import (a test checks it).
+KERNEL_SOURCES = ('kernel.py', 'limits.py')
+#: Digest folders kept beside the one in use; older ones are removed.
+KEPT_DIGESTS = 8
+
+
+@functools.lru_cache(maxsize=None)
+def kernel_digest():
+    """Return the hex digest of the kernel sources and of numba's and llvmlite's versions."""
+    import llvmlite
+    import numba
+    digest = hashlib.sha256(f'numba {numba.__version__} llvmlite {llvmlite.__version__}\n'
+                            .encode())
+    for name in KERNEL_SOURCES:
+        digest.update(f'{name}\n'.encode())
+        digest.update((_CORE / name).read_bytes())
+    return digest.hexdigest()[:24]
+
+
+def kernel_cache_directory():
+    """Return the folder that holds the compiled kernels of these sources."""
+    from numba import config
+    if config.CACHE_DIR:
+        root = Path(config.CACHE_DIR) / 'ik_node'
+    else:
+        base = os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache'
+        root = Path(base) / 'ik_node' / 'kernels'
+    return root / kernel_digest()
+
+
+def _prune(directory):
+    """Remove all but the ``KEPT_DIGESTS`` newest digest folders beside ``directory``."""
+    try:
+        siblings = sorted((path for path in directory.parent.iterdir()
+                           if path.is_dir() and path != directory),
+                          key=lambda path: path.stat().st_mtime, reverse=True)
+        for old in siblings[KEPT_DIGESTS:]:
+            for item in old.iterdir():
+                item.unlink()
+            old.rmdir()
+    except OSError:
+        pass  # another process pruning, or a folder not ours to clean: leave it
+
+
+def register():
+    """
+    Put the digest locator first in numba's list, for the kernel sources only.
+
+    Call before the first ``@njit(cache=True)`` of a kernel module runs. Should numba's
+    internal names ever change, its own locators serve (and may go stale on an edit of
+    another file, as numba's cache always could).
+    """
+    try:
+        from numba.core import caching
+        base, implementation = caching._CacheLocator, caching.CacheImpl
+    except (ImportError, AttributeError):
+        return
+    if any(getattr(cls, '_ik_node', False) for cls in implementation._locator_classes):
+        return
+    files = {str(_CORE / name) for name in KERNEL_SOURCES}
+
+    class DigestCacheLocator(base):
+        """Cache the kernels in the folder of their sources' digest."""
+
+        _ik_node = True
+
+        def __init__(self, py_func, py_file):
+            self._lineno = py_func.__code__.co_firstlineno
+            self._path = kernel_cache_directory()
+
+        def ensure_cache_path(self):
+            fresh = not self._path.exists()
+            super().ensure_cache_path()
+            if fresh:
+                _prune(self._path)
+
+        def get_cache_path(self):
+            return str(self._path)
+
+        def get_source_stamp(self):
+            return kernel_digest()
+
+        def get_disambiguator(self):
+            return str(self._lineno)
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if os.path.realpath(py_file) not in files:
+                return None
+            locator = cls(py_func, py_file)
+            try:
+                locator.ensure_cache_path()
+            except OSError:
+                return None
+            return locator
+
+    implementation._locator_classes.insert(0, DigestCacheLocator)

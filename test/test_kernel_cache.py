@@ -1,0 +1,121 @@
+"""The kernels' compiled cache: one per digest of their sources, shared by every copy."""
+
+import ast
+import json
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import tempfile
+
+from ik_node.core import kernel_cache
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+CORE = ROOT / 'ik_node' / 'core'
+
+_WARM_PROBE = """
+import json, time
+start = time.perf_counter()
+from ik_node.core import kernel
+from ik_node.core.warm import warm_up
+warm_up()
+stats = kernel.solve_goal.stats
+print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_path,
+                  'hits': sum(stats.cache_hits.values()),
+                  'misses': sum(stats.cache_misses.values()), 'module': kernel.__file__}))
+"""
+
+# check_goal reads limits.MAX_GOAL_MAGNITUDE, another file: numba alone would not notice
+# an edit there and would serve the old machine code.
+_CHECK_PROBE = """
+import json
+import numpy as np
+from ik_node.core import kernel
+code = kernel.check_goal(np.array([2e6, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]),
+                         kernel.POSITION, np.zeros(2), np.zeros((3, 3)))
+stats = kernel.check_goal.stats
+print(json.dumps({'code': int(code), 'path': stats.cache_path,
+                  'misses': sum(stats.cache_misses.values())}))
+"""
+
+
+def _kernel_imports(path):
+    """Return the ik_node modules a source file imports, as paths relative to core/."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and (node.module or '').startswith('ik_node.core'):
+            module = node.module.split('.')[2:]
+            names = [alias.name for alias in node.names] if not module else []
+            for name in names or [None]:
+                parts = module + ([name] if name else [])
+                found.add('/'.join(parts) + '.py')
+    return found
+
+
+def test_the_digest_covers_every_module_the_kernels_import():
+    for name in kernel_cache.KERNEL_SOURCES:
+        assert (CORE / name).is_file(), name
+        imported = _kernel_imports(CORE / name)
+        assert imported <= set(kernel_cache.KERNEL_SOURCES) | {'kernel_cache.py'}, imported
+
+
+def _run(site, probe, read_only=False):
+    env = {**os.environ, 'PYTHONPATH': str(site)}
+    command = [sys.executable, '-c', probe]
+    if read_only and os.geteuid() == 0:
+        # Root writes through permission bits: mount the copy read-only instead, in a
+        # mount namespace of the child's own.
+        command = ['unshare', '--mount', 'sh', '-c',
+                   'mount --bind "$0" "$0" && mount -o remount,ro,bind "$0" && exec "$@"',
+                   str(site), *command]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env,
+                          cwd=site.parent)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+@pytest.fixture
+def package_copy():
+    """Copy ik_node to a folder of its own, as an install space or site-packages holds it."""
+    top = Path(tempfile.mkdtemp(prefix='ik_node_copy_'))
+    site = top / 'site'
+    shutil.copytree(ROOT / 'ik_node', site / 'ik_node',
+                    ignore=shutil.ignore_patterns('__pycache__'))
+    yield site
+    for path in [top, *top.rglob('*')]:
+        if path.is_dir():
+            os.chmod(path, 0o755)
+    shutil.rmtree(top, ignore_errors=True)
+
+
+def test_a_copy_elsewhere_read_only_loads_the_kernels_compiled_here(package_copy):
+    """One compile serves the source tree, a colcon install and a read-only copy."""
+    from ik_node.core import kernel  # noqa: F401 - registers the locator in this process
+    from ik_node.core.warm import warm_up
+    warm_up()  # compiled here once (or loaded): the copy must not compile again
+    if os.geteuid() != 0:
+        for path in [package_copy, *package_copy.rglob('*')]:
+            os.chmod(path, 0o555 if path.is_dir() else 0o444)
+    run = _run(package_copy, _WARM_PROBE, read_only=True)
+    assert run['module'].startswith(str(package_copy))
+    assert run['path'] == str(kernel_cache.kernel_cache_directory())
+    assert run['hits'] >= 1 and run['misses'] == 0, run
+    assert not list(package_copy.rglob('__pycache__/*.nb*'))
+
+
+def test_an_edit_to_a_callee_in_another_file_recompiles_the_caller(package_copy):
+    before = _run(package_copy, _CHECK_PROBE)
+    assert before['code'] == 4  # INVALID_POSITION: 2e6 m is past MAX_GOAL_MAGNITUDE (1e6)
+    limits = package_copy / 'ik_node' / 'core' / 'limits.py'
+    text = limits.read_text()
+    assert 'MAX_GOAL_MAGNITUDE = 1e6\n' in text
+    limits.write_text(text.replace('MAX_GOAL_MAGNITUDE = 1e6\n', 'MAX_GOAL_MAGNITUDE = 1e7\n'))
+    after = _run(package_copy, _CHECK_PROBE)
+    try:
+        assert after['code'] == 0, after  # the new limit, compiled anew
+        assert after['path'] != before['path'] and after['misses'] >= 1
+        assert Path(after['path']).parent == Path(before['path']).parent
+    finally:
+        shutil.rmtree(after['path'], ignore_errors=True)
