@@ -63,7 +63,10 @@ case "$command" in
     test)
         setup test
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
-        exec "$VENV/bin/python" -m pytest "$@" ;;
+        # Two workers (pytest-xdist), each on a domain of its own: half the suite waits on
+        # DDS and node start-ups, so two run in about half the time on two cores. A later
+        # -n of yours wins (-n 0: one process).
+        exec "$VENV/bin/python" -m pytest -n 2 "$@" ;;
     fits)
         setup run
         rm -rf ik_node/core/fits && mkdir -p ik_node/core/fits

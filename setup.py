@@ -67,15 +67,17 @@ setup(
     # ROS packages come from rosdep (package.xml) or, off a ROS machine, from the
     # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
     # numba compiles the solver's kernel (ik_node/core/kernel.py); trimesh reads the
-    # collision meshes a URDF names (ik_node/core/collision.py).
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh'],
+    # collision meshes a URDF names (ik_node/core/collision.py): STL, OBJ and PLY itself,
+    # DAE (Collada) through pycollada.
+    install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh', 'pycollada'],
     extras_require={
         # Reachability maps (python -m ik_node reach): the file, its picture, clusters.
         # Extras, not dependencies: the node and the other commands never import them.
         'maps': MAPS,
         'run': MAPS,
-        'test': [*MAPS, 'pytest', 'hypothesis', 'colcon-common-extensions', 'flake8',
-                 'flake8-builtins', 'flake8-comprehensions', 'flake8-docstrings',
+        # pytest-xdist: dev.sh test runs two workers, each on a ROS domain of its own.
+        'test': [*MAPS, 'pytest', 'pytest-xdist', 'hypothesis', 'colcon-common-extensions',
+                 'flake8', 'flake8-builtins', 'flake8-comprehensions', 'flake8-docstrings',
                  'flake8-import-order', 'flake8-quotes', 'pydocstyle'],
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
         # eaik: the UR5's analytic branches, the truth of solve_all; toppra: the reference

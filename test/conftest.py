@@ -86,6 +86,20 @@ def rng():
 # --- ROS: keep DDS on loopback and on a domain of this run's own -------------------------
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+# Under pytest-xdist each worker starts nodes of its own, with the same names and topics:
+# each gets a domain of its own (and a test that needs an empty domain takes
+# ``empty_domain()``), so no worker hears another's nodes.
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+_DOMAINS = 101  # 0 .. 100: domains whose ports never clash on one host
+os.environ['ROS_DOMAIN_ID'] = str((int(os.environ['ROS_DOMAIN_ID']) + 17 * _WORKER) % _DOMAINS)
+
+
+def empty_domain():
+    """Return a domain id that no worker of this run uses."""
+    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+    return str((int(os.environ['ROS_DOMAIN_ID']) + 17 * (workers - _WORKER) + 8) % _DOMAINS)
+
+
 os.environ.setdefault('PYTHONUNBUFFERED', '1')
 
 EXAMPLES = Path(__file__).resolve().parent.parent / 'msg_examples'

@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 
-from conftest import EXAMPLES, spin_until
+from conftest import empty_domain, EXAMPLES, spin_until
 from ik_node.client import IKClient, IKRequestTimeout
 from ik_node.core import forward_kinematics, planar_chain
 import numpy as np
@@ -71,7 +71,7 @@ def test_ik_request_pose_form_on_the_ur5(start_node):
 
 
 def test_ik_request_times_out_without_a_node():
-    env = dict(os.environ, ROS_DOMAIN_ID=str((int(os.environ['ROS_DOMAIN_ID']) + 50) % 101))
+    env = dict(os.environ, ROS_DOMAIN_ID=empty_domain())
     done = _ik_request('1', '1', '--timeout', '0.5', env=env)
     assert done.returncode == 3
     assert 'no ik_node found' in done.stderr

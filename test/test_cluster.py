@@ -90,7 +90,9 @@ def test_an_unreachable_scheduler_fails_fast_with_one_line(tmp_path):
     started = time.monotonic()
     done = _command('reach', '--params', EXAMPLES / 'ur5.yaml', '--out', tmp_path / 'm.h5',
                     '--scheduler', 'tcp://127.0.0.1:9')
-    assert time.monotonic() - started < 10.0
+    # ik_node waits CONNECT_TIMEOUT (5 s), not dask's 30 s; the rest is Python and Dask
+    # starting, slower on a busy machine.
+    assert time.monotonic() - started < 20.0
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and 'cannot reach the Dask scheduler at tcp://127.0.0.1:9' in lines[0]

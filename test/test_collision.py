@@ -29,7 +29,8 @@ def _panda_config(**values):
 
 @pytest.mark.parametrize('mesh_path', MESHES, ids=lambda path: f'{path.parent.name}/{path.stem}')
 def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
-    mesh = trimesh.load(mesh_path)
+    # Read as the node reads it, so the fit checked is the one the node uses (shipped).
+    mesh = trimesh.load(mesh_path, process=False)
     spheres = fit_cached(mesh.vertices, mesh.faces)
     assert 1 <= len(spheres) <= 96
     count = int(mesh.area / 0.002 ** 2)
@@ -66,7 +67,7 @@ def test_the_shipped_robots_fits_come_with_the_package(tmp_path, monkeypatch):
 
 
 def test_fits_are_cached_by_content(tmp_path):
-    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    box = trimesh.creation.box(extents=[0.02, 0.02, 0.02])  # small: the fit is not the point
     first = fit_cached(box.vertices, box.faces, tmp_path)
     assert len(list((tmp_path / 'spheres').glob('*.npy'))) == 1
     np.testing.assert_array_equal(fit_cached(box.vertices, box.faces, tmp_path), first)
@@ -284,6 +285,19 @@ def test_a_urdf_whose_meshes_are_missing_names_the_first_and_the_ways_out(tmp_pa
         'collision_check: false' in message
     assert _panda_config(urdf_file=str(tmp_path / 'panda.urdf'),
                          collision_check=False).chain.dof == 7
+
+
+def test_a_mesh_in_a_package_not_installed_names_the_link_the_file_and_the_ways_out(tmp_path):
+    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/',
+                                          'package://example_robot_data_nowhere/meshes/')
+    (tmp_path / 'panda.urdf').write_text(text)
+    with pytest.raises(CollisionError) as error:
+        _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
+    message = str(error.value)
+    for fragment in ("link 'panda_link0'", 'example_robot_data_nowhere/meshes/link0.stl',
+                     'is not installed', 'install the package', 'collision_spheres_file',
+                     'collision_check: false'):
+        assert fragment in message, message
 
 
 @pytest.mark.parametrize('content, fragment', [

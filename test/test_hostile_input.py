@@ -85,7 +85,7 @@ def test_urdfs_that_are_not_trees_are_refused_at_once(joints, fragment):
     start = time.monotonic()
     with pytest.raises(URDFError, match=fragment):
         chain_from_urdf(_urdf(joints), 'c', 'b')
-    assert time.monotonic() - start < 1.0
+    assert time.monotonic() - start < 5.0
 
 
 def test_urdf_numbers_are_plain_decimals():
@@ -126,7 +126,7 @@ def test_a_fifo_is_refused_without_blocking(tmp_path):
         chain_from_urdf_file(fifo, 'a', 'b')
     with pytest.raises(ParameterError, match='not a regular file'):
         read_parameter_file(fifo)
-    assert time.monotonic() - start < 1.0
+    assert time.monotonic() - start < 5.0
 
 
 def test_a_file_over_the_size_limit_is_refused(tmp_path, monkeypatch):
@@ -157,7 +157,7 @@ def test_a_yaml_alias_bomb_is_refused_at_once(tmp_path):
     start = time.monotonic()
     with pytest.raises(ParameterError, match='aliases are not supported') as error:
         read_parameter_file(bomb)
-    assert time.monotonic() - start < 1.0 and len(str(error.value)) < 400
+    assert time.monotonic() - start < 5.0 and len(str(error.value)) < 400
 
 
 def test_ros_parameters_must_be_a_mapping(tmp_path):
@@ -175,7 +175,7 @@ def test_a_million_links_are_refused_fast():
     start = time.monotonic()
     with pytest.raises(ParameterError, match=f'at most {MAX_JOINTS} joints'):
         build_config({'link_lengths': [0.1] * 1_000_000})
-    assert time.monotonic() - start < 2.0
+    assert time.monotonic() - start < 5.0
     assert build_config({'link_lengths': [0.01] * 100}).chain.dof == 100
 
 

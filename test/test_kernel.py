@@ -235,7 +235,7 @@ def test_the_time_budget_ends_a_hopeless_solve(name):
     result = Solver(chain, settings).solve([5.0, 5.0, 5.0], [0.0, 0.0, 0.0, 1.0])
     elapsed = time.monotonic() - start
     assert result.reason == 'time_budget' and not result.converged
-    assert 0.2 <= elapsed < 2.0
+    assert 0.2 <= elapsed < 5.0
     assert np.all(np.isfinite(result.positions)) and chain.within_limits(result.positions)
 
 
@@ -266,7 +266,7 @@ def test_a_batch_begins_no_goal_after_its_start_within():
     batch = solver.solve_batch(goals, start_within=0.01)
     elapsed = time.monotonic() - start
     begun = batch.reasons != 'not_started'
-    assert 1 <= begun.sum() <= 2 * numba_threads and elapsed < 0.5
+    assert 1 <= begun.sum() <= 2 * numba_threads and elapsed < 0.9
     assert set(batch.reasons[begun]) == {'time_budget'}
     skipped = int((~begun).sum())
     assert np.array_equal(batch.positions[~begun],

@@ -6,8 +6,10 @@ from ik_node.conversions import status_values
 from ik_node.core import forward_kinematics, matrix_to_quaternion
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
+import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
+import trimesh
 from visualization_msgs.msg import Marker, MarkerArray
 
 _LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -150,3 +152,68 @@ def test_a_urdf_with_missing_meshes_is_refused_at_start_with_the_ways_out(tmp_pa
     output = done.stdout + done.stderr
     assert 'missing/link0.stl' in output and 'collision_spheres_file' in output and \
         'collision_check: false' in output
+
+
+# Every mesh format a ROS URDF uses, each written by the test itself with trimesh.
+MESH_FORMATS = ('stl', 'stl_ascii', 'dae', 'obj', 'ply')
+
+
+def _write_mesh(mesh, folder, kind):
+    path = folder / f'link_{kind}.{kind.split("_")[0]}'
+    if kind == 'stl_ascii':
+        path.write_text(trimesh.exchange.stl.export_stl_ascii(mesh))
+    else:
+        mesh.export(path)
+    return path
+
+
+def _arm_of_meshes(folder, kinds):
+    """Write a URDF: a serial arm whose link i has a small box mesh in format kinds[i]."""
+    links, joints = ['<link name="base"/>'], []
+    for index, kind in enumerate(kinds):
+        mesh = trimesh.creation.box(extents=[0.02, 0.02, 0.04 + 0.01 * index])
+        mesh.apply_translation([0.0, 0.0, 0.1])
+        path = _write_mesh(mesh, folder, kind)
+        links.append(f'<link name="link{index}"><collision><geometry><mesh '
+                     f'filename="file://{path}"/></geometry></collision></link>')
+        parent = 'base' if index == 0 else f'link{index - 1}'
+        joints.append(f'<joint name="joint{index}" type="revolute"><parent link="{parent}"/>'
+                      f'<child link="link{index}"/><origin xyz="0 0 {0.2 if index else 0}"/>'
+                      f'<axis xyz="{"0 0 1" if index % 2 == 0 else "0 1 0"}"/>'
+                      f'<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>')
+    urdf = folder / 'arm.urdf'
+    urdf.write_text('<robot name="formats">' + ''.join(links + joints) + '</robot>')
+    return urdf
+
+
+@pytest.mark.parametrize('kind', MESH_FORMATS)
+def test_each_mesh_format_is_read_to_the_same_vertices(tmp_path, kind):
+    from ik_node.core.collision import _load_mesh
+    mesh = trimesh.creation.box(extents=[0.02, 0.03, 0.04])
+    vertices, faces = _load_mesh(_write_mesh(mesh, tmp_path, kind), 'link', np.ones(3))
+    # Every format may order or repeat vertices its own way: compare the triangles.
+    expected = np.sort(np.round(mesh.vertices[mesh.faces], 6).reshape(-1, 9), axis=0)
+    read = np.sort(np.round(vertices[faces], 6).reshape(-1, 9), axis=0)
+    assert read.shape == expected.shape
+    assert np.allclose(np.sort(read.reshape(-1, 3), axis=0),
+                       np.sort(expected.reshape(-1, 3), axis=0), atol=1e-6)
+
+
+def test_the_node_starts_on_an_arm_of_every_mesh_format(start_node, ros_node, tmp_path):
+    urdf = _arm_of_meshes(tmp_path, MESH_FORMATS)
+    process, client = start_node('-p', f'urdf_file:={urdf}', '-p', 'base_link:=base',
+                                 '-p', f'tip_link:=link{len(MESH_FORMATS) - 1}',
+                                 '-p', 'collision_check:=true')
+    config = build_config({'urdf_file': str(urdf), 'base_link': 'base',
+                           'tip_link': f'link{len(MESH_FORMATS) - 1}',
+                           'collision_check': True})
+    assert config.collision_check == 'self'
+    assert sorted(config.collision.link_names) == [f'link{i}' for i in range(len(MESH_FORMATS))]
+    rng = np.random.default_rng(7)
+    free = [q for q in config.chain.random_configurations(rng, 50)
+            if config.solver.collisions(q[None])[0] is None]
+    position = forward_kinematics(config.chain, free[0])[:3, 3]
+    answer = client.solve(position, timeout=10.0)
+    assert answer.converged and answer.values['collision_check'] == 'self', answer.values
+    code, output = process.stop()
+    assert f'on {len(MESH_FORMATS)} links from URDF collision geometry' in output, output

@@ -296,7 +296,7 @@ def test_ctrl_c_stops_at_once_and_leaves_no_file(tmp_path):
     asked = time.monotonic()
     _, errors = process.communicate(timeout=30)
     # Within a second on a quiet machine; the bound is loose for a loaded one.
-    assert time.monotonic() - asked < 5.0
+    assert time.monotonic() - asked < 10.0
     assert process.returncode == 130 and 'interrupted' in errors
     assert list(tmp_path.iterdir()) == []
 

@@ -415,9 +415,13 @@ def _link_spheres(element, resolve, cache):
         elif shape.tag == 'mesh':
             filename = shape.get('filename') or ''
             scale = np.array(_positive(shape.get('scale', '1 1 1'), 3, f'mesh scale of {what}'))
-            path = resolve(filename)
+            try:
+                path = resolve(filename)
+            except IKError as error:  # a package:// path whose package is not installed
+                raise MissingMesh(filename, link, f'cannot be found: {error}') from None
             if not Path(path).exists():
-                raise MissingMesh(filename, path, link)
+                raise MissingMesh(filename, link,
+                                  f'not found (looked at {shorten(str(path))})')
             fitted = fit_cached(*_load_mesh(path, link, scale), cache)
         else:
             raise CollisionError(f'{what} has geometry <{shorten_text(shape.tag)}>; geometries '
@@ -430,12 +434,12 @@ def _link_spheres(element, resolve, cache):
 class MissingMesh(CollisionError):
     """A mesh a URDF names cannot be found."""
 
-    def __init__(self, filename, path, link):
-        """Name the file and the two ways out."""
+    def __init__(self, filename, link, problem):
+        """Name the file, the link, what went wrong and the ways out."""
         super().__init__(
-            f'collision mesh {shorten(filename)} of link {shorten(link)} not found (looked '
-            f'at {shorten(str(path))}); give the robot a sphere file (collision_spheres_file) '
-            f'or turn checking off (collision_check: false)')
+            f'collision mesh {shorten(filename)} of link {shorten(link)} {problem}; install '
+            f'the package or put the mesh there, give the robot a sphere file '
+            f'(collision_spheres_file), or turn checking off (collision_check: false)')
 
 
 def _joint_motion(joint, value):
