@@ -21,8 +21,18 @@ def _goal(sec, nanosec, x=1.0):
     return message
 
 
+class _NodeClock:
+    """Stands for a node's rclpy clock: ``now().to_msg()``."""
+
+    def now(self):
+        return self
+
+    def to_msg(self):
+        return Time(sec=7, nanosec=7)
+
+
 def _arrive(memory, message):
-    return Request.arrived(memory, message, lambda: Time(sec=7, nanosec=7))
+    return Request.arrived(memory, message, _NodeClock())
 
 
 def _path(z=0.0, frame=''):

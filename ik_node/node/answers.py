@@ -28,7 +28,8 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import stamp_is_zero, stamp_key
 from nav_msgs.msg import Path
 
-__all__ = ['ANSWER_MEMORY_SECONDS', 'ANSWER_MEMORY_SIZE', 'AnswerMemory', 'Request']
+__all__ = ['ANSWER_MEMORY_SECONDS', 'ANSWER_MEMORY_SIZE', 'AnswerMemory', 'IN_FLIGHT', 'NEW',
+           'Request', 'REPEAT', 'STAMP_REUSED']
 
 #: Requests remembered per topic: the last this many, or those of the last
 #: ``ANSWER_MEMORY_SECONDS``, whichever are fewer.
@@ -79,7 +80,7 @@ class Request:
     :param key: ``stamp_key`` of a set stamp, None for an unset one
     :param digest: digest of the request's content (None for an unset stamp)
     :param kind: ``'new'``, ``'stamp_reused'``, ``'in_flight'`` or ``'repeat'``
-    :param memory: the ``AnswerMemory`` of its topic
+    :param memory: the ``AnswerMemory`` of its topic (None: not remembered)
     """
 
     stamp: Time
@@ -89,30 +90,39 @@ class Request:
     memory: 'AnswerMemory'
 
     @classmethod
-    def arrived(cls, memory, message, now):
+    def arrived(cls, memory, message, clock):
         """
         Return the request a message makes, and the stored answer if it is a repeat.
 
         :param memory: the ``AnswerMemory`` of the topic it came on
         :param message: a stamped goal or path message
-        :param now: a callable returning the node's time as ``builtin_interfaces/Time``
+        :param clock: the node's ``rclpy`` clock, which stamps an unset stamp's answer
         :return: (``Request``, stored answer or None)
         """
         stamp = message.header.stamp
         if stamp_is_zero(stamp):
-            return cls(now(), None, None, NEW, memory), None
+            return cls.unremembered(message, clock), None
         key = stamp_key(stamp)
         digest = hashlib.blake2b(_content(message), digest_size=16).digest()
         kind, answer = memory.take(key, digest)
         return cls(stamp, key, digest, kind, memory), answer
 
+    @classmethod
+    def unremembered(cls, message, clock):
+        """Return a message's request as one that is never remembered (never a repeat)."""
+        stamp = message.header.stamp
+        return cls(clock.now().to_msg() if stamp_is_zero(stamp) else stamp, None, None, NEW,
+                   None)
+
     def answered(self, answer):
         """Remember the (publisher, serialized message) pairs published as the answer."""
-        self.memory.answered(self.key, self.digest, answer)
+        if self.memory is not None:
+            self.memory.answered(self.key, self.digest, answer)
 
     def forget(self):
         """Forget this request (it was dropped), so that a resend of it is solved."""
-        self.memory.forget(self.key, self.digest)
+        if self.memory is not None:
+            self.memory.forget(self.key, self.digest)
 
 
 class AnswerMemory:

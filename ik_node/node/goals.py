@@ -15,20 +15,15 @@ import time
 
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import (goal_from_point, goal_from_pose, joint_state, markers,
-                                 obstacle_markers, sphere_markers, stamp_is_zero)
+                                 obstacle_markers, sphere_markers)
 from ik_node.core import GoalError
-from ik_node.node.answers import AnswerMemory, IN_FLIGHT, NEW, REPEAT, Request
+from ik_node.node.answers import AnswerMemory, IN_FLIGHT, REPEAT, Request
 from ik_node.node.topics import INLINE_SECONDS, QUEUE_DEPTH, topic_qos
 import numpy as np
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-__all__ = ['answer_stamp', 'GoalServer']
-
-
-def answer_stamp(node, stamp):
-    """Return a request's stamp, or now for an unset one: the key its answer carries."""
-    return node.get_clock().now().to_msg() if stamp_is_zero(stamp) else stamp
+__all__ = ['GoalServer']
 
 
 def _parse_point(message, chain):
@@ -107,12 +102,14 @@ class GoalServer:
     def _serve(self, subscription, memory, first, parse):
         """Check a goal, and every goal queued behind it, and queue them for the solver."""
         config = self._robot.config
-        goals = []
+        goals, taken = [], []
         messages = [first]
+        clock = self._node.get_clock()
         try:
             messages = _drain(subscription, first)
             for message in messages:
-                request, answer = Request.arrived(memory, message, self._now)
+                request, answer = Request.arrived(memory, message, clock)
+                taken.append(request)
                 if request.kind == REPEAT:
                     self._diagnostics.repeat(request, answer)
                     continue
@@ -128,13 +125,11 @@ class GoalServer:
                 goals.append((config, request, position, orientation))
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
             reason = self._diagnostics.report_failure('taking a goal')
+            for request in taken:
+                request.forget()  # none is queued: a resend of any is solved
             for message in messages:
-                request = Request(answer_stamp(self._node, message.header.stamp), None, None,
-                                  NEW, memory)
-                self._diagnostics.refuse(config, request, f'internal error: {reason}',
-                                         'internal_error')
-            for _, request, _, _ in goals:
-                request.forget()
+                self._diagnostics.refuse(config, Request.unremembered(message, clock),
+                                         f'internal error: {reason}', 'internal_error')
             return
         self._queue.extend(goals)
         # Past QUEUE_DEPTH goals waiting, the oldest go, as the middleware's keep-last
@@ -143,9 +138,6 @@ class GoalServer:
             self._queue.popleft()[1].forget()
             self._diagnostics.report.dropped()
         self._solve_chunk()
-
-    def _now(self):
-        return self._node.get_clock().now().to_msg()
 
     def _solve_chunk(self):
         """Solve the queued goals on the executor's thread for a while, or hand them over."""

@@ -11,8 +11,7 @@ import threading
 from ik_node.conversions import joint_trajectory, waypoints_from_path
 from ik_node.core import GoalError
 from ik_node.core.path import solve_path
-from ik_node.node.answers import AnswerMemory, IN_FLIGHT, NEW, REPEAT, Request
-from ik_node.node.goals import answer_stamp
+from ik_node.node.answers import AnswerMemory, IN_FLIGHT, REPEAT, Request
 from ik_node.node.topics import PATH_QUEUE_DEPTH, topic_qos
 from nav_msgs.msg import Path
 from trajectory_msgs.msg import JointTrajectory
@@ -57,8 +56,9 @@ class PathServer:
         config = self._robot.config
         diagnostics = self._diagnostics
         request = None
+        clock = self._node.get_clock()
         try:
-            request, answer = Request.arrived(self._answers, message, self._now)
+            request, answer = Request.arrived(self._answers, message, clock)
             if request.kind == REPEAT:
                 diagnostics.repeat(request, answer)
                 return
@@ -83,14 +83,10 @@ class PathServer:
                                    remember=False)
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
             reason = diagnostics.report_failure('taking a path')
-            if request is None:
-                request = Request(answer_stamp(self._node, message.header.stamp), None, None,
-                                  NEW, self._answers)
-            diagnostics.refuse(config, request, f'internal error: {reason}', 'internal_error',
-                               path=True, remember=False)
-
-    def _now(self):
-        return self._node.get_clock().now().to_msg()
+            if request is not None:
+                request.forget()
+            diagnostics.refuse(config, Request.unremembered(message, clock),
+                               f'internal error: {reason}', 'internal_error', path=True)
 
     def _solve_paths(self):
         """Solve queued paths until the node is destroyed: the path thread's loop."""
