@@ -68,8 +68,10 @@ setup(
     # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
     # numba compiles the solver's kernel (ik_node/core/kernel.py); trimesh reads the
     # collision meshes a URDF names (ik_node/core/collision.py): STL, OBJ and PLY itself,
-    # DAE (Collada) through pycollada.
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh', 'pycollada'],
+    # DAE (Collada) through pycollada; fast-simplification makes the inside test of a
+    # fine mesh's fit cheap (ik_node/core/spheres.py; without it the fit is slower, as exact).
+    install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh', 'pycollada',
+                      'fast-simplification'],
     extras_require={
         # Reachability maps (python -m ik_node reach): the file, its picture, clusters.
         # Extras, not dependencies: the node and the other commands never import them.

@@ -45,6 +45,21 @@ def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
     assert np.all(spheres[:, :3] + spheres[:, 3:] <= high + 0.03)
 
 
+def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
+    from ik_node.core.spheres import INSIDE_FACES
+    mesh = trimesh.creation.capsule(height=0.06, radius=0.02, count=[48, 48])
+    assert len(mesh.faces) > INSIDE_FACES
+    spheres = fit_spheres(mesh.vertices, mesh.faces)
+    samples, _ = trimesh.sample.sample_surface(mesh, int(mesh.area / 0.002 ** 2), seed=7)
+    points = np.vstack([mesh.vertices, samples])
+    outside = np.min(np.linalg.norm(points[:, None] - spheres[None, :, :3], axis=-1)
+                     - spheres[None, :, 3], axis=1)
+    assert outside.max() <= 0.0, f'{np.sum(outside > 0)} points outside every sphere'
+    low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    assert np.all(spheres[:, :3] - spheres[:, 3:] >= low - 0.03)
+    assert np.all(spheres[:, :3] + spheres[:, 3:] <= high + 0.03)
+
+
 def test_a_box_is_covered_by_few_spheres_that_stay_close():
     box = trimesh.creation.box(extents=[0.2, 0.1, 0.05])
     spheres = fit_spheres(box.vertices, box.faces)

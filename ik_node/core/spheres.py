@@ -8,7 +8,9 @@ The fit (deterministic, numpy only):
    vertices, so a sphere set that covers the vertices, grown by that much, covers the
    whole surface, not only samples of it.
 2. Candidate centres are the points of a grid that lie inside the mesh (generalized
-   winding number, robust to small holes). A candidate at depth d below the surface
+   winding number, robust to small holes; for a mesh of more than ``INSIDE_FACES``
+   triangles, of a copy simplified to that many, which only chooses candidates: the
+   cover below is still of the whole surface). A candidate at depth d below the surface
    gets radius d + ``excess``: its ball reaches at most ``excess`` beyond the surface,
    so the union never bulges far past the geometry.
 3. Greedy set cover picks the candidate that covers the most uncovered vertices until
@@ -41,6 +43,10 @@ MOST_SPHERES = 64
 _AREA_PER_SPHERE = 0.003
 # Grid candidates along the longest side of the geometry's box.
 _GRID = 20
+#: Most triangles the inside test of the grid runs on; a finer mesh is simplified first
+#: (its winding numbers cost a grid point times a triangle: 50,000 triangles took minutes
+#: and gigabytes, a copy of 2,000 a second).
+INSIDE_FACES = 2000
 _SMALLEST_SPACING = 0.003
 #: Fits that come with the package: those of the shipped robots (``bash dev.sh fits``
 #: writes them anew after the fit changes; a test says when they are stale).
@@ -86,6 +92,22 @@ def winding_numbers(points, vertices, faces):
     return total / (2.0 * math.pi)
 
 
+def _inside_proxy(vertices, faces):
+    """Return the mesh, or for more than ``INSIDE_FACES`` triangles a simplified copy."""
+    if len(faces) <= INSIDE_FACES:
+        return vertices, faces
+    try:
+        import fast_simplification
+    except ImportError:  # a ROS install without it (no rosdep key): slower, as exact
+        return vertices, faces
+    simple_vertices, simple_faces = fast_simplification.simplify(
+        vertices.astype(np.float32), faces.astype(np.int32),
+        target_reduction=1.0 - INSIDE_FACES / len(faces))
+    if not len(simple_faces):
+        return vertices, faces
+    return np.asarray(simple_vertices, dtype=float), np.asarray(simple_faces, dtype=np.int64)
+
+
 def _subdivide(vertices, faces, edge):
     """Return the vertices of the surface split until no edge is longer than ``edge``."""
     import trimesh
@@ -118,7 +140,7 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     axes = [np.arange(lo + 0.5 * spacing, hi, spacing) if hi - lo > spacing else
             np.array([0.5 * (lo + hi)]) for lo, hi in zip(low, high)]
     grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
-    inside = grid[np.abs(winding_numbers(grid, vertices, faces)) > 0.5]
+    inside = grid[np.abs(winding_numbers(grid, *_inside_proxy(vertices, faces))) > 0.5]
     if not len(inside):
         # Too thin for the grid (or open): one sphere about the middle covers it.
         inside = 0.5 * (low + high)[None]
