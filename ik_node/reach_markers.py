@@ -44,11 +44,16 @@ def main(argv=None):
     from visualization_msgs.msg import MarkerArray
     rclpy.init(args=['reach_markers', *arguments])
     node = rclpy.create_node('reach_markers')
-    publisher = node.create_publisher(MarkerArray, TOPIC, latched_qos())
-    publisher.publish(reachability_markers(reach_map.centres, reach_map.index,
-                                           reach_map.resolution, reach_map.base_frame,
-                                           node.get_clock().now().to_msg()))
-    node.get_logger().info(f'published {len(reach_map.index)} voxels of {options.map} on '
-                           f'{TOPIC} in frame {reach_map.base_frame}')
+    try:
+        publisher = node.create_publisher(MarkerArray, TOPIC, latched_qos())
+        publisher.publish(reachability_markers(reach_map.centres, reach_map.index,
+                                               reach_map.resolution, reach_map.base_frame,
+                                               node.get_clock().now().to_msg()))
+        node.get_logger().info(f'published {len(reach_map.index)} voxels of {options.map} '
+                               f'on {TOPIC} in frame {reach_map.base_frame}')
+    except KeyboardInterrupt:  # Ctrl-C before the spin: as clean an exit as during it
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 0
     spin_until_shutdown(node)
     return 0

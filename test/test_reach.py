@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import select
 import signal
 import subprocess
 import sys
@@ -383,8 +384,15 @@ def test_reach_markers_publishes_the_map_latched_for_rviz(ros_node, tmp_path):
     process = subprocess.Popen([str(Path(sys.executable).with_name('reach_markers')), str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        # Subscribe only once it has published: transient local hands over what came before.
-        time.sleep(2.0)
+        # Subscribe only once it has published (it says so): transient local hands over
+        # what came before.
+        said = ''
+        deadline = time.monotonic() + 60
+        while 'published' not in said and process.poll() is None and \
+                time.monotonic() < deadline:
+            if select.select([process.stderr], [], [], 0.1)[0]:
+                said += process.stderr.readline()
+        assert 'published' in said, said
         received = []
         subscription = ros_node.create_subscription(MarkerArray, 'reachability',
                                                     received.append, latched_qos())

@@ -88,6 +88,9 @@ def main(args=None):
         rclpy.logging.get_logger('ik_node').error(f'cannot start: {error}')
         rclpy.try_shutdown()
         return 1
+    except KeyboardInterrupt:  # Ctrl-C while starting (a fit, a compile): a clean exit
+        rclpy.try_shutdown()
+        return 0
     spin_until_shutdown(node)
     return 0
 
