@@ -173,11 +173,14 @@ def test_a_resent_request_is_answered_identically_and_solved_once(start_node, ro
             assert len(mine_answers) == 3 and len(set(mine_answers)) == 1, topic
             answer = deserialize_message(mine_answers[0], kind)
             ends.append(answer.position if kind is JointState else answer.points[-1].positions)
-        # One solve each: the counts since start say 3 served (the probes are refused).
-        assert spin_until(ros_node, lambda: reports and status_values(
-            reports[-1].status[0])['goals_served_total'] == '3', 5)
-        # The 6 copies are counted (and any copies of start_node's probes).
-        assert sum(int(status_values(r.status[0])['requests_repeated']) for r in reports) >= 6
+        # The 6 copies are counted (and any copies of start_node's probes), each in the
+        # report of the second it came in; one solve each: 3 served since start (the
+        # probes are refused, not served).
+
+        def repeats():
+            return sum(int(status_values(r.status[0])['requests_repeated']) for r in reports)
+        assert spin_until(ros_node, lambda: repeats() >= 6, 10), repeats()
+        assert status_values(reports[-1].status[0])['goals_served_total'] == '3'
         # A fresh path starts where the first answer to the last path ended: the state
         # moved once, not once a copy.
         from ik_node.client import IKClient
