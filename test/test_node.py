@@ -849,3 +849,34 @@ def test_a_path_starts_from_where_the_robot_is(start_node, ros_node):
         assert len(answer.trajectory.points) == 11
     finally:
         ros_node.destroy_publisher(publisher)
+
+
+def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, ros_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ik_node.node import QUEUE_DEPTH
+    _, client = start_node()
+    # A 1000-link arm 1 m long and a goal 5 m away: a 10 s solve on the solver thread,
+    # while the executor takes every goal that comes and queues it.
+    long_solve = [Parameter('link_lengths', value=[0.001] * 1000),
+                  Parameter('timeout', value=10.0), Parameter('max_restarts', value=100000),
+                  Parameter('max_iterations', value=100000)]
+    assert _set_parameters(ros_node, long_solve, atomically=True)[0].successful
+    reports = []
+    subscription = ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda array: reports.extend(
+            status for status in array.status if status.name == '/ik_node'), 10)
+    try:
+        blocker = client.solve_async([5.0, 0.0])
+        spin_until(ros_node, lambda: False, 1.0)
+        flood = [client.solve_async([0.5, 0.002 * index]) for index in range(QUEUE_DEPTH + 50)]
+
+        def dropped():
+            return sum(int(status_values(s)['goals_dropped']) for s in reports)
+        assert spin_until(ros_node, lambda: dropped() >= 50, 20.0), dropped()
+        assert spin_until(ros_node, lambda: blocker.done() and flood[-1].done(), 60.0)
+        # The newest goals are the ones kept and answered.
+        assert flood[-1].result().converged, flood[-1].result().values
+        assert dropped() == 50
+        assert int(status_values(reports[-1])['goals_dropped_total']) == 50
+    finally:
+        ros_node.destroy_subscription(subscription)
