@@ -27,29 +27,8 @@ def _panda_config(**values):
 
 # --- the fit ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('mesh_path', MESHES, ids=lambda path: f'{path.parent.name}/{path.stem}')
-def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
-    # Read as the node reads it, so the fit checked is the one the node uses (shipped).
-    mesh = trimesh.load(mesh_path, process=False)
-    spheres = fit_cached(mesh.vertices, mesh.faces)
-    assert 1 <= len(spheres) <= 96
-    count = int(mesh.area / 0.002 ** 2)
-    samples, _ = trimesh.sample.sample_surface(mesh, count, seed=7)
-    points = np.vstack([mesh.vertices, samples])
-    outside = np.min(np.linalg.norm(points[:, None] - spheres[None, :, :3], axis=-1)
-                     - spheres[None, :, 3], axis=1)
-    assert outside.max() <= 0.0, f'{np.sum(outside > 0)} points outside every sphere'
-    # Little excess: no sphere reaches more than 3 cm beyond the mesh's box.
-    low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-    assert np.all(spheres[:, :3] - spheres[:, 3:] >= low - 0.03)
-    assert np.all(spheres[:, :3] + spheres[:, 3:] <= high + 0.03)
-
-
-def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
-    from ik_node.core.spheres import INSIDE_FACES
-    mesh = trimesh.creation.capsule(height=0.06, radius=0.02, count=[48, 48])
-    assert len(mesh.faces) > INSIDE_FACES
-    spheres = fit_spheres(mesh.vertices, mesh.faces)
+def _assert_covered_closely(mesh, spheres):
+    """Every vertex and 2 mm samples of the surface inside a sphere; none 3 cm beyond."""
     samples, _ = trimesh.sample.sample_surface(mesh, int(mesh.area / 0.002 ** 2), seed=7)
     points = np.vstack([mesh.vertices, samples])
     outside = np.min(np.linalg.norm(points[:, None] - spheres[None, :, :3], axis=-1)
@@ -58,6 +37,22 @@ def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
     low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     assert np.all(spheres[:, :3] - spheres[:, 3:] >= low - 0.03)
     assert np.all(spheres[:, :3] + spheres[:, 3:] <= high + 0.03)
+
+
+@pytest.mark.parametrize('mesh_path', MESHES, ids=lambda path: f'{path.parent.name}/{path.stem}')
+def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
+    # Read as the node reads it, so the fit checked is the one the node uses (shipped).
+    mesh = trimesh.load(mesh_path, process=False)
+    spheres = fit_cached(mesh.vertices, mesh.faces)
+    assert 1 <= len(spheres) <= 96
+    _assert_covered_closely(mesh, spheres)
+
+
+def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
+    from ik_node.core.spheres import INSIDE_FACES
+    mesh = trimesh.creation.capsule(height=0.06, radius=0.02, count=[48, 48])
+    assert len(mesh.faces) > INSIDE_FACES
+    _assert_covered_closely(mesh, fit_spheres(mesh.vertices, mesh.faces))
 
 
 def test_a_box_is_covered_by_few_spheres_that_stay_close():

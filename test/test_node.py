@@ -24,6 +24,9 @@ import yaml
 pytestmark = pytest.mark.ros
 
 DEFAULT_CHAIN = planar_chain([1.0, 1.0, 1.0])
+# A 1000-link arm 1 m long: a goal 5 m away with restarts without end is a 10 s solve.
+LONG_SOLVE = [Parameter('link_lengths', value=[0.001] * 1000), Parameter('timeout', value=10.0),
+              Parameter('max_restarts', value=100000), Parameter('max_iterations', value=100000)]
 
 
 def _reached(chain, answer):
@@ -442,11 +445,7 @@ def test_hostile_chains_are_refused_and_the_old_chain_serves(start_node, ros_nod
 
 def test_parameter_calls_are_answered_during_a_long_solve(start_node, ros_node):
     _, client = start_node()
-    # A 1000-link arm 1 m long, a goal 5 m away, restarts without end: a 10 s solve.
-    long_solve = [Parameter('link_lengths', value=[0.001] * 1000),
-                  Parameter('timeout', value=10.0), Parameter('max_restarts', value=100000),
-                  Parameter('max_iterations', value=100000)]
-    assert _set_parameters(ros_node, long_solve, atomically=True)[0].successful
+    assert _set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
     future = client.solve_async([5.0, 0.0])
     spin_until(ros_node, lambda: False, 1.0)
     start = time.monotonic()
@@ -855,12 +854,9 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
     from diagnostic_msgs.msg import DiagnosticArray
     from ik_node.node import QUEUE_DEPTH
     _, client = start_node()
-    # A 1000-link arm 1 m long and a goal 5 m away: a 10 s solve on the solver thread,
-    # while the executor takes every goal that comes and queues it.
-    long_solve = [Parameter('link_lengths', value=[0.001] * 1000),
-                  Parameter('timeout', value=10.0), Parameter('max_restarts', value=100000),
-                  Parameter('max_iterations', value=100000)]
-    assert _set_parameters(ros_node, long_solve, atomically=True)[0].successful
+    # A 10 s solve on the solver thread, while the executor takes every goal that comes
+    # and queues it.
+    assert _set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
     reports = []
     subscription = ros_node.create_subscription(
         DiagnosticArray, '/diagnostics', lambda array: reports.extend(
