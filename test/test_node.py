@@ -656,6 +656,21 @@ def test_the_urdf_comes_from_robot_description_as_robot_state_publisher_shares_i
         ros_node.destroy_publisher(publisher)
 
 
+def _seeded_once_seen(client, publisher, names, positions, goal, seed_words, timeout=30.0):
+    """
+    Publish a joint state until the node has it: until a goal's answer names this seed.
+
+    joint_states and goal are two topics, with no order between them: a goal sent right
+    after a joint state may be taken first. Return the answer that names the seed.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        publisher.publish(JointState(name=names, position=positions))
+        answer = client.solve(goal, timeout=10.0)
+        if answer.values['seed'] == seed_words or time.monotonic() > deadline:
+            return answer
+
+
 def test_goals_start_from_where_the_robot_is(start_node, ros_node):
     _, client = start_node('-p', 'seed:=joint_states')
     publisher = ros_node.create_publisher(JointState, 'joint_states', 10)
@@ -664,21 +679,18 @@ def test_goals_start_from_where_the_robot_is(start_node, ros_node):
         here = [0.3, -0.4, 0.5]
         goal = forward_kinematics(DEFAULT_CHAIN, here)[:2, 3].tolist()
 
-        def publish(names, positions):
-            publisher.publish(JointState(name=names, position=positions))
-            spin_until(ros_node, lambda: False, 0.3)
         answer = client.solve(goal, timeout=10.0)
         assert answer.values['seed'].startswith('initial (no joint_states received')
-        publish(['gripper', 'joint3', 'joint1', 'joint2'], [0.01, here[2], here[0], here[1]])
-        answer = client.solve(goal, timeout=10.0)
+        answer = _seeded_once_seen(client, publisher, ['gripper', 'joint3', 'joint1', 'joint2'],
+                                   [0.01, here[2], here[0], here[1]], goal, 'joint_states')
         # Started where the robot is, which already meets the goal: no iteration needed.
         assert answer.values['seed'] == 'joint_states' and answer.values['iterations'] == '0'
         assert np.allclose(answer.solution.position, here)
-        publish(['joint1', 'joint2'], [0.0, 0.0])
-        answer = client.solve([1.2, 0.8], timeout=10.0)
+        answer = _seeded_once_seen(client, publisher, ['joint1', 'joint2'], [0.0, 0.0],
+                                   [1.2, 0.8], 'previous (joint_states lacks joint3)')
         assert answer.values['seed'] == 'previous (joint_states lacks joint3)', answer.values
-        publish(['joint1', 'joint2', 'joint3'], here)
-        spin_until(ros_node, lambda: False, 1.2)
+        publisher.publish(JointState(name=['joint1', 'joint2', 'joint3'], position=here))
+        spin_until(ros_node, lambda: False, 2.5)  # taken within 1.5 s, then over 1 s old
         answer = client.solve([1.2, 0.8], timeout=10.0)
         assert answer.values['seed'] == 'previous (joint_states older than 1 s)', answer.values
         assert _set_parameters(ros_node, [Parameter('seed', value='initial')])[0].successful
@@ -838,9 +850,9 @@ def test_a_path_starts_from_where_the_robot_is(start_node, ros_node):
     try:
         assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10.0)
         here = [0.3, -0.4, 0.5]
-        publisher.publish(JointState(name=['joint1', 'joint2', 'joint3'], position=here))
-        spin_until(ros_node, lambda: False, 0.3)
         tool = forward_kinematics(DEFAULT_CHAIN, here)[:2, 3]
+        _seeded_once_seen(client, publisher, ['joint1', 'joint2', 'joint3'], here,
+                          tool.tolist(), 'joint_states')
         answer = client.solve_path([tool + [0.0, 0.049]], timeout=20.0)
         assert answer.complete and answer.values['seed'] == 'joint_states', answer.values
         assert list(answer.trajectory.points[0].positions) == here
