@@ -284,30 +284,24 @@ def test_srdf_pairs_with_unknown_links_are_warned_and_ignored():
         srdf_disabled_pairs('<robot', {'a'}, lines.append)
 
 
-def test_a_urdf_whose_meshes_are_missing_names_the_first_and_the_ways_out(tmp_path):
-    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/',
-                                          'package://ik_node/robots/nowhere/')
+@pytest.mark.parametrize('meshes, fragments', [
+    # A folder that is not there: the first missing file, and the ways out.
+    ('package://ik_node/robots/nowhere/', ['nowhere/link0.stl', 'not found']),
+    # A package that is not installed: the link, the file, and the ways out.
+    ('package://example_robot_data_nowhere/meshes/',
+     ["link 'panda_link0'", 'example_robot_data_nowhere/meshes/link0.stl', 'is not installed']),
+])
+def test_a_mesh_that_cannot_be_found_names_it_and_the_ways_out(tmp_path, meshes, fragments):
+    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/', meshes)
     (tmp_path / 'panda.urdf').write_text(text)
     with pytest.raises(CollisionError) as error:
         _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
     message = str(error.value)
-    assert 'nowhere/link0.stl' in message and 'collision_spheres_file' in message and \
-        'collision_check: false' in message
+    for fragment in fragments + ['install the package', 'collision_spheres_file',
+                                 'collision_check: false']:
+        assert fragment in message, message
     assert _panda_config(urdf_file=str(tmp_path / 'panda.urdf'),
                          collision_check=False).chain.dof == 7
-
-
-def test_a_mesh_in_a_package_not_installed_names_the_link_the_file_and_the_ways_out(tmp_path):
-    text = PANDA_URDF.read_text().replace('package://ik_node/robots/meshes/panda/',
-                                          'package://example_robot_data_nowhere/meshes/')
-    (tmp_path / 'panda.urdf').write_text(text)
-    with pytest.raises(CollisionError) as error:
-        _panda_config(urdf_file=str(tmp_path / 'panda.urdf'))
-    message = str(error.value)
-    for fragment in ("link 'panda_link0'", 'example_robot_data_nowhere/meshes/link0.stl',
-                     'is not installed', 'install the package', 'collision_spheres_file',
-                     'collision_check: false'):
-        assert fragment in message, message
 
 
 @pytest.mark.parametrize('content, fragment', [
