@@ -10,7 +10,7 @@ from ik_node.core import (chain_from_urdf_file, forward_kinematics, joint_frames
 from ik_node.core.collision import (CollisionError, model_from_spheres, model_from_urdf,
                                     obstacle, read_sphere_file, srdf_disabled_pairs, World)
 from ik_node.core.path import solve_path
-from ik_node.core.spheres import fit_cached, fit_spheres
+from ik_node.core.spheres import fit_cached, fit_spheres, MOST_SPHERES
 from ik_node.obstacles import apply_markers, read_obstacle_file
 from ik_node.params import build_config, ParameterError, read_parameter_file, resolve_path
 import numpy as np
@@ -58,7 +58,7 @@ def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
 def test_a_box_is_covered_by_few_spheres_that_stay_close():
     box = trimesh.creation.box(extents=[0.2, 0.1, 0.05])
     spheres = fit_spheres(box.vertices, box.faces)
-    assert 2 <= len(spheres) <= 48
+    assert 2 <= len(spheres) <= MOST_SPHERES
     # Every corner is inside; no sphere reaches 2.5 cm beyond the box.
     corners = np.array(box.vertices)
     assert np.all(np.min(np.linalg.norm(corners[:, None] - spheres[None, :, :3], axis=-1)

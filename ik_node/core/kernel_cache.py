@@ -25,7 +25,7 @@ __all__ = ['KERNEL_SOURCES', 'kernel_cache_directory', 'kernel_digest', 'registe
 _CORE = Path(__file__).resolve().parent
 #: The files, relative to ``ik_node/core``, whose content the compiled kernels depend on:
 #: the kernels' own modules and every ik_node module they import (a test checks it).
-KERNEL_SOURCES = ('kernel.py', 'limits.py')
+KERNEL_SOURCES = ('kernel.py', 'limits.py', 'fit_kernel.py')
 #: Digest folders kept beside the one in use; older ones are removed.
 KEPT_DIGESTS = 8
 

@@ -1,25 +1,28 @@
 """
 Fit spheres that cover a triangle mesh: every point of its surface lies inside one.
 
-The fit (deterministic, numpy only):
+The fit (deterministic; its loops compiled in ``fit_kernel``):
 
-1. The surface is subdivided until no edge is longer than ``edge``; every point of a
-   triangle then lies within ``edge / sqrt(3)`` (its circumradius bound) of one of its
-   vertices, so a sphere set that covers the vertices, grown by that much, covers the
-   whole surface, not only samples of it.
-2. Candidate centres are the points of a grid that lie inside the mesh (generalized
-   winding number, robust to small holes; for a mesh of more than ``INSIDE_FACES``
-   triangles, of a copy simplified to that many, which only chooses candidates: the
-   cover below is still of the whole surface). A candidate at depth d below the surface
-   gets radius d + ``excess``: its ball reaches at most ``excess`` beyond the surface,
-   so the union never bulges far past the geometry.
-3. Greedy set cover picks the candidate that covers the most uncovered vertices until
-   all are covered; vertices no candidate reaches (a sharp corner) get spheres of
-   radius ``excess`` centred on them. When more than ``most`` spheres are needed, the
-   allowed excess grows by a quarter and the fit runs again.
-4. Each sphere then shrinks to the vertices it holds deepest (``_shrink``).
+1. The surface is sampled by the voxels of side ``edge`` it passes through: every point
+   of every triangle lies within ``SLACK_PER_STEP * edge`` of a voxel centre, so a
+   sphere set that covers the centres, grown by that much, covers the whole surface, not
+   only samples of it. A large link gets a longer edge, so that it has at most
+   ``MOST_SAMPLES`` samples.
+2. Candidate centres are the points of a grid of about ``_GRID_CELLS`` over the box that
+   lie inside the mesh (generalized winding number, robust to small holes; for a mesh
+   of more than ``INSIDE_FACES`` triangles, of a copy simplified to that many, which
+   only chooses candidates: the cover below is still of the whole surface). A candidate
+   at depth d below the surface gets radius d + ``excess``: its ball reaches at most
+   ``excess`` beyond the surface, so the union never bulges far past the geometry.
+3. Greedy set cover picks the candidate that covers the most uncovered samples until
+   all are covered; samples no candidate reaches (a sharp corner) get spheres of radius
+   ``excess`` centred on them. When more than ``most`` spheres are needed, the allowed
+   excess grows by a quarter and the cover runs again.
+4. Each sphere then shrinks to the samples it holds deepest (``fit_kernel.shrink``).
 
-Fits are cached on disk by the geometry's content (``fit_cached``).
+A link of a UR10 (1,000 triangles over 0.45 m^2) fits in about a second, in memory that
+does not grow with the mesh. Fits are cached on disk by the geometry's content
+(``fit_cached``).
 """
 
 import hashlib
@@ -28,21 +31,28 @@ import os
 from pathlib import Path
 import tempfile
 
+from ik_node.core import fit_kernel
 import numpy as np
 
 __all__ = ['cache_directory', 'fit_cached', 'fit_name', 'fit_spheres', 'FIT_EDGE',
            'FIT_EXCESS', 'MOST_SPHERES', 'save_atomically', 'SHIPPED_FITS', 'winding_numbers']
 
-#: Longest edge of the subdivided surface, in [m].
-FIT_EDGE = 0.004
+#: Side of the voxels that sample the surface, in [m] (``fit_kernel.voxel_samples``).
+FIT_EDGE = 0.0025
 #: How far a sphere may first reach beyond the surface, in [m].
 FIT_EXCESS = 0.005
 #: Most spheres for one geometry (a link may hold several geometries): this many, or one
 #: per ``_AREA_PER_SPHERE`` of surface for large ones, up to twice this many.
 MOST_SPHERES = 64
 _AREA_PER_SPHERE = 0.003
-# Grid candidates along the longest side of the geometry's box.
+# Candidate centres: a grid of about this many points over the geometry's box, at
+# least ``_GRID`` along its longest side.
+_GRID_CELLS = 3000
 _GRID = 20
+#: Most surface samples of one geometry, and most lattice points walked to find them
+#: (the step grows past either, and the slack with it).
+MOST_SAMPLES = 40_000
+MOST_LATTICE = 20_000_000
 #: Most triangles the inside test of the grid runs on; a finer mesh is simplified first
 #: (its winding numbers cost a grid point times a triangle: 50,000 triangles took minutes
 #: and gigabytes, a copy of 2,000 a second).
@@ -52,7 +62,7 @@ _SMALLEST_SPACING = 0.003
 #: writes them anew after the fit changes; a test says when they are stale).
 SHIPPED_FITS = Path(__file__).resolve().parent / 'fits'
 # Bump when the fit changes, so that old cache entries are not read.
-_FIT_VERSION = 3
+_FIT_VERSION = 4
 
 
 def cache_directory():
@@ -68,28 +78,13 @@ def winding_numbers(points, vertices, faces):
     """
     Return the generalized winding number of each point: +-1 inside, 0 outside.
 
-    The sign is the faces' orientation.
-
-    Van Oosterom and Strackee's solid angle of every triangle, summed over 4 pi.
-
     :param points: (p, 3) query points
     :param vertices: (v, 3) mesh vertices
     :param faces: (f, 3) vertex indices
-    :return: (p,) winding numbers
+    :return: (p,) winding numbers; the sign is the faces' orientation
     """
-    total = np.zeros(len(points))
-    triangles = vertices[faces]
-    for start in range(0, len(points), 512):
-        block = points[start:start + 512, None, None, :] - triangles[None]
-        lengths = np.linalg.norm(block, axis=-1)
-        a, b, c = block[..., 0, :], block[..., 1, :], block[..., 2, :]
-        la, lb, lc = lengths[..., 0], lengths[..., 1], lengths[..., 2]
-        numerator = np.einsum('pfi,pfi->pf', a, np.cross(b, c))
-        denominator = (la * lb * lc + np.einsum('pfi,pfi->pf', a, b) * lc
-                       + np.einsum('pfi,pfi->pf', b, c) * la
-                       + np.einsum('pfi,pfi->pf', c, a) * lb)
-        total[start:start + 512] = np.arctan2(numerator, denominator).sum(axis=1)
-    return total / (2.0 * math.pi)
+    triangles = np.ascontiguousarray(np.asarray(vertices, dtype=float)[faces])
+    return fit_kernel.winding_numbers(np.ascontiguousarray(points, dtype=float), triangles)
 
 
 def _inside_proxy(vertices, faces):
@@ -108,11 +103,42 @@ def _inside_proxy(vertices, faces):
     return np.asarray(simple_vertices, dtype=float), np.asarray(simple_faces, dtype=np.int64)
 
 
-def _subdivide(vertices, faces, edge):
-    """Return the vertices of the surface split until no edge is longer than ``edge``."""
-    import trimesh
-    points, _ = trimesh.remesh.subdivide_to_size(vertices, faces, max_edge=edge, max_iter=30)
-    return np.unique(np.round(points, 12), axis=0)
+def _samples(triangles, step):
+    """
+    Return the surface's voxel samples (``fit_kernel.voxel_samples``) and their step.
+
+    The given step, or a longer one should that give more than ``MOST_SAMPLES`` samples
+    (a large link) or walk more than ``MOST_LATTICE`` lattice points, so that the fit's
+    time and memory stay bounded whatever the mesh (the slack added to every radius
+    grows with the step).
+    """
+    low = triangles.reshape(-1, 3).min(axis=0)
+    high = triangles.reshape(-1, 3).max(axis=0)
+    while True:
+        count = fit_kernel.lattice_count(triangles, step)
+        if count > MOST_LATTICE:
+            step *= 1.05 * math.sqrt(count / MOST_LATTICE)
+            continue
+        shape = (np.floor((high - low) / step) + 1).astype(np.int64)
+        points = fit_kernel.voxel_samples(triangles, step, low, shape)
+        if len(points) <= MOST_SAMPLES:
+            return points, step
+        step *= 1.05 * math.sqrt(len(points) / MOST_SAMPLES)
+
+
+class _Grid:
+    """Samples sorted into cubic cells, for the kernel's searches near a point."""
+
+    def __init__(self, points, cell):
+        self.points = points
+        self.low = points.min(axis=0) - 0.5 * cell
+        self.cell = float(cell)
+        self.shape = (np.ceil((points.max(axis=0) + 0.5 * cell - self.low) / cell)
+                      .astype(np.int64) + 1)
+        self.order, self.start = fit_kernel.point_grid(points, self.low, self.cell, self.shape)
+
+    def arrays(self):
+        return self.points, self.order, self.start, self.low, self.cell, self.shape
 
 
 def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
@@ -121,22 +147,24 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
 
     :param vertices: (v, 3) vertices in [m]
     :param faces: (f, 3) triangles as vertex indices
-    :param edge: longest edge of the subdivided surface in [m]
+    :param edge: longest edge of the sampled surface in [m] (longer for a large link)
     :param excess: how far a sphere may first reach beyond the surface, in [m]
     :param most: most spheres; default ``MOST_SPHERES`` or more for a large surface
     :return: (k, 4) spheres: centre x, y, z and radius, in [m]
     """
     vertices = np.asarray(vertices, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
+    triangles = np.ascontiguousarray(vertices[faces])
     if most is None:
-        triangles = vertices[faces]
         area = 0.5 * np.sum(np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0],
                                                     triangles[:, 2] - triangles[:, 0]), axis=1))
         most = int(np.clip(area / _AREA_PER_SPHERE, MOST_SPHERES, 2 * MOST_SPHERES))
-    points = _subdivide(vertices, faces, edge)
-    slack = edge / math.sqrt(3.0)
+    points, edge = _samples(triangles, edge)
+    slack = fit_kernel.SLACK_PER_STEP * edge
     low, high = points.min(axis=0), points.max(axis=0)
-    spacing = max(float(np.max(high - low)) / _GRID, _SMALLEST_SPACING)
+    longest = float(np.max(high - low))
+    sides = np.maximum(high - low, longest / _GRID)
+    spacing = max(float(np.prod(sides) / _GRID_CELLS) ** (1.0 / 3.0), _SMALLEST_SPACING)
     axes = [np.arange(lo + 0.5 * spacing, hi, spacing) if hi - lo > spacing else
             np.array([0.5 * (lo + hi)]) for lo, hi in zip(low, high)]
     grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
@@ -144,73 +172,18 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     if not len(inside):
         # Too thin for the grid (or open): one sphere about the middle covers it.
         inside = 0.5 * (low + high)[None]
-    # Candidate-to-point distances, once for every retry (float32: a few hundred MB at most).
-    squared = np.concatenate([_squared_distances(inside, points[start:start + 4096]).astype(
-        np.float32) for start in range(0, len(points), 4096)], axis=1)
-    depth = np.sqrt(squared.min(axis=1).astype(float))
+    inside = np.ascontiguousarray(inside)
+    samples = _Grid(points, max(spacing, longest / _GRID_CELLS ** (1.0 / 3.0)))
+    depth = fit_kernel.nearest_distances(inside, *samples.arrays())
     while True:
-        spheres = _cover(points, inside, squared, depth, excess)
+        spheres = fit_kernel.cover(*samples.arrays(), inside, depth + excess, excess)
         if len(spheres) <= most:
             break
         excess *= 1.25
-    _shrink(spheres, points)
+    fit_kernel.shrink(spheres, *samples.arrays())
+    spheres = spheres[spheres[:, 3] > 0.0]
     spheres[:, 3] += slack
     return spheres
-
-
-def _shrink(spheres, points):
-    """
-    Shrink each sphere to the points it alone must hold.
-
-    Each point goes to the sphere that holds it deepest (relative to the radius); a
-    sphere's radius becomes the distance to its farthest point. Every point stays held,
-    and no sphere grows.
-    """
-    depth = np.full(len(points), -np.inf)
-    owner = np.zeros(len(points), dtype=np.int64)
-    for index, sphere in enumerate(spheres):
-        share = 1.0 - np.linalg.norm(points - sphere[:3], axis=1) / sphere[3]
-        better = share > depth
-        depth[better], owner[better] = share[better], index
-    for index, sphere in enumerate(spheres):
-        mine = points[owner == index]
-        sphere[3] = np.max(np.linalg.norm(mine - sphere[:3], axis=1)) if len(mine) else 0.0
-    keep = spheres[:, 3] > 0.0
-    spheres[~keep, 3] = 0.0
-
-
-def _squared_distances(left, right):
-    """Return the (l, r) squared distances between two point sets, by one product."""
-    squared = (np.einsum('ij,ij->i', left, left)[:, None]
-               + np.einsum('ij,ij->i', right, right)[None] - 2.0 * left @ right.T)
-    return np.maximum(squared, 0.0, out=squared)
-
-
-def _cover(points, candidates, squared, depth, excess):
-    """Return spheres from ``candidates`` that cover every point, chosen greedily."""
-    radii = depth + excess
-    covers = squared <= (radii * radii).astype(np.float32)[:, None]
-    gains = covers.sum(axis=1)
-    uncovered = np.ones(len(points), dtype=bool)
-    chosen = []
-    while uncovered.any():
-        best = int(np.argmax(gains))
-        if gains[best] == 0:
-            break
-        chosen.append(best)
-        newly = np.flatnonzero(covers[best] & uncovered)
-        uncovered[newly] = False
-        gains -= covers[:, newly].sum(axis=1)
-    spheres = np.column_stack([candidates[chosen], radii[chosen]]) if chosen else \
-        np.array([[*candidates[0], radii[0]]])
-    # A corner no candidate reaches gets a sphere of radius ``excess`` centred on it,
-    # which reaches no further beyond the surface than the others.
-    corners = []
-    left = points[uncovered]
-    while len(left):
-        corners.append([*left[0], excess])
-        left = left[np.linalg.norm(left - left[0], axis=1) > excess]
-    return np.vstack([spheres, corners]) if corners else spheres
 
 
 def save_atomically(path, array):

@@ -12,6 +12,7 @@ from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
 from ik_node.core.settings import PathSettings
 from ik_node.core.solver import PARALLEL_BATCH, Solver
+from ik_node.core.spheres import fit_spheres
 import numpy as np
 
 __all__ = ['kernels_cached', 'warm_up']
@@ -78,3 +79,8 @@ def warm_up():
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
     checked.placed_spheres(np.zeros(2))
+    # The sphere fit of a new robot's meshes: a box, in one corner of its own.
+    corners = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.05) for z in (0.0, 0.02)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    fit_spheres(corners, faces)
