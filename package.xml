@@ -27,6 +27,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-trimesh</exec_depend>
   <exec_depend>python3-collada</exec_depend>
+  <exec_depend>python3-fcl</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -16,7 +16,7 @@ import time
 from bench.chains import BenchChain, check, Goals, path_only_urdf
 from bench.peers import TRAC_IK_TIMEOUT, TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion
-from ik_node.core.collision import ALWAYS_FRACTION
+from ik_node.core.pairs import ALWAYS_FRACTION
 from ik_node.core.warm import warm_up
 from ik_node.params import build_config, read_parameter_file
 import numba

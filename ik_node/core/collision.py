@@ -16,23 +16,26 @@ an SRDF, or are found in collision in nearly every sampled configuration (MoveIt
 Assistant's rule), each with its reason kept for the log.
 """
 
+from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
-import hashlib
+import os
 import io
 import math
 from pathlib import Path
 
-from ik_node.core import kernel
+from ik_node.core import exact as exact_geometry
 from ik_node.core.chain import Chain, Joint, JOINT_TYPES
 from ik_node.core.errors import IKError
 from ik_node.core.kinematics import joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_bytes_file, shorten, shorten_text
 from ik_node.core.rotations import quaternion_to_matrix
-from ik_node.core.spheres import cache_directory, fit_cached, save_atomically
+from ik_node.core.pairs import sampled_rules
+from ik_node.core.spheres import fit_cached
 from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
 import numpy as np
 
-__all__ = ['ALWAYS_FRACTION', 'ALWAYS_SAMPLES', 'CollisionError', 'CollisionModel',
+__all__ = ['CollisionError', 'CollisionModel',
            'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
            'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
            'srdf_disabled_pairs', 'standing_joints', 'World']
@@ -43,11 +46,6 @@ MAX_MESH_BYTES = 50_000_000
 MAX_OBSTACLES = 10_000
 #: Largest sphere radius a sphere file may give, in [m].
 MAX_SPHERE_RADIUS = 10.0
-#: Random configurations sampled to find pairs always in collision.
-ALWAYS_SAMPLES = 1000
-#: A pair in collision in at least this share of the samples is never checked (MoveIt
-#: Setup Assistant's default): its spheres overlap by construction, not by motion.
-ALWAYS_FRACTION = 0.95
 _MESH_TYPES = {'.stl': 'stl', '.obj': 'obj', '.dae': 'dae', '.ply': 'ply', '.off': 'off',
                '.glb': 'glb', '.gltf': 'gltf'}
 #: Spheres of a link under one bounding sphere of the kernel's two-level check.
@@ -78,6 +76,8 @@ class CollisionModel:
     :param skipped: (link, link, reason) of every pair not checked
     :param padding: added to every radius, in [m]
     :param source: where the spheres came from, for people
+    :param exact: the links' real geometry (``exact.ExactGeometry``, in ``link_names``
+        order), or None: the spheres are all there is (a sphere file, no python-fcl)
     """
 
     link_names: tuple
@@ -88,6 +88,7 @@ class CollisionModel:
     skipped: tuple
     padding: float
     source: str
+    exact: object = None
     kernel_arrays: tuple = field(init=False, repr=False)
     #: (S,) radii, padding included, and each link's first sphere (L + 1,), in the order
     #: of the kernel's arrays
@@ -151,9 +152,16 @@ class CollisionModel:
 
     def with_padding(self, padding):
         """Return this model with another padding."""
-        return CollisionModel(self.link_names, self.link_frames, self.link_spheres,
-                              self.link_offsets, self.pairs, self.skipped, padding,
-                              self.source)
+        return dataclasses.replace(self, padding=padding)
+
+    def link_poses(self, frames):
+        """
+        Return each link's pose (L, 4, 4) in the base frame, from the chain's joint frames.
+
+        :param frames: (dof, 4, 4) joint frames (``kinematics.joint_frames``)
+        """
+        carriers = np.concatenate([np.eye(4)[None], frames])[self.link_frames + 1]
+        return carriers @ self.link_offsets
 
 
 def _bounding_sphere(centers, radii):
@@ -391,10 +399,12 @@ def _positive(text, count, what):
     return values
 
 
-def _link_spheres(element, resolve, cache):
-    """Return the (k, 4) spheres of a link's ``<collision>`` elements, in its frame."""
+def _link_geometry(element, resolve, cache):
+    """
+    Return a link's ``<collision>`` elements: (k, 4) spheres in its frame, and its shapes.
+    """
     link = element.get('name')
-    spheres = []
+    spheres, shapes = [], []
     for index, collision in enumerate(element.findall('collision')):
         what = f'collision {index} of link {shorten(link)}'
         origin = element_origin(collision, what)
@@ -405,6 +415,7 @@ def _link_spheres(element, resolve, cache):
         if shape.tag == 'sphere':
             radius = _positive(shape.get('radius'), 1, f'sphere radius of {what}')[0]
             fitted = np.array([[0.0, 0.0, 0.0, radius]])
+            shapes.append(exact_geometry.Shape('sphere', [radius], origin))
         elif shape.tag in ('box', 'cylinder'):
             if shape.tag == 'box':
                 dimensions = _positive(shape.get('size'), 3, f'box size of {what}')
@@ -412,6 +423,7 @@ def _link_spheres(element, resolve, cache):
                 dimensions = [_positive(shape.get('radius'), 1, f'cylinder radius of {what}')[0],
                               _positive(shape.get('length'), 1, f'cylinder length of {what}')[0]]
             fitted = fit_cached(*_primitive_mesh(shape.tag, dimensions), cache)
+            shapes.append(exact_geometry.Shape(shape.tag, dimensions, origin))
         elif shape.tag == 'mesh':
             filename = shape.get('filename') or ''
             scale = np.array(_positive(shape.get('scale', '1 1 1'), 3, f'mesh scale of {what}'))
@@ -422,13 +434,15 @@ def _link_spheres(element, resolve, cache):
             if not Path(path).exists():
                 raise MissingMesh(filename, link,
                                   f'not found (looked at {shorten(str(path))})')
-            fitted = fit_cached(*_load_mesh(path, link, scale), cache)
+            mesh = _load_mesh(path, link, scale)
+            fitted = fit_cached(*mesh, cache)
+            shapes.append(exact_geometry.Shape('mesh', mesh, origin))
         else:
             raise CollisionError(f'{what} has geometry <{shorten_text(shape.tag)}>; geometries '
                                  f'are box, cylinder, sphere and mesh')
         centers = fitted[:, :3] @ origin[:3, :3].T + origin[:3, 3]
         spheres.append(np.column_stack([centers, fitted[:, 3]]))
-    return np.vstack(spheres) if spheres else np.zeros((0, 4))
+    return (np.vstack(spheres) if spheres else np.zeros((0, 4))), shapes
 
 
 class MissingMesh(CollisionError):
@@ -509,16 +523,21 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
         SRDF (the message names it)
     """
     root = parse_urdf(text)
-    elements = {element.get('name'): element for element in root.findall('link')}
-    spheres = {}
-    for name, element in elements.items():
-        fitted = _link_spheres(element, resolve, cache)
+    elements = [element for element in root.findall('link') if element.find('collision')
+                is not None]
+    # Links fit on every core: the fit's loops run without the GIL (fit_kernel).
+    with ThreadPoolExecutor(max_workers=min(len(elements), os.cpu_count() or 1) or 1) as pool:
+        geometry = list(pool.map(lambda element: _link_geometry(element, resolve, cache),
+                                 elements))
+    spheres, shapes = {}, {}
+    for element, (fitted, link_shapes) in zip(elements, geometry):
         if len(fitted):
-            spheres[name] = fitted
+            spheres[element.get('name')] = fitted
+            shapes[element.get('name')] = link_shapes
     if not spheres:
         raise NoCollisionGeometry('no collision geometry in the URDF')
     return _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
-                     'URDF collision geometry')
+                     'URDF collision geometry', shapes)
 
 
 def standing_joints(text, chain):
@@ -579,10 +598,11 @@ def _planar_model(chain, spheres, padding, warn, cache, source):
                               if link_frames[link_names.index(other)] < frame), None)
     adjacent = {frozenset((name, parent)) for name, parent in parents.items() if parent}
     return _pairs_and_model(chain, link_names, link_frames, [spheres[n] for n in link_names],
-                            offsets, adjacent, set(), padding, cache, source)
+                            offsets, adjacent, None, padding, cache, source)
 
 
-def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache, source):
+def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache, source,
+              shapes=None):
     joints = urdf_joints(root)
     placements, by_child = _placements(joints, chain, list(spheres), joint_positions)
     link_names = tuple(sorted(spheres, key=lambda name: (placements[name][0], name)))
@@ -599,15 +619,22 @@ def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
                 adjacent.add(frozenset((name, link)))
                 break
     all_links = {element.get('name') for element in root.findall('link')}
-    disabled = set()
+    disabled = None
     if srdf:
         disabled = srdf_disabled_pairs(srdf, all_links, warn or (lambda line: None))
+    exact = None
+    if shapes and exact_geometry.available():
+        exact = exact_geometry.ExactGeometry([shapes[name] for name in link_names])
     return _pairs_and_model(chain, link_names, link_frames, [spheres[n] for n in link_names],
-                            offsets, adjacent, disabled, padding, cache, source)
+                            offsets, adjacent, disabled, padding, cache, source, exact)
 
 
 def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adjacent,
-                     disabled, padding, cache, source):
+                     disabled, padding, cache, source, exact=None):
+    """
+    Build the model with the pairs to check (``pairs.py``: the SRDF's, when ``disabled``
+    is a set, else the sampled rules).
+    """
     pairs, skipped = [], []
     for a in range(len(link_names)):
         for b in range(a + 1, len(link_names)):
@@ -616,7 +643,7 @@ def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adja
                 reason = 'on one rigid body'
             elif key in adjacent:
                 reason = 'adjacent'
-            elif key in disabled:
+            elif disabled is not None and key in disabled:
                 reason = 'disabled by the SRDF'
             else:
                 pairs.append((a, b))
@@ -624,44 +651,16 @@ def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adja
             skipped.append((link_names[a], link_names[b], reason))
     model = CollisionModel(link_names, link_frames, tuple(link_spheres), offsets,
                            np.array(pairs, dtype=np.int64).reshape(-1, 2), tuple(skipped),
-                           0.0, source)
-    always = _always_colliding(chain, model, cache)
-    if always:
-        kept = [pair for index, pair in enumerate(pairs) if index not in always]
-        skipped += [(link_names[pairs[index][0]], link_names[pairs[index][1]],
-                     'always in collision') for index in sorted(always)]
+                           0.0, source, exact)
+    if disabled is None:
+        rules = sampled_rules(chain, model, cache)
+        kept = [pair for pair, rule in zip(pairs, rules) if rule is None]
+        skipped += [(link_names[a], link_names[b], rule)
+                    for (a, b), rule in zip(pairs, rules) if rule is not None]
         model = CollisionModel(link_names, link_frames, tuple(link_spheres), offsets,
                                np.array(kept, dtype=np.int64).reshape(-1, 2), tuple(skipped),
-                               0.0, source)
+                               0.0, source, exact)
     return model.with_padding(float(padding)) if padding else model
-
-
-def _always_colliding(chain, model, cache):
-    """
-    Return the indices of pairs in collision in ``ALWAYS_FRACTION`` of random samples.
-
-    Sampled without padding, over the limits (unlimited joints over one turn), with a
-    fixed seed; cached on disk by the chain's and the model's arrays.
-    """
-    if not len(model.pairs):
-        return set()
-    digest = hashlib.sha256(repr((1, ALWAYS_SAMPLES, ALWAYS_FRACTION)).encode())
-    for array in (*chain.kernel_arrays, chain.lower, chain.upper, *model.kernel_arrays):
-        digest.update(np.ascontiguousarray(array).tobytes())
-        digest.update(repr(np.shape(array)).encode())
-    folder = Path(cache or cache_directory()) / 'pairs'
-    path = folder / f'{digest.hexdigest()[:32]}.npy'
-    try:
-        counts = np.load(path, allow_pickle=False)
-        if counts.shape != (len(model.pairs),):
-            raise ValueError('stale')
-    except (OSError, ValueError):
-        rng = np.random.default_rng(0)
-        positions = np.ascontiguousarray(chain.random_configurations(rng, ALWAYS_SAMPLES))
-        counts = np.zeros(len(model.pairs), dtype=np.int64)
-        kernel.count_pair_contacts(chain.kernel_arrays, model.kernel_arrays, positions, counts)
-        save_atomically(path, counts)
-    return {int(index) for index in np.flatnonzero(counts >= ALWAYS_FRACTION * ALWAYS_SAMPLES)}
 
 
 def obstacle(name, kind, position, quaternion, size):

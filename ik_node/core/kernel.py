@@ -30,9 +30,10 @@ kernel_cache.register()
 
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
            'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONVERGED',
-           'count_pair_contacts', 'first_invalid_goal', 'FIRST', 'forward_kinematics',
+           'first_invalid_goal', 'FIRST', 'forward_kinematics',
            'GOAL_KINDS', 'INTEGER_SETTINGS', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
            'manipulability', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
+           'pair_contacts',
            'placed_spheres', 'preference', 'preference_values', 'project',
            'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
            'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
@@ -543,8 +544,8 @@ def collision_contact(collision, world, frames, scratch, contact):
 
 
 @njit(cache=True, nogil=True)
-def count_pair_contacts(chain, packed, positions, counts):
-    """Add 1 to ``counts[p]`` for every row of ``positions`` in which pair p touches."""
+def pair_contacts(chain, packed, positions, touching):
+    """Set ``touching[row, p]`` where pair p's spheres touch at row ``row`` of ``positions``."""
     collision = _views(packed)
     origins, axes, prismatic, tool = chain
     dof = positions.shape[1]
@@ -558,8 +559,8 @@ def count_pair_contacts(chain, packed, positions, counts):
             _place(frames, link_frames[link], bounds[link], placed_bounds[link])
             ready[link] = False
         for pair in range(len(pairs) // 2):
-            if _links_touch(collision, frames, pairs[2 * pair], pairs[2 * pair + 1], scratch):
-                counts[pair] += 1
+            touching[row, pair] = _links_touch(collision, frames, pairs[2 * pair],
+                                               pairs[2 * pair + 1], scratch)
 
 
 @njit(cache=True, nogil=True)

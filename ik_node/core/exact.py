@@ -1,0 +1,138 @@
+"""
+The robot's real collision geometry, checked exactly: meshes and primitives with FCL.
+
+The spheres of ``collision.py`` cover each link's geometry with some excess, which is
+what makes them fast and safe (spheres apart: geometry apart), and also what makes two
+links touch that never do. Wherever the spheres say "touch", this module decides: the
+link pairs of a robot without an SRDF (``pairs.py``), and the answers the spheres
+refused (``solver.py``). Each link holds its ``<collision>`` elements as FCL objects:
+meshes as bounding-volume trees of their triangles, boxes, cylinders and spheres as
+themselves; obstacles are FCL primitives too.
+
+python-fcl (the library trimesh's ``CollisionManager`` drives) is imported when a model
+is built; without it, ``available()`` says so and the spheres alone decide, as before.
+"""
+
+import numpy as np
+
+__all__ = ['available', 'ExactGeometry', 'Shape']
+
+
+def available():
+    """Tell whether python-fcl can be imported."""
+    try:
+        import fcl  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class Shape:
+    """
+    One ``<collision>`` element: a mesh or a primitive, placed in its link's frame.
+
+    :param kind: ``mesh``, ``box``, ``cylinder`` or ``sphere``
+    :param data: (vertices, faces) of a mesh; box sizes (3,); cylinder (radius, length);
+        sphere (radius,)
+    :param origin: (4, 4) pose in the link's frame
+    """
+
+    def __init__(self, kind, data, origin):
+        """Keep the geometry; FCL's object is built on first use."""
+        self.kind, self.data, self.origin = kind, data, np.asarray(origin, dtype=float)
+
+    def digest_bytes(self):
+        """Return bytes that identify the geometry (for cache keys)."""
+        parts = [self.kind.encode(), self.origin.tobytes()]
+        if self.kind == 'mesh':
+            parts += [np.ascontiguousarray(array).tobytes() for array in self.data]
+        else:
+            parts.append(np.asarray(self.data, dtype=float).tobytes())
+        return b'|'.join(parts)
+
+    def fcl_geometry(self):
+        """Return the FCL geometry of this shape."""
+        import fcl
+        if self.kind == 'mesh':
+            vertices, faces = self.data
+            model = fcl.BVHModel()
+            model.beginModel(len(vertices), len(faces))
+            model.addSubModel(np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int32))
+            model.endModel()
+            return model
+        if self.kind == 'box':
+            return fcl.Box(*map(float, self.data))
+        if self.kind == 'cylinder':
+            return fcl.Cylinder(float(self.data[0]), float(self.data[1]))
+        return fcl.Sphere(float(self.data[0]))
+
+
+def _transform(pose):
+    import fcl
+    return fcl.Transform(np.ascontiguousarray(pose[:3, :3]), np.ascontiguousarray(pose[:3, 3]))
+
+
+class ExactGeometry:
+    """
+    Every link's shapes as FCL objects, and exact checks of link pairs and obstacles.
+
+    :param link_shapes: per link of the collision model (its order), a list of ``Shape``
+    """
+
+    def __init__(self, link_shapes):
+        """Build the FCL objects (bounding-volume trees of the meshes)."""
+        import fcl
+        self._fcl = fcl
+        self.link_shapes = tuple(tuple(shapes) for shapes in link_shapes)
+        self._objects = [[(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()),
+                           shape.origin) for shape in shapes] for shapes in self.link_shapes]
+        # Each shape at its origin in its link's frame: where a pair's first link stands
+        # when the pair is checked in that link's frame (``touch_relative``).
+        self._at_origin = [[_transform(origin) for _, origin in objects]
+                           for objects in self._objects]
+        self._request = fcl.CollisionRequest()
+
+    def digest_bytes(self):
+        """Return bytes that identify every link's geometry (for cache keys)."""
+        return b'#'.join(b'&'.join(shape.digest_bytes() for shape in shapes)
+                         for shapes in self.link_shapes)
+
+    def place(self, link, pose):
+        """Put every shape of ``link`` where the link's frame is ``pose`` (4, 4)."""
+        for item, origin in self._objects[link]:
+            item.setTransform(_transform(pose @ origin))
+
+    def touch(self, a, b):
+        """Tell whether placed links ``a`` and ``b`` are in contact."""
+        collide = self._fcl.collide
+        for first, _ in self._objects[a]:
+            for second, _ in self._objects[b]:
+                if collide(first, second, self._request, self._fcl.CollisionResult()):
+                    return True
+        return False
+
+    def touch_relative(self, a, b, relative):
+        """
+        Tell whether links ``a`` and ``b`` touch when b's frame is ``relative`` in a's.
+
+        One transform to build instead of two: the pair is checked in a's frame.
+        """
+        for (item, _), transform in zip(self._objects[a], self._at_origin[a]):
+            item.setTransform(transform)
+        for item, origin in self._objects[b]:
+            item.setTransform(_transform(relative @ origin))
+        return self.touch(a, b)
+
+    def touches_obstacle(self, link, obstacle):
+        """Tell whether placed ``link`` is in contact with an ``collision.Obstacle``."""
+        fcl = self._fcl
+        size = np.asarray(obstacle.size, dtype=float)
+        if obstacle.kind == 'box':
+            geometry = fcl.Box(*size)
+        elif obstacle.kind == 'sphere':
+            geometry = fcl.Sphere(0.5 * size[0])
+        else:
+            geometry = fcl.Cylinder(0.5 * size[0], size[2])
+        other = fcl.CollisionObject(geometry, _transform(np.asarray(obstacle.pose, dtype=float)))
+        return any(fcl.collide(item, other, self._request, fcl.CollisionResult())
+                   for item, _ in self._objects[link])

@@ -1,0 +1,134 @@
+"""
+Which link pairs to check: the robot's structure, its SRDF, or MoveIt's sampled rules.
+
+Never checked: two links on one rigid body, adjacent links (joined by a joint, links
+without geometry between them skipped), and every pair an SRDF disables. With an SRDF
+that is all: the SRDF decides, as it does for MoveIt. Without one, the rules of MoveIt's
+Setup Assistant decide, on the real geometry (``exact.py``, when the model has it; the
+spheres themselves otherwise):
+
+- ``default``: in collision at the standing configuration (each joint at 0, or mid-range
+  when 0 is outside its limits);
+- ``always``: in collision in at least ``ALWAYS_FRACTION`` of ``ALWAYS_SAMPLES`` random
+  configurations;
+- ``never``: in collision in none of ``NEVER_SAMPLES`` random configurations (MoveIt's
+  default sample).
+
+The spheres cover the geometry, so a pair whose spheres are apart is apart: the exact
+check runs only where the spheres touch, and a pair seen in contact is out of the
+``never`` sample from then on. The decision is cached on disk, keyed by the chain, its
+limits, the spheres and the exact geometry.
+"""
+
+import hashlib
+from pathlib import Path
+
+from ik_node.core import kernel
+from ik_node.core.kinematics import joint_frames
+from ik_node.core.spheres import cache_directory, save_atomically
+import numpy as np
+
+__all__ = ['ALWAYS_FRACTION', 'ALWAYS_SAMPLES', 'NEVER_SAMPLES', 'RULES', 'sampled_rules',
+           'standing_configuration']
+
+#: Random configurations of the ``always`` rule.
+ALWAYS_SAMPLES = 1000
+#: A pair in contact in at least this share of them is never checked (MoveIt's default).
+ALWAYS_FRACTION = 0.95
+#: Random configurations of the ``never`` rule (MoveIt Setup Assistant's default).
+NEVER_SAMPLES = 10_000
+#: The sampled rules, by the code the cache stores (0: checked).
+RULES = (None, 'in collision by default', 'always in collision', 'never in collision')
+_VERSION = 1
+
+
+def standing_configuration(chain):
+    """Return each joint at 0, or mid-range where 0 is outside its limits."""
+    inside = (chain.lower <= 0.0) & (0.0 <= chain.upper)
+    return np.where(inside, 0.0, 0.5 * (chain.lower + chain.upper))
+
+
+def _key(chain, model):
+    digest = hashlib.sha256(repr((_VERSION, ALWAYS_SAMPLES, ALWAYS_FRACTION, NEVER_SAMPLES,
+                                  model.exact is not None)).encode())
+    for array in (*chain.kernel_arrays, chain.lower, chain.upper, *model.kernel_arrays,
+                  model.link_offsets):
+        digest.update(np.ascontiguousarray(array).tobytes())
+        digest.update(repr(np.shape(array)).encode())
+    if model.exact is not None:
+        digest.update(model.exact.digest_bytes())
+    return digest.hexdigest()[:32]
+
+
+def sampled_rules(chain, model, cache=None):
+    """
+    Return the sampled rule that removes each of the model's pairs, or None to check it.
+
+    ``spheres.cache_directory()``/pairs holds the decision, so a robot is sampled once.
+
+    :param chain: ``Chain``
+    :param model: ``CollisionModel`` whose ``pairs`` are the candidates
+    :param cache: cache directory; default ``spheres.cache_directory()``
+    :return: list of one ``RULES`` entry per pair
+    """
+    if not len(model.pairs):
+        return []
+    path = Path(cache or cache_directory()) / 'pairs' / f'{_key(chain, model)}.npy'
+    try:
+        codes = np.load(path, allow_pickle=False)
+        if codes.shape != (len(model.pairs),) or codes.min() < 0 or codes.max() >= len(RULES):
+            raise ValueError('stale')
+    except (OSError, ValueError):
+        codes = _decide(chain, model)
+        save_atomically(path, codes)
+    return [RULES[int(code)] for code in codes]
+
+
+def _decide(chain, model):
+    """Run the three rules; return one code per pair (an index into ``RULES``)."""
+    codes = np.zeros(len(model.pairs), dtype=np.int8)
+    standing = standing_configuration(chain)[None]
+    codes[_contacts(chain, model, standing, np.ones(len(model.pairs), dtype=bool))[0] > 0] = 1
+    rng = np.random.default_rng(0)
+    samples = chain.random_configurations(rng, NEVER_SAMPLES)
+    counts = _contacts(chain, model, samples[:ALWAYS_SAMPLES], codes == 0)
+    codes[(codes == 0) & (counts >= ALWAYS_FRACTION * ALWAYS_SAMPLES)] = 2
+    # Past the always sample, a pair once in contact is checked: only pairs never seen
+    # in contact are looked at, and each only until it is.
+    for start in range(ALWAYS_SAMPLES, NEVER_SAMPLES, ALWAYS_SAMPLES):
+        active = (codes == 0) & (counts == 0)
+        if not active.any():
+            break
+        counts += _contacts(chain, model, samples[start:start + ALWAYS_SAMPLES], active,
+                            first_only=True)
+    codes[(codes == 0) & (counts == 0)] = 3
+    return codes
+
+
+def _contacts(chain, model, positions, active, first_only=False):
+    """
+    Count, per pair, the rows of ``positions`` in which it is in contact.
+
+    The spheres first (one compiled pass), then the exact geometry where they touch;
+    pairs not ``active`` count 0. ``first_only``: stop counting a pair at its first.
+    """
+    positions = np.ascontiguousarray(positions, dtype=float)
+    touching = np.zeros((len(positions), len(model.pairs)), dtype=np.bool_)
+    kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, positions, touching)
+    touching &= active[None]
+    if model.exact is None:
+        return touching.sum(axis=0)
+    counts = np.zeros(len(model.pairs), dtype=np.int64)
+    rows = np.flatnonzero(touching.any(axis=1))
+    if not len(rows):
+        return counts
+    frames, _ = joint_frames(chain, positions[rows])
+    for row, row_frames in zip(rows, frames):
+        poses = model.link_poses(row_frames)
+        for pair in np.flatnonzero(touching[row]):
+            if first_only and counts[pair]:
+                continue
+            a, b = model.pairs[pair]
+            if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
+                counts[pair] += 1
+    return counts
