@@ -135,6 +135,15 @@ def _parser():
                     'reachability (transient local), one cube per voxel coloured by its '
                     'index, until Ctrl-C. The same as ros2 run ik_node reach_markers.')
     markers.add_argument('map', type=Path, help='HDF5 map written by reach (or Reuleaux)')
+    srdf = commands.add_parser(
+        'srdf', help='write the link pairs never checked as an SRDF to review and ship',
+        description="Decide the robot's link pairs as when it has no SRDF (adjacent, on one "
+                    "rigid body, and MoveIt Setup Assistant's sampled rules on the real "
+                    'meshes: in collision by default, always, never in 10,000 samples) and '
+                    'write them as <disable_collisions> elements.')
+    srdf.add_argument('--params', required=True, type=Path,
+                      help='ROS 2 parameter file (its srdf_file is ignored)')
+    srdf.add_argument('--out', type=Path, help='output SRDF (default: stdout)')
     commands.add_parser(
         'warm', help="compile the solver's kernels into numba's cache (once per install)",
         description="Compile the solver's kernels, or load them, into numba's on-disk "
@@ -171,6 +180,8 @@ def main(argv=None):
             return _solutions(arguments)
         if arguments.command == 'reach':
             return _reach(arguments)
+        if arguments.command == 'srdf':
+            return _srdf(arguments)
         if arguments.command == 'markers':
             from ik_node.reach_markers import main as markers_main
             return markers_main([str(arguments.map)])
@@ -189,6 +200,28 @@ def main(argv=None):
         message = str(error)
     print(f'ik_node {arguments.command}: error: {message}', file=sys.stderr)
     return 2
+
+
+def _srdf(arguments):
+    from ik_node.core.pairs import srdf_text
+    from ik_node.core.urdf import parse_urdf
+    values = read_parameter_file(arguments.params)
+    values['srdf_file'] = ''
+    config = build_config(values, base_dir=arguments.params.resolve().parent)
+    model = config.collision
+    if model is None:
+        raise CommandError(f'no collision model to decide pairs for: {config.collision_check}')
+    _refuse_overwriting_inputs(arguments, (('--params', arguments.params),))
+    name = parse_urdf(config.urdf_text).get('name') or 'robot'
+    exact = 'the real geometry' if model.exact is not None else 'the spheres'
+    text = srdf_text(name, model.skipped, f'pairs decided on {exact}; '
+                     f'{model.describe_pairs()}')
+    if arguments.out:
+        arguments.out.write_text(text, encoding='utf-8')
+    else:
+        sys.stdout.write(text)
+    print(f'ik_node srdf: {model.describe_pairs()}', file=sys.stderr)
+    return 0
 
 
 def _config(arguments):

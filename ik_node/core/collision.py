@@ -19,9 +19,9 @@ Assistant's rule), each with its reason kept for the log.
 from concurrent.futures import ThreadPoolExecutor
 import dataclasses
 from dataclasses import dataclass, field
-import os
 import io
 import math
+import os
 from pathlib import Path
 
 from ik_node.core import exact as exact_geometry
@@ -29,8 +29,8 @@ from ik_node.core.chain import Chain, Joint, JOINT_TYPES
 from ik_node.core.errors import IKError
 from ik_node.core.kinematics import joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_bytes_file, shorten, shorten_text
-from ik_node.core.rotations import quaternion_to_matrix
 from ik_node.core.pairs import sampled_rules
+from ik_node.core.rotations import quaternion_to_matrix
 from ik_node.core.spheres import fit_cached
 from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
 import numpy as np
@@ -400,9 +400,7 @@ def _positive(text, count, what):
 
 
 def _link_geometry(element, resolve, cache):
-    """
-    Return a link's ``<collision>`` elements: (k, 4) spheres in its frame, and its shapes.
-    """
+    """Return a link's ``<collision>`` elements: (k, 4) spheres in its frame, and shapes."""
     link = element.get('name')
     spheres, shapes = [], []
     for index, collision in enumerate(element.findall('collision')):
@@ -632,8 +630,10 @@ def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
 def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adjacent,
                      disabled, padding, cache, source, exact=None):
     """
-    Build the model with the pairs to check (``pairs.py``: the SRDF's, when ``disabled``
-    is a set, else the sampled rules).
+    Build the model with the pairs to check.
+
+    Structure first, then the SRDF's pairs when ``disabled`` is a set, else the sampled
+    rules of ``pairs.py``.
     """
     pairs, skipped = [], []
     for a in range(len(link_names)):

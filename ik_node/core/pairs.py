@@ -29,7 +29,7 @@ from ik_node.core.spheres import cache_directory, save_atomically
 import numpy as np
 
 __all__ = ['ALWAYS_FRACTION', 'ALWAYS_SAMPLES', 'NEVER_SAMPLES', 'RULES', 'sampled_rules',
-           'standing_configuration']
+           'srdf_text', 'standing_configuration']
 
 #: Random configurations of the ``always`` rule.
 ALWAYS_SAMPLES = 1000
@@ -40,6 +40,11 @@ NEVER_SAMPLES = 10_000
 #: The sampled rules, by the code the cache stores (0: checked).
 RULES = (None, 'in collision by default', 'always in collision', 'never in collision')
 _VERSION = 1
+#: How an SRDF names each reason a pair is not checked (MoveIt Setup Assistant's words;
+#: ``Rigid``: two links that no joint between them moves).
+SRDF_REASONS = {'adjacent': 'Adjacent', 'on one rigid body': 'Rigid',
+                RULES[1]: 'Default', RULES[2]: 'Always', RULES[3]: 'Never',
+                'disabled by the SRDF': 'User'}
 
 
 def standing_configuration(chain):
@@ -132,3 +137,23 @@ def _contacts(chain, model, positions, active, first_only=False):
             if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
                 counts[pair] += 1
     return counts
+
+
+def srdf_text(robot_name, skipped, source):
+    """
+    Return an SRDF that disables the pairs of ``skipped``, as MoveIt's Setup Assistant writes it.
+
+    :param robot_name: the URDF's robot name
+    :param skipped: (link, link, reason) of every pair not checked (``CollisionModel``)
+    :param source: a line saying where the decisions came from, for the comment
+    """
+    from xml.sax.saxutils import quoteattr
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f'<!-- Written by python -m ik_node srdf: {source}. Review, then give it as',
+             '     srdf_file (ik_node) or ship it with the robot (MoveIt). -->',
+             f'<robot name={quoteattr(robot_name)}>']
+    for first, second, reason in sorted(skipped, key=lambda item: (item[2], item[0], item[1])):
+        lines.append(f'  <disable_collisions link1={quoteattr(first)} link2={quoteattr(second)} '
+                     f'reason="{SRDF_REASONS.get(reason, "User")}"/>')
+    lines.append('</robot>')
+    return '\n'.join(lines) + '\n'

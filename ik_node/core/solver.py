@@ -44,6 +44,9 @@ _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '',
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
+#: Time in [s] a goal whose every answer the spheres refused may spend finding others for
+#: the exact check (``Solver._rescue``).
+RESCUE_BUDGET = 0.02
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
@@ -268,6 +271,9 @@ class Solver:
         self._diagnosis_integer[2] = min(settings.max_restarts, _DIAGNOSIS_RESTARTS)
         self._diagnosis_integer[4] = kernel.FIRST
         self._middle = chain.middle_configuration()
+        # The real geometry decides where the spheres refused every answer (``_rescue``).
+        self._exact = None if collision is None else collision.exact
+        self._unchecked = None
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
     def solve(self, position, orientation=None, seed=None):
@@ -309,10 +315,76 @@ class Solver:
                               contact)
         if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
             raise self._invalid(0, status, target[None], quaternion[None], start[None])
+        if status == kernel.COLLISION and self._exact is not None:
+            rescued = self._rescue(target, None if orientation is None else quaternion, start)
+            if rescued is not None:
+                answer, position_error, orientation_error, value = rescued
+                return IKResult(answer, True, _STATUS_REASONS[kernel.CONVERGED], iterations,
+                                restarts, position_error, orientation_error, (), True,
+                                self.settings.prefer, value)
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error,
                         self.contact_names(contact) if status == kernel.COLLISION else (),
                         bool(contact[2]), self.settings.prefer, value)
+
+    def _rescue(self, position, orientation, seed):
+        """
+        Find an answer the spheres refused but the real geometry shows free, or None.
+
+        The spheres hold each link's geometry with some excess, so they may touch where
+        the links and obstacles do not. When they refused every answer, the goal's
+        distinct answers unchecked (``solve_all``, within ``RESCUE_BUDGET``) are checked
+        exactly in the order of preference, and the first free one is the answer.
+
+        :return: (answer, position error, orientation error, preference value) or None
+        """
+        if self._unchecked is None:
+            self._unchecked = Solver(self.chain, self.settings)
+        found = self._unchecked.solve_all(position, orientation, seed, budget=RESCUE_BUDGET)
+        for index, answer in enumerate(found.positions):
+            if self.exactly_free(answer):
+                return (answer.copy(), float(found.position_error[index]),
+                        float(found.orientation_error[index]),
+                        float(found.preference_values[index]))
+        return None
+
+    def exactly_free(self, positions):
+        """
+        Tell whether a configuration is free by the real geometry (``exact.py``).
+
+        The model's checked pairs, where their spheres touch, and every link a chain
+        joint moves against every obstacle whose bounding sphere its own meets.
+
+        :param positions: (dof,) configuration
+        :raises ValueError: the model has no exact geometry
+        """
+        from ik_node.core.kinematics import joint_frames
+        model = self.collision
+        if model is None or model.exact is None:
+            raise ValueError('the collision model has no exact geometry')
+        q = np.ascontiguousarray(positions, dtype=float).reshape(1, -1)
+        frames, _ = joint_frames(self.chain, q)
+        poses = model.link_poses(frames[0])
+        touching = np.zeros((1, len(model.pairs)), dtype=np.bool_)
+        kernel.pair_contacts(self.chain.kernel_arrays, model.kernel_arrays, q, touching)
+        for pair in np.flatnonzero(touching[0]):
+            a, b = model.pairs[pair]
+            if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
+                return False
+        if self.world is None or not len(self.world):
+            return True
+        bounds = model.kernel_arrays[1]
+        packed = self.world.kernel_arrays
+        carriers = np.concatenate([np.eye(4)[None], frames[0]])[model.link_frames + 1]
+        for link in np.flatnonzero(model.link_frames >= 0):
+            model.exact.place(link, poses[link])
+            # The link's bounding sphere is kept in the frame that carries the link.
+            centre = carriers[link][:3, :3] @ bounds[link, :3] + carriers[link][:3, 3]
+            reach = np.linalg.norm(packed[:, :3, 3] - centre, axis=1)
+            for index in np.flatnonzero(reach <= bounds[link, 3] + packed[:, 4, 0]):
+                if model.exact.touches_obstacle(link, self.world.obstacles[index]):
+                    return False
+        return True
 
     def solve_all(self, position, orientation=None, seed=None, budget=0.02, distinct=1e-2,
                   limit=64):
@@ -445,6 +517,13 @@ class Solver:
                                initial[start:stop], self._real, self._integer, start_by,
                                start == 0, *(a[start:stop] for a in results))
         _run_in_slices(solve_slice, count)
+        if self._exact is not None:
+            for row in np.flatnonzero(status == kernel.COLLISION):
+                rescued = self._rescue(goal_positions[row], None if orientations is None
+                                       else quaternions[row], initial[row])
+                if rescued is not None:
+                    answers[row], errors[row, 0], errors[row, 1], values[row] = rescued
+                    status[row], contacts[row] = kernel.CONVERGED, (0, 0, 1)
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
