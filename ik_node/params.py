@@ -297,7 +297,8 @@ class Config:
                 f'{model.describe_pairs()}; {len(world) if world else 0} obstacles)')
 
 
-def build_config(values, base_dir=None, semantic=None, joint_positions=None, warn=None):
+def build_config(values, base_dir=None, semantic=None, joint_positions=None, warn=None,
+                 inform=None):
     """
     Validate a complete or partial set of parameter values and build a ``Config``.
 
@@ -309,6 +310,8 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
     :param joint_positions: {joint name: position} of the latest joint_states, where the
         joints the chain does not move stand
     :param warn: called with a line for each ignored SRDF pair
+    :param inform: called once a second with a line saying how far the fit of a new
+        robot's collision model is, while it lasts
     :return: ``Config``, its world the obstacles of ``collision_objects_file``
     :raises IKError: ``ParameterError`` for unknown names, wrong types or inconsistent
         values; ``ChainError``, ``URDFError`` or ``SettingsError`` from the core
@@ -324,7 +327,7 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
     chain, urdf_text = _build_chain(merged, base_dir)
     settings = SolverSettings(**{name: merged[name] for name in SolverSettings.field_names()})
     collision, collision_off = _build_collision(merged, chain, urdf_text, base_dir, semantic,
-                                                joint_positions, warn)
+                                                joint_positions, warn, inform)
     file_obstacles = {}
     if merged['collision_objects_file']:
         from ik_node.obstacles import read_obstacle_file
@@ -359,7 +362,8 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
                   standing_joints=standing, urdf_text=urdf_text)
 
 
-def _build_collision(values, chain, urdf_text, base_dir, semantic, joint_positions, warn):
+def _build_collision(values, chain, urdf_text, base_dir, semantic, joint_positions, warn,
+                     inform=None):
     """Return (collision model or None, why there is none)."""
     if not values['collision_check']:
         return None, 'disabled by parameter'
@@ -379,7 +383,7 @@ def _build_collision(values, chain, urdf_text, base_dir, semantic, joint_positio
         else base_dir
     try:
         return model_from_urdf(urdf_text, chain, lambda name: resolve_path(name, urdf_dir),
-                               **arguments), ''
+                               inform=inform, **arguments), ''
     except NoCollisionGeometry:
         return None, 'no collision geometry in the URDF'
 

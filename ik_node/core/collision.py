@@ -23,6 +23,7 @@ import io
 import math
 import os
 from pathlib import Path
+import threading
 
 from ik_node.core import exact as exact_geometry
 from ik_node.core.chain import Chain, Joint, JOINT_TYPES
@@ -443,6 +444,39 @@ def _link_geometry(element, resolve, cache):
     return (np.vstack(spheres) if spheres else np.zeros((0, 4))), shapes
 
 
+class Progress:
+    """
+    Say how far a long piece of work is, once a second, from a thread of its own.
+
+    The work sets ``state`` as it goes; nothing is said when it ends within a second, or
+    when there is no one to tell (``inform`` None).
+    """
+
+    def __init__(self, inform):
+        """Take where lines go."""
+        self.inform, self.state = inform, ''
+        self._stop = threading.Event()
+        self._thread = None
+
+    def __enter__(self):
+        """Start saying, if there is anyone to tell."""
+        if self.inform is not None:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exception):
+        """Stop saying."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def _run(self):
+        while not self._stop.wait(1.0):
+            if self.state:
+                self.inform(f'new robot: {self.state}')
+
+
 class MissingMesh(CollisionError):
     """A mesh a URDF names cannot be found."""
 
@@ -500,7 +534,7 @@ def _placements(joints, chain, links, joint_positions):
 
 
 def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, padding=0.0,
-                    warn=None, cache=None):
+                    warn=None, cache=None, inform=None):
     """
     Build the collision model of every link of a URDF from its ``<collision>`` geometry.
 
@@ -515,6 +549,8 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
     :param warn: called with a line for every SRDF pair ignored
     :param cache: cache directory of fits and sampled pairs; default
         ``spheres.cache_directory()``
+    :param inform: called once a second, while the work lasts, with a line saying how
+        far the fits and the pairs' sample are (a new robot; a cached one is quick)
     :return: ``CollisionModel``
     :raises NoCollisionGeometry: no link has collision geometry
     :raises CollisionError: a mesh that cannot be found or read, a bad primitive, a bad
@@ -523,10 +559,26 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
     root = parse_urdf(text)
     elements = [element for element in root.findall('link') if element.find('collision')
                 is not None]
-    # Links fit on every core: the fit's loops run without the GIL (fit_kernel).
-    with ThreadPoolExecutor(max_workers=min(len(elements), os.cpu_count() or 1) or 1) as pool:
-        geometry = list(pool.map(lambda element: _link_geometry(element, resolve, cache),
-                                 elements))
+    with Progress(inform) as progress:
+        progress.state = f'fitting collision spheres: 0 of {len(elements)} links'
+        done = []
+
+        def fit(element):
+            geometry = _link_geometry(element, resolve, cache)
+            done.append(element.get('name'))
+            progress.state = (f'fitting collision spheres: {len(done)} of {len(elements)} '
+                              f'links (last: {shorten(done[-1])})')
+            return geometry
+        # Links fit on every core: the fit's loops run without the GIL (fit_kernel).
+        workers = min(len(elements), os.cpu_count() or 1) or 1
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            geometry = list(pool.map(fit, elements))
+        return _urdf_model(root, chain, elements, geometry, srdf, joint_positions, padding,
+                           warn, cache, progress)
+
+
+def _urdf_model(root, chain, elements, geometry, srdf, joint_positions, padding, warn, cache,
+                progress):
     spheres, shapes = {}, {}
     for element, (fitted, link_shapes) in zip(elements, geometry):
         if len(fitted):
@@ -535,7 +587,7 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
     if not spheres:
         raise NoCollisionGeometry('no collision geometry in the URDF')
     return _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
-                     'URDF collision geometry', shapes)
+                     'URDF collision geometry', shapes, progress)
 
 
 def standing_joints(text, chain):
@@ -600,7 +652,7 @@ def _planar_model(chain, spheres, padding, warn, cache, source):
 
 
 def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache, source,
-              shapes=None):
+              shapes=None, progress=None):
     joints = urdf_joints(root)
     placements, by_child = _placements(joints, chain, list(spheres), joint_positions)
     link_names = tuple(sorted(spheres, key=lambda name: (placements[name][0], name)))
@@ -624,11 +676,11 @@ def _assemble(root, chain, spheres, srdf, joint_positions, padding, warn, cache,
     if shapes and exact_geometry.available():
         exact = exact_geometry.ExactGeometry([shapes[name] for name in link_names])
     return _pairs_and_model(chain, link_names, link_frames, [spheres[n] for n in link_names],
-                            offsets, adjacent, disabled, padding, cache, source, exact)
+                            offsets, adjacent, disabled, padding, cache, source, exact, progress)
 
 
 def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adjacent,
-                     disabled, padding, cache, source, exact=None):
+                     disabled, padding, cache, source, exact=None, progress=None):
     """
     Build the model with the pairs to check.
 
@@ -653,7 +705,9 @@ def _pairs_and_model(chain, link_names, link_frames, link_spheres, offsets, adja
                            np.array(pairs, dtype=np.int64).reshape(-1, 2), tuple(skipped),
                            0.0, source, exact)
     if disabled is None:
-        rules = sampled_rules(chain, model, cache)
+        if progress is not None:
+            progress.state = 'deciding link pairs on the meshes'
+        rules = sampled_rules(chain, model, cache, progress)
         kept = [pair for pair, rule in zip(pairs, rules) if rule is None]
         skipped += [(link_names[a], link_names[b], rule)
                     for (a, b), rule in zip(pairs, rules) if rule is not None]

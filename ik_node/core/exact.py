@@ -80,17 +80,24 @@ class ExactGeometry:
     """
 
     def __init__(self, link_shapes):
-        """Build the FCL objects (bounding-volume trees of the meshes)."""
+        """Keep the shapes; each link's FCL objects are built when first checked."""
         import fcl
         self._fcl = fcl
         self.link_shapes = tuple(tuple(shapes) for shapes in link_shapes)
-        self._objects = [[(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()),
-                           shape.origin) for shape in shapes] for shapes in self.link_shapes]
-        # Each shape at its origin in its link's frame: where a pair's first link stands
-        # when the pair is checked in that link's frame (``touch_relative``).
-        self._at_origin = [[_transform(origin) for _, origin in objects]
-                           for objects in self._objects]
+        # A mesh's bounding-volume tree costs microseconds a triangle: built on demand,
+        # a cached robot that never needs one starts without that cost.
+        self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
+
+    def _link(self, link):
+        """Return a link's [(FCL object, origin, origin as an FCL transform)], built once."""
+        built = self._built[link]
+        if built is None:
+            fcl = self._fcl
+            built = [(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()), shape.origin,
+                      _transform(shape.origin)) for shape in self.link_shapes[link]]
+            self._built[link] = built
+        return built
 
     def digest_bytes(self):
         """Return bytes that identify every link's geometry (for cache keys)."""
@@ -99,14 +106,14 @@ class ExactGeometry:
 
     def place(self, link, pose):
         """Put every shape of ``link`` where the link's frame is ``pose`` (4, 4)."""
-        for item, origin in self._objects[link]:
+        for item, origin, _ in self._link(link):
             item.setTransform(_transform(pose @ origin))
 
     def touch(self, a, b):
         """Tell whether placed links ``a`` and ``b`` are in contact."""
         collide = self._fcl.collide
-        for first, _ in self._objects[a]:
-            for second, _ in self._objects[b]:
+        for first, _, _ in self._link(a):
+            for second, _, _ in self._link(b):
                 if collide(first, second, self._request, self._fcl.CollisionResult()):
                     return True
         return False
@@ -117,9 +124,9 @@ class ExactGeometry:
 
         One transform to build instead of two: the pair is checked in a's frame.
         """
-        for (item, _), transform in zip(self._objects[a], self._at_origin[a]):
-            item.setTransform(transform)
-        for item, origin in self._objects[b]:
+        for item, _, at_origin in self._link(a):
+            item.setTransform(at_origin)
+        for item, origin, _ in self._link(b):
             item.setTransform(_transform(relative @ origin))
         return self.touch(a, b)
 
@@ -135,4 +142,4 @@ class ExactGeometry:
             geometry = fcl.Cylinder(0.5 * size[0], size[2])
         other = fcl.CollisionObject(geometry, _transform(np.asarray(obstacle.pose, dtype=float)))
         return any(fcl.collide(item, other, self._request, fcl.CollisionResult())
-                   for item, _ in self._objects[link])
+                   for item, _, _ in self._link(link))

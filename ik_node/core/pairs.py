@@ -65,7 +65,7 @@ def _key(chain, model):
     return digest.hexdigest()[:32]
 
 
-def sampled_rules(chain, model, cache=None):
+def sampled_rules(chain, model, cache=None, progress=None):
     """
     Return the sampled rule that removes each of the model's pairs, or None to check it.
 
@@ -74,6 +74,7 @@ def sampled_rules(chain, model, cache=None):
     :param chain: ``Chain``
     :param model: ``CollisionModel`` whose ``pairs`` are the candidates
     :param cache: cache directory; default ``spheres.cache_directory()``
+    :param progress: an object whose ``state`` is set to how far the sample is
     :return: list of one ``RULES`` entry per pair
     """
     if not len(model.pairs):
@@ -84,13 +85,18 @@ def sampled_rules(chain, model, cache=None):
         if codes.shape != (len(model.pairs),) or codes.min() < 0 or codes.max() >= len(RULES):
             raise ValueError('stale')
     except (OSError, ValueError):
-        codes = _decide(chain, model)
+        codes = _decide(chain, model, progress)
         save_atomically(path, codes)
     return [RULES[int(code)] for code in codes]
 
 
-def _decide(chain, model):
+def _decide(chain, model, progress=None):
     """Run the three rules; return one code per pair (an index into ``RULES``)."""
+    def say(done):
+        if progress is not None:
+            progress.state = (f'deciding link pairs on the meshes: {done} of {NEVER_SAMPLES} '
+                              f'configurations sampled')
+    say(0)
     codes = np.zeros(len(model.pairs), dtype=np.int8)
     standing = standing_configuration(chain)[None]
     codes[_contacts(chain, model, standing, np.ones(len(model.pairs), dtype=bool))[0] > 0] = 1
@@ -104,6 +110,7 @@ def _decide(chain, model):
         active = (codes == 0) & (counts == 0)
         if not active.any():
             break
+        say(start)
         counts += _contacts(chain, model, samples[start:start + ALWAYS_SAMPLES], active,
                             first_only=True)
     codes[(codes == 0) & (counts == 0)] = 3

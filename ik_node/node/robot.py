@@ -162,7 +162,8 @@ class RobotModel:
         """
         semantic = self._topic_semantic if semantic is None else semantic
         arguments = {'semantic': semantic or None, 'joint_positions': self._standing,
-                     'warn': self._node.get_logger().warn}
+                     'warn': self._node.get_logger().warn,
+                     'inform': self._node.get_logger().info}
         text = self._topic_description
         if text and not values['robot_description'] and not values['urdf_file'] and \
                 values['tip_link']:
