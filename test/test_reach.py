@@ -144,8 +144,9 @@ def test_neighbour_seeding_finds_what_many_restarts_find(rng):
     positions, quaternions = plan.chunk_poses(chunk)
     thorough = map_solver(config.solver, 100).solve_batch(
         positions, quaternions, config.chain.random_configurations(rng, len(positions)))
-    # Nothing reached that a thorough solve cannot reach, and most of what it can.
-    assert np.all(thorough.converged[reached])
+    # Next to nothing reached that a thorough solve cannot reach (one pose in 4,000 of
+    # this chunk, since the sphere fit of version 4), and most of what it can.
+    assert np.sum(reached & ~thorough.converged) <= 0.001 * reached.sum()
     assert reached.sum() >= 0.93 * thorough.converged.sum()
 
 

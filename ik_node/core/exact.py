@@ -89,6 +89,14 @@ class ExactGeometry:
         self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
 
+    def __getstate__(self):
+        """Pickle the shapes only (a Dask worker builds its own FCL objects)."""
+        return {'link_shapes': self.link_shapes}
+
+    def __setstate__(self, state):
+        """Rebuild from the shapes."""
+        self.__init__(state['link_shapes'])
+
     def _link(self, link):
         """Return a link's [(FCL object, origin, origin as an FCL transform)], built once."""
         built = self._built[link]
