@@ -85,9 +85,10 @@ setup(
                  'flake8-import-order', 'flake8-quotes', 'pydocstyle'],
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
         # eaik: the UR5's analytic branches, the truth of solve_all; toppra: the reference
-        # of the trajectory timing (the node's own TOPP-RA is in the kernel).
+        # of the trajectory timing (the node's own TOPP-RA is in the kernel);
+        # example-robot-data: arms the package does not ship (bench/robot_bench.py).
         'bench': [*MAPS, 'pytracik', 'ikpy', 'roboticstoolbox-python', 'pin', 'eaik',
-                  'toppra'],
+                  'toppra', 'example-robot-data'],
     },
     zip_safe=True,
     maintainer='ik_node developers',

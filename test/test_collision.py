@@ -208,7 +208,10 @@ def test_answers_are_free_and_goals_with_a_free_answer_are_met(params, rng):
     batch = config.solver.solve_batch(positions, quaternions, seeds)
     assert batch.converged.mean() >= 0.97
     answers = batch.positions[batch.converged]
-    assert not any(_reference_contacts(config, answers))
+    # Free by the spheres, or, where the spheres touch, by the real meshes (the exact
+    # check against FCL on every pair is test_pairs.py's).
+    touching = np.array(_reference_contacts(config, answers), dtype=bool)
+    assert all(config.solver.exactly_free(answer) for answer in answers[touching])
     # One at a time gives the same answers, bit for bit.
     for index in range(0, len(positions), 25):
         single = config.solver.solve(positions[index], quaternions[index], seeds[index])

@@ -176,3 +176,24 @@ def test_an_empty_or_corrupt_mesh_is_refused_naming_it(tmp_path, bad):
         'lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
     with pytest.raises(CollisionError, match="link.stl' of link 'l1'"):
         build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'l1'})
+
+
+def test_a_mesh_of_5_million_triangles_is_refused_in_one_line_with_the_ways_out(tmp_path):
+    from ik_node.core.collision import CollisionError
+    mesh = tmp_path / 'scan.stl'
+    triangles = 5_000_000
+    with open(mesh, 'wb') as stream:  # a binary STL's header, then its 50-byte triangles
+        stream.write(b'\0' * 80 + triangles.to_bytes(4, 'little'))
+        stream.truncate(84 + 50 * triangles)  # sparse: 250 MB on paper, nothing on disk
+    urdf = tmp_path / 'arm.urdf'
+    urdf.write_text(
+        '<robot name="r"><link name="base"/><link name="l1"><collision><geometry><mesh '
+        f'filename="file://{mesh}"/></geometry></collision></link><joint name="j1" '
+        'type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/><limit '
+        'lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    with pytest.raises(CollisionError) as refused:
+        build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'l1'})
+    message = str(refused.value)
+    assert '\n' not in message and "scan.stl' of link 'l1'" in message
+    assert 'simplify it' in message and 'collision_spheres_file' in message and \
+        'collision_check: false' in message

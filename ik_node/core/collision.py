@@ -349,8 +349,17 @@ def _read_mesh_bytes(path, link):
     """Read a mesh file of at most ``MAX_MESH_BYTES``, never blocking on a FIFO."""
     where = f'mesh {shorten(str(path))} of link {shorten(link)}'
     # The limit read at call time, so that a test can lower it.
-    data = read_bytes_file(path, f'mesh of link {shorten(link)},', CollisionError,
-                           MAX_MESH_BYTES)
+    try:
+        data = read_bytes_file(path, f'mesh of link {shorten(link)},', CollisionError,
+                               MAX_MESH_BYTES)
+    except CollisionError as error:
+        if 'larger than the limit' not in str(error):
+            raise
+        raise CollisionError(
+            f'{where} is larger than the limit of {MAX_MESH_BYTES} bytes (about a million '
+            f'triangles); simplify it for collision (a few thousand to 50,000 triangles '
+            f'serve), give the robot a sphere file (collision_spheres_file), or turn '
+            f'checking off (collision_check: false)') from None
     if not data:
         raise CollisionError(f'{where} is empty')
     return data

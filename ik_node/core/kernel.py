@@ -29,12 +29,11 @@ import numpy as np
 kernel_cache.register()
 
 __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
-           'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONVERGED',
-           'first_invalid_goal', 'FIRST', 'forward_kinematics',
-           'GOAL_KINDS', 'INTEGER_SETTINGS', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
+           'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONTACT',
+           'CONVERGED', 'first_invalid_goal', 'FIRST', 'forward_kinematics', 'GOAL_KINDS',
+           'INTEGER_SETTINGS', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
            'manipulability', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
-           'pair_contacts',
-           'placed_spheres', 'preference', 'preference_values', 'project',
+           'pair_contacts', 'placed_spheres', 'preference', 'preference_values', 'project',
            'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
            'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
            'solve_path_points', 'STALLED', 'time_path', 'TIME_BUDGET']
@@ -48,6 +47,9 @@ NOT_STARTED = 8
 JUMP = 9
 # Every answer met collided (with the robot itself or the world), and no free one was met.
 COLLISION = 10
+# With ``stop_at_contact`` set: the first answer met touches by the spheres, and is in
+# ``out`` for the exact check to decide (``restarts`` says which restart met it).
+CONTACT = 11
 # What a goal constrains: x, y (planar chains); x, y, z; or x, y, z and the orientation.
 PLANAR, POSITION, POSE = 0, 1, 2
 GOAL_KINDS = {'planar': PLANAR, 'position': POSITION, 'pose': POSE}
@@ -60,7 +62,8 @@ FIRST, NEAREST, CENTERED, MANIPULABILITY = 0, 1, 2, 3
 # Layout of the two settings arrays a solve takes.
 REAL_SETTINGS = ('position_tolerance', 'orientation_tolerance', 'orientation_weight',
                  'damping', 'singular_value_cutoff', 'max_joint_step', 'timeout')
-INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed', 'prefer')
+INTEGER_SETTINGS = ('method', 'max_iterations', 'max_restarts', 'random_seed', 'prefer',
+                    'first_restart', 'stop_at_contact')
 
 # An attempt has stalled once its cost has not fallen by this fraction for this many
 # iterations: the Newton step then circles a local minimum or presses against a limit.
@@ -1361,6 +1364,22 @@ def _chain_frames(chain, q, work):
 
 
 @njit(cache=True, nogil=True)
+def _restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
+                   chosen_value, low, high, q):
+    """Write restart ``restart``'s start into q: near the seed first for ``nearest``."""
+    if prefer == NEAREST:
+        radius = _NEIGHBOURHOOD * 2.0 ** (restart - 1)
+        if answers:
+            radius = min(radius, chosen_value)  # nearest's value: the joint change
+        for j in range(len(seed)):
+            low[j] = max(sample_low[j], seed[j] - radius)
+            high[j] = min(sample_high[j], seed[j] + radius)
+        restart_configuration(random_seed, restart, low, high, q)
+    else:
+        restart_configuration(random_seed, restart, sample_low, sample_high, q)
+
+
+@njit(cache=True, nogil=True)
 def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
                real, integer, out, contact):
     """
@@ -1411,6 +1430,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     sample_low, sample_high = limits[5], limits[6]
     method, max_iterations, max_restarts, random_seed, prefer = (
         integer[0], integer[1], integer[2], integer[3], integer[4])
+    first_restart = integer[5] if len(integer) > 5 else 0
+    stop_at_contact = len(integer) > 6 and integer[6] != 0
     deadline = monotonic_seconds() + real[6]
     dof = len(seed)
     axes, prismatic = chain[1], chain[2]
@@ -1438,10 +1459,13 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     q = seed.copy()
     out[:] = seed
     contact[0], contact[1], contact[2] = 0, 0, 0 if checking else 1
-    iterations, restart = 0, 0
+    iterations, restart = 0, first_restart
     answers, first_answer_restart = 0, -1
     chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
     collided = False
+    if restart > 0:  # a solve taken up again where the exact check turned an answer down
+        _restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, 0, 0.0,
+                       low, high, q)
     while True:
         attempt_errors[0] = np.inf
         status, attempt_iterations = _attempt(
@@ -1464,6 +1488,11 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 q[:], attempt_errors[:] = unpolished, unpolished_errors
                 _chain_frames(chain, q, work)
                 hit = collision_contact(collision, world, frames, scratch, found)
+            if hit and stop_at_contact and answers == 0:
+                # Spheres hold their links with some excess: the real geometry decides.
+                out[:] = q
+                contact[0], contact[1] = found[0], found[1]
+                return CONTACT, iterations, restart, attempt_errors[1], attempt_errors[2], 0.0
             if hit:
                 collided = True
                 contact[0], contact[1] = found[0], found[1]
@@ -1490,16 +1519,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
         if status == TIME_BUDGET or restart >= max_restarts:
             break
         restart += 1
-        if prefer == NEAREST:
-            radius = _NEIGHBOURHOOD * 2.0 ** (restart - 1)
-            if answers:
-                radius = min(radius, chosen_value)  # nearest's value: the joint change
-            for j in range(dof):
-                low[j] = max(sample_low[j], seed[j] - radius)
-                high[j] = min(sample_high[j], seed[j] + radius)
-            restart_configuration(random_seed, restart, low, high, q)
-        else:
-            restart_configuration(random_seed, restart, sample_low, sample_high, q)
+        _restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
+                       chosen_value, low, high, q)
     if answers:
         contact[2] = 1
         return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value

@@ -21,6 +21,7 @@ limits, the spheres and the exact geometry.
 """
 
 import hashlib
+import math
 from pathlib import Path
 
 from ik_node.core import kernel
@@ -122,7 +123,10 @@ def _contacts(chain, model, positions, active, first_only=False):
     Count, per pair, the rows of ``positions`` in which it is in contact.
 
     The spheres first (one compiled pass), then the exact geometry where they touch;
-    pairs not ``active`` count 0. ``first_only``: stop counting a pair at its first.
+    pairs not ``active`` count 0. A pair needs counting only until its rule is clear:
+    with ``first_only``, up to its first contact; otherwise, once it has been seen in
+    contact and out of it in more than ``1 - ALWAYS_FRACTION`` of the rows, it is
+    neither always nor never in collision, and is checked.
     """
     positions = np.ascontiguousarray(positions, dtype=float)
     touching = np.zeros((len(positions), len(model.pairs)), dtype=np.bool_)
@@ -134,15 +138,23 @@ def _contacts(chain, model, positions, active, first_only=False):
     rows = np.flatnonzero(touching.any(axis=1))
     if not len(rows):
         return counts
+    allowed = len(positions) - math.ceil(ALWAYS_FRACTION * len(positions))
+    # Rows so far in which a pair's spheres were apart: out of contact for certain.
+    apart = np.cumsum(~touching, axis=0)
+    exact_misses = np.zeros(len(model.pairs), dtype=np.int64)
     frames, _ = joint_frames(chain, positions[rows])
     for row, row_frames in zip(rows, frames):
-        poses = model.link_poses(row_frames)
+        poses = None
         for pair in np.flatnonzero(touching[row]):
-            if first_only and counts[pair]:
+            if counts[pair] and (first_only or apart[row, pair] + exact_misses[pair] > allowed):
                 continue
+            if poses is None:
+                poses = model.link_poses(row_frames)
             a, b = model.pairs[pair]
             if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
                 counts[pair] += 1
+            else:
+                exact_misses[pair] += 1
     return counts
 
 

@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import itertools
 import threading
+import time
 
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
@@ -40,13 +41,10 @@ REASONS = {
     'collision': 'no solution: every answer found collides',
 }
 _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
-                   'not_started', '', 'collision')
+                   'not_started', '', 'collision', 'collision')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
-#: Time in [s] a goal whose every answer the spheres refused may spend finding others for
-#: the exact check (``Solver._rescue``).
-RESCUE_BUDGET = 0.02
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
@@ -271,9 +269,10 @@ class Solver:
         self._diagnosis_integer[2] = min(settings.max_restarts, _DIAGNOSIS_RESTARTS)
         self._diagnosis_integer[4] = kernel.FIRST
         self._middle = chain.middle_configuration()
-        # The real geometry decides where the spheres refused every answer (``_rescue``).
+        # Where the spheres touch, the real geometry decides (``_decide_contacts``): the
+        # kernel stops at such an answer instead of going on to the next restart.
         self._exact = None if collision is None else collision.exact
-        self._unchecked = None
+        self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
     def solve(self, position, orientation=None, seed=None):
@@ -309,44 +308,55 @@ class Solver:
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(chain.dof)
         contact = np.empty(3, dtype=np.int64)
-        status, iterations, restarts, position_error, orientation_error, value = \
-            kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
-                              quaternion, kind, start, self._real, self._integer, answer,
-                              contact)
-        if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
-            raise self._invalid(0, status, target[None], quaternion[None], start[None])
-        if status == kernel.COLLISION and self._exact is not None:
-            rescued = self._rescue(target, None if orientation is None else quaternion, start)
-            if rescued is not None:
-                answer, position_error, orientation_error, value = rescued
-                return IKResult(answer, True, _STATUS_REASONS[kernel.CONVERGED], iterations,
-                                restarts, position_error, orientation_error, (), True,
-                                self.settings.prefer, value)
+        outcome = kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
+                                    quaternion, kind, start, self._real, self._goal_integer,
+                                    answer, contact)
+        if kernel.INVALID_POSITION <= outcome[0] <= kernel.INVALID_SEED:
+            raise self._invalid(0, outcome[0], target[None], quaternion[None], start[None])
+        if outcome[0] == kernel.CONTACT:
+            outcome = self._decide_contacts(outcome, target, quaternion, kind, start, answer,
+                                            contact)
+        status, iterations, restarts, position_error, orientation_error, value = outcome
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error,
                         self.contact_names(contact) if status == kernel.COLLISION else (),
                         bool(contact[2]), self.settings.prefer, value)
 
-    def _rescue(self, position, orientation, seed):
+    def _decide_contacts(self, outcome, target, quaternion, kind, seed, answer, contact):
         """
-        Find an answer the spheres refused but the real geometry shows free, or None.
+        Let the real geometry decide the answers whose spheres touch; return the outcome.
 
-        The spheres hold each link's geometry with some excess, so they may touch where
-        the links and obstacles do not. When they refused every answer, the goal's
-        distinct answers unchecked (``solve_all``, within ``RESCUE_BUDGET``) are checked
-        exactly in the order of preference, and the first free one is the answer.
-
-        :return: (answer, position error, orientation error, preference value) or None
+        The kernel stops at the first answer whose spheres touch (``kernel.CONTACT``).
+        When the links and obstacles themselves are apart (``exactly_free``), that is the
+        answer; else the solve goes on from the next restart, with what is left of the
+        time budget, until an answer is free, or every one met collides.
         """
-        if self._unchecked is None:
-            self._unchecked = Solver(self.chain, self.settings)
-        found = self._unchecked.solve_all(position, orientation, seed, budget=RESCUE_BUDGET)
-        for index, answer in enumerate(found.positions):
+        status, iterations, restarts = outcome[0], outcome[1], outcome[2]
+        deadline = time.monotonic() + self.settings.timeout
+        integer, real = self._goal_integer.copy(), self._real.copy()
+        while status == kernel.CONTACT:
             if self.exactly_free(answer):
-                return (answer.copy(), float(found.position_error[index]),
-                        float(found.orientation_error[index]),
-                        float(found.preference_values[index]))
-        return None
+                contact[:] = (0, 0, 1)
+                return (kernel.CONVERGED, iterations, restarts, *outcome[3:5],
+                        self._preference_value(answer, seed, kind))
+            left = deadline - time.monotonic()
+            if restarts >= self.settings.max_restarts or left <= 0.0:
+                return (kernel.COLLISION, iterations, restarts, *outcome[3:6])
+            integer[5], real[6] = restarts + 1, left
+            outcome = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
+                                        target, quaternion, kind, seed, real, integer, answer,
+                                        contact)
+            status, restarts = outcome[0], outcome[2]
+            iterations += outcome[1]
+        return (status, iterations, restarts, *outcome[3:6])
+
+    def _preference_value(self, answer, seed, kind):
+        """Return the preference's value of one answer (``IKResult.preference_value``)."""
+        values, scores = np.empty(1), np.empty(1)
+        kernel.preference_values(self.chain.kernel_arrays, self._limits, int(self._integer[4]),
+                                 kind, np.ascontiguousarray(seed, dtype=float),
+                                 np.ascontiguousarray(answer, dtype=float)[None], values, scores)
+        return float(values[0])
 
     def exactly_free(self, positions):
         """
@@ -514,16 +524,16 @@ class Solver:
 
         def solve_slice(start, stop):
             kernel.solve_goals(*model, *(a[start:stop] for a in rows[:2]), kind,
-                               initial[start:stop], self._real, self._integer, start_by,
+                               initial[start:stop], self._real, self._goal_integer, start_by,
                                start == 0, *(a[start:stop] for a in results))
         _run_in_slices(solve_slice, count)
-        if self._exact is not None:
-            for row in np.flatnonzero(status == kernel.COLLISION):
-                rescued = self._rescue(goal_positions[row], None if orientations is None
-                                       else quaternions[row], initial[row])
-                if rescued is not None:
-                    answers[row], errors[row, 0], errors[row, 1], values[row] = rescued
-                    status[row], contacts[row] = kernel.CONVERGED, (0, 0, 1)
+        for row in np.flatnonzero(status == kernel.CONTACT):
+            outcome = self._decide_contacts(
+                (status[row], *counts[row], *errors[row], values[row]), goal_positions[row],
+                quaternions[row], kind, initial[row],
+                answers[row], contacts[row])
+            status[row], counts[row], errors[row], values[row] = \
+                outcome[0], outcome[1:3], outcome[3:5], outcome[5]
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
