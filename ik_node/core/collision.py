@@ -157,12 +157,34 @@ class CollisionModel:
 
     def link_poses(self, frames):
         """
-        Return each link's pose (L, 4, 4) in the base frame, from the chain's joint frames.
+        Return each link's pose (..., L, 4, 4) in the base frame, from the joint frames.
 
-        :param frames: (dof, 4, 4) joint frames (``kinematics.joint_frames``)
+        :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
         """
-        carriers = np.concatenate([np.eye(4)[None], frames])[self.link_frames + 1]
+        identity = np.broadcast_to(np.eye(4), frames.shape[:-3] + (1, 4, 4))
+        carriers = np.concatenate([identity, frames], axis=-3)[..., self.link_frames + 1, :, :]
         return carriers @ self.link_offsets
+
+    def relative_poses(self, frames, links):
+        """
+        Return, for each (a, b) of ``links`` (k, 2), b's frame in a's (k, 4, 4).
+
+        :param frames: (dof, 4, 4) joint frames of one configuration, or (k, dof, 4, 4):
+            those of each pair's own
+        """
+        poses = self.link_poses(frames)
+        if poses.ndim == 3:
+            first, second = poses[links[:, 0]], poses[links[:, 1]]
+        else:
+            rows = np.arange(len(links))
+            first, second = poses[rows, links[:, 0]], poses[rows, links[:, 1]]
+        rotation = np.swapaxes(first[:, :3, :3], 1, 2)
+        relative = np.zeros((len(links), 4, 4))
+        relative[:, :3, :3] = rotation @ second[:, :3, :3]
+        relative[:, :3, 3] = np.einsum('kij,kj->ki', rotation,
+                                       second[:, :3, 3] - first[:, :3, 3])
+        relative[:, 3, 3] = 1.0
+        return relative
 
 
 def _bounding_sphere(centers, radii):

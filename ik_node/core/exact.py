@@ -84,8 +84,8 @@ class ExactGeometry:
         import fcl
         self._fcl = fcl
         self.link_shapes = tuple(tuple(shapes) for shapes in link_shapes)
-        # A mesh's bounding-volume tree costs microseconds a triangle: built on demand,
-        # a cached robot that never needs one starts without that cost.
+        # A mesh's bounding-volume tree costs microseconds a triangle: built at the first
+        # check, a cached robot starts without that cost.
         self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
 
@@ -101,10 +101,14 @@ class ExactGeometry:
         """Return a link's [(FCL object, origin, origin as an FCL transform)], built once."""
         built = self._built[link]
         if built is None:
+            # Every link at once: the cost falls on one check, not on one goal after another.
             fcl = self._fcl
-            built = [(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()), shape.origin,
-                      _transform(shape.origin)) for shape in self.link_shapes[link]]
-            self._built[link] = built
+            for index, shapes in enumerate(self.link_shapes):
+                self._built[index] = [(fcl.CollisionObject(shape.fcl_geometry(),
+                                                           fcl.Transform()),
+                                       shape.origin, _transform(shape.origin))
+                                      for shape in shapes]
+            built = self._built[link]
         return built
 
     def digest_bytes(self):

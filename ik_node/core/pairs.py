@@ -50,8 +50,9 @@ SRDF_REASONS = {'adjacent': 'Adjacent', 'on one rigid body': 'Rigid',
 
 def standing_configuration(chain):
     """Return each joint at 0, or mid-range where 0 is outside its limits."""
-    inside = (chain.lower <= 0.0) & (0.0 <= chain.upper)
-    return np.where(inside, 0.0, 0.5 * (chain.lower + chain.upper))
+    inside = (chain.lower <= 0.0) & (0.0 <= chain.upper)  # unlimited joints stand at 0
+    middle = 0.5 * (np.where(inside, 0.0, chain.lower) + np.where(inside, 0.0, chain.upper))
+    return np.where(inside, 0.0, middle)
 
 
 def _key(chain, model):
@@ -143,18 +144,18 @@ def _contacts(chain, model, positions, active, first_only=False):
     apart = np.cumsum(~touching, axis=0)
     exact_misses = np.zeros(len(model.pairs), dtype=np.int64)
     frames, _ = joint_frames(chain, positions[rows])
-    for row, row_frames in zip(rows, frames):
-        poses = None
-        for pair in np.flatnonzero(touching[row]):
-            if counts[pair] and (first_only or apart[row, pair] + exact_misses[pair] > allowed):
-                continue
-            if poses is None:
-                poses = model.link_poses(row_frames)
-            a, b = model.pairs[pair]
-            if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
-                counts[pair] += 1
-            else:
-                exact_misses[pair] += 1
+    # Every (row, pair) whose spheres touch, in row order, with b's pose in a's frame.
+    entries, pair_of = np.nonzero(touching[rows])
+    relative = model.relative_poses(frames[entries], model.pairs[pair_of])
+    for entry, pair in enumerate(pair_of):
+        if counts[pair] and (first_only or apart[rows[entries[entry]], pair]
+                             + exact_misses[pair] > allowed):
+            continue
+        a, b = model.pairs[pair]
+        if model.exact.touch_relative(a, b, relative[entry]):
+            counts[pair] += 1
+        else:
+            exact_misses[pair] += 1
     return counts
 
 

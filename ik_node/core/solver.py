@@ -45,6 +45,15 @@ _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '',
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
+# Whether this process has called kernel.solve_goal yet (``Solver._decide_contacts``).
+_SINGLE_GOAL_LOADED = False
+
+
+def _single_goal_loaded():
+    global _SINGLE_GOAL_LOADED
+    _SINGLE_GOAL_LOADED = True
+
+
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
@@ -311,6 +320,8 @@ class Solver:
         outcome = kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
                                     quaternion, kind, start, self._real, self._goal_integer,
                                     answer, contact)
+        if not _SINGLE_GOAL_LOADED:
+            _single_goal_loaded()
         if kernel.INVALID_POSITION <= outcome[0] <= kernel.INVALID_SEED:
             raise self._invalid(0, outcome[0], target[None], quaternion[None], start[None])
         if outcome[0] == kernel.CONTACT:
@@ -332,22 +343,40 @@ class Solver:
         time budget, until an answer is free, or every one met collides.
         """
         status, iterations, restarts = outcome[0], outcome[1], outcome[2]
-        deadline = time.monotonic() + self.settings.timeout
+        deadline = None
         integer, real = self._goal_integer.copy(), self._real.copy()
         while status == kernel.CONTACT:
-            if self.exactly_free(answer):
+            free = self.exactly_free(answer)
+            if deadline is None:
+                # Counted from here: a link's first check builds its meshes' trees, once
+                # in the process, which is not this goal's time.
+                deadline = time.monotonic() + self.settings.timeout
+            if free:
                 contact[:] = (0, 0, 1)
                 return (kernel.CONVERGED, iterations, restarts, *outcome[3:5],
                         self._preference_value(answer, seed, kind))
+            met = contact[:2].copy()  # an answer that collides, truly
             left = deadline - time.monotonic()
             if restarts >= self.settings.max_restarts or left <= 0.0:
+                contact[:] = (*met, 0)
                 return (kernel.COLLISION, iterations, restarts, *outcome[3:6])
             integer[5], real[6] = restarts + 1, left
+            began = time.monotonic()
             outcome = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                         target, quaternion, kind, seed, real, integer, answer,
                                         contact)
+            if not _SINGLE_GOAL_LOADED:
+                # The process's first call of the single-goal kernel loads it from the
+                # cache (a batch runs another): not this goal's time either.
+                _single_goal_loaded()
+                deadline += time.monotonic() - began
             status, restarts = outcome[0], outcome[2]
             iterations += outcome[1]
+            if status not in (kernel.CONVERGED, kernel.CONTACT):
+                # Every later answer collided, none was met, or the time ran out: the
+                # answers met collide (as the kernel says when it alone decides).
+                contact[:2] = met if status != kernel.COLLISION else contact[:2]
+                status = kernel.COLLISION
         return (status, iterations, restarts, *outcome[3:6])
 
     def _preference_value(self, answer, seed, kind):
@@ -377,9 +406,9 @@ class Solver:
         poses = model.link_poses(frames[0])
         touching = np.zeros((1, len(model.pairs)), dtype=np.bool_)
         kernel.pair_contacts(self.chain.kernel_arrays, model.kernel_arrays, q, touching)
-        for pair in np.flatnonzero(touching[0]):
-            a, b = model.pairs[pair]
-            if model.exact.touch_relative(a, b, np.linalg.solve(poses[a], poses[b])):
+        links = model.pairs[np.flatnonzero(touching[0])]
+        for (a, b), relative in zip(links, model.relative_poses(frames[0], links)):
+            if model.exact.touch_relative(a, b, relative):
                 return False
         if self.world is None or not len(self.world):
             return True

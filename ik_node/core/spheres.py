@@ -175,6 +175,14 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     inside = np.ascontiguousarray(inside)
     samples = _Grid(points, max(spacing, longest / _GRID_CELLS ** (1.0 / 3.0)))
     depth = fit_kernel.nearest_distances(inside, *samples.arrays())
+    # Covering a subset never takes more spheres than covering the whole: the excess at
+    # which every eighth sample is covered by ``most`` is where the full search starts,
+    # which spares it most of its rounds.
+    subset = np.ascontiguousarray(points[::8])
+    if len(subset) >= 64:
+        few = _Grid(subset, samples.cell)
+        while len(fit_kernel.cover(*few.arrays(), inside, depth + excess, excess)) > most:
+            excess *= 1.25
     while True:
         spheres = fit_kernel.cover(*samples.arrays(), inside, depth + excess, excess)
         if len(spheres) <= most:
