@@ -133,9 +133,14 @@ def test_markers_show_the_chain_and_the_goal(start_node, ros_node):
     subscription = ros_node.create_subscription(MarkerArray, 'markers', arrays.append, 10)
     try:
         assert spin_until(ros_node, lambda: subscription.get_publisher_count() > 0, 10)
-        answer = client.solve([1.2, 0.8], timeout=10.0)
-        assert answer.converged
-        assert spin_until(ros_node, lambda: arrays, 10)
+        # Seeing the publisher is not the publisher seeing us (markers are volatile):
+        # ask again until an answer's markers arrive.
+        for _ in range(10):
+            answer = client.solve([1.2, 0.8], timeout=10.0)
+            assert answer.converged
+            if spin_until(ros_node, lambda: arrays, 2.0):
+                break
+        assert arrays
         strip, goal = arrays[-1].markers[:2]
         # Base, three joint origins, tool: five points ending on the goal.
         assert len(strip.points) == 5

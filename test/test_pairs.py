@@ -197,3 +197,43 @@ def test_a_mesh_of_5_million_triangles_is_refused_in_one_line_with_the_ways_out(
     assert '\n' not in message and "scan.stl' of link 'l1'" in message
     assert 'simplify it' in message and 'collision_spheres_file' in message and \
         'collision_check: false' in message
+
+
+def test_a_urdf_of_200_links_is_modelled_with_bounded_work_and_says_how_far_it_is(
+        tmp_path, monkeypatch):
+    # A six-joint arm whose every link carries a spray of small boxes on fixed joints
+    # (covers, sensors): 200 links with geometry, some 16,000 pairs to decide.
+    monkeypatch.setenv('IK_NODE_CACHE', str(tmp_path / 'cache'))
+    links, joints = ['<link name="base"/>'], []
+    for index in range(200):
+        arm, part = divmod(index, 34)
+        name = f'arm{arm}' if part == 0 else f'arm{arm}_part{part}'
+        size = 0.02 + 0.0001 * index  # a mesh of its own each, so each is fitted
+        links.append(f'<link name="{name}"><collision><origin xyz="0 0 0.05"/><geometry><box '
+                     f'size="{size} {size} 0.08"/></geometry></collision></link>')
+        if part == 0:
+            parent = 'base' if arm == 0 else f'arm{arm - 1}'
+            joints.append(f'<joint name="j{arm}" type="revolute"><parent link="{parent}"/>'
+                          f'<child link="{name}"/><origin xyz="0 0 {0.1 if arm else 0}"/>'
+                          f'<axis xyz="{"0 0 1" if arm % 2 == 0 else "0 1 0"}"/><limit '
+                          f'lower="-2" upper="2" effort="1" velocity="1"/></joint>')
+        else:
+            angle = 2 * np.pi * part / 34
+            joints.append(f'<joint name="f{index}" type="fixed"><parent link="arm{arm}"/>'
+                          f'<child link="{name}"/><origin xyz="{0.06 * np.cos(angle):.4f} '
+                          f'{0.06 * np.sin(angle):.4f} 0"/></joint>')
+    urdf = tmp_path / 'many.urdf'
+    urdf.write_text('<robot name="many">' + ''.join(links + joints) + '</robot>')
+    lines = []
+    config = build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'arm5'},
+                          inform=lines.append)
+    model = config.collision
+    assert len(model.link_names) == 200
+    assert len(model.pairs) + len(model.skipped) == 200 * 199 // 2
+    assert any('of 200 links' in line for line in lines), lines
+    # The sample stops at its bound and says so: the pairs it did not finish stay checked.
+    assert any('bound of work' in line and 'stay checked' in line for line in lines), lines
+    q = next(q for q in config.chain.random_configurations(np.random.default_rng(3), 500)
+             if config.solver.exactly_free(q))
+    result = config.solver.solve(forward_kinematics(config.chain, q)[:3, 3], seed=q + 0.05)
+    assert result.converged and result.free

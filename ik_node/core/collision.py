@@ -172,12 +172,16 @@ class CollisionModel:
         :param frames: (dof, 4, 4) joint frames of one configuration, or (k, dof, 4, 4):
             those of each pair's own
         """
-        poses = self.link_poses(frames)
-        if poses.ndim == 3:
-            first, second = poses[links[:, 0]], poses[links[:, 1]]
-        else:
-            rows = np.arange(len(links))
-            first, second = poses[rows, links[:, 0]], poses[rows, links[:, 1]]
+        links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
+        if frames.ndim == 3:
+            frames = np.broadcast_to(frames, (len(links),) + frames.shape)
+        # Only the two links of each pair: (k, dof + 1, 4, 4) carriers, the base first.
+        carriers = np.concatenate([np.broadcast_to(np.eye(4), (len(links), 1, 4, 4)), frames],
+                                  axis=1)
+        rows = np.arange(len(links))
+        first = carriers[rows, self.link_frames[links[:, 0]] + 1] @ self.link_offsets[links[:, 0]]
+        second = carriers[rows, self.link_frames[links[:, 1]] + 1] @ \
+            self.link_offsets[links[:, 1]]
         rotation = np.swapaxes(first[:, :3, :3], 1, 2)
         relative = np.zeros((len(links), 4, 4))
         relative[:, :3, :3] = rotation @ second[:, :3, :3]

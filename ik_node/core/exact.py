@@ -13,6 +13,8 @@ python-fcl (the library trimesh's ``CollisionManager`` drives) is imported when 
 is built; without it, ``available()`` says so and the spheres alone decide, as before.
 """
 
+import threading
+
 import numpy as np
 
 __all__ = ['available', 'ExactGeometry', 'Shape']
@@ -88,6 +90,9 @@ class ExactGeometry:
         # check, a cached robot starts without that cost.
         self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
+        #: Held while shapes are placed and checked: the FCL objects are shared, and two
+        #: batches may check on two threads (the offline solve). ``place`` callers hold it.
+        self.lock = threading.RLock()
 
     def __getstate__(self):
         """Pickle the shapes only (a Dask worker builds its own FCL objects)."""
@@ -99,17 +104,18 @@ class ExactGeometry:
 
     def _link(self, link):
         """Return a link's [(FCL object, origin, origin as an FCL transform)], built once."""
-        built = self._built[link]
-        if built is None:
-            # Every link at once: the cost falls on one check, not on one goal after another.
-            fcl = self._fcl
-            for index, shapes in enumerate(self.link_shapes):
-                self._built[index] = [(fcl.CollisionObject(shape.fcl_geometry(),
-                                                           fcl.Transform()),
-                                       shape.origin, _transform(shape.origin))
-                                      for shape in shapes]
-            built = self._built[link]
-        return built
+        if self._built[link] is None:
+            with self.lock:
+                if self._built[link] is None:
+                    self._build()
+        return self._built[link]
+
+    def _build(self):
+        """Build every link's FCL objects: the cost falls on one check, not on many goals."""
+        fcl = self._fcl
+        for index, shapes in enumerate(self.link_shapes):
+            self._built[index] = [(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()),
+                                   shape.origin, _transform(shape.origin)) for shape in shapes]
 
     def digest_bytes(self):
         """Return bytes that identify every link's geometry (for cache keys)."""
@@ -136,11 +142,12 @@ class ExactGeometry:
 
         One transform to build instead of two: the pair is checked in a's frame.
         """
-        for item, _, at_origin in self._link(a):
-            item.setTransform(at_origin)
-        for item, origin, _ in self._link(b):
-            item.setTransform(_transform(relative @ origin))
-        return self.touch(a, b)
+        with self.lock:
+            for item, _, at_origin in self._link(a):
+                item.setTransform(at_origin)
+            for item, origin, _ in self._link(b):
+                item.setTransform(_transform(relative @ origin))
+            return self.touch(a, b)
 
     def touches_obstacle(self, link, obstacle):
         """Tell whether placed ``link`` is in contact with an ``collision.Obstacle``."""

@@ -38,6 +38,11 @@ ALWAYS_SAMPLES = 1000
 ALWAYS_FRACTION = 0.95
 #: Random configurations of the ``never`` rule (MoveIt Setup Assistant's default).
 NEVER_SAMPLES = 10_000
+#: Most work one robot's sample may do, in exact checks (a robot of hundreds of links
+#: would take minutes): past it, pairs not yet seen in contact stay checked, which is
+#: safe. A pair's spheres checked in one configuration count as 1 / 40 of one.
+MOST_EXACT_CHECKS = 500_000
+SPHERE_CHECKS_PER_EXACT = 40
 #: The sampled rules, by the code the cache stores (0: checked).
 RULES = (None, 'in collision by default', 'always in collision', 'never in collision')
 _VERSION = 1
@@ -57,7 +62,7 @@ def standing_configuration(chain):
 
 def _key(chain, model):
     digest = hashlib.sha256(repr((_VERSION, ALWAYS_SAMPLES, ALWAYS_FRACTION, NEVER_SAMPLES,
-                                  model.exact is not None)).encode())
+                                  MOST_EXACT_CHECKS, model.exact is not None)).encode())
     for array in (*chain.kernel_arrays, chain.lower, chain.upper, *model.kernel_arrays,
                   model.link_offsets):
         digest.update(np.ascontiguousarray(array).tobytes())
@@ -92,73 +97,6 @@ def sampled_rules(chain, model, cache=None, progress=None):
     return [RULES[int(code)] for code in codes]
 
 
-def _decide(chain, model, progress=None):
-    """Run the three rules; return one code per pair (an index into ``RULES``)."""
-    def say(done):
-        if progress is not None:
-            progress.state = (f'deciding link pairs on the meshes: {done} of {NEVER_SAMPLES} '
-                              f'configurations sampled')
-    say(0)
-    codes = np.zeros(len(model.pairs), dtype=np.int8)
-    standing = standing_configuration(chain)[None]
-    codes[_contacts(chain, model, standing, np.ones(len(model.pairs), dtype=bool))[0] > 0] = 1
-    rng = np.random.default_rng(0)
-    samples = chain.random_configurations(rng, NEVER_SAMPLES)
-    counts = _contacts(chain, model, samples[:ALWAYS_SAMPLES], codes == 0)
-    codes[(codes == 0) & (counts >= ALWAYS_FRACTION * ALWAYS_SAMPLES)] = 2
-    # Past the always sample, a pair once in contact is checked: only pairs never seen
-    # in contact are looked at, and each only until it is.
-    for start in range(ALWAYS_SAMPLES, NEVER_SAMPLES, ALWAYS_SAMPLES):
-        active = (codes == 0) & (counts == 0)
-        if not active.any():
-            break
-        say(start)
-        counts += _contacts(chain, model, samples[start:start + ALWAYS_SAMPLES], active,
-                            first_only=True)
-    codes[(codes == 0) & (counts == 0)] = 3
-    return codes
-
-
-def _contacts(chain, model, positions, active, first_only=False):
-    """
-    Count, per pair, the rows of ``positions`` in which it is in contact.
-
-    The spheres first (one compiled pass), then the exact geometry where they touch;
-    pairs not ``active`` count 0. A pair needs counting only until its rule is clear:
-    with ``first_only``, up to its first contact; otherwise, once it has been seen in
-    contact and out of it in more than ``1 - ALWAYS_FRACTION`` of the rows, it is
-    neither always nor never in collision, and is checked.
-    """
-    positions = np.ascontiguousarray(positions, dtype=float)
-    touching = np.zeros((len(positions), len(model.pairs)), dtype=np.bool_)
-    kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, positions, touching)
-    touching &= active[None]
-    if model.exact is None:
-        return touching.sum(axis=0)
-    counts = np.zeros(len(model.pairs), dtype=np.int64)
-    rows = np.flatnonzero(touching.any(axis=1))
-    if not len(rows):
-        return counts
-    allowed = len(positions) - math.ceil(ALWAYS_FRACTION * len(positions))
-    # Rows so far in which a pair's spheres were apart: out of contact for certain.
-    apart = np.cumsum(~touching, axis=0)
-    exact_misses = np.zeros(len(model.pairs), dtype=np.int64)
-    frames, _ = joint_frames(chain, positions[rows])
-    # Every (row, pair) whose spheres touch, in row order, with b's pose in a's frame.
-    entries, pair_of = np.nonzero(touching[rows])
-    relative = model.relative_poses(frames[entries], model.pairs[pair_of])
-    for entry, pair in enumerate(pair_of):
-        if counts[pair] and (first_only or apart[rows[entries[entry]], pair]
-                             + exact_misses[pair] > allowed):
-            continue
-        a, b = model.pairs[pair]
-        if model.exact.touch_relative(a, b, relative[entry]):
-            counts[pair] += 1
-        else:
-            exact_misses[pair] += 1
-    return counts
-
-
 def srdf_text(robot_name, skipped, source):
     """
     Return an SRDF that disables the pairs of ``skipped``, as MoveIt's Setup Assistant writes it.
@@ -177,3 +115,106 @@ def srdf_text(robot_name, skipped, source):
                      f'reason="{SRDF_REASONS.get(reason, "User")}"/>')
     lines.append('</robot>')
     return '\n'.join(lines) + '\n'
+
+
+def _decide(chain, model, progress=None):
+    """Run the three rules; return one code per pair (an index into ``RULES``)."""
+    def say(done):
+        if progress is not None:
+            progress.state = (f'deciding link pairs on the meshes: {done} of {NEVER_SAMPLES} '
+                              f'configurations sampled')
+    say(0)
+    budget = [MOST_EXACT_CHECKS]
+    codes = np.zeros(len(model.pairs), dtype=np.int8)
+    standing = standing_configuration(chain)[None]
+    everything = np.ones(len(model.pairs), dtype=bool)
+    codes[_contacts(chain, model, standing, everything, budget)[0] > 0] = 1
+    rng = np.random.default_rng(0)
+    samples = chain.random_configurations(rng, NEVER_SAMPLES)
+    counts, examined = _contacts(chain, model, samples[:ALWAYS_SAMPLES], codes == 0, budget)
+    if examined:
+        codes[(codes == 0) & (counts >= ALWAYS_FRACTION * examined)] = 2
+    complete = examined == ALWAYS_SAMPLES
+    # Past the always sample, a pair once in contact is checked: only pairs never seen
+    # in contact are looked at, and each only until it is.
+    for start in range(ALWAYS_SAMPLES, NEVER_SAMPLES, ALWAYS_SAMPLES):
+        active = (codes == 0) & (counts == 0)
+        if not active.any() or not complete:
+            break
+        say(start)
+        more, examined = _contacts(chain, model, samples[start:start + ALWAYS_SAMPLES], active,
+                                   budget, first_only=True)
+        counts += more
+        complete = examined == ALWAYS_SAMPLES
+    if complete:
+        codes[(codes == 0) & (counts == 0)] = 3
+    elif progress is not None and progress.inform is not None:
+        progress.inform("new robot: the pairs' sample stopped at its bound of work (about "
+                        f'{MOST_EXACT_CHECKS} exact checks); '
+                        f'{int(np.sum((codes == 0) & (counts == 0)))} pairs not yet seen in '
+                        f'contact stay checked (safe; give an SRDF to drop them)')
+    return codes
+
+
+def _contacts(chain, model, positions, active, budget, first_only=False):
+    """
+    Count, per pair, the rows of ``positions`` in which it is in contact.
+
+    The spheres first (one compiled pass), then the exact geometry where they touch;
+    pairs not ``active`` count 0. A pair needs counting only until its rule is clear:
+    with ``first_only``, up to its first contact; otherwise, once it has been seen in
+    contact and out of it in more than ``1 - ALWAYS_FRACTION`` of the rows, it is
+    neither always nor never in collision, and is checked. ``budget`` ([work left, in
+    exact checks]) bounds the work: when it runs out, counting stops after the row at
+    hand.
+
+    :return: (counts, the number of rows counted in full)
+    """
+    positions = np.ascontiguousarray(positions, dtype=float)
+    counts = np.zeros(len(model.pairs), dtype=np.int64)
+    allowed = len(positions) - math.ceil(ALWAYS_FRACTION * len(positions))
+    # Rows so far in which a pair's spheres were apart (out of contact for certain), and
+    # in which the exact check found it apart.
+    apart_before = np.zeros(len(model.pairs), dtype=np.int64)
+    exact_misses = np.zeros(len(model.pairs), dtype=np.int64)
+    # A few rows at a time, spheres then exact, so that memory stays bounded however
+    # many pairs touch and the spheres' pass stops where the budget does.
+    for first_row in range(0, len(positions), 50):
+        some = positions[first_row:first_row + 50]
+        if budget[0] <= 0:
+            return counts, first_row
+        budget[0] -= int(active.sum()) * len(some) // SPHERE_CHECKS_PER_EXACT
+        touching = np.zeros((len(some), len(model.pairs)), dtype=np.bool_)
+        kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, some, touching)
+        touching &= active[None]
+        if model.exact is None:
+            counts += touching.sum(axis=0)
+            continue
+        apart = apart_before + np.cumsum(~touching, axis=0)
+        apart_before = apart[-1].copy()
+        entries, pair_of = np.nonzero(touching)
+        # Those whose rule is clear already need no look (checked again below, as counts
+        # move within the rows).
+        clear = (counts[pair_of] > 0) & (first_only | (
+            apart[entries, pair_of] + exact_misses[pair_of] > allowed))
+        entries, pair_of = entries[~clear], pair_of[~clear]
+        if not len(entries):
+            continue
+        frames, _ = joint_frames(chain, some)
+        for first in range(0, len(entries), 10_000):
+            chunk = slice(first, first + 10_000)
+            relative = model.relative_poses(frames[entries[chunk]], model.pairs[pair_of[chunk]])
+            for entry, pair in enumerate(pair_of[chunk], start=first):
+                row = entries[entry]
+                if budget[0] <= 0 and (entry == 0 or row != entries[entry - 1]):
+                    return counts, first_row + row
+                if counts[pair] and (first_only or
+                                     apart[row, pair] + exact_misses[pair] > allowed):
+                    continue
+                a, b = model.pairs[pair]
+                budget[0] -= 1
+                if model.exact.touch_relative(a, b, relative[entry - first]):
+                    counts[pair] += 1
+                else:
+                    exact_misses[pair] += 1
+    return counts, len(positions)

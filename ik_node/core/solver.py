@@ -45,13 +45,9 @@ _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '',
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
-# Whether this process has called kernel.solve_goal yet (``Solver._decide_contacts``).
+# Whether this process has loaded kernel.solve_goal (``Solver._load_single_goal_kernel``).
 _SINGLE_GOAL_LOADED = False
-
-
-def _single_goal_loaded():
-    global _SINGLE_GOAL_LOADED
-    _SINGLE_GOAL_LOADED = True
+_SINGLE_GOAL_LOCK = threading.Lock()
 
 
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
@@ -320,8 +316,6 @@ class Solver:
         outcome = kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
                                     quaternion, kind, start, self._real, self._goal_integer,
                                     answer, contact)
-        if not _SINGLE_GOAL_LOADED:
-            _single_goal_loaded()
         if kernel.INVALID_POSITION <= outcome[0] <= kernel.INVALID_SEED:
             raise self._invalid(0, outcome[0], target[None], quaternion[None], start[None])
         if outcome[0] == kernel.CONTACT:
@@ -343,20 +337,18 @@ class Solver:
         time budget, until an answer is free, or every one met collides.
         """
         status, iterations, restarts = outcome[0], outcome[1], outcome[2]
-        deadline = None
+        self._load_single_goal_kernel(target, quaternion, kind, seed)
+        # The budget counts the kernel's time, as when it alone decides, not the exact
+        # checks' (a few per goal, bounded by the restarts), so that a busy machine's
+        # slower Python does not change answers more than it changes the kernel's.
+        left = self.settings.timeout
         integer, real = self._goal_integer.copy(), self._real.copy()
         while status == kernel.CONTACT:
-            free = self.exactly_free(answer)
-            if deadline is None:
-                # Counted from here: a link's first check builds its meshes' trees, once
-                # in the process, which is not this goal's time.
-                deadline = time.monotonic() + self.settings.timeout
-            if free:
+            if self.exactly_free(answer):
                 contact[:] = (0, 0, 1)
                 return (kernel.CONVERGED, iterations, restarts, *outcome[3:5],
                         self._preference_value(answer, seed, kind))
             met = contact[:2].copy()  # an answer that collides, truly
-            left = deadline - time.monotonic()
             if restarts >= self.settings.max_restarts or left <= 0.0:
                 contact[:] = (*met, 0)
                 return (kernel.COLLISION, iterations, restarts, *outcome[3:6])
@@ -365,11 +357,7 @@ class Solver:
             outcome = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                         target, quaternion, kind, seed, real, integer, answer,
                                         contact)
-            if not _SINGLE_GOAL_LOADED:
-                # The process's first call of the single-goal kernel loads it from the
-                # cache (a batch runs another): not this goal's time either.
-                _single_goal_loaded()
-                deadline += time.monotonic() - began
+            left -= time.monotonic() - began
             status, restarts = outcome[0], outcome[2]
             iterations += outcome[1]
             if status not in (kernel.CONVERGED, kernel.CONTACT):
@@ -378,6 +366,25 @@ class Solver:
                 contact[:2] = met if status != kernel.COLLISION else contact[:2]
                 status = kernel.COLLISION
         return (status, iterations, restarts, *outcome[3:6])
+
+    def _load_single_goal_kernel(self, target, quaternion, kind, seed):
+        """
+        Load the single-goal kernel from the cache, once a process, outside any budget.
+
+        A batch runs another kernel; the first continuation of a batch goal would else
+        spend its time budget loading this one (and two threads would each wait on it).
+        A goal the kernel refuses at once (NaN) loads it for these argument types.
+        """
+        global _SINGLE_GOAL_LOADED
+        if _SINGLE_GOAL_LOADED:
+            return
+        with _SINGLE_GOAL_LOCK:
+            if not _SINGLE_GOAL_LOADED:
+                kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
+                                  np.full_like(target, np.nan), quaternion, kind, seed,
+                                  self._real, self._goal_integer, np.empty(self.chain.dof),
+                                  np.empty(3, dtype=np.int64))
+                _SINGLE_GOAL_LOADED = True
 
     def _preference_value(self, answer, seed, kind):
         """Return the preference's value of one answer (``IKResult.preference_value``)."""
@@ -412,9 +419,14 @@ class Solver:
                 return False
         if self.world is None or not len(self.world):
             return True
+        carriers = np.concatenate([np.eye(4)[None], frames[0]])[model.link_frames + 1]
+        with model.exact.lock:
+            return self._apart_from_obstacles(model, poses, carriers)
+
+    def _apart_from_obstacles(self, model, poses, carriers):
+        """Tell whether every moving link is apart from every obstacle near it, exactly."""
         bounds = model.kernel_arrays[1]
         packed = self.world.kernel_arrays
-        carriers = np.concatenate([np.eye(4)[None], frames[0]])[model.link_frames + 1]
         for link in np.flatnonzero(model.link_frames >= 0):
             model.exact.place(link, poses[link])
             # The link's bounding sphere is kept in the frame that carries the link.

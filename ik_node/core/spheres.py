@@ -30,6 +30,7 @@ import math
 import os
 from pathlib import Path
 import tempfile
+import threading
 
 from ik_node.core import fit_kernel
 import numpy as np
@@ -61,6 +62,10 @@ _SMALLEST_SPACING = 0.003
 #: Fits that come with the package: those of the shipped robots (``bash dev.sh fits``
 #: writes them anew after the fit changes; a test says when they are stale).
 SHIPPED_FITS = Path(__file__).resolve().parent / 'fits'
+# np.load parses a file's header with ast, which CPython 3.11 cannot do on two threads
+# at once ("AST constructor recursion depth mismatch"): links fit in parallel load one
+# at a time.
+_LOADING = threading.Lock()
 # Bump when the fit changes, so that old cache entries are not read.
 _FIT_VERSION = 4
 
@@ -241,7 +246,8 @@ def fit_cached(vertices, faces, directory=None):
     path = folder / name
     for candidate in (path, SHIPPED_FITS / name):
         try:
-            spheres = np.load(candidate, allow_pickle=False)
+            with _LOADING:
+                spheres = np.load(candidate, allow_pickle=False)
             if spheres.ndim == 2 and spheres.shape[1] == 4 and np.all(np.isfinite(spheres)):
                 return spheres
         except (OSError, ValueError):
