@@ -155,15 +155,21 @@ class CollisionModel:
         """Return this model with another padding."""
         return dataclasses.replace(self, padding=padding)
 
+    def carrier_poses(self, frames):
+        """
+        Return the pose (..., L, 4, 4) of the frame that carries each link, in the base frame.
+
+        :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
+        """
+        return _with_base(frames)[..., self.link_frames + 1, :, :]
+
     def link_poses(self, frames):
         """
         Return each link's pose (..., L, 4, 4) in the base frame, from the joint frames.
 
         :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
         """
-        identity = np.broadcast_to(np.eye(4), frames.shape[:-3] + (1, 4, 4))
-        carriers = np.concatenate([identity, frames], axis=-3)[..., self.link_frames + 1, :, :]
-        return carriers @ self.link_offsets
+        return self.carrier_poses(frames) @ self.link_offsets
 
     def relative_poses(self, frames, links):
         """
@@ -175,9 +181,8 @@ class CollisionModel:
         links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
         if frames.ndim == 3:
             frames = np.broadcast_to(frames, (len(links),) + frames.shape)
-        # Only the two links of each pair: (k, dof + 1, 4, 4) carriers, the base first.
-        carriers = np.concatenate([np.broadcast_to(np.eye(4), (len(links), 1, 4, 4)), frames],
-                                  axis=1)
+        # Only the two links of each pair, from (k, dof + 1, 4, 4) carriers.
+        carriers = _with_base(frames)
         rows = np.arange(len(links))
         first = carriers[rows, self.link_frames[links[:, 0]] + 1] @ self.link_offsets[links[:, 0]]
         second = carriers[rows, self.link_frames[links[:, 1]] + 1] @ \
@@ -189,6 +194,16 @@ class CollisionModel:
                                        second[:, :3, 3] - first[:, :3, 3])
         relative[:, 3, 3] = 1.0
         return relative
+
+
+def _with_base(frames):
+    """
+    Return joint frames (..., dof, 4, 4) with the base's (identity) put first.
+
+    A link's carrier is then entry ``link_frames + 1``: -1, the base, is entry 0.
+    """
+    identity = np.broadcast_to(np.eye(4), frames.shape[:-3] + (1, 4, 4))
+    return np.concatenate([identity, frames], axis=-3)
 
 
 def _bounding_sphere(centers, radii):

@@ -123,15 +123,22 @@ def _cell_range(center, radius, low, cell, shape, axis):
 
 
 @njit(cache=True, nogil=True)
+def _cell_box(center, radius, low, cell, shape):
+    """Return the first and last cell along x, y and z that a ball of ``radius`` reaches."""
+    x0, x1 = _cell_range(center, radius, low, cell, shape, 0)
+    y0, y1 = _cell_range(center, radius, low, cell, shape, 1)
+    z0, z1 = _cell_range(center, radius, low, cell, shape, 2)
+    return x0, x1, y0, y1, z0, z1
+
+
+@njit(cache=True, nogil=True)
 def _ball(points, order, start, low, cell, shape, center, radius, flags, mode):
     """
     Visit the points within ``radius`` of ``center``.
 
     mode 0: count those whose flag is set; mode 1: clear their flags (and count them).
     """
-    x0, x1 = _cell_range(center, radius, low, cell, shape, 0)
-    y0, y1 = _cell_range(center, radius, low, cell, shape, 1)
-    z0, z1 = _cell_range(center, radius, low, cell, shape, 2)
+    x0, x1, y0, y1, z0, z1 = _cell_box(center, radius, low, cell, shape)
     squared = radius * radius
     count = 0
     for z in range(z0, z1 + 1):
@@ -159,9 +166,7 @@ def nearest_distances(queries, points, order, start, low, cell, shape):
         radius = cell
         best = np.inf
         while True:
-            x0, x1 = _cell_range(center, radius, low, cell, shape, 0)
-            y0, y1 = _cell_range(center, radius, low, cell, shape, 1)
-            z0, z1 = _cell_range(center, radius, low, cell, shape, 2)
+            x0, x1, y0, y1, z0, z1 = _cell_box(center, radius, low, cell, shape)
             for z in range(z0, z1 + 1):
                 for y in range(y0, y1 + 1):
                     base = (z * shape[1] + y) * shape[0]
@@ -241,9 +246,7 @@ def shrink(spheres, points, order, start, low, cell, shape):
     owner = np.full(points.shape[0], -1, dtype=np.int64)
     for s in range(spheres.shape[0]):
         center, radius = spheres[s, :3], spheres[s, 3]
-        x0, x1 = _cell_range(center, radius, low, cell, shape, 0)
-        y0, y1 = _cell_range(center, radius, low, cell, shape, 1)
-        z0, z1 = _cell_range(center, radius, low, cell, shape, 2)
+        x0, x1, y0, y1, z0, z1 = _cell_box(center, radius, low, cell, shape)
         for z in range(z0, z1 + 1):
             for y in range(y0, y1 + 1):
                 base = (z * shape[1] + y) * shape[0]

@@ -23,6 +23,7 @@ import time
 
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
+from ik_node.core.kinematics import joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
 from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
 import numba
@@ -44,12 +45,10 @@ _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '',
                    'not_started', '', 'collision', 'collision')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
-#: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 # Whether this process has loaded kernel.solve_goal (``Solver._load_single_goal_kernel``).
 _SINGLE_GOAL_LOADED = False
 _SINGLE_GOAL_LOCK = threading.Lock()
-
-
+#: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
 NO_WORLD = np.zeros((0, 5, 4))
 
@@ -404,13 +403,11 @@ class Solver:
         :param positions: (dof,) configuration
         :raises ValueError: the model has no exact geometry
         """
-        from ik_node.core.kinematics import joint_frames
         model = self.collision
         if model is None or model.exact is None:
             raise ValueError('the collision model has no exact geometry')
         q = np.ascontiguousarray(positions, dtype=float).reshape(1, -1)
         frames, _ = joint_frames(self.chain, q)
-        poses = model.link_poses(frames[0])
         touching = np.zeros((1, len(model.pairs)), dtype=np.bool_)
         kernel.pair_contacts(self.chain.kernel_arrays, model.kernel_arrays, q, touching)
         links = model.pairs[np.flatnonzero(touching[0])]
@@ -419,9 +416,9 @@ class Solver:
                 return False
         if self.world is None or not len(self.world):
             return True
-        carriers = np.concatenate([np.eye(4)[None], frames[0]])[model.link_frames + 1]
+        carriers = model.carrier_poses(frames[0])
         with model.exact.lock:
-            return self._apart_from_obstacles(model, poses, carriers)
+            return self._apart_from_obstacles(model, carriers @ model.link_offsets, carriers)
 
     def _apart_from_obstacles(self, model, poses, carriers):
         """Tell whether every moving link is apart from every obstacle near it, exactly."""
