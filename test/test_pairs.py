@@ -163,19 +163,24 @@ def test_goals_whose_answers_the_spheres_refuse_are_answered_when_the_meshes_are
     assert refused_by_spheres >= 1
 
 
-@pytest.mark.parametrize('bad', ['empty', 'corrupt'])
-def test_an_empty_or_corrupt_mesh_is_refused_naming_it(tmp_path, bad):
-    from ik_node.core.collision import CollisionError
-    mesh = tmp_path / 'link.stl'
-    mesh.write_bytes(b'' if bad == 'empty' else b'solid x\nfacet normal 0 0 1\n garbage\n')
-    urdf = tmp_path / 'arm.urdf'
+def _build_one_link_arm(folder, mesh):
+    """Build the configuration of a one-joint arm whose link l1 is ``mesh``."""
+    urdf = folder / 'arm.urdf'
     urdf.write_text(
         '<robot name="r"><link name="base"/><link name="l1"><collision><geometry><mesh '
         f'filename="file://{mesh}"/></geometry></collision></link><joint name="j1" '
         'type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/><limit '
         'lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    return build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'l1'})
+
+
+@pytest.mark.parametrize('bad', ['empty', 'corrupt'])
+def test_an_empty_or_corrupt_mesh_is_refused_naming_it(tmp_path, bad):
+    from ik_node.core.collision import CollisionError
+    mesh = tmp_path / 'link.stl'
+    mesh.write_bytes(b'' if bad == 'empty' else b'solid x\nfacet normal 0 0 1\n garbage\n')
     with pytest.raises(CollisionError, match="link.stl' of link 'l1'"):
-        build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'l1'})
+        _build_one_link_arm(tmp_path, mesh)
 
 
 def test_a_mesh_of_5_million_triangles_is_refused_in_one_line_with_the_ways_out(tmp_path):
@@ -185,14 +190,8 @@ def test_a_mesh_of_5_million_triangles_is_refused_in_one_line_with_the_ways_out(
     with open(mesh, 'wb') as stream:  # a binary STL's header, then its 50-byte triangles
         stream.write(b'\0' * 80 + triangles.to_bytes(4, 'little'))
         stream.truncate(84 + 50 * triangles)  # sparse: 250 MB on paper, nothing on disk
-    urdf = tmp_path / 'arm.urdf'
-    urdf.write_text(
-        '<robot name="r"><link name="base"/><link name="l1"><collision><geometry><mesh '
-        f'filename="file://{mesh}"/></geometry></collision></link><joint name="j1" '
-        'type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/><limit '
-        'lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
     with pytest.raises(CollisionError) as refused:
-        build_config({'urdf_file': str(urdf), 'base_link': 'base', 'tip_link': 'l1'})
+        _build_one_link_arm(tmp_path, mesh)
     message = str(refused.value)
     assert '\n' not in message and "scan.stl' of link 'l1'" in message
     assert 'simplify it' in message and 'collision_spheres_file' in message and \
