@@ -66,7 +66,7 @@ setup(
     ],
     # ROS packages come from rosdep (package.xml) or, off a ROS machine, from the
     # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
-    # numba compiles the solver's kernel (ik_node/core/kernel.py); trimesh reads the
+    # numba compiles the solver's kernels (ik_node/core/kernel/); trimesh reads the
     # collision meshes a URDF names (ik_node/core/collision.py): STL, OBJ and PLY itself,
     # DAE (Collada) through pycollada; fast-simplification makes the inside test of a
     # fine mesh's fit cheap (ik_node/core/spheres.py; without it the fit is slower, as exact);

@@ -9,9 +9,9 @@ import csv
 import itertools
 from pathlib import Path
 
+from ik_node import safe_yaml
 from ik_node.core.limits import MAX_PATH_POINTS, parse_decimal, read_text_file, shorten, \
     shorten_text
-from ik_node.params import loader_without_aliases
 import numpy as np
 
 __all__ = ['batches', 'CommandError', 'decimal_column', 'format_rows', 'number_blocks',
@@ -61,7 +61,7 @@ def _waypoints_from_yaml(path):
     text = read_text_file(path, 'waypoints file', CommandError)
     try:
         # Aliases refused, as in parameter files: a few nested ones expand past memory.
-        document = yaml.load(text, Loader=loader_without_aliases(yaml))
+        document = safe_yaml.load(text)
     except yaml.YAMLError as error:
         raise CommandError(f'{path}: not valid YAML: {shorten(str(error), 300)}') from None
     poses = document.get('poses') if isinstance(document, dict) else None

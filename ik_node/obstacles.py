@@ -15,6 +15,7 @@ world stays, since an obstacle silently left out is an obstacle the arm may hit.
 
 import math
 
+from ik_node import safe_yaml
 from ik_node.core.collision import CollisionError, MAX_OBSTACLES, obstacle
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_text_file, shorten, shorten_text
 
@@ -121,12 +122,10 @@ def read_obstacle_file(path, base_frame, error_type=CollisionError):
     :raises error_type: unreadable, not YAML, not a MarkerArray, or a bad marker
     """
     import yaml
-    # Imported here: params reads these files through this module.
-    from ik_node.params import loader_without_aliases
     name = shorten(str(path))
     text = read_text_file(path, 'collision objects file', error_type)
     try:
-        document = yaml.load(text, Loader=loader_without_aliases(yaml))
+        document = safe_yaml.load(text)
     except yaml.YAMLError as error:
         raise error_type(f'collision objects file {name} is not valid YAML: '
                          f'{shorten_text(str(error), 300)}') from None

@@ -15,16 +15,17 @@ import math
 import os
 from pathlib import Path
 
+from ik_node import safe_yaml
 from ik_node.core import (Chain, chain_from_urdf, IKError, METHODS, planar_chain, Solver,
                           SolverSettings, URDFError)
 from ik_node.core.collision import (model_from_spheres, model_from_urdf, NoCollisionGeometry,
                                     read_sphere_file, standing_joints, World)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
 from ik_node.core.settings import PathSettings, PREFERENCES
+from ik_node.obstacles import read_obstacle_file
 import numpy as np
 
-__all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'loader_without_aliases',
-           'markdown_table',
+__all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'markdown_table',
            'ParameterError', 'PARAMETERS', 'ParameterSpec', 'read_parameter_file',
            'resolve_path', 'SEED_POLICIES']
 
@@ -330,7 +331,6 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
                                                 joint_positions, warn, inform)
     file_obstacles = {}
     if merged['collision_objects_file']:
-        from ik_node.obstacles import read_obstacle_file
         file_obstacles = read_obstacle_file(resolve_path(merged['collision_objects_file'],
                                                          base_dir),
                                             chain.base_frame, ParameterError)
@@ -511,7 +511,7 @@ def read_parameter_file(path, node_name='ik_node'):
     text = read_text_file(path, 'parameter file', ParameterError)
     name = shorten(str(path))
     try:
-        document = yaml.load(text, Loader=loader_without_aliases(yaml))
+        document = safe_yaml.load(text)
     except yaml.YAMLError as error:
         raise ParameterError(f'parameter file {name} is not valid YAML: '
                              f'{shorten(str(error), 300)}') from None
@@ -534,23 +534,6 @@ def read_parameter_file(path, node_name='ik_node'):
         raise ParameterError(f'parameter file {name} has no section for node '
                              f'{node_name!r} (sections: {shorten(", ".join(map(str, document)))})')
     return values
-
-
-def loader_without_aliases(yaml):
-    """
-    Return a safe YAML loader that refuses aliases (``*name``).
-
-    ROS 2 parameter files have no use for them, and a few nested aliases (a "billion
-    laughs" file) expand to more values than memory holds.
-    """
-    class Loader(yaml.SafeLoader):
-        def compose_node(self, parent, index):
-            if self.check_event(yaml.AliasEvent):
-                mark = self.peek_event().start_mark
-                raise yaml.YAMLError(f'a YAML alias at line {mark.line + 1}: aliases are not '
-                                     f'supported in parameter files')
-            return super().compose_node(parent, index)
-    return Loader
 
 
 def markdown_table():

@@ -27,8 +27,8 @@ print(json.dumps({'seconds': time.perf_counter() - start, 'path': stats.cache_pa
                   'misses': sum(stats.cache_misses.values()), 'module': kernel.__file__}))
 """
 
-# check_goal reads limits.MAX_GOAL_MAGNITUDE, another file: numba alone would not notice
-# an edit there and would serve the old machine code.
+# check_goal (kernel/goals.py) reads limits.MAX_GOAL_MAGNITUDE, another file: numba alone
+# would not notice an edit there and would serve the old machine code.
 _CHECK_PROBE = """
 import json
 import numpy as np
@@ -41,24 +41,47 @@ print(json.dumps({'code': int(code), 'path': stats.cache_path,
 """
 
 
+# batch.preference_values calls preferences.preference, a room of its own: numba alone
+# would serve the caller's old machine code after an edit of the callee.
+_PREFERENCE_PROBE = """
+import json
+import numpy as np
+from ik_node.core import kernel, planar_chain, Solver
+chain = planar_chain([1.0, 1.0])
+values, scores = np.empty(1), np.empty(1)
+kernel.preference_values(chain.kernel_arrays, Solver(chain)._limits, kernel.FIRST,
+                         kernel.GOAL_KINDS['planar'], np.zeros(2), np.array([[0.25, -0.5]]),
+                         values, scores)
+stats = kernel.preference_values.stats
+print(json.dumps({'value': float(values[0]), 'path': stats.cache_path,
+                  'misses': sum(stats.cache_misses.values())}))
+"""
+
+
 def _kernel_imports(path):
-    """Return the ik_node modules a source file imports, as paths relative to core/."""
+    """Return the ik_node.core modules a source file imports, as paths relative to core/."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and (node.module or '').startswith('ik_node.core'):
             module = node.module.split('.')[2:]
-            names = [alias.name for alias in node.names] if not module else []
-            for name in names or [None]:
-                parts = module + ([name] if name else [])
-                found.add('/'.join(parts) + '.py')
+            for alias in node.names:
+                parts = module + [alias.name]
+                # ``from ik_node.core.kernel import fitting`` names a module, ``from
+                # ik_node.core.kernel.frames import jacobian`` a name in one.
+                if (CORE / '/'.join(parts)).with_suffix('.py').is_file():
+                    found.add('/'.join(parts) + '.py')
+                else:
+                    found.add('/'.join(module) + '.py')
     return found
 
 
 def test_the_digest_covers_every_module_the_kernels_import():
-    for name in kernel_cache.KERNEL_SOURCES:
+    sources = set(kernel_cache.KERNEL_SOURCES)
+    assert {f'kernel/{path.name}' for path in (CORE / 'kernel').glob('*.py')} <= sources
+    for name in sources:
         assert (CORE / name).is_file(), name
         imported = _kernel_imports(CORE / name)
-        assert imported <= set(kernel_cache.KERNEL_SOURCES) | {'kernel_cache.py'}, imported
+        assert imported <= sources | {'kernel_cache.py'}, imported - sources
 
 
 def _run(site, probe, read_only=False):
@@ -105,7 +128,7 @@ def test_a_copy_elsewhere_read_only_loads_the_kernels_compiled_here(package_copy
     assert not list(package_copy.rglob('__pycache__/*.nb*'))
 
 
-def test_an_edit_to_a_callee_in_another_file_recompiles_the_caller(package_copy):
+def test_an_edit_to_a_constant_in_another_file_recompiles_the_kernel(package_copy):
     before = _run(package_copy, _CHECK_PROBE)
     assert before['code'] == 4  # INVALID_POSITION: 2e6 m is past MAX_GOAL_MAGNITUDE (1e6)
     limits = package_copy / 'ik_node' / 'core' / 'limits.py'
@@ -117,5 +140,24 @@ def test_an_edit_to_a_callee_in_another_file_recompiles_the_caller(package_copy)
         assert after['code'] == 0, after  # the new limit, compiled anew
         assert after['path'] != before['path'] and after['misses'] >= 1
         assert Path(after['path']).parent == Path(before['path']).parent
+    finally:
+        shutil.rmtree(after['path'], ignore_errors=True)
+
+
+def test_an_edit_to_a_callee_in_another_room_recompiles_the_caller(package_copy):
+    before = _run(package_copy, _PREFERENCE_PROBE)
+    assert before['value'] == 0.5  # the largest joint change from the seed
+    rooms = package_copy / 'ik_node' / 'core' / 'kernel'
+    callee = rooms / 'preferences.py'
+    line = '        largest, total = max(largest, change), total + change\n'
+    text = callee.read_text()
+    assert text.count(line) == 1 and 'preference_values' not in text
+    assert 'def preference_values' in (rooms / 'batch.py').read_text()
+    callee.write_text(text.replace(line, line.replace('max(largest, change)',
+                                                      'max(largest, 2.0 * change)')))
+    after = _run(package_copy, _PREFERENCE_PROBE)
+    try:
+        assert after['value'] == 1.0, after  # the caller, compiled anew with the new callee
+        assert after['path'] != before['path'] and after['misses'] >= 1
     finally:
         shutil.rmtree(after['path'], ignore_errors=True)

@@ -10,6 +10,7 @@ from ik_node.core import (forward_kinematics, GoalError, joint_frames, kinematic
                           matrix_to_quaternion, PREFERENCES, SettingsError, Solver,
                           SolverSettings)
 from ik_node.core import kernel
+from ik_node.core.kernel import newton, preferences
 import numpy as np
 import pytest
 
@@ -121,8 +122,8 @@ def test_the_manipulability_gradient_matches_finite_differences(name, kind, rows
     axes, prismatic = chain.kernel_arrays[1], chain.kernel_arrays[2]
     for q in chain.random_configurations(rng, 5):
         frames, tip = joint_frames(chain, q)
-        pulling = kernel._workspace(chain.dof, code)[8]
-        kernel._manipulability_gradient(axes, prismatic, frames, tip, code, pulling)
+        pulling = newton.workspace(chain.dof, code)[8]
+        preferences._manipulability_gradient(axes, prismatic, frames, tip, code, pulling)
         value = kernel.manipulability(axes, prismatic, frames, tip, code, pulling)
         assert value == pytest.approx(_manipulability(chain, q, rows), rel=1e-9)
         step = 1e-6

@@ -619,7 +619,7 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
             progress.state = (f'fitting collision spheres: {len(done)} of {len(elements)} '
                               f'links (last: {shorten(done[-1])})')
             return geometry
-        # Links fit on every core: the fit's loops run without the GIL (fit_kernel).
+        # Links fit on every core: the fit's loops run without the GIL (kernel.fitting).
         workers = min(len(elements), os.cpu_count() or 1) or 1
         with ThreadPoolExecutor(max_workers=workers) as pool:
             geometry = list(pool.map(fit, elements))

@@ -8,7 +8,8 @@ the module constants it reads, so an edit to another file (a callee, a limit in
 And the same sources installed at another path (a colcon install space, a read-only
 site-packages, a copy) compile again from nothing.
 
-So the kernels' cache lives in one folder per digest of all ``KERNEL_SOURCES`` and of
+So the kernels' cache lives in one folder per digest of all ``KERNEL_SOURCES`` (every
+module of the ``kernel`` package and what they import) and of
 numba's and llvmlite's versions: any change to any of them is a new folder, and every
 copy of the same sources shares one. The folder is under ``$NUMBA_CACHE_DIR/ik_node``
 when that is set, else ``$XDG_CACHE_HOME/ik_node/kernels`` (``~/.cache/ik_node/kernels``);
@@ -24,8 +25,10 @@ __all__ = ['KERNEL_SOURCES', 'kernel_cache_directory', 'kernel_digest', 'registe
 
 _CORE = Path(__file__).resolve().parent
 #: The files, relative to ``ik_node/core``, whose content the compiled kernels depend on:
-#: the kernels' own modules and every ik_node module they import (a test checks it).
-KERNEL_SOURCES = ('kernel.py', 'limits.py', 'fit_kernel.py')
+#: every module of the kernel package, found on disk (a new room cannot be forgotten),
+#: and every other ik_node module they import (a test checks it).
+KERNEL_SOURCES = tuple(sorted(str(path.relative_to(_CORE))
+                              for path in (_CORE / 'kernel').glob('*.py'))) + ('limits.py',)
 #: Digest folders kept beside the one in use; older ones are removed.
 KEPT_DIGESTS = 8
 

@@ -24,6 +24,7 @@ solved share.
 """
 
 from dataclasses import dataclass
+import math
 import time
 
 from ik_node.core import kernel
@@ -32,7 +33,6 @@ from ik_node.core.kinematics import forward_kinematics
 from ik_node.core.limits import MAX_PATH_POINTS
 from ik_node.core.rotations import matrix_to_quaternion
 from ik_node.core.settings import PathSettings
-from ik_node.core.warm import warm_up
 import numpy as np
 
 __all__ = ['controller_curve', 'interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings',
@@ -193,12 +193,14 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
         (the message names it), or more than ``MAX_PATH_POINTS`` points; nothing is
         solved then
     """
-    # Compiling inside the timed solve would spend its whole time budget.
-    warm_up()
     started = time.perf_counter()
     settings = PathSettings() if settings is None else settings
     chain = solver.chain
     waypoints, quaternions, kind, start = solver.path_arrays(positions, orientations, seed)
+    reach = np.where(chain.revolute, settings.jump_threshold, settings.prismatic_jump_threshold)
+    # A path of no points first: it loads (or compiles) the kernel before the time
+    # budget starts, which a compile would spend whole.
+    solver.follow(waypoints[:0], quaternions[:0], kind, start, reach, math.inf)
     deadline = kernel.monotonic_seconds() + settings.timeout
     tool = forward_kinematics(chain, start)
     start_position = tool[:chain.goal_size, 3]
@@ -209,7 +211,6 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
         quaternions if pose else None, settings.max_step, settings.max_rotation_step)
     if point_quaternions is None:
         point_quaternions = np.zeros((len(points), 4))
-    reach = np.where(chain.revolute, settings.jump_threshold, settings.prismatic_jump_threshold)
     # The share of the path done at each point, MoveIt's way.
     progress = (segment + step / np.maximum(steps[segment], 1)) / len(waypoints)
     halvings = np.zeros(len(points), dtype=np.int64)

@@ -1,8 +1,8 @@
 """
 The Newton IK solver of the lecture, with a choice of Jacobian inverse, limits and restarts.
 
-This is the Python face of the compiled kernel (``kernel.py``): it validates goals and
-seeds, turns settings into the kernel's arrays, and turns the kernel's status codes into
+This is the Python face of the compiled kernels (the ``kernel`` package): it validates
+goals and seeds, turns settings into the kernel's arrays, and turns the kernel's status codes into
 ``IKResult`` and ``BatchResult`` values. One engine serves single goals and batches:
 every goal, alone or in a batch of any size on any number of threads, is solved by the
 same ``kernel.solve_goal``, so a batch gives bit for bit the answers of one-at-a-time

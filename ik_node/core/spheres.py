@@ -1,7 +1,7 @@
 """
 Fit spheres that cover a triangle mesh: every point of its surface lies inside one.
 
-The fit (deterministic; its loops compiled in ``fit_kernel``):
+The fit (deterministic; its loops compiled in ``fitting``):
 
 1. The surface is sampled by the voxels of side ``edge`` it passes through: every point
    of every triangle lies within ``SLACK_PER_STEP * edge`` of a voxel centre, so a
@@ -18,7 +18,7 @@ The fit (deterministic; its loops compiled in ``fit_kernel``):
    all are covered; samples no candidate reaches (a sharp corner) get spheres of radius
    ``excess`` centred on them. When more than ``most`` spheres are needed, the allowed
    excess grows by a quarter and the cover runs again.
-4. Each sphere then shrinks to the samples it holds deepest (``fit_kernel.shrink``).
+4. Each sphere then shrinks to the samples it holds deepest (``fitting.shrink``).
 
 A link of a UR10 (1,000 triangles over 0.45 m^2) fits in about a second, in memory that
 does not grow with the mesh. Fits are cached on disk by the geometry's content
@@ -32,13 +32,13 @@ from pathlib import Path
 import tempfile
 import threading
 
-from ik_node.core import fit_kernel
+from ik_node.core.kernel import fitting
 import numpy as np
 
 __all__ = ['cache_directory', 'fit_cached', 'fit_name', 'fit_spheres', 'FIT_EDGE',
            'FIT_EXCESS', 'MOST_SPHERES', 'save_atomically', 'SHIPPED_FITS', 'winding_numbers']
 
-#: Side of the voxels that sample the surface, in [m] (``fit_kernel.voxel_samples``).
+#: Side of the voxels that sample the surface, in [m] (``fitting.voxel_samples``).
 FIT_EDGE = 0.0025
 #: How far a sphere may first reach beyond the surface, in [m].
 FIT_EXCESS = 0.005
@@ -89,7 +89,7 @@ def winding_numbers(points, vertices, faces):
     :return: (p,) winding numbers; the sign is the faces' orientation
     """
     triangles = np.ascontiguousarray(np.asarray(vertices, dtype=float)[faces])
-    return fit_kernel.winding_numbers(np.ascontiguousarray(points, dtype=float), triangles)
+    return fitting.winding_numbers(np.ascontiguousarray(points, dtype=float), triangles)
 
 
 def _inside_proxy(vertices, faces):
@@ -110,7 +110,7 @@ def _inside_proxy(vertices, faces):
 
 def _samples(triangles, step):
     """
-    Return the surface's voxel samples (``fit_kernel.voxel_samples``) and their step.
+    Return the surface's voxel samples (``fitting.voxel_samples``) and their step.
 
     The given step, or a longer one should that give more than ``MOST_SAMPLES`` samples
     (a large link) or walk more than ``MOST_LATTICE`` lattice points, so that the fit's
@@ -120,12 +120,12 @@ def _samples(triangles, step):
     low = triangles.reshape(-1, 3).min(axis=0)
     high = triangles.reshape(-1, 3).max(axis=0)
     while True:
-        count = fit_kernel.lattice_count(triangles, step)
+        count = fitting.lattice_count(triangles, step)
         if count > MOST_LATTICE:
             step *= 1.05 * math.sqrt(count / MOST_LATTICE)
             continue
         shape = (np.floor((high - low) / step) + 1).astype(np.int64)
-        points = fit_kernel.voxel_samples(triangles, step, low, shape)
+        points = fitting.voxel_samples(triangles, step, low, shape)
         if len(points) <= MOST_SAMPLES:
             return points, step
         step *= 1.05 * math.sqrt(len(points) / MOST_SAMPLES)
@@ -140,7 +140,7 @@ class _Grid:
         self.cell = float(cell)
         self.shape = (np.ceil((points.max(axis=0) + 0.5 * cell - self.low) / cell)
                       .astype(np.int64) + 1)
-        self.order, self.start = fit_kernel.point_grid(points, self.low, self.cell, self.shape)
+        self.order, self.start = fitting.point_grid(points, self.low, self.cell, self.shape)
 
     def arrays(self):
         return self.points, self.order, self.start, self.low, self.cell, self.shape
@@ -165,7 +165,7 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
                                                     triangles[:, 2] - triangles[:, 0]), axis=1))
         most = int(np.clip(area / _AREA_PER_SPHERE, MOST_SPHERES, 2 * MOST_SPHERES))
     points, edge = _samples(triangles, edge)
-    slack = fit_kernel.SLACK_PER_STEP * edge
+    slack = fitting.SLACK_PER_STEP * edge
     low, high = points.min(axis=0), points.max(axis=0)
     longest = float(np.max(high - low))
     sides = np.maximum(high - low, longest / _GRID)
@@ -179,21 +179,21 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
         inside = 0.5 * (low + high)[None]
     inside = np.ascontiguousarray(inside)
     samples = _Grid(points, max(spacing, longest / _GRID_CELLS ** (1.0 / 3.0)))
-    depth = fit_kernel.nearest_distances(inside, *samples.arrays())
+    depth = fitting.nearest_distances(inside, *samples.arrays())
     # Covering a subset never takes more spheres than covering the whole: the excess at
     # which every eighth sample is covered by ``most`` is where the full search starts,
     # which spares it most of its rounds.
     subset = np.ascontiguousarray(points[::8])
     if len(subset) >= 64:
         few = _Grid(subset, samples.cell)
-        while len(fit_kernel.cover(*few.arrays(), inside, depth + excess, excess)) > most:
+        while len(fitting.cover(*few.arrays(), inside, depth + excess, excess)) > most:
             excess *= 1.25
     while True:
-        spheres = fit_kernel.cover(*samples.arrays(), inside, depth + excess, excess)
+        spheres = fitting.cover(*samples.arrays(), inside, depth + excess, excess)
         if len(spheres) <= most:
             break
         excess *= 1.25
-    fit_kernel.shrink(spheres, *samples.arrays())
+    fitting.shrink(spheres, *samples.arrays())
     spheres = spheres[spheres[:, 3] > 0.0]
     spheres[:, 3] += slack
     return spheres

@@ -1,8 +1,8 @@
 """
 Compile the kernels, or load them from numba's on-disk cache, before the first goal.
 
-Beside the solver and the paths, which it exercises: the node calls it before its goal
-topics open, ``path.solve_path`` before its timed solve.
+Beside the kernels it warms, above the solver and the paths, which it exercises: the
+node and the offline commands call it before their first goal.
 """
 
 import os
@@ -10,6 +10,7 @@ import os
 from ik_node.core.chain import Chain, Joint
 from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
+from ik_node.core.path import solve_path
 from ik_node.core.settings import PathSettings
 from ik_node.core.solver import PARALLEL_BATCH, Solver
 from ik_node.core.spheres import fit_spheres
@@ -58,8 +59,6 @@ def warm_up():
     solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     solver.solve_all(goals[0], budget=1e-3)
     solver.solve_all(goals[0], [0.0, 0.0, 0.0, 1.0], budget=1e-3)
-    # Imported here: path.py warms up through this module before its timed solve.
-    from ik_node.core.path import solve_path
     # A budget no compile can spend, so that the paths reach their timing.
     unhurried = PathSettings(timeout=600.0)
     solve_path(solver, goals[:1], None, None, unhurried)

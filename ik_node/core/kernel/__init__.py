@@ -1,0 +1,68 @@
+"""
+The compiled arithmetic of ik_node, one module per purpose.
+
+Every function here is plain loops over small arrays, compiled by numba in nopython
+mode, so that one goal's whole solve -- every iteration, restart and time check -- runs
+without touching the interpreter. ``solver.py`` validates input and builds the arrays;
+these functions trust them. No Python objects, strings or exceptions live here: a solve
+reports a status code, which the Python layer turns into a reason.
+
+The rooms, each calling only those below it (a test checks it):
+
+=============== ==========================================================================
+``batch``       many goals in one call (``solve_goals``), preference values of answers
+``solutions``   all the distinct answers of one goal (``solve_all_goal``)
+``paths``       the points of a Cartesian path in order, never jumping
+``solve``       one goal's whole solve (``solve_goal``): attempts, restarts, checks
+``preferences`` which answer (nearest, centered, manipulability), where restarts look
+``newton``      one Newton attempt: ``theta <- theta + J^-1 (g - e)`` iterated
+``steps``       what J^-1 means: the steps of lm, dls, pinv, svd and transpose
+``linalg``      Cholesky, the Jacobi SVD, the Gram matrix
+``collision``   the spheres against each other and the world's primitives
+``goals``       a goal's checks before any iteration, a quaternion's rotation
+``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map
+``joints``      limits, full turns, restart configurations, blocked joints
+``timing``      a joint path's time-optimal timing (TOPP-RA) and its quintic check
+``clock``       CLOCK_MONOTONIC in nopython mode
+``codes``       status codes, goal kinds, methods, preferences, settings layout
+``fitting``     the sphere fit's loops (``spheres.py`` calls it), apart from the solve
+=============== ==========================================================================
+
+The public names the rest of ik_node uses are importable from here. With
+``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python (slowly), for debugging;
+only the clock then comes from ``time.monotonic``. The compiled cache is keyed by a
+digest of every file of this package and of what it imports (``kernel_cache``), so an
+edit to any room recompiles every kernel that calls it.
+"""
+
+from ik_node.core.kernel.batch import preference_values, solve_goals
+from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_KINDS,
+                                       INTEGER_SETTINGS, INVALID_ORIENTATION, INVALID_POSITION,
+                                       INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
+                                       REAL_SETTINGS, STALLED, TIME_BUDGET, ZERO_QUATERNION)
+from ik_node.core.kernel.collision import (collision_contact, collision_scratch,
+                                           configuration_contacts, pair_contacts, placed_spheres)
+from ik_node.core.kernel.frames import (chain_frames, chain_kinematics, forward_kinematics,
+                                        jacobian, log_map)
+from ik_node.core.kernel.goals import check_goal, first_invalid_goal, quaternion_rotation
+from ik_node.core.kernel.joints import (nearest_copy, project, release_blocked,
+                                        restart_configuration)
+from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposition
+from ik_node.core.kernel.paths import solve_path_points
+from ik_node.core.kernel.preferences import manipulability, preference
+from ik_node.core.kernel.solutions import solve_all_goal
+from ik_node.core.kernel.solve import solve_goal
+from ik_node.core.kernel.steps import newton_step
+from ik_node.core.kernel.timing import time_path
+
+__all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
+           'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONTACT',
+           'CONVERGED', 'FIRST', 'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS',
+           'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
+           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map', 'manipulability', 'monotonic_seconds',
+           'nearest_copy', 'newton_step', 'NOT_STARTED', 'pair_contacts', 'placed_spheres',
+           'POSITION', 'preference', 'preference_values', 'project', 'quaternion_rotation',
+           'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
+           'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
+           'solve_path_points', 'STALLED', 'TIME_BUDGET', 'time_path', 'ZERO_QUATERNION']

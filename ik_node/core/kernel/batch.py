@@ -1,0 +1,75 @@
+"""
+Many goals in one call: ``solve_goals``, and the preference values of answers.
+
+The Python layer runs one call per thread over a slice of the goals; each goal is the
+same ``solve_goal`` call a single goal makes. Calls ``solve``, ``preferences``,
+``newton``, ``frames``, ``clock`` and ``codes``.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.codes import NOT_STARTED
+from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.newton import workspace
+from ik_node.core.kernel.preferences import preference
+from ik_node.core.kernel.solve import solve_goal
+from numba import njit
+
+kernel_cache.register()
+
+
+@njit(cache=True, nogil=True)
+def preference_values(chain, limits, prefer, kind, seed, positions, values, scores):
+    """Write ``preference``'s (value, score) of each configuration, at its own frames."""
+    origins, axes, prismatic, tool = chain
+    work = workspace(len(seed), kind)
+    for row in range(len(positions)):
+        placed_frames(origins, axes, prismatic, tool, positions[row], work[0], work[1],
+                      work[2])
+        values[row], scores[row] = preference(prefer, positions[row], seed, limits[3],
+                                              limits[4], axes, prismatic, work[0], work[1],
+                                              kind, work[8])
+
+
+@njit(cache=True, nogil=True)
+def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                seeds, real, integer, start_by, first_begins, positions, status, counts,
+                errors, contacts, values):
+    """
+    Solve goals one after another, each by the same ``solve_goal`` call.
+
+    Without the GIL: the solver runs slices of a batch on several threads at once, and
+    since each goal's answer depends on nothing but the goal, answers never depend on
+    the number of threads or on which goals share a batch.
+
+    :param goal_positions: (count, 3) goals in [m], or (count, 2) for PLANAR goals
+    :param goal_quaternions: (count, 4) goal orientations (POSE goals only)
+    :param seeds: (count, n) start configurations
+    :param start_by: ``monotonic_seconds()`` after which no goal is begun (status
+        NOT_STARTED), so a caller can bound a batch's time and still make progress;
+        ``inf`` for none
+    :param first_begins: whether the first goal begins even after ``start_by``
+    :param positions: (count, n) result: answers
+    :param status: (count,) result: status codes
+    :param counts: (count, 2) result: iterations and restarts
+    :param errors: (count, 2) result: position [m] and orientation [rad] errors
+    :param contacts: (count, 3) result: ``solve_goal``'s contact of each goal
+    :param values: (count,) result: the preference value of each answer
+    """
+    for goal in range(len(seeds)):
+        if (goal > 0 or not first_begins) and start_by < math.inf and \
+                monotonic_seconds() > start_by:
+            status[goal], counts[goal, 0], counts[goal, 1] = NOT_STARTED, 0, 0
+            errors[goal, 0], errors[goal, 1] = 0.0, 0.0
+            positions[goal, :] = seeds[goal]
+            contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
+            values[goal] = 0.0
+            continue
+        outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
+                             goal_quaternions[goal], kind, seeds[goal], real, integer,
+                             positions[goal], contacts[goal])
+        status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
+        errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
+        values[goal] = outcome[5]

@@ -1,0 +1,279 @@
+"""
+The collision check of the spheres: links against links and against the world.
+
+Each level (link, group, sphere) is tested only where the one above it touches; the
+world is boxes, spheres and cylinders.
+
+Packed, a model is three arrays and a world one, so that a call's dispatch unboxes four
+arrays rather than thirteen: spheres (S, 4) (centre in its carrying frame, radius),
+boxes (L + G, 4) (the links' bounding spheres, then the groups'), and one int64 index
+[L, G, P, first sphere of each link (L + 1), carrying frame of each link (L), the pairs
+(2 P), first group of each link (L + 1), first sphere of each group (G + 1)]; a world
+is (O, 5, 4): rows 0-2 the obstacle's rotation and centre, row 3 (kind, half sizes),
+row 4 (bounding radius, 0, 0, 0). ``model_views`` and ``world_views`` unpack them into the
+tuples below.
+A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
+sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
+each link's bounding sphere (L, 4) in that frame, link pairs (P, 2), each link's
+first group (L + 1,), the groups' bounding spheres (G, 4), each group's first sphere
+(G + 1,)): links, then groups of a few neighbouring spheres, then spheres, each level
+tested only where the one above it touches. A world is
+(kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
+half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
+bounding radii (O,)). See collision.py.
+
+Calls ``frames``.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from ik_node.core.kernel.frames import placed_frames
+from numba import njit
+import numpy as np
+
+kernel_cache.register()
+
+
+@njit(cache=True, nogil=True)
+def model_views(collision):
+    """Return the unpacked model: (centres, radii, link starts, frames, bounds, pairs, ...)."""
+    spheres, boxes, index = collision
+    links, groups, pairs = index[0], index[1], index[2]
+    offset = 3
+    start = index[offset:offset + links + 1]
+    offset += links + 1
+    link_frames = index[offset:offset + links]
+    offset += links
+    pair_links = index[offset:offset + 2 * pairs]
+    offset += 2 * pairs
+    group_start = index[offset:offset + links + 1]
+    offset += links + 1
+    group_spheres = index[offset:offset + groups + 1]
+    return (spheres[:, :3], spheres[:, 3], start, link_frames, boxes[:links], pair_links,
+            group_start, boxes[links:], group_spheres)
+
+
+@njit(cache=True, nogil=True)
+def world_views(world):
+    """Return the unpacked world: (kinds, frames (O, 3, 4), half sizes, bounding radii)."""
+    return world[:, 3, 0], world[:, :3, :], world[:, 3, 1:], world[:, 4, 0]
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _place(frames, frame, point, out):
+    """Write ``point`` of the carrying ``frame`` (a joint index, -1: the base) in the base."""
+    if frame < 0:
+        out[0], out[1], out[2] = point[0], point[1], point[2]
+        return
+    f = frames[frame]
+    for row in range(3):
+        out[row] = f[row, 0] * point[0] + f[row, 1] * point[1] + f[row, 2] * point[2] + \
+            f[row, 3]
+
+
+@njit(cache=True, nogil=True)
+def collision_scratch(collision):
+    """Return the working arrays of ``collision_contact`` for a model."""
+    spheres, links, groups = len(collision[1]), len(collision[3]), len(collision[7])
+    # Two allocations, not five: a solve allocates this once.
+    points = np.empty((spheres + links + groups, 3))
+    flags = np.zeros(links + groups, np.bool_)
+    return (points[:spheres], points[spheres:spheres + links], flags[:links],
+            points[spheres + links:], flags[links:])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _ensure_placed(collision, frames, link, scratch):
+    """Place a link's group bounds in the base frame, once per configuration."""
+    ready, placed_groups, group_ready = scratch[2], scratch[3], scratch[4]
+    if ready[link]:
+        return
+    link_frames, group_start, groups = collision[3], collision[6], collision[7]
+    for group in range(group_start[link], group_start[link + 1]):
+        _place(frames, link_frames[link], groups[group], placed_groups[group])
+        group_ready[group] = False
+    ready[link] = True
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _ensure_group_placed(collision, frames, link, group, scratch):
+    """Place a group's spheres in the base frame, once per configuration."""
+    placed, group_ready = scratch[0], scratch[4]
+    if group_ready[group]:
+        return
+    centers, link_frames, group_spheres = collision[0], collision[3], collision[8]
+    for sphere in range(group_spheres[group], group_spheres[group + 1]):
+        _place(frames, link_frames[link], centers[sphere], placed[sphere])
+    group_ready[group] = True
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _apart(p, q, reach):
+    """Tell whether two points are at least ``reach`` apart."""
+    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    return dx * dx + dy * dy + dz * dz >= reach * reach
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _obstacle_gap_squared(world, index, point):
+    """Return the squared distance from ``point`` to obstacle ``index`` (0 inside it)."""
+    kind, frame, half = world[0][index], world[1][index], world[2][index]
+    dx, dy, dz = point[0] - frame[0, 3], point[1] - frame[1, 3], point[2] - frame[2, 3]
+    if kind == 1:
+        return max(math.sqrt(dx * dx + dy * dy + dz * dz) - half[0], 0.0) ** 2
+    # The point in the obstacle's frame: R^T (p - c).
+    x = frame[0, 0] * dx + frame[1, 0] * dy + frame[2, 0] * dz
+    y = frame[0, 1] * dx + frame[1, 1] * dy + frame[2, 1] * dz
+    z = frame[0, 2] * dx + frame[1, 2] * dy + frame[2, 2] * dz
+    if kind == 0:
+        gx = max(abs(x) - half[0], 0.0)
+        gy = max(abs(y) - half[1], 0.0)
+        gz = max(abs(z) - half[2], 0.0)
+        return gx * gx + gy * gy + gz * gz
+    radial = max(math.sqrt(x * x + y * y) - half[0], 0.0)
+    axial = max(abs(z) - half[1], 0.0)
+    return radial * radial + axial * axial
+
+
+@njit(cache=True, nogil=True)
+def _links_touch(collision, frames, a, b, scratch):
+    """
+    Tell whether any sphere of link a overlaps any sphere of link b.
+
+    A group of a that misses b's bounding sphere misses all of b; a pair of groups that
+    miss each other have no sphere pair that meets; only the rest are compared sphere
+    by sphere.
+    """
+    radii, bounds = collision[1], collision[4]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    _ensure_placed(collision, frames, a, scratch)
+    placed_b = False
+    for ga in range(group_start[a], group_start[a + 1]):
+        if _apart(placed_groups[ga], placed_bounds[b], groups[ga, 3] + bounds[b, 3]):
+            continue
+        if not placed_b:
+            _ensure_placed(collision, frames, b, scratch)
+            placed_b = True
+        for gb in range(group_start[b], group_start[b + 1]):
+            if _apart(placed_groups[ga], placed_groups[gb], groups[ga, 3] + groups[gb, 3]):
+                continue
+            _ensure_group_placed(collision, frames, a, ga, scratch)
+            _ensure_group_placed(collision, frames, b, gb, scratch)
+            for i in range(group_spheres[ga], group_spheres[ga + 1]):
+                if _apart(placed[i], placed_groups[gb], radii[i] + groups[gb, 3]):
+                    continue
+                for j in range(group_spheres[gb], group_spheres[gb + 1]):
+                    if not _apart(placed[i], placed[j], radii[i] + radii[j]):
+                        return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def collision_contact(collision, world, frames, scratch, contact):
+    """
+    Tell whether the robot, with joint frames ``frames``, collides with itself or the world.
+
+    Each link's bounding sphere is placed first; only pairs whose bounding spheres
+    overlap go down to groups and spheres (``_links_touch``), so a configuration far
+    from any contact costs one distance per pair.
+
+    :param collision: the model's arrays (see above)
+    :param world: the world's arrays
+    :param frames: (n, 4, 4) joint frames from ``forward_kinematics``
+    :param scratch: ``collision_scratch(collision)``
+    :param contact: (2,) result on a collision: the two links, or the link and
+        -1 - the obstacle's index
+    :return: True on a collision
+    """
+    radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
+    links = len(link_frames)
+    for link in range(links):
+        _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+        ready[link] = False
+    for pair in range(len(pairs) // 2):
+        a, b = pairs[2 * pair], pairs[2 * pair + 1]
+        if _apart(placed_bounds[a], placed_bounds[b], bounds[a, 3] + bounds[b, 3]):
+            continue
+        if _links_touch(collision, frames, a, b, scratch):
+            contact[0], contact[1] = a, b
+            return True
+    for link in range(links):
+        if link_frames[link] < 0:
+            continue
+        for index in range(len(world[0])):
+            if _apart(placed_bounds[link], world[1][index][:, 3],
+                      bounds[link, 3] + world[3][index]) or \
+                    _obstacle_gap_squared(world, index, placed_bounds[link]) >= \
+                    bounds[link, 3] ** 2:
+                continue
+            _ensure_placed(collision, frames, link, scratch)
+            for group in range(group_start[link], group_start[link + 1]):
+                if _obstacle_gap_squared(world, index, placed_groups[group]) >= \
+                        groups[group, 3] ** 2:
+                    continue
+                _ensure_group_placed(collision, frames, link, group, scratch)
+                for sphere in range(group_spheres[group], group_spheres[group + 1]):
+                    if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                        contact[0], contact[1] = link, -1 - index
+                        return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def pair_contacts(chain, packed, positions, touching):
+    """Set ``touching[row, p]`` where pair p's spheres touch at row ``row`` of ``positions``."""
+    collision = model_views(packed)
+    origins, axes, prismatic, tool = chain
+    dof = positions.shape[1]
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    scratch = collision_scratch(collision)
+    placed_bounds, ready = scratch[1], scratch[2]
+    link_frames, bounds, pairs = collision[3], collision[4], collision[5]
+    for row in range(len(positions)):
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        for link in range(len(link_frames)):
+            _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+            ready[link] = False
+        for pair in range(len(pairs) // 2):
+            touching[row, pair] = _links_touch(collision, frames, pairs[2 * pair],
+                                               pairs[2 * pair + 1], scratch)
+
+
+@njit(cache=True, nogil=True)
+def configuration_contacts(chain, packed, packed_world, positions, contacts):
+    """
+    Check every row of ``positions``; write (link, link or -1 - obstacle, 1) or (0, 0, 0).
+
+    :param contacts: (count, 3) result; column 2 is 1 where the row collides
+    """
+    collision, world = model_views(packed), world_views(packed_world)
+    origins, axes, prismatic, tool = chain
+    dof = positions.shape[1]
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    scratch = collision_scratch(collision)
+    contact = np.zeros(2, dtype=np.int64)
+    for row in range(len(positions)):
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        hit = collision_contact(collision, world, frames, scratch, contact)
+        contacts[row, 0] = contact[0] if hit else 0
+        contacts[row, 1] = contact[1] if hit else 0
+        contacts[row, 2] = 1 if hit else 0
+
+
+@njit(cache=True, nogil=True)
+def placed_spheres(chain, packed, q, out):
+    """Write every sphere of the model at configuration q: (S, 4) centre and radius."""
+    collision = model_views(packed)
+    origins, axes, prismatic, tool = chain
+    dof = len(q)
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
+    centers, radii, start, link_frames = collision[0], collision[1], collision[2], collision[3]
+    for link in range(len(link_frames)):
+        for sphere in range(start[link], start[link + 1]):
+            _place(frames, link_frames[link], centers[sphere], out[sphere])
+            out[sphere, 3] = radii[sphere]

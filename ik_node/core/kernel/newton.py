@@ -1,0 +1,157 @@
+"""
+One Newton attempt from one start: ``theta <- theta + J^-1 (g - e)``, iterated.
+
+``evaluate`` writes J and g - e, ``attempt`` iterates until the goal is met, the
+iterations or the time run out, or progress stalls, and ``workspace`` allocates what an
+attempt writes into. Calls ``frames``, ``steps``, ``joints``, ``clock`` and ``codes``.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, PLANAR, POSE,
+                                       STALLED, TIME_BUDGET, TRANSPOSE)
+from ik_node.core.kernel.frames import forward_kinematics, jacobian, log_map
+from ik_node.core.kernel.joints import project, release_blocked
+from ik_node.core.kernel.steps import newton_step
+from numba import njit
+import numpy as np
+
+kernel_cache.register()
+
+# An attempt has stalled once its cost has not fallen by this fraction for this many
+# iterations: the Newton step then circles a local minimum or presses against a limit.
+# 3 iterations without 1 % progress gives up early with no solve lost in the benchmark;
+# the transpose method is gradient descent, whose slow, steady progress needs a longer
+# and more lenient look.
+_STALL_ITERATIONS = 3
+_PROGRESS_FRACTION = 1e-2
+_STALL_ITERATIONS_TRANSPOSE = 64
+_PROGRESS_FRACTION_TRANSPOSE = 1e-3
+
+
+@njit(cache=True, nogil=True)
+def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+             jacobian_rows, residual):
+    """
+    Write J and the residual g - e at q; return (cost, position error, orientation error).
+
+    Pose goals add the rotation vector to the residual, weighted like J's angular rows;
+    the cost is |g - e|^2 / 2 over the weighted residual.
+    """
+    origins, axes, prismatic, tool = chain
+    forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
+    jacobian(axes, prismatic, frames, tip, kind, weight, jacobian_rows)
+    squared = 0.0
+    for row in range(2 if kind == PLANAR else 3):
+        residual[row] = goal_position[row] - tip[row, 3]
+        squared += residual[row] * residual[row]
+    if kind != POSE:
+        return 0.5 * squared, math.sqrt(squared), 0.0
+    angle = log_map(goal_rotation, tip, residual[3:])
+    for row in range(3, 6):
+        residual[row] *= weight
+    return 0.5 * (squared + (weight * angle) ** 2), math.sqrt(squared), angle
+
+
+@njit(cache=True, nogil=True)
+def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
+            deadline, anchor, hold, q, work, best, best_errors):
+    """
+    Run one Newton attempt from q, in place; keep the lowest-cost configuration in ``best``.
+
+    Each iteration is q <- project(q + s J^-1 (g - e)), s scaling the step to
+    ``max_joint_step``; joints on a limit that the step pushes outward are taken out of J
+    and the step solved again (an active-set step). With ``hold`` the step also moves
+    the joints towards ``anchor`` in J's null space, delta = z + J^-1 (r - J z) with
+    z = anchor - q: of all the configurations that meet the goal, the attempt heads for
+    the one nearest the anchor (redundant chains on a path keep their posture), and for
+    a chain without redundancy the step is the plain one.
+
+    :param bounds: (lower, upper, wrapped, wrap_lower, wrap_upper), see ``project``
+    :param work: working arrays, see ``workspace``
+    :param best_errors: (3,) cost, position error [m] and orientation error [rad] of
+        ``best``; a cost of inf before any
+    :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
+    """
+    lower, upper, wrapped, wrap_lower, wrap_upper = bounds
+    frames, tip, local, scratch, jacobian_rows, residual, delta, shifted = work[:8]
+    position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
+    damping, cutoff, max_joint_step = real[3], real[4], real[5]
+    if method == TRANSPOSE:
+        window, fraction = _STALL_ITERATIONS_TRANSPOSE, _PROGRESS_FRACTION_TRANSPOSE
+    else:
+        window, fraction = _STALL_ITERATIONS, _PROGRESS_FRACTION
+    dof = len(q)
+    rows = len(residual)
+    project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+    attempt_best = np.inf
+    since_progress = 0
+    iterations = 0
+    while True:
+        cost, position_error, orientation_error = evaluate(
+            chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+            jacobian_rows, residual)
+        if cost < best_errors[0]:
+            best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
+                orientation_error
+            best[:] = q
+        if position_error < position_tolerance and (
+                kind != POSE or orientation_error < orientation_tolerance):
+            best[:] = q
+            best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
+                orientation_error
+            return CONVERGED, iterations
+        if cost < attempt_best * (1.0 - fraction):
+            since_progress = 0
+        else:
+            since_progress += 1
+        attempt_best = min(attempt_best, cost)
+        if iterations >= max_iterations:
+            return ITERATION_LIMIT, iterations
+        if since_progress >= window or not math.isfinite(cost):
+            return STALLED, iterations
+        if monotonic_seconds() > deadline:
+            return TIME_BUDGET, iterations
+        for _ in range(2):
+            if hold:
+                for i in range(rows):
+                    total = residual[i]
+                    for j in range(dof):
+                        total -= jacobian_rows[i, j] * (anchor[j] - q[j])
+                    shifted[i] = total
+                newton_step(method, jacobian_rows, shifted, cost, damping, cutoff, scratch,
+                            delta)
+                for j in range(dof):
+                    delta[j] += anchor[j] - q[j]
+            else:
+                newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
+                            delta)
+            if not release_blocked(q, lower, upper, delta, jacobian_rows):
+                break
+        largest = 0.0
+        for j in range(dof):
+            largest = max(largest, abs(delta[j]))
+        scale = max_joint_step / largest if largest > max_joint_step else 1.0
+        for j in range(dof):
+            q[j] += scale * delta[j]
+        project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
+        iterations += 1
+
+
+@njit(cache=True, nogil=True)
+def workspace(dof, kind):
+    """
+    Return the working arrays of ``attempt`` for a chain of ``dof`` joints.
+
+    (frames, tip, local, scratch (newton_step's), jacobian_rows, residual, delta,
+    shifted, pulling (``_manipulability_gradient``'s, whose last array is the pull z))
+    """
+    rows = GOAL_ROWS[kind]
+    scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
+               np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
+    pulling = (np.empty((6, dof)), np.empty((rows, rows)), np.empty((rows, rows)),
+               np.empty(rows), np.empty((dof, rows)), np.empty(dof))
+    return (np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), scratch,
+            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows), pulling)

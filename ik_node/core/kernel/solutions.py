@@ -1,0 +1,110 @@
+"""
+All the distinct answers of one goal, each converged and free: ``solve_all_goal``.
+
+Calls ``newton``, ``collision``, ``goals``, ``joints``, ``clock`` and ``codes``.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.codes import CONVERGED, TIME_BUDGET
+from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
+                                           world_views)
+from ik_node.core.kernel.goals import check_goal
+from ik_node.core.kernel.joints import nearest_copy, restart_configuration, TWO_PI
+from ik_node.core.kernel.newton import attempt, workspace
+from numba import njit
+import numpy as np
+
+kernel_cache.register()
+
+# ``solve_all_goal`` ends once this many attempts in a row found no new answer.
+_ALL_PATIENCE = 256
+
+
+@njit(cache=True, nogil=True)
+def _same_answer(a, b, wrapped, distinct):
+    """Tell whether two answers differ by less than ``distinct`` on every joint (turns aside)."""
+    for j in range(len(a)):
+        difference = a[j] - b[j]
+        if wrapped[j]:
+            difference = (difference + math.pi) % TWO_PI - math.pi
+        if abs(difference) >= distinct:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _change(q, seed):
+    """Return the largest change of any joint from the seed."""
+    largest = 0.0
+    for j in range(len(q)):
+        largest = max(largest, abs(q[j] - seed[j]))
+    return largest
+
+
+@njit(cache=True, nogil=True)
+def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
+                   real, integer, budget, distinct, answers, errors):
+    """
+    Find the distinct answers of one goal by many attempts, within a time budget.
+
+    Attempts run from the seed, then from the seeded random restarts of ``solve_goal``,
+    until ``budget`` seconds have passed, ``answers`` is full, or _ALL_PATIENCE attempts
+    in a row found nothing new. Each converged, collision-free answer is turned to the
+    copy of its full-turn joints nearest the seed, and kept unless an answer already
+    kept is the same (``_same_answer``), in which case the nearer of the two to the seed
+    stays. Answers are not polished: on a redundant chain they are samples of the
+    self-motion, as many as fit.
+
+    :param budget: time in [s]; ``timeout`` and ``max_restarts`` do not apply
+    :param distinct: two answers are one when every joint differs by less than this
+        (full-turn joints modulo 2 pi), in [rad] or [m]
+    :param answers: (capacity, n) result: the answers, in the order found
+    :param errors: (capacity, 2) result: their position [m] and orientation [rad] errors
+    :return: (code, count, attempts): code 0, or the INVALID_* code of ``check_goal``
+    """
+    goal_rotation = np.empty((3, 3))
+    code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
+    if code:
+        return code, 0, 0
+    bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
+    wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
+    method, max_iterations, random_seed = integer[0], integer[1], integer[3]
+    deadline = monotonic_seconds() + budget
+    dof = len(seed)
+    work = workspace(dof, kind)
+    checking = len(collision[0]) > 0
+    collision, world = model_views(collision), world_views(world)
+    scratch = collision_scratch(collision)
+    found = np.zeros(2, dtype=np.int64)
+    best, attempt_errors = np.empty(dof), np.empty(3)
+    q = seed.copy()
+    count, attempts, stale = 0, 0, 0
+    while count < len(answers) and stale < _ALL_PATIENCE:
+        attempt_errors[0] = np.inf
+        status, _ = attempt(chain, bounds, goal_position, goal_rotation, kind, real, method,
+                            max_iterations, deadline, seed, dof < 0, q, work, best,
+                            attempt_errors)
+        attempts += 1
+        stale += 1
+        if status == CONVERGED and not (checking and collision_contact(
+                collision, world, work[0], scratch, found)):
+            nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+            same = -1
+            for other in range(count):
+                if _same_answer(q, answers[other], wrapped, distinct):
+                    same = other
+                    break
+            if same < 0:
+                same, count, stale = count, count + 1, 0
+            elif _change(q, seed) >= _change(answers[same], seed):
+                same = -1
+            if same >= 0:
+                answers[same] = q
+                errors[same, 0], errors[same, 1] = attempt_errors[1], attempt_errors[2]
+        if status == TIME_BUDGET or monotonic_seconds() > deadline:
+            break
+        restart_configuration(random_seed, attempts, limits[5], limits[6], q)
+    return 0, count, attempts

@@ -1,0 +1,186 @@
+"""
+One goal's whole solve in one compiled call: ``solve_goal``.
+
+The first attempt from the seed, then restarts; the collision check of every answer
+met; the preference among them. Newton's method ``theta <- theta + J^-1 (g - e)`` with
+a choice of what J^-1 means. Calls ``preferences``, ``newton``, ``collision``,
+``goals``, ``joints``, ``frames``, ``clock`` and ``codes``.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.codes import (CENTERED, COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
+                                       TIME_BUDGET)
+from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
+                                           world_views)
+from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.goals import check_goal
+from ik_node.core.kernel.joints import nearest_copy
+from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.preferences import enough_answers, polish, preference, restart_start
+from numba import njit
+import numpy as np
+
+kernel_cache.register()
+
+
+@njit(cache=True, nogil=True)
+def _chain_frames(chain, q, work):
+    """Write the frames of q into ``workspace`` arrays (``placed_frames``)."""
+    origins, axes, prismatic, tool = chain
+    placed_frames(origins, axes, prismatic, tool, q, work[0], work[1], work[2])
+
+
+@njit(cache=True, nogil=True)
+def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
+               real, integer, out, contact):
+    """
+    Solve one goal by Newton's method with restarts; write the preferred configuration.
+
+    Attempts (``attempt``) run from the seed, then from seeded random configurations,
+    until the preference has its answer, ``max_restarts`` are used or the time budget
+    ends. ``first`` takes the first answer met. ``nearest`` restarts near the seed
+    before far from it (``_NEIGHBOURHOOD``) and, when the seed's own attempt fails,
+    compares a restart's answer with a few more (``enough_answers``); ``centered`` and
+    ``manipulability`` compare ``_CANDIDATES`` answers. On a redundant chain every
+    answer but ``first``'s is first moved along its self-motion towards the preference
+    (``polish``). Unconverged, the answer is the lowest-cost configuration seen.
+
+    With a collision model, an attempt that converges into a collision is no answer: the
+    solve goes on with the next restart. Unconverged, the answer is then the lowest-cost
+    end of an attempt that is free, and ``contact[2]`` says whether there was one.
+
+    :param chain: (origins, axes, prismatic, tool) arrays of the chain
+    :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
+        sample_high): the clipping bounds, the full-turn joints and the chain's limits,
+        and the range restarts are drawn from
+    :param goal_position: (3,) goal in [m], or (2,) for PLANAR goals
+    :param goal_quaternion: (4,) goal orientation (x, y, z, w), any finite size; used
+        for POSE goals only
+    :param collision: the collision model's packed arrays (see the collision section); a
+        model with no sphere checks nothing
+    :param world: the world's packed array
+    :param kind: PLANAR, POSITION or POSE
+    :param seed: (n,) start configuration
+    :param real: float settings in the order of ``REAL_SETTINGS``
+    :param integer: integer settings in the order of ``INTEGER_SETTINGS``
+    :param out: (n,) result: the answer
+    :param contact: (3,) result: the pair of the last collision met (link, link or -1 -
+        obstacle), and 1 when ``out`` is free (converged, checked, or nothing to check)
+    :return: (status, iterations, restarts, position error [m], orientation error [rad],
+        preference value of the answer, see ``preference``); status is an INVALID_*
+        code, and nothing else is set, for a goal ``check_goal`` refuses; COLLISION when
+        every converged attempt collided; unconverged, the errors are those of the
+        lowest-cost configuration seen
+    """
+    goal_rotation = np.empty((3, 3))
+    code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
+    if code:
+        return code, 0, 0, 0.0, 0.0, 0.0
+    bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
+    wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
+    sample_low, sample_high = limits[5], limits[6]
+    method, max_iterations, max_restarts, random_seed, prefer = (
+        integer[0], integer[1], integer[2], integer[3], integer[4])
+    first_restart = integer[5] if len(integer) > 5 else 0
+    stop_at_contact = len(integer) > 6 and integer[6] != 0
+    deadline = monotonic_seconds() + real[6]
+    dof = len(seed)
+    axes, prismatic = chain[1], chain[2]
+    # Working memory, allocated once per goal, never per iteration.
+    work = workspace(dof, kind)
+    frames, tip, pulling = work[0], work[1], work[8]
+    checking = len(collision[0]) > 0
+    collision, world = model_views(collision), world_views(world)
+    scratch = collision_scratch(collision)
+    found = np.zeros(2, dtype=np.int64)
+    best_errors = np.array([np.inf, 0.0, 0.0])
+    attempt_best, attempt_errors, answer_errors = np.empty(dof), np.empty(3), np.empty(3)
+    low, high = np.empty(dof), np.empty(dof)
+    # What polish moves answers towards: the seed, or the middle of each range relative
+    # to the range (a joint without limits has no middle and counts for nothing).
+    polishing = prefer != FIRST and dof > GOAL_ROWS[kind]
+    anchor, scale = seed.copy(), np.ones(dof)
+    unpolished, unpolished_errors = np.empty(dof), np.empty(3)
+    if prefer == CENTERED:
+        for j in range(dof):
+            span = chain_upper[j] - chain_lower[j]
+            finite = math.isfinite(span) and span > 0.0
+            anchor[j] = 0.5 * (chain_lower[j] + chain_upper[j]) if finite else 0.0
+            scale[j] = 1.0 / span if finite else 0.0
+    q = seed.copy()
+    out[:] = seed
+    contact[0], contact[1], contact[2] = 0, 0, 0 if checking else 1
+    iterations, restart = 0, first_restart
+    answers, first_answer_restart = 0, -1
+    chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
+    collided = False
+    if restart > 0:  # a solve taken up again where the exact check turned an answer down
+        restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, 0, 0.0,
+                      low, high, q)
+    while True:
+        attempt_errors[0] = np.inf
+        status, attempt_iterations = attempt(
+            chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
+            deadline, seed, dof < 0, q, work, attempt_best, attempt_errors)
+        iterations += attempt_iterations
+        if attempt_errors[0] < best_errors[0]:
+            best_errors[:] = attempt_errors
+        if status == CONVERGED:
+            if prefer != FIRST:
+                nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
+            if polishing:
+                unpolished[:], unpolished_errors[:] = q, attempt_errors
+                polish(chain, bounds, goal_position, goal_rotation, kind, real, method,
+                       deadline, prefer, anchor, scale, q, work, attempt_errors)
+            # frames hold the joint frames of q, the converged (or polished) configuration.
+            hit = checking and collision_contact(collision, world, frames, scratch, found)
+            if hit and polishing:
+                # The polish moved into a collision: take the answer as it converged.
+                q[:], attempt_errors[:] = unpolished, unpolished_errors
+                _chain_frames(chain, q, work)
+                hit = collision_contact(collision, world, frames, scratch, found)
+            if hit and stop_at_contact and answers == 0:
+                # Spheres hold their links with some excess: the real geometry decides.
+                out[:] = q
+                contact[0], contact[1] = found[0], found[1]
+                return CONTACT, iterations, restart, attempt_errors[1], attempt_errors[2], 0.0
+            if hit:
+                collided = True
+                contact[0], contact[1] = found[0], found[1]
+            else:
+                value, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
+                                          prismatic, frames, tip, kind, pulling)
+                if score > chosen:
+                    chosen, chosen_value = score, value
+                    out[:] = q
+                    answer_errors[:] = attempt_errors
+                if answers == 0:
+                    first_answer_restart = restart
+                answers += 1
+                if enough_answers(prefer, answers, restart, first_answer_restart):
+                    break
+        elif answers == 0 and attempt_errors[0] < fallback_cost:
+            # No answer yet: keep the closest configuration of this attempt, if free.
+            _chain_frames(chain, attempt_best, work)
+            if not checking or not collision_contact(collision, world, frames, scratch,
+                                                     found):
+                fallback_cost = attempt_errors[0]
+                out[:] = attempt_best
+                contact[2] = 1
+        if status == TIME_BUDGET or restart >= max_restarts:
+            break
+        restart += 1
+        restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
+                      chosen_value, low, high, q)
+    if answers:
+        contact[2] = 1
+        return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value
+    if collided:
+        status = COLLISION
+    _chain_frames(chain, out, work)
+    value, _ = preference(prefer, out, seed, chain_lower, chain_upper, axes, prismatic, frames,
+                          tip, kind, pulling)
+    return status, iterations, restart, best_errors[1], best_errors[2], value
