@@ -20,7 +20,7 @@ first group (L + 1,), the groups' bounding spheres (G, 4), each group's first sp
 tested only where the one above it touches. A world is
 (kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
 half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
-bounding radii (O,)). See collision.py.
+bounding radii (O,)). ``ik_node/core/collision.py`` packs them.
 
 Calls ``frames``.
 """
