@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-PROBE = r'''
+PROBE = r"""
 import json, sys, time
 from dataclasses import replace
 from pathlib import Path
@@ -80,7 +80,7 @@ for name in ('ur5', 'panda'):
         points += len(result)
     times[f'{name} path [us a point]'] = (time.perf_counter() - started) / points * 1e6
 print(json.dumps(times))
-'''
+"""
 
 
 def _run(tree, examples):
