@@ -19,6 +19,10 @@ import numpy as np
 
 __all__ = ['available', 'ExactGeometry', 'Shape']
 
+#: Obstacles whose FCL objects one geometry keeps; past it the store starts afresh (a
+#: scene streamed as markers brings new obstacles for ever).
+KEPT_OBSTACLES = 1024
+
 
 def available():
     """Tell whether python-fcl can be imported."""
@@ -90,6 +94,7 @@ class ExactGeometry:
         # check, a cached robot starts without that cost.
         self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
+        self._obstacles = {}
         #: Held while shapes are placed and checked: the FCL objects are shared, and two
         #: batches may check on two threads (the offline solve). ``place`` callers hold it.
         self.lock = threading.RLock()
@@ -153,12 +158,20 @@ class ExactGeometry:
         """Tell whether placed ``link`` is in contact with an ``collision.Obstacle``."""
         fcl = self._fcl
         size = np.asarray(obstacle.size, dtype=float)
-        if obstacle.kind == 'box':
-            geometry = fcl.Box(*size)
-        elif obstacle.kind == 'sphere':
-            geometry = fcl.Sphere(0.5 * size[0])
-        else:
-            geometry = fcl.Cylinder(0.5 * size[0], size[2])
-        other = fcl.CollisionObject(geometry, _transform(np.asarray(obstacle.pose, dtype=float)))
-        return any(fcl.collide(item, other, self._request, fcl.CollisionResult())
-                   for item, _, _ in self._link(link))
+        pose = np.asarray(obstacle.pose, dtype=float)
+        # One FCL object an obstacle, built at its first check: a scene's obstacles stay
+        # for many goals, and building one costs more than the check.
+        key = (obstacle.kind, size.tobytes(), pose.tobytes())
+        other = self._obstacles.get(key)
+        if other is None:
+            if obstacle.kind == 'box':
+                geometry = fcl.Box(*size)
+            elif obstacle.kind == 'sphere':
+                geometry = fcl.Sphere(0.5 * size[0])
+            else:
+                geometry = fcl.Cylinder(0.5 * size[0], size[2])
+            if len(self._obstacles) >= KEPT_OBSTACLES:
+                self._obstacles.clear()
+            other = self._obstacles[key] = fcl.CollisionObject(geometry, _transform(pose))
+        collide, request, result = fcl.collide, self._request, fcl.CollisionResult
+        return any(collide(item, other, request, result()) for item, _, _ in self._link(link))

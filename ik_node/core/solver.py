@@ -23,7 +23,6 @@ import time
 
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
-from ik_node.core.kinematics import joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
 from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
 import numba
@@ -397,8 +396,9 @@ class Solver:
         """
         Tell whether a configuration is free by the real geometry (``exact.py``).
 
-        The model's checked pairs, where their spheres touch, and every link a chain
-        joint moves against every obstacle whose bounding sphere its own meets.
+        Only where the spheres touch (``kernel.sphere_contacts``): the checked pairs
+        whose spheres touch, and each link whose spheres touch an obstacle against that
+        obstacle. Spheres hold their link, so where they are apart the link is too.
 
         :param positions: (dof,) configuration
         :raises ValueError: the model has no exact geometry
@@ -406,30 +406,27 @@ class Solver:
         model = self.collision
         if model is None or model.exact is None:
             raise ValueError('the collision model has no exact geometry')
-        q = np.ascontiguousarray(positions, dtype=float).reshape(1, -1)
-        frames, _ = joint_frames(self.chain, q)
-        touching = np.zeros((1, len(model.pairs)), dtype=np.bool_)
-        kernel.pair_contacts(self.chain.kernel_arrays, model.kernel_arrays, q, touching)
-        links = model.pairs[np.flatnonzero(touching[0])]
-        for (a, b), relative in zip(links, model.relative_poses(frames[0], links)):
+        q = np.ascontiguousarray(positions, dtype=float)
+        packed, packed_world = self._model
+        frames = np.empty((self.chain.dof, 4, 4))
+        pairs = np.empty(len(model.pairs), dtype=np.bool_)
+        obstacles = np.empty((len(model.link_frames), len(packed_world)), dtype=np.bool_)
+        kernel.sphere_contacts(self.chain.kernel_arrays, packed, packed_world, q, frames, pairs,
+                               obstacles)
+        links = model.pairs[np.flatnonzero(pairs)]
+        for (a, b), relative in zip(links, model.relative_poses(frames, links)):
             if model.exact.touch_relative(a, b, relative):
                 return False
-        if self.world is None or not len(self.world):
+        near = np.argwhere(obstacles)
+        if not len(near):
             return True
-        carriers = model.carrier_poses(frames[0])
+        poses = model.link_poses(frames)
         with model.exact.lock:
-            return self._apart_from_obstacles(model, carriers @ model.link_offsets, carriers)
-
-    def _apart_from_obstacles(self, model, poses, carriers):
-        """Tell whether every moving link is apart from every obstacle near it, exactly."""
-        bounds = model.kernel_arrays[1]
-        packed = self.world.kernel_arrays
-        for link in np.flatnonzero(model.link_frames >= 0):
-            model.exact.place(link, poses[link])
-            # The link's bounding sphere is kept in the frame that carries the link.
-            centre = carriers[link][:3, :3] @ bounds[link, :3] + carriers[link][:3, 3]
-            reach = np.linalg.norm(packed[:, :3, 3] - centre, axis=1)
-            for index in np.flatnonzero(reach <= bounds[link, 3] + packed[:, 4, 0]):
+            placed = -1
+            for link, index in near:
+                if link != placed:
+                    model.exact.place(link, poses[link])
+                    placed = link
                 if model.exact.touches_obstacle(link, self.world.obstacles[index]):
                     return False
         return True

@@ -42,7 +42,8 @@ from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOA
                                        INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
                                        REAL_SETTINGS, STALLED, TIME_BUDGET, ZERO_QUATERNION)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch,
-                                           configuration_contacts, pair_contacts, placed_spheres)
+                                           configuration_contacts, pair_contacts, placed_spheres,
+                                           sphere_contacts)
 from ik_node.core.kernel.frames import (chain_frames, chain_kinematics, forward_kinematics,
                                         jacobian, log_map)
 from ik_node.core.kernel.goals import check_goal, first_invalid_goal, quaternion_rotation
@@ -65,4 +66,5 @@ __all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', '
            'POSITION', 'preference', 'preference_values', 'project', 'quaternion_rotation',
            'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
            'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
-           'solve_path_points', 'STALLED', 'TIME_BUDGET', 'time_path', 'ZERO_QUATERNION']
+           'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET', 'time_path',
+           'ZERO_QUATERNION']

@@ -244,6 +244,54 @@ def pair_contacts(chain, packed, positions, touching):
 
 
 @njit(cache=True, nogil=True)
+def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obstacles_touching):
+    """
+    Write where the spheres touch at q: which checked pairs, which links and obstacles.
+
+    What the exact check of an answer needs to look at and no more: spheres hold their
+    link, so where they are apart the link is too.
+
+    :param frames: (dof, 4, 4) result: q's joint frames (``placed_frames``)
+    :param pairs_touching: (P,) result, True where pair p's spheres touch
+    :param obstacles_touching: (L, O) result, True where link l's spheres touch obstacle o
+    """
+    collision, world = model_views(packed), world_views(packed_world)
+    origins, axes, prismatic, tool = chain
+    tip, local = np.empty((4, 4)), np.empty((4, 4))
+    scratch = collision_scratch(collision)
+    placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
+    radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
+    for link in range(len(link_frames)):
+        _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+        ready[link] = False
+    for pair in range(len(pairs) // 2):
+        pairs_touching[pair] = _links_touch(collision, frames, pairs[2 * pair],
+                                            pairs[2 * pair + 1], scratch)
+    for link in range(len(link_frames)):
+        for index in range(len(world[0])):
+            obstacles_touching[link, index] = False
+            if link_frames[link] < 0 or _apart(
+                    placed_bounds[link], world[1][index][:, 3],
+                    bounds[link, 3] + world[3][index]) or \
+                    _obstacle_gap_squared(world, index, placed_bounds[link]) >= \
+                    bounds[link, 3] ** 2:
+                continue
+            _ensure_placed(collision, frames, link, scratch)
+            for group in range(group_start[link], group_start[link + 1]):
+                if obstacles_touching[link, index] or \
+                        _obstacle_gap_squared(world, index, placed_groups[group]) >= \
+                        groups[group, 3] ** 2:
+                    continue
+                _ensure_group_placed(collision, frames, link, group, scratch)
+                for sphere in range(group_spheres[group], group_spheres[group + 1]):
+                    if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                        obstacles_touching[link, index] = True
+                        break
+
+
+@njit(cache=True, nogil=True)
 def configuration_contacts(chain, packed, packed_world, positions, contacts):
     """
     Check every row of ``positions``; write (link, link or -1 - obstacle, 1) or (0, 0, 0).
