@@ -167,6 +167,9 @@ def run(count=500, log=print):
                  'collision-free | mean [us] | p95 [us] |', '| --- | ---: | ---: | ---: | ---: |']
         for name, solver_config in (('ik_node, collision_check off', unchecked),
                                     ('ik_node, collision_check on', config)):
+            # One untimed goal first: the meshes' FCL trees are built at the first exact
+            # check (the robot benchmark times that first start), not in every goal.
+            solver_config.solver.solve(goals.positions[0], goals.quaternions[0], seeds[0])
             answers, times = [], []
             for index in range(count):
                 start = time.perf_counter()
@@ -177,6 +180,8 @@ def run(count=500, log=print):
             met, colliding = _judge(bench_chain, goals, exact, answers)
             lines.append(_row(name, met, colliding, times))
         peer = TracIK(bench_chain)
+        _trac_ik_rejection(peer, chain, exact, goals.positions[0], goals.quaternions[0],
+                           seeds[0], np.random.default_rng(0))  # untimed, as above
         peer_rng = np.random.default_rng(7)
         answers, times = [], []
         for index in range(count):
