@@ -352,6 +352,29 @@ def reachability_markers(centres, index, resolution, frame, stamp, namespace='re
     return MarkerArray(markers=[clear, cubes])
 
 
+def cloud_marker(cloud, frame, stamp, namespace='collision_cloud'):
+    """
+    Return the cloud answers avoid as one ``CUBE_LIST`` marker of its voxels (id 0).
+
+    :param cloud: ``cloud.Cloud`` (downsampled, the robot's own points removed)
+    :param frame: the chain's base frame
+    :param stamp: stamp of the marker
+    """
+    cubes = Marker(ns=namespace, id=0, type=Marker.CUBE_LIST, action=Marker.ADD)
+    cubes.header.frame_id = frame
+    cubes.header.stamp = stamp
+    cubes.pose.orientation.w = 1.0
+    cubes.scale.x = cubes.scale.y = cubes.scale.z = float(cloud.resolution)
+    cubes.color.r, cubes.color.g, cubes.color.b, cubes.color.a = 0.9, 0.3, 0.3, 0.8
+    cubes.points = [Point(x=x, y=y, z=z) for x, y, z in cloud.points.tolist()]
+    return cubes
+
+
+def stamp_seconds(stamp):
+    """Return a ``builtin_interfaces/Time`` in seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def _set_pose(marker, pose):
     from ik_node.core import matrix_to_quaternion
     x, y, z, w = matrix_to_quaternion(pose[:3, :3])

@@ -16,8 +16,10 @@ import os
 from pathlib import Path
 
 from ik_node import safe_yaml
+from ik_node.clouds import read_cloud_file
 from ik_node.core import (Chain, chain_from_urdf, IKError, METHODS, planar_chain, Solver,
                           SolverSettings, URDFError)
+from ik_node.core.cloud import Cloud
 from ik_node.core.collision import (model_from_spheres, model_from_urdf, NoCollisionGeometry,
                                     read_sphere_file, standing_joints, World)
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_JOINTS, read_text_file, shorten
@@ -190,6 +192,22 @@ PARAMETERS = (
                   'Obstacles at start-up: a visualization_msgs/MarkerArray YAML file as ros2 '
                   'topic pub takes it (CUBE, SPHERE, CYLINDER, in the base frame); the '
                   'collision_objects topic changes them. Path or package://.'),
+    ParameterSpec('collision_cloud_file', 'string', '', '',
+                  'A point cloud to avoid from the start: PLY, PCD (ASCII or binary) or .npy '
+                  '(N x 3), in the base frame; the collision_cloud topic replaces it. Path '
+                  'or package://.'),
+    ParameterSpec('cloud_resolution', 'double', 0.01, 'm',
+                  'Point clouds are kept as one point per voxel of this side, within reach '
+                  'of the chain.', 0.002, 0.2),
+    ParameterSpec('cloud_self_padding', 'double', 0.02, 'm',
+                  "Points within the robot's spheres plus this, where it stands, are its "
+                  'own and are removed from a cloud.', 0.0, 0.5),
+    ParameterSpec('collision_cloud_timeout', 'double', 0.0, 's',
+                  'A cloud from collision_cloud older than this is dropped; 0: kept until '
+                  'the next.', 0.0, 3600.0, node_only=True),
+    ParameterSpec('publish_collision_cloud', 'bool', False, '',
+                  'Show the cloud answers avoid (downsampled, the robot removed) on markers.',
+                  node_only=True),
     ParameterSpec('publish_collision_spheres', 'bool', False, '',
                   "Show the robot's collision spheres on markers with each answer.",
                   node_only=True),
@@ -273,17 +291,30 @@ class Config:
         """Return what answers are checked against: self+world, self, or off (why)."""
         if self.collision is None:
             return f'off ({self.collision_off})'
-        return 'self+world' if self.solver.world is not None and len(self.solver.world) else \
+        return 'self+world' if self.solver.world else \
             'self'
+
+    @property
+    def cloud(self):
+        """Return the point cloud answers avoid (``cloud.Cloud``), or None."""
+        world = self.solver.world
+        return None if world is None else world.cloud
 
     def with_world(self, obstacles):
         """
-        Return this configuration with other obstacles.
+        Return this configuration with other obstacles, and the same cloud.
 
         :param obstacles: {``ns/id``: ``Obstacle``}
         :raises CollisionError: more than ``MAX_OBSTACLES``
         """
-        world = World(list(obstacles.values()))
+        world = World(list(obstacles.values()), self.cloud)
+        return dataclasses.replace(self, solver=Solver(self.chain, self.settings,
+                                                       self.collision, world))
+
+    def with_cloud(self, cloud):
+        """Return this configuration with another point cloud (None: none)."""
+        world = self.solver.world
+        world = World((), cloud) if world is None else world.with_cloud(cloud)
         return dataclasses.replace(self, solver=Solver(self.chain, self.settings,
                                                        self.collision, world))
 
@@ -336,6 +367,13 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
                                             chain.base_frame, ParameterError)
     solver = Solver(chain, settings, collision, World(list(file_obstacles.values())))
     initial = merged['initial_positions']
+    if merged['collision_cloud_file'] and collision is not None:
+        points = read_cloud_file(resolve_path(merged['collision_cloud_file'], base_dir))
+        standing = np.array(initial, dtype=float) if initial and len(initial) == chain.dof \
+            else chain.middle_configuration()
+        cloud = Cloud.build(points, solver, standing, merged['cloud_resolution'],
+                            merged['cloud_self_padding'])
+        solver = Solver(chain, settings, collision, solver.world.with_cloud(cloud))
     if initial:
         if len(initial) != chain.dof:
             raise ParameterError(f'initial_positions has {len(initial)} values but the chain '

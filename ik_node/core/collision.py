@@ -28,6 +28,7 @@ import threading
 from ik_node.core import exact as exact_geometry
 from ik_node.core.chain import Chain, Joint, JOINT_TYPES
 from ik_node.core.errors import IKError
+from ik_node.core.kernel.clouds import empty_cloud
 from ik_node.core.kinematics import joint_frames
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_bytes_file, shorten, shorten_text
 from ik_node.core.pairs import sampled_rules
@@ -238,15 +239,17 @@ class Obstacle:
 class World:
     """Obstacles in the chain's base frame, as flat arrays for the kernel."""
 
-    def __init__(self, obstacles=()):
+    def __init__(self, obstacles=(), cloud=None):
         """
-        Take obstacles, checked.
+        Take obstacles, checked, and at most one point cloud.
 
         :param obstacles: ``Obstacle`` sequence
+        :param cloud: a ``cloud.Cloud``, or None
         :raises CollisionError: more than ``MAX_OBSTACLES``, or an obstacle with a bad
             kind, pose or size (the message names it)
         """
         self.obstacles = tuple(obstacles)
+        self.cloud = cloud
         if len(self.obstacles) > MAX_OBSTACLES:
             raise CollisionError(f'{len(self.obstacles)} obstacles; the limit is '
                                  f'{MAX_OBSTACLES}')
@@ -281,23 +284,33 @@ class World:
             sizes.append(half)
             bounds.append(bound)
         #: (O, 5, 4) packed for the kernel: rotation and centre, (kind, half sizes),
-        #: (bounding radius, 0, 0, 0)
-        self.kernel_arrays = _no_world()
+        #: (bounding radius, 0, 0, 0); then the cloud's three arrays
+        packed = _no_world()
         if kinds:
             packed = np.zeros((len(kinds), 5, 4))
             packed[:, :3, :] = frames
             packed[:, 3, 0] = kinds
             packed[:, 3, 1:] = sizes
             packed[:, 4, 0] = bounds
-            self.kernel_arrays = packed
+        self.kernel_arrays = (packed, *(empty_cloud() if cloud is None else
+                                        cloud.kernel_arrays))
+
+    def with_cloud(self, cloud):
+        """Return this world's obstacles with another cloud (None: none)."""
+        return World(self.obstacles, cloud)
 
     def __len__(self):
-        """Return the number of obstacles."""
+        """Return the number of obstacles (the cloud aside)."""
         return len(self.obstacles)
 
+    def __bool__(self):
+        """Tell whether there is anything to avoid: an obstacle or a cloud."""
+        return bool(self.obstacles) or self.cloud is not None
+
     def names(self):
-        """Return the obstacles' names, in kernel order."""
-        return [obstacle.name for obstacle in self.obstacles]
+        """Return the obstacles' names, in kernel order, then the cloud's."""
+        cloud = [] if self.cloud is None else ['collision_cloud']
+        return [obstacle.name for obstacle in self.obstacles] + cloud
 
 
 # --- sphere files -------------------------------------------------------------------------

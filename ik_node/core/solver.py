@@ -49,7 +49,7 @@ _SINGLE_GOAL_LOADED = False
 _SINGLE_GOAL_LOCK = threading.Lock()
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
-NO_WORLD = np.zeros((0, 5, 4))
+NO_WORLD = (np.zeros((0, 5, 4)), *kernel.empty_cloud())
 
 # A batch runs in slices of at least _SLICE_GOALS goals on numba.get_num_threads()
 # threads, up to 4 slices a thread so that a slow slice does not hold up the others; a
@@ -398,7 +398,8 @@ class Solver:
 
         Only where the spheres touch (``kernel.sphere_contacts``): the checked pairs
         whose spheres touch, and each link whose spheres touch an obstacle against that
-        obstacle. Spheres hold their link, so where they are apart the link is too.
+        obstacle. Spheres hold their link, so where they are apart the link is too. A
+        cloud has no meshes to check: a point within a sphere is a collision.
 
         :param positions: (dof,) configuration
         :raises ValueError: the model has no exact geometry
@@ -410,13 +411,15 @@ class Solver:
         packed, packed_world = self._model
         frames = np.empty((self.chain.dof, 4, 4))
         pairs = np.empty(len(model.pairs), dtype=np.bool_)
-        obstacles = np.empty((len(model.link_frames), len(packed_world)), dtype=np.bool_)
+        obstacles = np.empty((len(model.link_frames), len(packed_world[0]) + 1), dtype=np.bool_)
         kernel.sphere_contacts(self.chain.kernel_arrays, packed, packed_world, q, frames, pairs,
                                obstacles)
         links = model.pairs[np.flatnonzero(pairs)]
         for (a, b), relative in zip(links, model.relative_poses(frames, links)):
             if model.exact.touch_relative(a, b, relative):
                 return False
+        if np.any(obstacles[:, -1]):
+            return False  # a point of the cloud within a sphere: the spheres decide clouds
         near = np.argwhere(obstacles)
         if not len(near):
             return True

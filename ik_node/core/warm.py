@@ -8,6 +8,7 @@ node and the offline commands call it before their first goal.
 import os
 
 from ik_node.core.chain import Chain, Joint
+from ik_node.core.cloud import Cloud
 from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
 from ik_node.core.path import solve_path
@@ -78,6 +79,10 @@ def warm_up():
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
     checked.placed_spheres(np.zeros(2))
+    # A point cloud: its build, and the solves and checks that query it.
+    cloud = Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
+    clouded = Solver(chain, collision=model, world=World([box], cloud))
+    clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     # The sphere fit of a new robot's meshes: a box, in one corner of its own.
     corners = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.05) for z in (0.0, 0.02)])
     faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],

@@ -1,13 +1,15 @@
 """
 The ROS 2 node ``ik_node``: goals and paths in, joint states and trajectories out.
 
-Four rooms, each a module of this package:
+Five rooms, each a module of this package:
 
 - ``robot.RobotModel`` owns the robot model (the chain and solver of a ``Config``) and
   swaps it whole, fed by parameters, ``robot_description`` and ``joint_states``;
 - ``goals.GoalServer`` serves ``goal`` and ``goal_pose`` on ``solution`` (queue,
   batches, long solves);
 - ``paths.PathServer`` serves ``goal_path`` on ``trajectory``;
+- ``cloud.CloudListener`` takes ``collision_cloud`` (PointCloud2), builds each cloud
+  off the executor and swaps it into the robot model;
 - ``diagnostics.Diagnostics`` answers every goal and path on ``status`` with its stamp
   and reports on /diagnostics; ``answers.AnswerMemory`` keeps the recent answers, so a
   resent request is answered again, not solved again.
@@ -20,6 +22,7 @@ import time
 
 from ik_node.core import IKError
 from ik_node.core.warm import kernels_cached, warm_up
+from ik_node.node.cloud import CloudListener
 from ik_node.node.diagnostics import Diagnostics, Report
 from ik_node.node.goals import GoalServer
 from ik_node.node.paths import PathServer
@@ -64,6 +67,7 @@ class IKNode(Node):
         self.robot.start(self.diagnostics)
         self.goals = GoalServer(self, self.robot, self.diagnostics)
         self.paths = PathServer(self, self.robot, self.diagnostics)
+        self.cloud = CloudListener(self, self.robot, self.diagnostics)
         self.robot.world_changed = self.goals.show_world
         self.get_logger().info(f'serving {self.robot.describe(self.robot.config)}')
 
@@ -71,6 +75,7 @@ class IKNode(Node):
         """Stop the solver and path threads, then destroy the node."""
         self.goals.stop()
         self.paths.stop()
+        self.cloud.stop()
         return super().destroy_node()
 
 

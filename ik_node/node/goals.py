@@ -270,5 +270,6 @@ class GoalServer:
             result.preference_measure: result.preference_value, 'solve_time_ms': solve_time_ms,
             'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
+            'collision_cloud': 'none' if config.cloud is None else config.cloud.describe(),
             **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
             messages)

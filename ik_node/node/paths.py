@@ -138,5 +138,6 @@ class PathServer:
             'method': config.settings.method, 'solve_time_ms': result.solve_time * 1e3,
             'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
+            'collision_cloud': 'none' if config.cloud is None else config.cloud.describe(),
             **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
             messages)

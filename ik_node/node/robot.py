@@ -13,6 +13,7 @@ middle of one, and goals already queued keep the world they were queued with.
 """
 
 import dataclasses
+import threading
 import time
 
 from ik_node.conversions import marker_fields
@@ -97,6 +98,11 @@ class RobotModel:
         self._topic_description = None
         self._topic_semantic = None
         self._obstacles, self._obstacles_file = None, None
+        self._cloud, self._cloud_file = None, None
+        #: Held while a new configuration is made from the current one and swapped in:
+        #: the cloud arrives on a thread of its own, and must not undo an obstacle change
+        #: (or be undone by one).
+        self.lock = threading.RLock()
         self._standing = {}
         self._standing_built = -np.inf
         self.config = self._build(self._parameter_values())
@@ -174,6 +180,8 @@ class RobotModel:
         if self._obstacles is not None and \
                 values['collision_objects_file'] == self._obstacles_file:
             config = config.with_world(self._obstacles)
+        if self._cloud is not None and values['collision_cloud_file'] == self._cloud_file:
+            config = config.with_cloud(self._cloud)
         return config
 
     def _keep_world(self, config):
@@ -182,6 +190,33 @@ class RobotModel:
         self._obstacles = {obstacle.name: obstacle for obstacle in world.obstacles} \
             if world is not None else {}
         self._obstacles_file = config.values['collision_objects_file']
+        self._cloud, self._cloud_file = config.cloud, config.values['collision_cloud_file']
+
+    def take_cloud(self, cloud):
+        """
+        Swap in the current configuration with another point cloud; return it.
+
+        :param cloud: ``cloud.Cloud``, or None to drop the cloud
+        """
+        with self.lock:
+            config = self.config.with_cloud(cloud)
+            self._cloud = cloud
+            self.config = config
+        return config
+
+    def standing(self, config):
+        """Return where the robot stands: fresh joint_states, else the last answer or start."""
+        state = self._joint_state
+        names = config.chain.joint_names
+        if state is not None and time.monotonic() - state[1] <= JOINT_STATE_MAX_AGE and \
+                all(name in state[0] for name in names):
+            positions = np.array([state[0][name] for name in names], dtype=float)
+            if np.all(np.isfinite(positions)):
+                return positions
+        previous = self.previous_solution
+        if previous is not None and len(previous) == config.chain.dof:
+            return previous
+        return config.initial_positions
 
     def _on_semantic(self, message):
         try:
@@ -205,25 +240,29 @@ class RobotModel:
 
     def _on_collision_objects(self, message):
         try:
-            config = self.config
-            try:
-                obstacles = apply_markers(self._obstacles or {}, marker_fields(message),
-                                          config.chain.base_frame)
-                config = config.with_world(obstacles)
-            except IKError as error:
-                reason = f'collision_objects refused: {error}'
-                self._node.get_logger().error(shorten_text(reason, 2000))
-                self.report.chain_refused(reason)
-                return
-            self._obstacles = obstacles
-            self.config = config
-            self.report.chain_refused(None)
-            self._node.get_logger().info(f'world now holds {len(obstacles)} obstacles '
-                                         f'(collision_check: {config.collision_check})')
-            if self.world_changed:
-                self.world_changed(config)
+            with self.lock:
+                self._take_collision_objects(message)
         except Exception:  # noqa: B902 - the boundary: a bug keeps the old world
             self._diagnostics.report_failure('a collision_objects message')
+
+    def _take_collision_objects(self, message):
+        config = self.config
+        try:
+            obstacles = apply_markers(self._obstacles or {}, marker_fields(message),
+                                      config.chain.base_frame)
+            config = config.with_world(obstacles)
+        except IKError as error:
+            reason = f'collision_objects refused: {error}'
+            self._node.get_logger().error(shorten_text(reason, 2000))
+            self.report.chain_refused(reason)
+            return
+        self._obstacles = obstacles
+        self.config = config
+        self.report.chain_refused(None)
+        self._node.get_logger().info(f'world now holds {len(obstacles)} obstacles '
+                                     f'(collision_check: {config.collision_check})')
+        if self.world_changed:
+            self.world_changed(config)
 
     def _on_robot_description(self, message):
         try:
@@ -254,6 +293,10 @@ class RobotModel:
         self._swap(config)
 
     def _swap(self, config):
+        with self.lock:
+            self._swap_locked(config)
+
+    def _swap_locked(self, config):
         if config.chain.joint_names != self.config.chain.joint_names or \
                 config.chain.base_frame != self.config.chain.base_frame:
             self.previous_solution = None
@@ -338,14 +381,16 @@ class RobotModel:
         try:
             self._standing_built = time.monotonic()
             previous, self._standing = self._standing, {**self._standing, **moved}
-            try:
-                config = self._build(self.config.values)
-            except IKError as error:
-                self._standing = previous
-                self._node.get_logger().error(f'collision model not moved to joint_states: '
-                                              f'{error}', throttle_duration_sec=10.0)
-                return
-            self.config = config
+            with self.lock:
+                try:
+                    config = self._build(self.config.values)
+                except IKError as error:
+                    self._standing = previous
+                    self._node.get_logger().error(f'collision model not moved to '
+                                                  f'joint_states: {error}',
+                                                  throttle_duration_sec=10.0)
+                    return
+                self.config = config
             if self.world_changed:
                 self.world_changed(config)
         except Exception:  # noqa: B902 - the boundary: a bug keeps the old model

@@ -18,7 +18,8 @@ The rooms, each calling only those below it (a test checks it):
 ``newton``      one Newton attempt: ``theta <- theta + J^-1 (g - e)`` iterated
 ``steps``       what J^-1 means: the steps of lm, dls, pinv, svd and transpose
 ``linalg``      Cholesky, the Jacobi SVD, the Gram matrix
-``collision``   the spheres against each other and the world's primitives
+``collision``   the spheres against each other and the world's primitives and cloud
+``clouds``      point clouds: downsampled, the robot filtered out, gridded, queried
 ``goals``       a goal's checks before any iteration, a quaternion's rotation
 ``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map
 ``joints``      limits, full turns, restart configurations, blocked joints
@@ -37,6 +38,7 @@ edit to any room recompiles every kernel that calls it.
 
 from ik_node.core.kernel.batch import preference_values, solve_goals
 from ik_node.core.kernel.clock import monotonic_seconds
+from ik_node.core.kernel.clouds import build_cloud, empty_cloud
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_KINDS,
                                        INTEGER_SETTINGS, INVALID_ORIENTATION, INVALID_POSITION,
                                        INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
@@ -57,14 +59,14 @@ from ik_node.core.kernel.solve import solve_goal
 from ik_node.core.kernel.steps import newton_step
 from ik_node.core.kernel.timing import time_path
 
-__all__ = ['chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve', 'COLLISION',
-           'collision_contact', 'collision_scratch', 'configuration_contacts', 'CONTACT',
-           'CONVERGED', 'FIRST', 'first_invalid_goal', 'forward_kinematics', 'GOAL_KINDS',
-           'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
-           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map', 'manipulability', 'monotonic_seconds',
-           'nearest_copy', 'newton_step', 'NOT_STARTED', 'pair_contacts', 'placed_spheres',
-           'POSITION', 'preference', 'preference_values', 'project', 'quaternion_rotation',
-           'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
-           'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
-           'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET', 'time_path',
-           'ZERO_QUATERNION']
+__all__ = ['build_cloud', 'chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve',
+           'COLLISION', 'collision_contact', 'collision_scratch', 'configuration_contacts',
+           'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST', 'first_invalid_goal',
+           'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS', 'INVALID_ORIENTATION',
+           'INVALID_POSITION', 'INVALID_SEED', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
+           'manipulability', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
+           'pair_contacts', 'placed_spheres', 'POSITION', 'preference', 'preference_values',
+           'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
+           'restart_configuration', 'singular_value_decomposition', 'solve_all_goal', 'solve_goal',
+           'solve_goals', 'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET',
+           'time_path', 'ZERO_QUATERNION']

@@ -22,12 +22,13 @@ tested only where the one above it touches. A world is
 half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
 bounding radii (O,)). ``ik_node/core/collision.py`` packs them.
 
-Calls ``frames``.
+Calls ``clouds`` and ``frames``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
+from ik_node.core.kernel.clouds import cloud_touches, near_cloud_box
 from ik_node.core.kernel.frames import placed_frames
 from numba import njit
 import numpy as np
@@ -56,8 +57,15 @@ def model_views(collision):
 
 @njit(cache=True, nogil=True)
 def world_views(world):
-    """Return the unpacked world: (kinds, frames (O, 3, 4), half sizes, bounding radii)."""
-    return world[:, 3, 0], world[:, :3, :], world[:, 3, 1:], world[:, 4, 0]
+    """
+    Return the unpacked world: its obstacles' arrays, then its cloud's.
+
+    (kinds, frames (O, 3, 4), half sizes, bounding radii, cloud centres, cloud cell
+    starts, cloud header): see ``clouds`` for the cloud's.
+    """
+    primitives, centres, starts, header = world
+    return (primitives[:, 3, 0], primitives[:, :3, :], primitives[:, 3, 1:],
+            primitives[:, 4, 0], centres, starts, header)
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -220,6 +228,33 @@ def collision_contact(collision, world, frames, scratch, contact):
                     if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
                         contact[0], contact[1] = link, -1 - index
                         return True
+    for link in range(links):
+        if link_frames[link] >= 0 and _link_touches_cloud(collision, world, frames, link,
+                                                          scratch):
+            contact[0], contact[1] = link, -1 - len(world[0])
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _link_touches_cloud(collision, world, frames, link, scratch):
+    """Tell whether any sphere of a link has a point of the world's cloud within it."""
+    centres, starts, header = world[4], world[5], world[6]
+    if not len(centres):
+        return False
+    radii, bounds, group_start, groups = collision[1], collision[4], collision[6], collision[7]
+    group_spheres = collision[8]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    if not near_cloud_box(header, placed_bounds[link], bounds[link, 3]):
+        return False
+    _ensure_placed(collision, frames, link, scratch)
+    for group in range(group_start[link], group_start[link + 1]):
+        if not cloud_touches(centres, starts, header, placed_groups[group], groups[group, 3]):
+            continue
+        _ensure_group_placed(collision, frames, link, group, scratch)
+        for sphere in range(group_spheres[group], group_spheres[group + 1]):
+            if cloud_touches(centres, starts, header, placed[sphere], radii[sphere]):
+                return True
     return False
 
 
@@ -253,7 +288,8 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
 
     :param frames: (dof, 4, 4) result: q's joint frames (``placed_frames``)
     :param pairs_touching: (P,) result, True where pair p's spheres touch
-    :param obstacles_touching: (L, O) result, True where link l's spheres touch obstacle o
+    :param obstacles_touching: (L, O + 1) result, True where link l's spheres touch
+        obstacle o; column O: the world's point cloud
     """
     collision, world = model_views(packed), world_views(packed_world)
     origins, axes, prismatic, tool = chain
@@ -289,6 +325,9 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
                     if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
                         obstacles_touching[link, index] = True
                         break
+    for link in range(len(link_frames)):
+        obstacles_touching[link, len(world[0])] = link_frames[link] >= 0 and \
+            _link_touches_cloud(collision, world, frames, link, scratch)
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,168 @@
+"""
+Point clouds as obstacles: downsampled, the robot filtered out, gridded for queries.
+
+``build_cloud`` turns a camera's points into what the collision check queries: the
+points within reach of the chain, one per occupied voxel of ``resolution`` (the voxel's
+centre), those within the robot's own spheres (plus a padding) removed, sorted into a
+uniform grid of cells. ``cloud_touches`` then answers "is any point within r of this
+sphere" by visiting only the cells the sphere's box meets. Every point of the cloud
+lies within half a voxel's diagonal of a kept centre, so queries grow r by that
+(``header[7]``): a sphere the query calls apart is apart from every original point.
+
+A cloud is three arrays: centres (M, 3); the first centre of each cell (C + 1,), cells
+numbered x fastest; and a header of 14 numbers: the grid's low corner (3), its cell
+side, its cells along x, y, z, the inflation, then the box that holds every centre, low
+(3) and high (3). Calls nothing in the kernels.
+"""
+
+import math
+
+from ik_node.core import kernel_cache
+from numba import njit
+import numpy as np
+
+kernel_cache.register()
+
+HEADER_SIZE = 14
+
+
+def empty_cloud():
+    """Return the arrays of a cloud without points."""
+    header = np.zeros(HEADER_SIZE)
+    header[3] = 1.0
+    return np.zeros((0, 3)), np.zeros(1, dtype=np.int64), header
+
+
+@njit(cache=True, nogil=True)
+def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding):
+    """
+    Return a cloud's query arrays from raw points (N, 3); the count of points in reach.
+
+    :param points: (N, 3) points in the chain's base frame; NaN and infinite rows skipped
+    :param centre: (3,) where the chain's reach is centred (its first joint)
+    :param reach: radius around ``centre`` beyond which no link goes, [m]
+    :param resolution: voxel side, [m]
+    :param cell: side of the query grid's cells, [m], at least ``resolution``
+    :param robot_spheres: (S, 4) the robot's spheres (centre, radius) where it stands
+    :param padding: points within a sphere's radius plus this are the robot's own
+    :return: (centres, starts, header, points in reach)
+    """
+    voxels = max(1, int(math.ceil(2.0 * reach / resolution)))
+    low = np.empty(3)
+    for axis in range(3):
+        low[axis] = centre[axis] - 0.5 * voxels * resolution
+    occupied = np.zeros(voxels * voxels * voxels, dtype=np.uint8)
+    # The occupied voxels in the order the points first meet them: no pass over all.
+    firsts = np.empty(points.shape[0], dtype=np.int64)
+    seen, within = 0, 0
+    reach_squared = reach * reach
+    for row in range(points.shape[0]):
+        x, y, z = points[row, 0], points[row, 1], points[row, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            continue
+        dx, dy, dz = x - centre[0], y - centre[1], z - centre[2]
+        if dx * dx + dy * dy + dz * dz > reach_squared:
+            continue
+        i = min(int((x - low[0]) / resolution), voxels - 1)
+        j = min(int((y - low[1]) / resolution), voxels - 1)
+        k = min(int((z - low[2]) / resolution), voxels - 1)
+        voxel = (k * voxels + j) * voxels + i
+        if not occupied[voxel]:
+            occupied[voxel] = 1
+            firsts[seen] = voxel
+            seen += 1
+        within += 1
+    # The robot's own points: voxels whose centre lies within a sphere plus the padding.
+    for sphere in range(robot_spheres.shape[0]):
+        radius = robot_spheres[sphere, 3] + padding
+        first, last = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
+        for axis in range(3):
+            first[axis] = max(0, int(math.floor(
+                (robot_spheres[sphere, axis] - radius - low[axis]) / resolution)))
+            last[axis] = min(voxels - 1, int(math.floor(
+                (robot_spheres[sphere, axis] + radius - low[axis]) / resolution)))
+        for k in range(first[2], last[2] + 1):
+            dz = low[2] + (k + 0.5) * resolution - robot_spheres[sphere, 2]
+            for j in range(first[1], last[1] + 1):
+                dy = low[1] + (j + 0.5) * resolution - robot_spheres[sphere, 1]
+                for i in range(first[0], last[0] + 1):
+                    dx = low[0] + (i + 0.5) * resolution - robot_spheres[sphere, 0]
+                    if dx * dx + dy * dy + dz * dz <= radius * radius:
+                        occupied[(k * voxels + j) * voxels + i] = 0
+    count = 0
+    for index in range(seen):
+        count += occupied[firsts[index]]
+    centres = np.empty((count, 3))
+    filled = 0
+    for index in range(seen):
+        voxel = firsts[index]
+        if occupied[voxel]:
+            i, j, k = voxel % voxels, (voxel // voxels) % voxels, voxel // (voxels * voxels)
+            centres[filled, 0] = low[0] + (i + 0.5) * resolution
+            centres[filled, 1] = low[1] + (j + 0.5) * resolution
+            centres[filled, 2] = low[2] + (k + 0.5) * resolution
+            filled += 1
+    cells = max(1, int(math.ceil(voxels * resolution / cell)))
+    header = np.zeros(HEADER_SIZE)
+    header[:3] = low
+    header[3] = cell
+    header[4] = header[5] = header[6] = cells
+    header[7] = 0.5 * math.sqrt(3.0) * resolution
+    header[8:11] = np.inf
+    header[11:14] = -np.inf
+    counts = np.zeros(cells * cells * cells + 1, dtype=np.int64)
+    slots = np.empty(count, dtype=np.int64)
+    for row in range(count):
+        index = 0
+        for axis in (2, 1, 0):
+            index = index * cells + min(int((centres[row, axis] - low[axis]) / cell), cells - 1)
+            header[8 + axis] = min(header[8 + axis], centres[row, axis])
+            header[11 + axis] = max(header[11 + axis], centres[row, axis])
+        slots[row] = index
+        counts[index + 1] += 1
+    for index in range(1, len(counts)):
+        counts[index] += counts[index - 1]
+    starts = counts.copy()
+    ordered = np.empty((count, 3))
+    for row in range(count):
+        ordered[counts[slots[row]]] = centres[row]
+        counts[slots[row]] += 1
+    return ordered, starts, header, within
+
+
+@njit(cache=True, nogil=True, inline='always')
+def near_cloud_box(header, point, radius):
+    """Tell whether a sphere meets the box of the cloud's centres, grown by the inflation."""
+    reach = radius + header[7]
+    gap = 0.0
+    for axis in range(3):
+        below = header[8 + axis] - point[axis]
+        above = point[axis] - header[11 + axis]
+        outside = max(below, above, 0.0)
+        gap += outside * outside
+    return gap < reach * reach
+
+
+@njit(cache=True, nogil=True)
+def cloud_touches(centres, starts, header, point, radius):
+    """Tell whether any point of the cloud lies within ``radius`` of ``point``."""
+    reach = radius + header[7]
+    cell = header[3]
+    cells = int(header[4])
+    first, last = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
+    for axis in range(3):
+        first[axis] = max(0, int(math.floor((point[axis] - reach - header[axis]) / cell)))
+        last[axis] = min(cells - 1, int(math.floor((point[axis] + reach - header[axis]) / cell)))
+        if first[axis] > last[axis]:
+            return False
+    squared = reach * reach
+    for k in range(first[2], last[2] + 1):
+        for j in range(first[1], last[1] + 1):
+            row = (k * cells + j) * cells
+            for index in range(starts[row + first[0]], starts[row + last[0] + 1]):
+                dx = centres[index, 0] - point[0]
+                dy = centres[index, 1] - point[1]
+                dz = centres[index, 2] - point[2]
+                if dx * dx + dy * dy + dz * dz < squared:
+                    return True
+    return False

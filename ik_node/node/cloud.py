@@ -1,0 +1,142 @@
+"""
+The point-cloud room: ``collision_cloud`` in, the cloud answers avoid swapped in whole.
+
+A depth camera publishes ``sensor_msgs/PointCloud2`` at 15-30 Hz. The latest message
+waits in one slot (a newer one replaces it); a thread of this room reads and builds it
+(``clouds.cloud_points``, ``Cloud.build``: within reach, one point per voxel, the
+robot's own points removed where it stands) and swaps it into the robot model, so goals
+are never held up by a build. A bad cloud is refused with a line saying why, once a
+second at most, and the last good one stays in force; ``collision_cloud_timeout``
+drops a cloud that has grown too old. Statuses say which cloud an answer was checked
+against (``describe``).
+"""
+
+import threading
+import time
+
+from ik_node.clouds import cloud_points
+from ik_node.conversions import cloud_marker, stamp_seconds
+from ik_node.core import IKError
+from ik_node.core.cloud import Cloud
+from ik_node.core.limits import shorten_text
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+__all__ = ['CloudListener', 'MARKER_PERIOD']
+
+#: The cloud on ``markers`` at most this often, in [s]: 40,000 points make a marker that
+#: costs tens of milliseconds to build.
+MARKER_PERIOD = 1.0
+#: How often a cloud's age is checked against ``collision_cloud_timeout``, in [s].
+_EXPIRY_PERIOD = 0.1
+
+
+class CloudListener:
+    """Take clouds from ``collision_cloud``, build them off the executor, swap them in."""
+
+    def __init__(self, node, robot, diagnostics):
+        """Subscribe, start the build thread and the expiry timer."""
+        self._node, self._robot, self._diagnostics = node, robot, diagnostics
+        self._pending = None
+        self._wake = threading.Condition()
+        self._stopped = False
+        self.builds = 0
+        self._taken = None  # the last cloud this room swapped in, which may expire
+        self._marker_sent = -float('inf')
+        # Best effort matches a camera driver's sensor-data publisher and a reliable one;
+        # only the newest cloud matters.
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.BEST_EFFORT)
+        node.create_subscription(PointCloud2, 'collision_cloud', self._on_cloud, qos)
+        self._markers = node.create_publisher(MarkerArray, 'markers', 10)
+        node.create_timer(_EXPIRY_PERIOD, self._expire)
+        self._thread = threading.Thread(target=self._build_loop, name='ik_node cloud',
+                                        daemon=True)
+        self._thread.start()
+
+    def stop(self):
+        """Stop the build thread."""
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+        self._thread.join(timeout=5.0)
+
+    def _on_cloud(self, message):
+        try:
+            base = self._robot.config.chain.base_frame
+            frame = message.header.frame_id
+            if frame not in ('', base):
+                self._node.get_logger().warn(
+                    f'collision_cloud in frame {shorten_text(frame)} refused: clouds must be '
+                    f'in the base frame {shorten_text(base)} of the chain (no TF here)',
+                    throttle_duration_sec=1.0)
+                return
+            with self._wake:
+                self._pending = message
+                self._wake.notify()
+        except Exception:  # noqa: B902 - the boundary: a bug drops one cloud, nothing more
+            self._diagnostics.report_failure('a collision_cloud message')
+
+    def _build_loop(self):
+        while True:
+            with self._wake:
+                while self._pending is None and not self._stopped:
+                    self._wake.wait()
+                if self._stopped:
+                    return
+                message, self._pending = self._pending, None
+            try:
+                self._take(message)
+            except Exception:  # noqa: B902 - the boundary: a bug keeps the last good cloud
+                self._diagnostics.report_failure('building a collision_cloud')
+
+    def _take(self, message):
+        config = self._robot.config
+        values = config.values
+        if config.collision is None:
+            self._node.get_logger().warn(
+                f'collision_cloud ignored: collision_check is {config.collision_check}',
+                throttle_duration_sec=10.0)
+            return
+        try:
+            points = cloud_points(message)
+            cloud = Cloud.build(points, config.solver, self._robot.standing(config),
+                                values['cloud_resolution'], values['cloud_self_padding'],
+                                stamp_seconds(message.header.stamp))
+        except IKError as error:
+            self._node.get_logger().error(f'collision_cloud refused, the last good one '
+                                          f'stays: {shorten_text(str(error), 500)}',
+                                          throttle_duration_sec=1.0)
+            return
+        config = self._robot.take_cloud(cloud)
+        self._taken = cloud
+        self.builds += 1
+        if self.builds == 1:
+            self._node.get_logger().info(f'first collision_cloud: {cloud.describe()}, built '
+                                         f'in {cloud.build_seconds * 1e3:.1f} ms')
+        self._show(config, cloud)
+
+    def _show(self, config, cloud):
+        if not config.values['publish_collision_cloud'] or \
+                time.monotonic() - self._marker_sent < MARKER_PERIOD:
+            return
+        self._marker_sent = time.monotonic()
+        stamp = self._node.get_clock().now().to_msg()
+        self._markers.publish(MarkerArray(markers=[
+            cloud_marker(cloud, config.chain.base_frame, stamp)]))
+
+    def _expire(self):
+        try:
+            config = self._robot.config
+            timeout = config.values['collision_cloud_timeout']
+            cloud = config.cloud
+            if timeout <= 0.0 or cloud is None or cloud is not self._taken or \
+                    cloud.age() <= timeout:
+                return
+            self._robot.take_cloud(None)
+            self._node.get_logger().warn(f'collision_cloud dropped: none newer than '
+                                         f'{timeout:g} s (collision_cloud_timeout)',
+                                         throttle_duration_sec=1.0)
+        except Exception:  # noqa: B902 - the boundary: a bug keeps the cloud
+            self._diagnostics.report_failure('expiring a collision_cloud')
