@@ -207,3 +207,20 @@ def start_node(ros_node):
     yield start
     for process in started:
         process.stop()
+
+
+def set_parameters(node, parameters, atomically=False, timeout=10.0):
+    """Set parameters of the running ik_node as ros2 param set does; return the results."""
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+    service = SetParametersAtomically if atomically else SetParameters
+    name = 'set_parameters_atomically' if atomically else 'set_parameters'
+    client = node.create_client(service, f'/ik_node/{name}')
+    try:
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(service.Request(
+            parameters=[p.to_parameter_msg() for p in parameters]))
+        assert spin_until(node, future.done, timeout)
+        response = future.result()
+        return [response.result] if atomically else response.results
+    finally:
+        node.destroy_client(client)

@@ -6,7 +6,7 @@ from pathlib import Path
 import subprocess
 import time
 
-from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, spin_until
+from conftest import EXAMPLES, ik_node_executable, PANDA_URDF, set_parameters, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from ik_node.conversions import stamp_key, status_values
@@ -15,7 +15,7 @@ from ik_node.core import (chain_from_urdf_file, forward_kinematics, matrix_to_qu
 from ik_node.params import PARAMETERS
 import numpy as np
 import pytest
-from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import DescribeParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
@@ -33,21 +33,6 @@ def _reached(chain, answer):
     assert answer.solution is not None, answer.status
     assert list(answer.solution.name) == list(chain.joint_names)
     return forward_kinematics(chain, np.array(answer.solution.position))
-
-
-def _set_parameters(node, parameters, atomically=False, timeout=10.0):
-    service = SetParametersAtomically if atomically else SetParameters
-    name = 'set_parameters_atomically' if atomically else 'set_parameters'
-    client = node.create_client(service, f'/ik_node/{name}')
-    try:
-        assert client.wait_for_service(timeout_sec=timeout)
-        future = client.call_async(service.Request(
-            parameters=[p.to_parameter_msg() for p in parameters]))
-        assert spin_until(node, future.done, timeout)
-        response = future.result()
-        return [response.result] if atomically else response.results
-    finally:
-        node.destroy_client(client)
 
 
 def test_default_chain_answers_reachable_goals(start_node, ros_node):
@@ -182,7 +167,7 @@ def test_unreachable_goal_gets_a_warning_and_no_solution_unless_asked(start_node
     assert answer.status.level == DiagnosticStatus.WARN
     assert not answer.converged and answer.solution is None
     assert float(answer.values['position_error']) == pytest.approx(2.0, abs=0.05)
-    results = _set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])
+    results = set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])
     assert results[0].successful
     answer = client.solve([5.0, 0.0], timeout=10.0)
     assert not answer.converged and answer.solution is not None
@@ -249,7 +234,7 @@ def test_parameters_describe_themselves_with_units_and_ranges(start_node, ros_no
 
 def test_runtime_parameter_changes_are_accepted_or_refused_whole(start_node, ros_node):
     _, client = start_node()
-    accepted = _set_parameters(ros_node, [Parameter('link_lengths', value=[2.0, 2.0])])
+    accepted = set_parameters(ros_node, [Parameter('link_lengths', value=[2.0, 2.0])])
     assert accepted[0].successful, accepted[0].reason
     answer = client.solve([3.0, 1.0], timeout=10.0)
     assert answer.converged
@@ -261,19 +246,19 @@ def test_runtime_parameter_changes_are_accepted_or_refused_whole(start_node, ros
         'initial_positions': ([0.0, 0.0, 0.0], '3 values but the chain has 2 joints'),
     }
     for name, (value, fragment) in refusals.items():
-        result = _set_parameters(ros_node, [Parameter(name, value=value)])[0]
+        result = set_parameters(ros_node, [Parameter(name, value=value)])[0]
         assert not result.successful, name
         assert fragment in result.reason, result.reason
-    missing = _set_parameters(ros_node, [Parameter('urdf_file', value='/nonexistent.urdf'),
-                                         Parameter('tip_link', value='tool0')],
-                              atomically=True)[0]
+    missing = set_parameters(ros_node, [Parameter('urdf_file', value='/nonexistent.urdf'),
+                                        Parameter('tip_link', value='tool0')],
+                             atomically=True)[0]
     assert not missing.successful and 'cannot read URDF file' in missing.reason
-    malformed = _set_parameters(ros_node, [Parameter('robot_description', value='<robot><link'),
-                                           Parameter('tip_link', value='tool0')],
-                                atomically=True)[0]
+    malformed = set_parameters(ros_node, [Parameter('robot_description', value='<robot><link'),
+                                          Parameter('tip_link', value='tool0')],
+                               atomically=True)[0]
     assert not malformed.successful and 'malformed URDF XML' in malformed.reason
     # Out of the declared range: rclpy refuses it before the node sees it.
-    result = _set_parameters(ros_node, [Parameter('position_tolerance', value=-1.0)])[0]
+    result = set_parameters(ros_node, [Parameter('position_tolerance', value=-1.0)])[0]
     assert not result.successful
     # The 2-link chain still serves, unchanged.
     answer = client.solve([3.0, 1.0], timeout=10.0)
@@ -287,9 +272,9 @@ def test_chain_swaps_from_planar_to_panda_at_runtime(start_node, ros_node):
              Parameter('base_link', value='panda_link0'),
              Parameter('tip_link', value='panda_hand')]
     # One at a time, the URDF alone has no tip link: refused, saying how to do it.
-    alone = _set_parameters(ros_node, panda[:1])[0]
+    alone = set_parameters(ros_node, panda[:1])[0]
     assert not alone.successful and 'together' in alone.reason
-    result = _set_parameters(ros_node, panda, atomically=True)[0]
+    result = set_parameters(ros_node, panda, atomically=True)[0]
     assert result.successful, result.reason
     chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
     tool = forward_kinematics(chain, chain.middle_configuration() + 0.2)
@@ -299,7 +284,7 @@ def test_chain_swaps_from_planar_to_panda_at_runtime(start_node, ros_node):
     assert answer.converged, answer.status
     assert len(answer.solution.name) == 7
     # A half-done change (a tip that is not in the URDF) is refused whole.
-    result = _set_parameters(ros_node, [Parameter('tip_link', value='no_such_link')])[0]
+    result = set_parameters(ros_node, [Parameter('tip_link', value='no_such_link')])[0]
     assert not result.successful and "'no_such_link' is not a link" in result.reason
     assert client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]),
                         timeout=10.0).converged
@@ -309,7 +294,7 @@ def test_chain_swaps_one_parameter_at_a_time_in_the_documented_order(start_node,
     _, client = start_node()
     for name, value in (('base_link', 'panda_link0'), ('tip_link', 'panda_hand'),
                         ('urdf_file', str(PANDA_URDF))):
-        result = _set_parameters(ros_node, [Parameter(name, value=value)])[0]
+        result = set_parameters(ros_node, [Parameter(name, value=value)])[0]
         assert result.successful, (name, result.reason)
     chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
     tool = forward_kinematics(chain, chain.middle_configuration() - 0.2)
@@ -431,18 +416,18 @@ def test_hostile_chains_are_refused_and_the_old_chain_serves(start_node, ros_nod
                 '<joint type="continuous"><parent link="a"/><child link="b"/></joint></robot>')
     for description, fragment in ((cycle, 'form a cycle'), (nameless, 'has no name')):
         start = time.monotonic()
-        result = _set_parameters(ros_node, [Parameter('robot_description', value=description),
-                                            Parameter('base_link', value='c'),
-                                            Parameter('tip_link', value='b')],
-                                 atomically=True)[0]
+        result = set_parameters(ros_node, [Parameter('robot_description', value=description),
+                                           Parameter('base_link', value='c'),
+                                           Parameter('tip_link', value='b')],
+                                atomically=True)[0]
         assert not result.successful and fragment in result.reason, result.reason
         assert time.monotonic() - start < 10.0
     start = time.monotonic()
-    result = _set_parameters(ros_node, [Parameter('link_lengths', value=[0.1] * 1_000_000)],
-                             timeout=30.0)[0]
+    result = set_parameters(ros_node, [Parameter('link_lengths', value=[0.1] * 1_000_000)],
+                            timeout=30.0)[0]
     assert not result.successful and 'at most 1000 joints' in result.reason
     assert time.monotonic() - start < 20.0
-    assert _set_parameters(ros_node, [Parameter('use_sim_time', value=True)])[0].successful
+    assert set_parameters(ros_node, [Parameter('use_sim_time', value=True)])[0].successful
     assert process.alive()
     answer = client.solve([1.2, 0.8], timeout=10.0)
     assert answer.converged and len(answer.solution.position) == 3
@@ -450,11 +435,11 @@ def test_hostile_chains_are_refused_and_the_old_chain_serves(start_node, ros_nod
 
 def test_parameter_calls_are_answered_during_a_long_solve(start_node, ros_node):
     _, client = start_node()
-    assert _set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
+    assert set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
     future = client.solve_async([5.0, 0.0])
     spin_until(ros_node, lambda: False, 1.0)
     start = time.monotonic()
-    result = _set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])[0]
+    result = set_parameters(ros_node, [Parameter('publish_unconverged', value=True)])[0]
     answered_in = time.monotonic() - start
     assert result.successful, result.reason
     assert spin_until(ros_node, future.done, 30.0)
@@ -507,7 +492,7 @@ def test_every_parameter_has_a_value_and_round_trips(start_node, ros_node):
     dumped = [Parameter(spec.name, types[spec.kind], list(values[spec.name]))
               if spec.kind in types else Parameter(spec.name, value=values[spec.name])
               for spec in PARAMETERS]
-    results = _set_parameters(ros_node, dumped)
+    results = set_parameters(ros_node, dumped)
     assert all(result.successful for result in results), [r.reason for r in results]
 
 
@@ -531,7 +516,7 @@ def test_a_parameter_file_loads_whole_whatever_its_key_order(start_node, ros_nod
     parameters = [Parameter(name, value=value)
                   for name, value in section['ros__parameters'].items()]
     assert parameters[0].name == 'urdf_file'  # before its base_link and tip_link
-    results = _set_parameters(ros_node, parameters)
+    results = set_parameters(ros_node, parameters)
     assert all(result.successful for result in results), [r.reason for r in results]
     chain = chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand')
     tool = forward_kinematics(chain, chain.middle_configuration() + 0.1)
@@ -541,7 +526,7 @@ def test_a_parameter_file_loads_whole_whatever_its_key_order(start_node, ros_nod
 
 def test_a_coupled_parameter_alone_is_refused_with_advice(start_node, ros_node):
     start_node('-p', 'lower_limits:=[-1.0, -1.0, -1.0]', '-p', 'upper_limits:=[1.0, 1.0, 1.0]')
-    result = _set_parameters(ros_node, [Parameter('link_lengths', value=[1.0, 1.0])])[0]
+    result = set_parameters(ros_node, [Parameter('link_lengths', value=[1.0, 1.0])])[0]
     assert not result.successful
     assert 'lower_limits' in result.reason and 'SetParametersAtomically' in result.reason
 
@@ -596,13 +581,13 @@ def test_diagnostics_report_the_node_once_a_second(start_node, ros_node):
         assert 'planar chain base_link -> tool with 3 joints' in values['chain']
         assert int(values['goals_served_total']) >= 3
         assert float(values['p99_solve_time_ms']) >= float(values['mean_solve_time_ms']) > 0
-        refusal = _set_parameters(ros_node, [Parameter('method', value='newton')])[0]
+        refusal = set_parameters(ros_node, [Parameter('method', value='newton')])[0]
         assert not refusal.successful
         count = len(reports)
         assert spin_until(ros_node, lambda: len(reports) > count + 1, 10.0)
         assert reports[-1].level == DiagnosticStatus.ERROR
         assert 'unknown method' in status_values(reports[-1])['last_refusal']
-        assert _set_parameters(ros_node, [Parameter('method', value='dls')])[0].successful
+        assert set_parameters(ros_node, [Parameter('method', value='dls')])[0].successful
         count = len(reports)
         for _ in range(4):
             client.solve([5.0, 0.0], timeout=10.0)
@@ -698,9 +683,9 @@ def test_goals_start_from_where_the_robot_is(start_node, ros_node):
         spin_until(ros_node, lambda: False, 2.5)  # taken within 1.5 s, then over 1 s old
         answer = client.solve([1.2, 0.8], timeout=10.0)
         assert answer.values['seed'] == 'previous (joint_states older than 1 s)', answer.values
-        assert _set_parameters(ros_node, [Parameter('seed', value='initial')])[0].successful
+        assert set_parameters(ros_node, [Parameter('seed', value='initial')])[0].successful
         assert client.solve([1.2, 0.8], timeout=10.0).values['seed'] == 'initial'
-        refused = _set_parameters(ros_node, [Parameter('seed', value='anywhere')])[0]
+        refused = set_parameters(ros_node, [Parameter('seed', value='anywhere')])[0]
         assert not refused.successful and 'previous, joint_states, initial' in refused.reason
     finally:
         ros_node.destroy_publisher(publisher)
@@ -814,7 +799,7 @@ def test_a_path_that_cannot_be_completed_reports_its_fraction(start_node, ros_no
     assert answer.values['reason'] == 'unreachable'
     assert 0.5 < answer.fraction < 1.0
     # With publish_unconverged the achieved part is published.
-    assert all(r.successful for r in _set_parameters(
+    assert all(r.successful for r in set_parameters(
         ros_node, [Parameter('publish_unconverged', value=True)]))
     partial = client.solve_path([[2.0, 0.0], [4.0, 0.0]], timeout=20.0)
     assert partial.trajectory is not None
@@ -842,10 +827,10 @@ def test_an_invalid_path_is_refused_and_the_node_serves_on(start_node, waypoints
 
 def test_path_parameters_are_declared_with_ranges_and_validated(start_node, ros_node):
     start_node()
-    results = _set_parameters(ros_node, [Parameter('path_max_step', value=0.0)])
+    results = set_parameters(ros_node, [Parameter('path_max_step', value=0.0)])
     assert not results[0].successful
-    results = _set_parameters(ros_node, [Parameter('path_max_step', value=0.01),
-                                         Parameter('path_velocity_scaling', value=0.5)])
+    results = set_parameters(ros_node, [Parameter('path_max_step', value=0.01),
+                                        Parameter('path_velocity_scaling', value=0.5)])
     assert all(result.successful for result in results)
 
 
@@ -873,7 +858,7 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
     _, client = start_node()
     # A 10 s solve on the solver thread, while the executor takes every goal that comes
     # and queues it.
-    assert _set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
+    assert set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
     reports = []
     subscription = ros_node.create_subscription(
         DiagnosticArray, '/diagnostics', lambda array: reports.extend(

@@ -3,10 +3,10 @@ Point-cloud obstacles: what a depth camera sees, made ready for the collision ch
 
 ``Cloud.build`` keeps the points within reach of the chain, one per occupied voxel of
 ``resolution``, removes those within the robot's own spheres (plus ``self_padding``)
-where the robot stands, and grids them (``kernel.build_cloud``); a ``World`` holds at
-most one cloud beside its obstacles. The spheres decide a cloud contact: the exact
-check of meshes covers obstacles and link pairs, not clouds, so a sphere that touches a
-point refuses the answer.
+where the robot stands (those of the links no joint moves always), and grids them
+(``kernel.build_cloud``); a ``World`` holds at most one cloud beside its obstacles.
+The spheres decide a cloud contact: the exact check of meshes covers obstacles and link
+pairs, not clouds, so a sphere that touches a point refuses the answer.
 """
 
 from dataclasses import dataclass, field
@@ -62,7 +62,7 @@ class Cloud:
         :param points: (N, 3) float points; NaN and infinite rows are skipped
         :param solver: the ``Solver`` whose chain and collision model it is for
         :param positions: (dof,) where the robot stands, to filter it out of its own
-            cloud; None: nothing filtered
+            cloud; None: not known, only the links no joint moves are filtered out
         :param resolution: voxel side [m]
         :param self_padding: added to each robot sphere's radius in the filter [m]
         :param stamp: the cloud's stamp [s]
@@ -80,10 +80,16 @@ class Cloud:
             raise CollisionError(f'cloud resolution must be > 0, got {resolution}')
         centre, reach = chain_reach(solver.chain)
         spheres = np.zeros((0, 4))
-        if solver.collision is not None:
-            reach += float(np.max(solver.collision.radii, initial=0.0))
-            if positions is not None:
-                spheres = solver.placed_spheres(positions)
+        model = solver.collision
+        if model is not None:
+            reach += float(np.max(model.radii, initial=0.0))
+            # The links no joint moves are where they are whatever the joints: their own
+            # points go always; the moving links' only where the robot is known to stand.
+            standing = solver.chain.middle_configuration() if positions is None else positions
+            spheres = solver.placed_spheres(standing)
+            if positions is None:
+                fixed = np.repeat(model.link_frames < 0, np.diff(model.sphere_start))
+                spheres = spheres[fixed]
         if not np.isfinite(reach):
             raise CollisionError('a chain with an unlimited prismatic joint has no bounded '
                                  'reach to crop a cloud to')

@@ -4,11 +4,11 @@ The point-cloud room: ``collision_cloud`` in, the cloud answers avoid swapped in
 A depth camera publishes ``sensor_msgs/PointCloud2`` at 15-30 Hz. The latest message
 waits in one slot (a newer one replaces it); a thread of this room reads and builds it
 (``clouds.cloud_points``, ``Cloud.build``: within reach, one point per voxel, the
-robot's own points removed where it stands) and swaps it into the robot model, so goals
-are never held up by a build. A bad cloud is refused with a line saying why, once a
-second at most, and the last good one stays in force; ``collision_cloud_timeout``
-drops a cloud that has grown too old. Statuses say which cloud an answer was checked
-against (``describe``).
+robot's own points removed where fresh joint_states say it stands) and swaps it into
+the robot model, so goals are never held up by a build. A bad cloud is refused with a
+line saying why, once a second at most, and the last good one stays in force;
+``collision_cloud_timeout`` drops a cloud that has grown too old. Statuses say which
+cloud an answer was checked against (``describe``).
 """
 
 import threading
@@ -67,10 +67,9 @@ class CloudListener:
             base = self._robot.config.chain.base_frame
             frame = message.header.frame_id
             if frame not in ('', base):
-                self._node.get_logger().warn(
-                    f'collision_cloud in frame {shorten_text(frame)} refused: clouds must be '
-                    f'in the base frame {shorten_text(base)} of the chain (no TF here)',
-                    throttle_duration_sec=1.0)
+                self._refuse(f'collision_cloud in frame {shorten_text(frame)} refused: clouds '
+                             f'must be in the base frame {shorten_text(base)} of the chain '
+                             f'(no TF here)')
                 return
             with self._wake:
                 self._pending = message
@@ -99,23 +98,33 @@ class CloudListener:
                 f'collision_cloud ignored: collision_check is {config.collision_check}',
                 throttle_duration_sec=10.0)
             return
+        standing = self._robot.standing(config)
+        if standing is None:
+            self._node.get_logger().warn(
+                'collision_cloud taken without removing the robot from it: no fresh '
+                'joint_states say where the robot stands', throttle_duration_sec=10.0)
         try:
             points = cloud_points(message)
-            cloud = Cloud.build(points, config.solver, self._robot.standing(config),
+            cloud = Cloud.build(points, config.solver, standing,
                                 values['cloud_resolution'], values['cloud_self_padding'],
                                 stamp_seconds(message.header.stamp))
         except IKError as error:
-            self._node.get_logger().error(f'collision_cloud refused, the last good one '
-                                          f'stays: {shorten_text(str(error), 500)}',
-                                          throttle_duration_sec=1.0)
+            self._refuse(f'collision_cloud refused, the last good one stays: '
+                         f'{shorten_text(str(error), 500)}')
             return
         config = self._robot.take_cloud(cloud)
+        self._robot.report.cloud()
         self._taken = cloud
         self.builds += 1
         if self.builds == 1:
             self._node.get_logger().info(f'first collision_cloud: {cloud.describe()}, built '
                                          f'in {cloud.build_seconds * 1e3:.1f} ms')
         self._show(config, cloud)
+
+    def _refuse(self, words):
+        """Say why a cloud was refused: in the log, once a second at most, and on /diagnostics."""
+        self._node.get_logger().warn(words, throttle_duration_sec=1.0)
+        self._robot.report.cloud(words)
 
     def _show(self, config, cloud):
         if not config.values['publish_collision_cloud'] or \

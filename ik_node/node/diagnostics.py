@@ -35,6 +35,7 @@ class Report:
         self._repeated = 0
         self._in_flight = 0
         self._chain_refusal = None
+        self._clouds_taken, self._clouds_refused, self._cloud_refusal = 0, 0, None
 
     def answered(self, converged, solve_time_ms):
         """Count one goal or path answered."""
@@ -64,6 +65,15 @@ class Report:
         with self._lock:
             self._in_flight += 1
 
+    def cloud(self, refusal=None):
+        """Count a collision_cloud taken, or refused for ``refusal`` (words)."""
+        with self._lock:
+            if refusal is None:
+                self._clouds_taken += 1
+            else:
+                self._clouds_refused += 1
+                self._cloud_refusal = refusal
+
     def chain_refused(self, reason):
         """Remember the last refused chain change (None: the last change was taken)."""
         with self._lock:
@@ -78,6 +88,10 @@ class Report:
             self._dropped, self._repeated, self._in_flight = 0, 0, 0
             total, dropped_total = self._total, self._dropped_total
             chain_refusal = self._chain_refusal
+            clouds = {'clouds_taken_total': self._clouds_taken,
+                      'clouds_refused_total': self._clouds_refused}
+            if self._cloud_refusal:
+                clouds['last_cloud_refusal'] = shorten_text(self._cloud_refusal, 300)
         served = len(times)
         share = converged / served if served else 1.0
         values = {'goals_served': served, 'goals_converged_share': share,
@@ -85,7 +99,8 @@ class Report:
                   'goals_dropped_total': dropped_total, 'goals_served_total': total,
                   'requests_repeated': repeated, 'resends_in_flight': in_flight,
                   'mean_solve_time_ms': float(np.mean(times)) if times else 0.0,
-                  'p99_solve_time_ms': float(np.percentile(times, 99)) if times else 0.0}
+                  'p99_solve_time_ms': float(np.percentile(times, 99)) if times else 0.0,
+                  **clouds}
         if chain_refusal:
             values['last_refusal'] = shorten_text(chain_refusal, 300)
             return 'error', 'last chain change refused; the previous chain serves', values

@@ -205,7 +205,12 @@ class RobotModel:
         return config
 
     def standing(self, config):
-        """Return where the robot stands: fresh joint_states, else the last answer or start."""
+        """
+        Return where the robot stands by fresh joint_states, or None: not known.
+
+        The last answer is no stand-in: it is where the robot was asked to go, not where
+        it is (a goal below a table would cut a hole in the table the size of the arm).
+        """
         state = self._joint_state
         names = config.chain.joint_names
         if state is not None and time.monotonic() - state[1] <= JOINT_STATE_MAX_AGE and \
@@ -213,10 +218,7 @@ class RobotModel:
             positions = np.array([state[0][name] for name in names], dtype=float)
             if np.all(np.isfinite(positions)):
                 return positions
-        previous = self.previous_solution
-        if previous is not None and len(previous) == config.chain.dof:
-            return previous
-        return config.initial_positions
+        return None
 
     def _on_semantic(self, message):
         try:

@@ -1,0 +1,142 @@
+"""Point clouds in the node as a camera feeds them: PointCloud2 over real DDS."""
+
+from conftest import EXAMPLES, set_parameters, spin_until
+from diagnostic_msgs.msg import DiagnosticArray
+from ik_node.conversions import status_values
+from ik_node.core import forward_kinematics, matrix_to_quaternion
+from ik_node.params import build_config, read_parameter_file
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2, PointField
+from visualization_msgs.msg import Marker, MarkerArray
+
+_BELOW_THE_TABLE = ([0.4, 0.1, -0.05], [1.0, 0.0, 0.0, 0.0])
+
+
+def _table_top(spacing=0.01):
+    ticks = np.arange(-1.0, 1.0, spacing) + 0.5 * spacing
+    x, y = np.meshgrid(ticks, ticks)
+    return np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+
+
+def _cloud(points, stamp=(0, 0), frame='base_link', fields='xyz'):
+    """Return a PointCloud2 of float32 x, y, z (and 4 bytes of padding) per point."""
+    message = PointCloud2()
+    message.header.frame_id = frame
+    message.header.stamp.sec, message.header.stamp.nanosec = stamp
+    message.height, message.width = 1, len(points)
+    message.fields = [PointField(name=name, offset=4 * index, datatype=PointField.FLOAT32,
+                                 count=1) for index, name in enumerate(fields)]
+    message.point_step, message.row_step = 16, 16 * len(points)
+    record = np.zeros((len(points), 4), dtype=np.float32)
+    record[:, :3] = points
+    message.data = record.tobytes()
+    return message
+
+
+def _publisher(ros_node, reliability):
+    return ros_node.create_publisher(PointCloud2, 'collision_cloud',
+                                     QoSProfile(depth=1, reliability=reliability))
+
+
+def _free_goals(count, rng):
+    """Goals the UR5 meets with answers free of its table by the exact check, and the truth."""
+    truth = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'),
+                         base_dir=EXAMPLES).solver
+    goals = []
+    while len(goals) < count:
+        q = truth.chain.random_configurations(rng, 1)[0]
+        if truth.exactly_free(q):
+            tool = forward_kinematics(truth.chain, q)
+            goals.append((tool[:3, 3], matrix_to_quaternion(tool[:3, :3])))
+    return goals, truth
+
+
+def _cloud_in_force(client, stamp_words):
+    answer = client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+    return answer.values.get('collision_cloud', '').startswith(stamp_words)
+
+
+def test_a_table_seen_only_as_a_best_effort_cloud_is_avoided(start_node, ros_node, rng):
+    process, client = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'))
+    publisher = _publisher(ros_node, ReliabilityPolicy.BEST_EFFORT)
+    message = _cloud(_table_top(), stamp=(7, 0))
+    timer = ros_node.create_timer(0.2, lambda: publisher.publish(message))  # 5 Hz
+    try:
+        assert spin_until(ros_node, lambda: _cloud_in_force(client, 'stamp 7.000'), 30.0)
+        below = client.solve(*_BELOW_THE_TABLE, timeout=10.0)
+        assert below.values['reason'] == 'collision', below.values
+        assert 'collision_cloud' in below.values['collision_pair']
+        assert below.values['collision_check'] == 'self+world'
+        goals, truth = _free_goals(100, rng)
+        answers = [client.solve(*goal, timeout=10.0) for goal in goals]
+        answered = [answer for answer in answers if answer.converged]
+        assert len(answered) >= 99, [answer.values for answer in answers if not answer.converged]
+        for answer in answered:
+            assert answer.values['collision_cloud'].startswith('stamp 7.000, ')
+            assert truth.exactly_free(np.array(answer.solution.position)), answer.values
+        assert process.alive()
+    finally:
+        ros_node.destroy_timer(timer)
+        ros_node.destroy_publisher(publisher)
+
+
+def test_bad_clouds_are_refused_the_last_good_stays_and_an_old_one_expires(
+        start_node, ros_node):
+    process, client = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'),
+                                 '-p', 'publish_collision_cloud:=true')
+    markers, refusals = [], []
+
+    def on_markers(array):
+        markers.extend(marker for marker in array.markers if marker.ns == 'collision_cloud')
+
+    def on_diagnostics(array):
+        refusals.extend(status_values(status).get('last_cloud_refusal', '')
+                        for status in array.status if status.name == '/ik_node')
+    subscriptions = [ros_node.create_subscription(MarkerArray, 'markers', on_markers, 10),
+                     ros_node.create_subscription(DiagnosticArray, '/diagnostics',
+                                                  on_diagnostics, 10)]
+    publisher = _publisher(ros_node, ReliabilityPolicy.RELIABLE)  # a reliable one matches too
+    try:
+        good = _cloud(_table_top(), stamp=(3, 0))
+
+        def taken():  # published until taken: a first message may precede discovery
+            publisher.publish(good)
+            return spin_until(ros_node, lambda: _cloud_in_force(client, 'stamp 3.000'), 1.0)
+        assert spin_until(ros_node, taken, 30.0)
+        assert spin_until(ros_node, lambda: markers, 10.0)
+        words = client.solve(*_BELOW_THE_TABLE, timeout=5.0).values['collision_cloud']
+        kept = int(words.split(', ')[1].split(' points kept of 40000')[0])
+        # What RViz shows is what answers avoid: every kept point, one per 1 cm voxel.
+        assert markers[0].type == Marker.CUBE_LIST and len(markers[0].points) == kept
+        assert 10_000 < kept <= 40_000 and markers[0].scale.x == 0.01
+        short = _cloud(_table_top(), stamp=(8, 0))
+        short.data = short.data[:100]
+        for message, words in (
+                (_cloud(_table_top(), stamp=(4, 0), frame='camera_link'),
+                 'collision_cloud in frame camera_link refused'),
+                (_cloud(_table_top(), stamp=(5, 0), fields='xy'), 'no z field'),
+                (_cloud(np.full((1000, 3), np.nan), stamp=(6, 0)), 'no finite point'),
+                (short, 'data holds 100 bytes')):
+            # Published until /diagnostics names it: a best-effort world drops nothing here,
+            # but the node builds only the newest of clouds that come faster than it builds.
+            def named():
+                publisher.publish(message)
+                return spin_until(ros_node, lambda: any(words in text for text in refusals),
+                                  1.5)
+            assert spin_until(ros_node, named, 20.0), refusals[-3:]
+            assert _cloud_in_force(client, 'stamp 3.000')  # the last good cloud serves on
+        # A parameter change keeps the cloud; then none newer within the timeout drops it.
+        assert all(result.successful for result in set_parameters(
+            ros_node, [Parameter('collision_cloud_timeout', value=1.0)]))
+        assert spin_until(ros_node, lambda: client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+                          .values.get('collision_cloud') == 'none', 20.0)
+        assert client.solve(*_BELOW_THE_TABLE, timeout=5.0).values['reason'] != 'collision'
+        assert process.alive()
+    finally:
+        for subscription in subscriptions:
+            ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(publisher)
+    code, output = process.stop()
+    assert 'collision_cloud dropped' in output
