@@ -1,7 +1,7 @@
 """
 Run the benchmarks and rewrite ``bench/RESULTS.md``: ``python -m bench [--only NAME]``.
 
-NAME is ik, node, path, collision, robot, prefer, startup, reach or throughput.
+NAME is ik, node, path, collision, cloud, robot, prefer, startup, reach or throughput.
 
 Each benchmark owns one section of RESULTS.md between markers, so one can be re-run
 alone without losing the other's numbers.
@@ -52,6 +52,7 @@ def main():
     parser.add_argument('--collision-goals', type=int, default=500,
                         help='goals per scene (collision)')
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
+    parser.add_argument('--cloud-goals', type=int, default=300, help='goals per scene (cloud)')
     parser.add_argument('--robot-goals', type=int, default=200, help='goals per robot (robot)')
     parser.add_argument('--prefer-goals', type=int, default=500,
                         help='offset goals per arm (prefer)')
@@ -78,6 +79,8 @@ _BENCHMARKS = (
     ('path', 'Cartesian paths', lambda module, a: module.run(a.paths), lambda a: ''),
     ('collision', 'Collision-free IK', lambda module, a: module.run(a.collision_goals),
      lambda a: ''),
+    ('cloud', 'Point-cloud obstacles', lambda module, a: module.run(a.cloud_goals),
+     lambda a: f'; {a.cloud_goals} goals per scene'),
     ('robot', 'Your robot', lambda module, a: module.run(a.robot_goals),
      lambda a: f'; {a.robot_goals} goals per robot, no SRDF'),
     ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),

@@ -104,8 +104,8 @@ def test_a_malformed_cloud_is_refused_with_what_is_wrong(rng, change, words):
 
 def test_ten_million_points_are_refused_in_one_line_before_any_is_read():
     message = _message(np.zeros((1, 3)))
-    message.width, message.height = 10_000_001, 1
-    with pytest.raises(CloudError, match='10000001 points; the limit is 10000000'):
+    message.width, message.height = 10_000_000, 1
+    with pytest.raises(CloudError, match=f'10000000 points; the limit is {MAX_CLOUD_POINTS}'):
         cloud_points(message)
 
 
@@ -140,7 +140,9 @@ def test_a_cloud_keeps_one_point_a_voxel_within_reach_and_drops_the_robot(rng):
     config = _ur5()
     solver = config.solver
     far = rng.uniform(5.0, 6.0, (500, 3))
+    # A 60 cm patch of table away from the base, four points near each voxel's middle.
     dense = np.repeat(_table_top(0.01, 0.3), 4, axis=0) + rng.uniform(-1e-3, 1e-3, (14400, 3))
+    dense += [0.55, 0.0, 0.0]
     cloud = Cloud.build(np.vstack([dense, far]), solver)
     assert cloud.within_reach == len(dense) and cloud.source_points == len(dense) + 500
     assert 3600 <= len(cloud.points) <= 3600 * 1.2  # one a 1 cm voxel, 4 points in each

@@ -10,6 +10,7 @@ pairs, not clouds, so a sphere that touches a point refuses the answer.
 """
 
 from dataclasses import dataclass, field
+import threading
 import time
 
 from ik_node.core import kernel
@@ -19,14 +20,16 @@ import numpy as np
 
 __all__ = ['Cloud', 'MAX_CLOUD_POINTS', 'MAX_CLOUD_VOXELS']
 
-#: Points a cloud may hold before it is read: a 4K depth image holds 8.3 million.
-MAX_CLOUD_POINTS = 10_000_000
+#: Points a cloud may hold before it is read: a 1080p depth image holds 2.1 million.
+MAX_CLOUD_POINTS = 5_000_000
 #: Voxels of the reach's cube at ``resolution``: the occupancy is one byte a voxel.
 MAX_CLOUD_VOXELS = 256_000_000
 #: The query grid's cells are this many voxels on a side (and at least 4 cm): near a
 #: robot sphere's size, so a query visits a few cells.
 _CELL_VOXELS = 4
 _SMALLEST_CELL = 0.04
+# Each thread's voxel occupancy, kept zero between builds (``kernel.build_cloud``).
+_BUFFERS = threading.local()
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,10 +102,13 @@ class Cloud:
                                  f'of {reach:.2f} m ({voxels} voxels; the limit is '
                                  f'{MAX_CLOUD_VOXELS}): choose a coarser one')
         rows = np.ascontiguousarray(points, dtype=float)
+        occupied = getattr(_BUFFERS, 'occupied', None)
+        if occupied is None or len(occupied) < voxels:
+            occupied = _BUFFERS.occupied = np.zeros(voxels, dtype=np.uint8)
         centres, starts, header, within = kernel.build_cloud(
             rows, np.ascontiguousarray(centre, dtype=float), float(reach), float(resolution),
             max(_SMALLEST_CELL, _CELL_VOXELS * resolution), np.ascontiguousarray(spheres),
-            float(self_padding))
+            float(self_padding), occupied)
         if within == 0 and len(rows) and not np.any(np.isfinite(rows).all(axis=1)):
             raise CollisionError(f'a cloud of {len(rows)} points has no finite point')
         return cls(centres, (centres, starts, header), float(stamp), time.monotonic(),

@@ -34,9 +34,13 @@ def empty_cloud():
 
 
 @njit(cache=True, nogil=True)
-def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding):
+def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding, occupied):
     """
     Return a cloud's query arrays from raw points (N, 3); the count of points in reach.
+
+    ``occupied`` is the caller's, kept between builds: all zeros on entry, and left so,
+    since only the voxels a build touched are cleared (zeroing the reach's cube costs
+    more than a cloud of 100,000 points).
 
     :param points: (N, 3) points in the chain's base frame; NaN and infinite rows skipped
     :param centre: (3,) where the chain's reach is centred (its first joint)
@@ -45,16 +49,19 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding)
     :param cell: side of the query grid's cells, [m], at least ``resolution``
     :param robot_spheres: (S, 4) the robot's spheres (centre, radius) where it stands
     :param padding: points within a sphere's radius plus this are the robot's own
+    :param occupied: (at least voxels^3,) uint8 zeros, voxels = ceil(2 reach / resolution)
     :return: (centres, starts, header, points in reach)
     """
     voxels = max(1, int(math.ceil(2.0 * reach / resolution)))
     low = np.empty(3)
     for axis in range(3):
         low[axis] = centre[axis] - 0.5 * voxels * resolution
-    occupied = np.zeros(voxels * voxels * voxels, dtype=np.uint8)
     # The occupied voxels in the order the points first meet them: no pass over all.
     firsts = np.empty(points.shape[0], dtype=np.int64)
     seen, within = 0, 0
+    # The box of the occupied voxels: the robot's spheres outside it have nothing to remove.
+    box_low = np.full(3, voxels, dtype=np.int64)
+    box_high = np.full(3, -1, dtype=np.int64)
     reach_squared = reach * reach
     for row in range(points.shape[0]):
         x, y, z = points[row, 0], points[row, 1], points[row, 2]
@@ -71,15 +78,18 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding)
             occupied[voxel] = 1
             firsts[seen] = voxel
             seen += 1
+            box_low[0], box_high[0] = min(box_low[0], i), max(box_high[0], i)
+            box_low[1], box_high[1] = min(box_low[1], j), max(box_high[1], j)
+            box_low[2], box_high[2] = min(box_low[2], k), max(box_high[2], k)
         within += 1
     # The robot's own points: voxels whose centre lies within a sphere plus the padding.
     for sphere in range(robot_spheres.shape[0]):
         radius = robot_spheres[sphere, 3] + padding
         first, last = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
         for axis in range(3):
-            first[axis] = max(0, int(math.floor(
+            first[axis] = max(box_low[axis], int(math.floor(
                 (robot_spheres[sphere, axis] - radius - low[axis]) / resolution)))
-            last[axis] = min(voxels - 1, int(math.floor(
+            last[axis] = min(box_high[axis], int(math.floor(
                 (robot_spheres[sphere, axis] + radius - low[axis]) / resolution)))
         for k in range(first[2], last[2] + 1):
             dz = low[2] + (k + 0.5) * resolution - robot_spheres[sphere, 2]
@@ -102,6 +112,7 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding)
             centres[filled, 1] = low[1] + (j + 0.5) * resolution
             centres[filled, 2] = low[2] + (k + 0.5) * resolution
             filled += 1
+        occupied[voxel] = 0
     cells = max(1, int(math.ceil(voxels * resolution / cell)))
     header = np.zeros(HEADER_SIZE)
     header[:3] = low
