@@ -11,13 +11,15 @@ promises.
 """
 
 from pathlib import Path
+import struct
 
+from ik_node.core import kernel
 from ik_node.core.cloud import MAX_CLOUD_POINTS
 from ik_node.core.collision import CollisionError
 from ik_node.core.limits import MAX_FILE_BYTES, MAX_GOAL_MAGNITUDE, shorten, shorten_text
 import numpy as np
 
-__all__ = ['CloudError', 'cloud_points', 'read_cloud_file']
+__all__ = ['CloudError', 'cloud_points', 'read_cloud_file', 'serialized_cloud']
 
 # sensor_msgs/PointField datatypes and their sizes.
 _FLOAT32, _FLOAT64 = 7, 8
@@ -76,16 +78,84 @@ def cloud_points(message):
                          f'at point_step {point_step}, row_step {row_step} need {needed}')
     if count == 0:
         return np.zeros((0, 3))
-    layout = np.dtype({'names': ['x', 'y', 'z'], 'formats': formats, 'offsets': offsets,
-                       'itemsize': point_step})
     buffer = np.frombuffer(data, dtype=np.uint8, count=needed)
-    if row_step == width * point_step:
-        rows = np.frombuffer(buffer, dtype=layout, count=count)
-    else:
-        rows = np.concatenate([np.frombuffer(buffer, dtype=layout, count=width,
-                                             offset=row * row_step) for row in range(height)])
-    points = np.column_stack([rows['x'], rows['y'], rows['z']]).astype(float)
-    return _checked(points, 'PointCloud2')
+    # A strided view of each coordinate on the message's bytes: no copy until the kernel's.
+    views = [np.ndarray((height, width), dtype=kind, buffer=buffer, offset=offset,
+                        strides=(row_step, point_step)) for kind, offset in zip(formats, offsets)]
+    if message.is_bigendian:  # the kernels read native byte order only
+        views = [view.astype(view.dtype.newbyteorder('=')) for view in views]
+    points = np.empty((count, 3))
+    far = kernel.gather_points(*views, MAX_GOAL_MAGNITUDE, points)
+    if far:
+        raise CloudError(f'PointCloud2 has {far} points beyond {MAX_GOAL_MAGNITUDE:g} m from '
+                         f'the base: not a sensor cloud')
+    return points
+
+
+class _Serialized:
+    """The fields of a PointCloud2 read from its CDR bytes, ``data`` a view, not a copy."""
+
+    class _Field:
+        def __init__(self, name, offset, datatype, count):
+            self.name, self.offset, self.datatype, self.count = name, offset, datatype, count
+
+    def __init__(self, raw):
+        view = memoryview(raw)
+        if len(view) < 4 or bytes(view[:2]) != b'\x00\x01':
+            raise ValueError('not little-endian CDR')
+        self._view, self._at = view[4:], 0
+        self.stamp = (self._number('<i', 4), self._number('<I', 4))
+        self.frame_id = self._string()
+        self.height, self.width = self._number('<I', 4), self._number('<I', 4)
+        self.fields = []
+        for _ in range(self._number('<I', 4)):
+            name = self._string()
+            offset = self._number('<I', 4)
+            datatype = self._number('<B', 1)
+            self.fields.append(self._Field(name, offset, datatype, self._number('<I', 4)))
+        self.is_bigendian = bool(self._number('<B', 1))
+        self.point_step, self.row_step = self._number('<I', 4), self._number('<I', 4)
+        size = self._number('<I', 4)
+        if self._at + size > len(self._view):
+            raise ValueError('data runs past the message')
+        self.data = self._view[self._at:self._at + size]
+
+    def _number(self, layout, size):
+        self._at += -self._at % size  # CDR aligns each number to its size
+        if self._at + size > len(self._view):
+            raise ValueError('message ends early')
+        value = struct.unpack_from(layout, self._view, self._at)[0]
+        self._at += size
+        return value
+
+    def _string(self):
+        length = self._number('<I', 4)
+        if length < 1 or self._at + length > len(self._view):
+            raise ValueError('bad string')
+        text = bytes(self._view[self._at:self._at + length - 1]).decode('utf-8', 'replace')
+        self._at += length
+        return text
+
+
+def serialized_cloud(raw):
+    """
+    Return (frame_id, stamp (sec, nanosec), message) of a serialized PointCloud2.
+
+    Its fields are read straight from the CDR bytes and ``message.data`` is a view of
+    them, never copied into a Python message (the conversion of a 300,000-point cloud
+    holds the interpreter for milliseconds); ``cloud_points`` reads the message. One the
+    reader does not follow is deserialized by rclpy instead.
+    """
+    try:
+        message = _Serialized(raw)
+        frame_id, stamp = message.frame_id, message.stamp
+    except (ValueError, struct.error):
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import PointCloud2
+        message = deserialize_message(raw, PointCloud2)
+        frame_id = message.header.frame_id
+        stamp = (message.header.stamp.sec, message.header.stamp.nanosec)
+    return frame_id, stamp, message
 
 
 def _checked(points, what):

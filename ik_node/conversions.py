@@ -370,11 +370,6 @@ def cloud_marker(cloud, frame, stamp, namespace='collision_cloud'):
     return cubes
 
 
-def stamp_seconds(stamp):
-    """Return a ``builtin_interfaces/Time`` in seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def _set_pose(marker, pose):
     from ik_node.core import matrix_to_quaternion
     x, y, z, w = matrix_to_quaternion(pose[:3, :3])

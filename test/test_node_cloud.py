@@ -140,3 +140,43 @@ def test_bad_clouds_are_refused_the_last_good_stays_and_an_old_one_expires(
         ros_node.destroy_publisher(publisher)
     code, output = process.stop()
     assert 'collision_cloud dropped' in output
+
+
+def _point_cloud2(points, frame, fields, datatype, height, row_padding, stamp):
+    """Return a PointCloud2 of x, y, z (in ``fields`` order) and an intensity, rows padded."""
+    size = 4 if datatype == PointField.FLOAT32 else 8
+    names = list(fields) + ['intensity']
+    message = PointCloud2()
+    message.header.frame_id = frame
+    message.header.stamp.sec, message.header.stamp.nanosec = stamp
+    message.height, message.width = height, len(points) // height
+    message.fields = [PointField(name=name, offset=size * index, datatype=datatype, count=1)
+                      for index, name in enumerate(names)]
+    message.point_step = size * len(names)
+    message.row_step = message.width * message.point_step + row_padding
+    dtype = np.float32 if size == 4 else np.float64
+    rows = []
+    for row in range(height):
+        block = np.zeros((message.width, len(names)), dtype=dtype)
+        for column, name in enumerate(fields):
+            block[:, column] = points[row * message.width:(row + 1) * message.width,
+                                      'xyz'.index(name)]
+        rows.append(block.tobytes() + b'\0' * row_padding)
+    message.data = b''.join(rows)
+    return message
+
+
+def test_the_serialized_reader_reads_what_rclpy_deserializes(rng):
+    from ik_node.clouds import cloud_points, serialized_cloud
+    from rclpy.serialization import serialize_message
+    for frame, fields, datatype, height, padding in (
+            ('base_link', 'xyz', PointField.FLOAT32, 1, 0),
+            ('b', 'zxy', PointField.FLOAT64, 4, 6),
+            ('', 'yzx', PointField.FLOAT32, 3, 0),
+            ('camera_depth_optical_frame', 'xyz', PointField.FLOAT64, 2, 3)):
+        points = rng.uniform(-1.0, 1.0, (24, 3))
+        message = _point_cloud2(points, frame, fields, datatype, height, padding, (12, 345))
+        read_frame, stamp, fields_read = serialized_cloud(serialize_message(message))
+        assert (read_frame, stamp) == (frame, (12, 345))
+        assert np.array_equal(cloud_points(fields_read), cloud_points(message))
+        assert np.allclose(cloud_points(fields_read), points, rtol=1e-6)

@@ -7,6 +7,7 @@ node and the offline commands call it before their first goal.
 
 import os
 
+from ik_node.core import kernel
 from ik_node.core.chain import Chain, Joint
 from ik_node.core.cloud import Cloud
 from ik_node.core.collision import model_from_spheres, obstacle, World
@@ -79,7 +80,13 @@ def warm_up():
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
     checked.placed_spheres(np.zeros(2))
-    # A point cloud: its build, and the solves and checks that query it.
+    # A point cloud: its reading (float32 and float64 coordinates), its build, and the
+    # solves and checks that query it.
+    for kind in (np.float32, np.float64):
+        for writeable in (False, True):  # a message's bytes, or a deserialized array
+            view = np.zeros((1, 4), dtype=kind)[:, ::2]
+            view.flags.writeable = writeable
+            kernel.gather_points(view, view, view, 1.0, np.empty((2, 3)))
     cloud = Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
     clouded = Solver(chain, collision=model, world=World([box], cloud))
     clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])

@@ -14,8 +14,8 @@ cloud an answer was checked against (``describe``).
 import threading
 import time
 
-from ik_node.clouds import cloud_points
-from ik_node.conversions import cloud_marker, stamp_seconds
+from ik_node.clouds import cloud_points, serialized_cloud
+from ik_node.conversions import cloud_marker
 from ik_node.core import IKError
 from ik_node.core.cloud import Cloud
 from ik_node.core.limits import shorten_text
@@ -48,7 +48,9 @@ class CloudListener:
         # only the newest cloud matters.
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
-        node.create_subscription(PointCloud2, 'collision_cloud', self._on_cloud, qos)
+        # Raw: a 300,000-point cloud is 4.8 MB, and its conversion to Python would hold the
+        # executor, and every goal behind it; the build thread deserializes the newest.
+        node.create_subscription(PointCloud2, 'collision_cloud', self._on_cloud, qos, raw=True)
         self._markers = node.create_publisher(MarkerArray, 'markers', 10)
         node.create_timer(_EXPIRY_PERIOD, self._expire)
         self._thread = threading.Thread(target=self._build_loop, name='ik_node cloud',
@@ -62,20 +64,10 @@ class CloudListener:
             self._wake.notify()
         self._thread.join(timeout=5.0)
 
-    def _on_cloud(self, message):
-        try:
-            base = self._robot.config.chain.base_frame
-            frame = message.header.frame_id
-            if frame not in ('', base):
-                self._refuse(f'collision_cloud in frame {shorten_text(frame)} refused: clouds '
-                             f'must be in the base frame {shorten_text(base)} of the chain '
-                             f'(no TF here)')
-                return
-            with self._wake:
-                self._pending = message
-                self._wake.notify()
-        except Exception:  # noqa: B902 - the boundary: a bug drops one cloud, nothing more
-            self._diagnostics.report_failure('a collision_cloud message')
+    def _on_cloud(self, serialized):
+        with self._wake:
+            self._pending = serialized
+            self._wake.notify()
 
     def _build_loop(self):
         while True:
@@ -90,9 +82,15 @@ class CloudListener:
             except Exception:  # noqa: B902 - the boundary: a bug keeps the last good cloud
                 self._diagnostics.report_failure('building a collision_cloud')
 
-    def _take(self, message):
+    def _take(self, serialized):
+        frame, stamp, message = serialized_cloud(serialized)
         config = self._robot.config
         values = config.values
+        base = config.chain.base_frame
+        if frame not in ('', base):
+            self._refuse(f'collision_cloud in frame {shorten_text(frame)} refused: clouds must '
+                         f'be in the base frame {shorten_text(base)} of the chain (no TF here)')
+            return
         if config.collision is None:
             self._node.get_logger().warn(
                 f'collision_cloud ignored: collision_check is {config.collision_check}',
@@ -107,7 +105,7 @@ class CloudListener:
             points = cloud_points(message)
             cloud = Cloud.build(points, config.solver, standing,
                                 values['cloud_resolution'], values['cloud_self_padding'],
-                                stamp_seconds(message.header.stamp))
+                                stamp[0] + stamp[1] * 1e-9)
         except IKError as error:
             self._refuse(f'collision_cloud refused, the last good one stays: '
                          f'{shorten_text(str(error), 500)}')

@@ -38,7 +38,7 @@ edit to any room recompiles every kernel that calls it.
 
 from ik_node.core.kernel.batch import preference_values, solve_goals
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.clouds import build_cloud, empty_cloud
+from ik_node.core.kernel.clouds import build_cloud, empty_cloud, gather_points
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_KINDS,
                                        INTEGER_SETTINGS, INVALID_ORIENTATION, INVALID_POSITION,
                                        INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
@@ -62,11 +62,11 @@ from ik_node.core.kernel.timing import time_path
 __all__ = ['build_cloud', 'chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve',
            'COLLISION', 'collision_contact', 'collision_scratch', 'configuration_contacts',
            'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST', 'first_invalid_goal',
-           'forward_kinematics', 'GOAL_KINDS', 'INTEGER_SETTINGS', 'INVALID_ORIENTATION',
-           'INVALID_POSITION', 'INVALID_SEED', 'ITERATION_LIMIT', 'jacobian', 'JUMP', 'log_map',
-           'manipulability', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
-           'pair_contacts', 'placed_spheres', 'POSITION', 'preference', 'preference_values',
-           'project', 'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked',
-           'restart_configuration', 'singular_value_decomposition', 'solve_all_goal', 'solve_goal',
-           'solve_goals', 'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET',
-           'time_path', 'ZERO_QUATERNION']
+           'forward_kinematics', 'gather_points', 'GOAL_KINDS', 'INTEGER_SETTINGS',
+           'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED', 'ITERATION_LIMIT',
+           'jacobian', 'JUMP', 'log_map', 'manipulability', 'monotonic_seconds', 'nearest_copy',
+           'newton_step', 'NOT_STARTED', 'pair_contacts', 'placed_spheres', 'POSITION',
+           'preference', 'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
+           'release_blocked', 'restart_configuration', 'singular_value_decomposition',
+           'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',
+           'STALLED', 'TIME_BUDGET', 'time_path', 'ZERO_QUATERNION']

@@ -177,3 +177,26 @@ def cloud_touches(centres, starts, header, point, radius):
                 if dx * dx + dy * dy + dz * dz < squared:
                     return True
     return False
+
+
+@njit(cache=True, nogil=True)
+def gather_points(x, y, z, limit, out):
+    """
+    Write the points of (H, W) coordinate views into ``out`` (H W, 3), float64.
+
+    The views are strided windows on a message's bytes (float32 or float64), so the one
+    copy of a cloud happens here, without the interpreter's lock.
+
+    :return: the points with a finite coordinate beyond ``limit`` (NaN and inf are left
+        for the build to skip)
+    """
+    far, row = 0, 0
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            a, b, c = float(x[i, j]), float(y[i, j]), float(z[i, j])
+            out[row, 0], out[row, 1], out[row, 2] = a, b, c
+            if (math.isfinite(a) and abs(a) > limit) or (math.isfinite(b) and abs(b) > limit) \
+                    or (math.isfinite(c) and abs(c) > limit):
+                far += 1
+            row += 1
+    return far
