@@ -30,6 +30,7 @@ SPACING = 0.01
 BUILD_SIZES = (10_000, 100_000, 300_000, 1_000_000)
 STREAM_POINTS = 300_000
 STREAM_RATE = 30.0
+CAPPED_RATE = 10.0
 
 
 def box_surface(obstacle, spacing=SPACING):
@@ -160,7 +161,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
 rclpy.init()
 node = rclpy.create_node('cloud_streamer')
-publisher = node.create_publisher(PointCloud2, 'collision_cloud', qos_profile_sensor_data)
+publisher = node.create_publisher(PointCloud2, sys.argv[3], qos_profile_sensor_data)
 count, rate = int(sys.argv[1]), float(sys.argv[2])
 side = int(np.ceil(np.sqrt(count)))
 x, y = np.meshgrid(np.linspace(-1.0, 1.0, side), np.linspace(-1.0, 1.0, side))
@@ -194,6 +195,21 @@ def _latencies(client, goals):
     return np.array(times) * 1e3
 
 
+def _set_parameter(node, name, value):
+    """Set one parameter of the running ik_node, as ros2 param set does."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rcl_interfaces.srv import SetParameters
+    client = node.create_client(SetParameters, '/ik_node/set_parameters')
+    try:
+        client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name, value=float(value)).to_parameter_msg()]))
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    finally:
+        node.destroy_client(client)
+
+
 def _stream(rounds=2, goals_per_round=200):
     """Return the node's goal latency with and without a 30 Hz stream of big clouds."""
     import rclpy
@@ -214,7 +230,13 @@ def _stream(rounds=2, goals_per_round=200):
         if table.solver.exactly_free(q):
             tool = forward_kinematics(config.chain, q)
             goals.append((tool[:3, 3], matrix_to_quaternion(tool[:3, :3])))
-    results = {'without a cloud': [], f'{STREAM_RATE:g} Hz of {STREAM_POINTS:,}-point clouds': []}
+    streamed = f'{STREAM_RATE:g} Hz of {STREAM_POINTS:,}-point clouds'
+    # The same stream on a topic no one takes: what the camera alone costs the machine.
+    elsewhere = f'{streamed} on another topic (the camera process alone)'
+    capped = f'{streamed}, collision_cloud_max_rate {CAPPED_RATE:g} Hz'
+    results = {'without a cloud': [], elsewhere: [], streamed: [], capped: []}
+    streams = ((elsewhere, 'camera/points', 0.0), (streamed, 'collision_cloud', 0.0),
+               (capped, 'collision_cloud', CAPPED_RATE))
     try:
         client = IKClient(node)
         deadline = time.monotonic() + 60
@@ -223,16 +245,18 @@ def _stream(rounds=2, goals_per_round=200):
         _latencies(client, goals[:20])
         for _ in range(rounds):
             results['without a cloud'].append(_latencies(client, goals))
-            streamer = subprocess.Popen([sys.executable, '-c', _STREAMER, str(STREAM_POINTS),
-                                         str(STREAM_RATE)], env=env)
-            try:
-                time.sleep(3.0)
-                key = f'{STREAM_RATE:g} Hz of {STREAM_POINTS:,}-point clouds'
-                results[key].append(_latencies(client, goals))
-            finally:
-                streamer.send_signal(signal.SIGINT)
-                streamer.wait(timeout=10)
-            time.sleep(1.0)
+            for key, topic, rate in streams:
+                _set_parameter(node, 'collision_cloud_max_rate', rate)
+                streamer = subprocess.Popen([sys.executable, '-c', _STREAMER,
+                                             str(STREAM_POINTS), str(STREAM_RATE), topic],
+                                            env=env, stderr=subprocess.DEVNULL)
+                try:
+                    time.sleep(3.0)
+                    results[key].append(_latencies(client, goals))
+                finally:
+                    streamer.send_signal(signal.SIGINT)
+                    streamer.wait(timeout=10)
+                time.sleep(1.0)
     finally:
         ik.send_signal(signal.SIGINT)
         try:
@@ -245,15 +269,17 @@ def _stream(rounds=2, goals_per_round=200):
              f'{goals_per_round} goals a round, {rounds} rounds of each, alternated; '
              'latency from request to answer at the client.', '',
              '| clouds | p50 [ms] | p95 [ms] | answered |', '| --- | ---: | ---: | ---: |']
-    base = None
     for name, runs in results.items():
         times = np.concatenate(runs)
         p50 = np.percentile(times, 50)
-        base = p50 if base is None else base
         lines.append(f'| {name} | {p50:.2f} | {np.percentile(times, 95):.2f} | '
                      f'{len(times)} of {goals_per_round * rounds} |')
+    medians = {name: np.percentile(np.concatenate(runs), 50) for name, runs in results.items()}
     lines.append('')
-    lines.append(f'Median latency with the stream / without: {p50 / base:.2f}x.')
+    lines.append(f'Median latency with the stream / without: '
+                 f'{medians[streamed] / medians["without a cloud"]:.2f}x; with the same '
+                 f'stream on a topic the node does not take: '
+                 f'{medians[elsewhere] / medians["without a cloud"]:.2f}x.')
     return '\n'.join(lines)
 
 

@@ -205,6 +205,10 @@ PARAMETERS = (
     ParameterSpec('collision_cloud_timeout', 'double', 0.0, 's',
                   'A cloud from collision_cloud older than this is dropped; 0: kept until '
                   'the next.', 0.0, 3600.0, node_only=True),
+    ParameterSpec('collision_cloud_max_rate', 'double', 0.0, 'Hz',
+                  'Build clouds from collision_cloud at most this often, each time the '
+                  'newest; 0: every cloud the build keeps up with.', 0.0, 1000.0,
+                  node_only=True),
     ParameterSpec('publish_collision_cloud', 'bool', False, '',
                   'Show the cloud answers avoid (downsampled, the robot removed) on markers.',
                   node_only=True),

@@ -70,13 +70,20 @@ class CloudListener:
             self._wake.notify()
 
     def _build_loop(self):
+        began = -float('inf')
         while True:
             with self._wake:
-                while self._pending is None and not self._stopped:
-                    self._wake.wait()
+                while not self._stopped:
+                    rate = self._robot.config.values['collision_cloud_max_rate']
+                    wait = began + 1.0 / rate - time.monotonic() if rate > 0.0 else 0.0
+                    if self._pending is not None and wait <= 0.0:
+                        break
+                    # Past the rate, newer clouds replace the pending one while this waits.
+                    self._wake.wait(wait if self._pending is not None else None)
                 if self._stopped:
                     return
                 message, self._pending = self._pending, None
+            began = time.monotonic()
             try:
                 self._take(message)
             except Exception:  # noqa: B902 - the boundary: a bug keeps the last good cloud
