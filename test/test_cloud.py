@@ -233,3 +233,29 @@ def test_the_offline_parameters_take_a_cloud_file(tmp_path):
     below = config.solver.solve([0.4, 0.1, -0.05], [1.0, 0.0, 0.0, 0.0])
     assert below.reason == 'collision' and below.contact[1] == 'collision_cloud'
     assert config.solver.solve([0.4, 0.1, 0.3], [1.0, 0.0, 0.0, 0.0]).converged
+
+
+def test_the_offline_command_avoids_a_cloud_file_and_refuses_a_bad_one(tmp_path):
+    import subprocess
+    import sys
+    np.save(tmp_path / 'table.npy', _table_top(0.01))
+    line = f'    collision_cloud_file: {tmp_path}/table.npy\n'
+    text = (EXAMPLES / 'ur5.yaml').read_text().replace('ros__parameters:\n',
+                                                       'ros__parameters:\n' + line, 1)
+    params = tmp_path / 'ur5_cloud.yaml'
+    params.write_text(text.replace('package://ik_node/', f'{EXAMPLES.parent}/'))
+    goals = tmp_path / 'goals.csv'
+    goals.write_text('x,y,z,qx,qy,qz,qw\n0.4,0.1,-0.05,1,0,0,0\n0.4,0.1,0.3,1,0,0,0\n')
+
+    def solve(parameters):
+        return subprocess.run([sys.executable, '-m', 'ik_node', 'solve', '--params',
+                               str(parameters), '--goals', str(goals)], capture_output=True,
+                              text=True, timeout=300, cwd=tmp_path)
+    done = solve(params)
+    rows = done.stdout.strip().splitlines()
+    assert len(rows) == 3, done.stderr
+    assert rows[1].startswith('false,') and rows[2].startswith('true,'), done.stdout
+    (tmp_path / 'table.npy').write_bytes(b'not numpy')
+    done = solve(params)
+    assert done.returncode == 2 and 'collision cloud file' in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
