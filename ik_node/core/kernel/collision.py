@@ -228,20 +228,44 @@ def collision_contact(collision, world, frames, scratch, contact):
                     if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
                         contact[0], contact[1] = link, -1 - index
                         return True
-    for link in range(links):
-        if link_frames[link] >= 0 and _link_touches_cloud(collision, world, frames, link,
-                                                          scratch):
-            contact[0], contact[1] = link, -1 - len(world[0])
-            return True
+    if not len(world[4]):
+        return False  # no cloud: not even the call, which passes some twenty arrays
+    link = _cloud_contact(collision, world, frames, scratch, 0)
+    if link >= 0:
+        contact[0], contact[1] = link, -1 - len(world[0])
+        return True
     return False
 
 
 @njit(cache=True, nogil=True)
-def _link_touches_cloud(collision, world, frames, link, scratch):
-    """Tell whether any sphere of a link has a point of the world's cloud within it."""
+def _cloud_contact(collision, world, frames, scratch, first):
+    """
+    Return the first moving link from ``first`` on with a cloud point within a sphere, or -1.
+
+    One call scans every link: a call per link would pass (and count references to)
+    some twenty arrays each time, which cost more than the check of a world without a
+    cloud.
+    """
     centres, starts, header = world[4], world[5], world[6]
     if not len(centres):
-        return False
+        return -1
+    radii, link_frames, bounds = collision[1], collision[3], collision[4]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    for link in range(first, len(link_frames)):
+        if link_frames[link] < 0 or \
+                not near_cloud_box(header, placed_bounds[link], bounds[link, 3]):
+            continue
+        _ensure_placed(collision, frames, link, scratch)
+        for group in range(group_start[link], group_start[link + 1]):
+            if not cloud_touches(centres, starts, header, placed_groups[group],
+                                 groups[group, 3]):
+                continue
+            _ensure_group_placed(collision, frames, link, group, scratch)
+            for sphere in range(group_spheres[group], group_spheres[group + 1]):
+                if cloud_touches(centres, starts, header, placed[sphere], radii[sphere]):
+                    return link
+    return -1
     radii, bounds, group_start, groups = collision[1], collision[4], collision[6], collision[7]
     group_spheres = collision[8]
     placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
@@ -326,8 +350,11 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
                         obstacles_touching[link, index] = True
                         break
     for link in range(len(link_frames)):
-        obstacles_touching[link, len(world[0])] = link_frames[link] >= 0 and \
-            _link_touches_cloud(collision, world, frames, link, scratch)
+        obstacles_touching[link, len(world[0])] = False
+    link = _cloud_contact(collision, world, frames, scratch, 0)
+    while link >= 0:
+        obstacles_touching[link, len(world[0])] = True
+        link = _cloud_contact(collision, world, frames, scratch, link + 1)
 
 
 @njit(cache=True, nogil=True)
