@@ -135,8 +135,9 @@ def _new_user(log):
     try:
         env = dict(os.environ)
         env['AMENT_PREFIX_PATH'] = os.environ.get('AMENT_PREFIX_PATH', sys.prefix)
-        # A new user's machine: no sphere fits or sampled pairs cached yet either.
+        # A new user's machine: no compiled kernels, sphere fits or sampled pairs cached.
         env['IK_NODE_CACHE'] = str(workspace / 'cache')
+        env['NUMBA_CACHE_DIR'] = str(workspace / 'numba')
         log('colcon build')
         start = time.perf_counter()
         subprocess.run([colcon, 'build', '--base-paths', str(ROOT), '--build-base',
@@ -173,12 +174,13 @@ def run(log=print):
         'measured in the same run. Own time of each kernel, without the kernels it calls; '
         'rows under 0.3 s folded into the last but one.', '', table, '',
         f'In all {before:.1f} s before, {after:.1f} s now ({after / before:.2f}x), with the '
-        'kernels of `prefer`, `solve_all` and the TOPP-RA timing added since.', '',
+        'kernels added since: `prefer`, `solve_all`, the TOPP-RA timing, the sphere fit, the '
+        'sampled pairs and the exact checks, point clouds.', '',
         '### A new user', '',
         '`colcon build` of the package in a fresh workspace, then `ros2 run ik_node ik_node '
         '--ros-args --params-file install/ik_node/share/ik_node/msg_examples/panda.yaml`, '
-        'with an empty ik_node cache (sphere fits, sampled pairs): seconds from the start of '
-        "the node's process to the answer of its first pose goal.", '',
+        'with empty caches (compiled kernels, sphere fits, sampled pairs): seconds from the '
+        "start of the node's process to the answer of its first pose goal.", '',
         '| step | seconds | target |', '| --- | ---: | ---: |',
         f'| `colcon build` (kernels compiled by the build) | {build:.1f} | <= 90 |',
         f'| first `ros2 run`, first goal answered | {first:.1f} | <= 10 |',
