@@ -25,6 +25,10 @@ import numpy as np
 
 kernel_cache.register()
 
+# With ``stop_at_contact``: restarts tried after the first answer whose spheres touch,
+# for one they find free, before that answer goes to the exact check.
+_CONTACT_PATIENCE = 3
+
 
 @njit(cache=True, nogil=True)
 def _chain_frames(chain, q, work):
@@ -117,6 +121,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     answers, first_answer_restart = 0, -1
     chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
     collided = False
+    pending, pending_restart, pending_errors = False, 0, np.empty(3)
+    pending_q, pending_pair = np.empty(dof), np.zeros(2, dtype=np.int64)
     if restart > 0:  # a solve taken up again where the exact check turned an answer down
         restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, 0, 0.0,
                       low, high, q)
@@ -144,10 +150,14 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 hit = collision_contact(collision, world, frames, scratch, found)
             if hit and stop_at_contact and answers == 0:
                 # Spheres hold their links with some excess: the real geometry decides.
-                out[:] = q
-                contact[0], contact[1] = found[0], found[1]
-                return CONTACT, iterations, restart, attempt_errors[1], attempt_errors[2], 0.0
-            if hit:
+                # First a few more restarts: an answer the spheres find free needs no
+                # exact check, which costs more than several attempts.
+                if not pending:
+                    pending, pending_restart = True, restart
+                    pending_q[:] = q
+                    pending_errors[:] = attempt_errors
+                    pending_pair[0], pending_pair[1] = found[0], found[1]
+            elif hit:
                 collided = True
                 contact[0], contact[1] = found[0], found[1]
             else:
@@ -170,6 +180,12 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 fallback_cost = attempt_errors[0]
                 out[:] = attempt_best
                 contact[2] = 1
+        if pending and answers == 0 and (status == TIME_BUDGET or restart >= max_restarts or
+                                         restart - pending_restart >= _CONTACT_PATIENCE):
+            # ``restart`` is the last one tried: the solve, taken up, goes on after it.
+            out[:] = pending_q
+            contact[0], contact[1] = pending_pair[0], pending_pair[1]
+            return CONTACT, iterations, restart, pending_errors[1], pending_errors[2], 0.0
         if status == TIME_BUDGET or restart >= max_restarts:
             break
         restart += 1
