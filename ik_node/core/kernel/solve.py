@@ -182,10 +182,12 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 contact[2] = 1
         if pending and answers == 0 and (status == TIME_BUDGET or restart >= max_restarts or
                                          restart - pending_restart >= _CONTACT_PATIENCE):
-            # ``restart`` is the last one tried: the solve, taken up, goes on after it.
+            # Taken up again, the solve goes on after the touching answer's restart, so
+            # that a later one the spheres touch gets its exact check too.
             out[:] = pending_q
             contact[0], contact[1] = pending_pair[0], pending_pair[1]
-            return CONTACT, iterations, restart, pending_errors[1], pending_errors[2], 0.0
+            return CONTACT, iterations, pending_restart, pending_errors[1], pending_errors[2], \
+                0.0
         if status == TIME_BUDGET or restart >= max_restarts:
             break
         restart += 1
