@@ -169,6 +169,9 @@ def run(count=500, log=print):
                                     ('ik_node, collision_check on', config)):
             # One untimed goal first: the meshes' FCL trees are built at the first exact
             # check (the robot benchmark times that first start), not in every goal.
+            model = solver_config.collision
+            if model is not None and model.exact is not None:
+                model.exact.build()
             solver_config.solver.solve(goals.positions[0], goals.quaternions[0], seeds[0])
             answers, times = [], []
             for index in range(count):

@@ -219,7 +219,10 @@ def run(count=200, log=print):
             bench_chain = BenchChain(name, config.chain, path_only_urdf(
                 urdf.read_text(), base, tip), base, tip)
             seeds = goals.seeds['random']
-            # Untimed: the first exact check builds the meshes' trees (``exact.py``).
+            # Untimed: the meshes' trees (``exact.py``), else built by the first exact check,
+            # which may come late in the loop (only answers whose spheres touch need one).
+            if config.collision is not None and config.collision.exact is not None:
+                config.collision.exact.build()
             config.solver.solve(goals.positions[0], goals.quaternions[0], seeds[0])
             found, times = [], []
             for index in range(count):

@@ -107,6 +107,11 @@ class ExactGeometry:
         """Rebuild from the shapes."""
         self.__init__(state['link_shapes'])
 
+    def build(self):
+        """Build every link's FCL objects now (else at the first check: tens of ms a mesh)."""
+        if self._built:
+            self._link(0)  # builds them all at once
+
     def _link(self, link):
         """Return a link's [(FCL object, origin, origin as an FCL transform)], built once."""
         if self._built[link] is None:
