@@ -87,8 +87,7 @@ def cloud_points(message):
     points = np.empty((count, 3))
     far = kernel.gather_points(*views, MAX_GOAL_MAGNITUDE, points)
     if far:
-        raise CloudError(f'PointCloud2 has {far} points beyond {MAX_GOAL_MAGNITUDE:g} m from '
-                         f'the base: not a sensor cloud')
+        raise _too_far(far, 'PointCloud2')
     return points
 
 
@@ -164,10 +163,14 @@ def _checked(points, what):
         far = np.abs(points) > MAX_GOAL_MAGNITUDE
     far &= np.isfinite(points)
     if np.any(far):
-        rows = int(np.count_nonzero(far.any(axis=1)))
-        raise CloudError(f'{what} has {rows} points beyond {MAX_GOAL_MAGNITUDE:g} m from the '
-                         f'base: not a sensor cloud')
+        raise _too_far(int(np.count_nonzero(far.any(axis=1))), what)
     return points
+
+
+def _too_far(rows, what):
+    """Return the refusal of a cloud with ``rows`` points beyond any sensor's range."""
+    return CloudError(f'{what} has {rows} points beyond {MAX_GOAL_MAGNITUDE:g} m from the '
+                      f'base: not a sensor cloud')
 
 
 def read_cloud_file(path):
