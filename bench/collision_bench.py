@@ -32,6 +32,28 @@ SCENES = (('Panda alone', 'panda.yaml'), ('UR5 on a table', 'ur5_table.yaml'),
 _COMPARTMENT = (np.array([0.57, -0.38, 0.22]), np.array([0.93, 0.38, 0.58]))
 
 
+def pinocchio_configuration(pin, model, joint_names):
+    """
+    Return a function from the chain's joint positions to pinocchio's configuration vector.
+
+    An unbounded revolute joint (a URDF ``continuous`` joint) takes two entries of
+    pinocchio's ``q``, its angle's cosine and sine, not the angle.
+    """
+    joints = [model.joints[model.getJointId(name)] for name in joint_names]
+    plain = np.array([index for index, joint in enumerate(joints) if joint.nq == 1], dtype=int)
+    circle = np.array([index for index, joint in enumerate(joints) if joint.nq == 2], dtype=int)
+    plain_q = np.array([joints[index].idx_q for index in plain], dtype=int)
+    circle_q = np.array([joints[index].idx_q for index in circle], dtype=int)
+
+    def configuration(positions):
+        q = pin.neutral(model)
+        q[plain_q] = positions[plain]
+        q[circle_q] = np.cos(positions[circle])
+        q[circle_q + 1] = np.sin(positions[circle])
+        return q
+    return configuration
+
+
 class ExactCheck:
     """pinocchio + coal on the URDF's collision meshes, with the same SRDF and obstacles."""
 
@@ -63,14 +85,8 @@ class ExactCheck:
                     self.geometry.addCollisionPair(pin.CollisionPair(other, index))
         self.data = self.model.createData()
         self.geometry_data = pin.GeometryData(self.geometry)
-        self._indices = [self.model.joints[self.model.getJointId(name)].idx_q
-                         for name in config.chain.joint_names]
+        self._q = pinocchio_configuration(pin, self.model, config.chain.joint_names)
         self._drop_always_colliding(config)
-
-    def _q(self, positions):
-        q = self._pin.neutral(self.model)
-        q[self._indices] = positions
-        return q
 
     def _drop_always_colliding(self, config):
         """Drop pairs in collision in 95 % of samples, as the sphere model does (MoveIt's rule)."""

@@ -28,7 +28,7 @@ import tempfile
 import time
 
 from bench.chains import BenchChain, check, Goals, path_only_urdf
-from bench.collision_bench import _trac_ik_rejection
+from bench.collision_bench import _trac_ik_rejection, pinocchio_configuration
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion
 from ik_node.core import pairs as pair_rules
@@ -113,15 +113,12 @@ class CoalRobot:
         self.links = [frames[item.parentFrame].name for item in self.geometry.geometryObjects]
         self.pair_links = [frozenset((self.links[pair.first], self.links[pair.second]))
                            for pair in self.geometry.collisionPairs]
-        self._indices = [self.model.joints[self.model.getJointId(name)].idx_q
-                         for name in config.chain.joint_names]
+        self._q = pinocchio_configuration(pin, self.model, config.chain.joint_names)
 
     def contacts(self, positions):
         """Return the link pairs in contact at a chain configuration."""
-        q = self._pin.neutral(self.model)
-        q[self._indices] = positions
         self._pin.computeCollisions(self.model, self.data, self.geometry, self.geometry_data,
-                                    q, False)
+                                    self._q(np.asarray(positions)), False)
         return {link_pair for link_pair, result in zip(self.pair_links,
                                                        self.geometry_data.collisionResults)
                 if result.isCollision() and len(link_pair) == 2}
