@@ -2,9 +2,11 @@
 Which answer: nearness to the seed, streams of nearby goals, every solution, preferences.
 
 Goals come from the shipped parameter files (panda.yaml, ur5.yaml: self-collision
-checked), so every answer of ik_node is collision-free; goals and known answers are free
-configurations. TRAC-IK (pytracik, Speed and Distance modes, 5 ms) solves the same goals
-from the same seeds; it does not check collisions, so its share of answers in collision
+checked), so every answer of ik_node is collision-free; seeds, goals and known answers
+are configurations free by pinocchio + coal on the meshes (with the SRDF), the truth
+that also judges the answers. TRAC-IK (pytracik, Speed and Distance modes, 5 ms) solves
+the same goals from the same seeds; it does not check collisions, so its share of
+answers in collision
 is reported beside. The analytic reference for every solution of a UR5 goal is EAIK
 (PyPI ``eaik``, subproblem decomposition), on the chain ik_node reads from the URDF.
 Answers are judged by ik_node's FK and limits (``chains.check``), never by a flag.
@@ -16,6 +18,7 @@ from pathlib import Path
 import time
 
 from bench.chains import BenchChain, check, Goals, path_only_urdf
+from bench.collision_bench import ExactCheck
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, joint_frames, kinematics, matrix_to_quaternion
 from ik_node.core import Solver
@@ -24,6 +27,7 @@ from ik_node.params import build_config, read_parameter_file
 import numpy as np
 
 EXAMPLES = Path(__file__).resolve().parent.parent / 'msg_examples'
+ROBOTS = EXAMPLES.parent / 'robots'
 ARMS = (('Panda', 'panda.yaml'), ('UR5', 'ur5.yaml'))
 PREFERENCES = ('first', 'nearest', 'centered', 'manipulability')
 # How much farther than the known answer still counts as no farther, [rad].
@@ -49,11 +53,17 @@ def _free(config, q):
     return [hit is None for hit in config.solver.collisions(np.atleast_2d(q))]
 
 
+def _exact(file):
+    """Return pinocchio + coal's check of a shipped parameter file's robot and SRDF."""
+    config = _config(file)
+    return ExactCheck(config, ROBOTS / file.replace('.yaml', '.srdf'))
+
+
 def _goals(tool):
     return Goals(tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3]), tool[:, :3, :3], {})
 
 
-def _offset_goals(config, count, rng):
+def _offset_goals(config, exact, count, rng):
     """Return (seeds, known answers): a free seed, and a free answer within 0.05-1 rad."""
     chain = config.chain
     seeds, known = [], []
@@ -61,7 +71,8 @@ def _offset_goals(config, count, rng):
         seed = chain.random_configurations(rng, 1)[0]
         offset = rng.uniform(-1.0, 1.0, chain.dof)
         offset *= rng.uniform(0.05, 1.0) / np.abs(offset).max()
-        if chain.within_limits(seed + offset) and all(_free(config, [seed, seed + offset])):
+        if chain.within_limits(seed + offset) and not exact.collides(seed) and \
+                not exact.collides(seed + offset):
             seeds.append(seed)
             known.append(seed + offset)
     return np.array(seeds), np.array(known)
@@ -100,14 +111,14 @@ def _nearness(count, log):
              'largest joint change is 0.05-1 rad (uniform) to a free known answer. '
              '"farther" counts the goals not answered, or answered with a largest joint '
              f"change above the known answer's + {SLACK:g} rad; changes in [rad]; "
-             '"in collision": answers the sphere model finds colliding.', '',
+             '"in collision": answers pinocchio + coal find colliding.', '',
              '| arm | solver | answered | farther than known | p50 change | p95 change | '
              'max change | in collision | mean [us] |',
              '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
     for title, file in ARMS:
-        config = _config(file)
+        config, exact = _config(file), _exact(file)
         bench_chain = _bench_chain(title, config)
-        seeds, known = _offset_goals(config, count, np.random.default_rng(2015))
+        seeds, known = _offset_goals(config, exact, count, np.random.default_rng(2015))
         goals = _goals(forward_kinematics(config.chain, known))
         known_change = np.abs(known - seeds).max(axis=1)
         log(f'nearness: {title}')
@@ -118,8 +129,8 @@ def _nearness(count, log):
             change = np.array([np.abs(np.asarray(a) - s).max() if ok else np.inf
                                for a, s, ok in zip(answers, seeds, met)])
             farther = ~(change <= known_change + SLACK)
-            colliding = sum(not free for free in _free(
-                config, [a for a, ok in zip(answers, met) if ok])) if met.any() else 0
+            colliding = sum(exact.collides(np.asarray(a, dtype=float))
+                            for a, ok in zip(answers, met) if ok)
             solved = change[met]
             lines.append(f'| {title} | {name} | {met.mean():.1%} | {farther.mean():.1%} | '
                          f'{np.median(solved):.3f} | {np.percentile(solved, 95):.3f} | '
@@ -196,7 +207,7 @@ def _same(a, b, wrapped, tolerance):
 
 
 def _all_solutions(count, log):
-    config = _config('ur5.yaml')
+    config, exact = _config('ur5.yaml'), _exact('ur5.yaml')
     chain = config.chain
     bench_chain = _bench_chain('UR5', config)
     robot = _analytic(chain)
@@ -204,25 +215,26 @@ def _all_solutions(count, log):
         return '### Every solution of a goal\n\nNot run: eaik is not installed (bench extra).'
     rng = np.random.default_rng(2017)
     targets = np.array([q for q in chain.random_configurations(rng, 3 * count)
-                        if _free(config, q)[0]][:count])
+                        if not exact.collides(q)][:count])
     tool = forward_kinematics(chain, targets)
     goals = _goals(tool)
     seeds = chain.random_configurations(rng, count)
     solver = config.solver
     wrapped = chain.upper - chain.lower >= 2 * math.pi
+    config.collision.exact.build()
     log('all solutions: UR5')
     branches, found, complete, times, eaik_times, attempts = [], [], [], [], [], []
     for index in range(count):
         start = time.perf_counter()
-        exact = robot.calculate_IK(tool[index])
+        analytic = robot.calculate_IK(tool[index])
         eaik_times.append(time.perf_counter() - start)
         # Analytic branches that are exact, within the limits (a full-turn joint at some
         # turn) and free: the answers solve_all may give.
         reference = []
-        for q, least_squares in zip(np.array(exact.Q), exact.is_LS):
+        for q, least_squares in zip(np.array(analytic.Q), analytic.is_LS):
             if least_squares or not check(bench_chain, goals, index, q):
                 continue
-            if _free(config, q)[0] and not any(_same(q, r, wrapped, 1e-2) for r in reference):
+            if not exact.collides(q) and not any(_same(q, r, wrapped, 1e-2) for r in reference):
                 reference.append(q)
         start = time.perf_counter()
         answers = solver.solve_all(goals.positions[index], goals.quaternions[index],
@@ -240,15 +252,16 @@ def _all_solutions(count, log):
         '### Every solution of a goal', '',
         f'{count} UR5 goals (tool poses of random free configurations), random seeds. '
         '`solve_all` (budget 20 ms, answers distinct by 0.01 rad, full turns aside) against '
-        "EAIK's analytic branches that are exact, within the limits and free in the sphere "
-        'model (a branch counts as found when an answer lies within 0.05 rad of it on every '
-        'joint).', '',
+        "EAIK's analytic branches that are exact, within the limits and free by pinocchio + "
+        'coal on the meshes (a branch counts as found when an answer lies within 0.05 rad of '
+        "it on every joint; the meshes' trees built before the first goal).", '',
         '| | value |', '| --- | ---: |',
         f'| analytic branches per goal (mean, within limits and free) | {np.mean(branches):.2f} |',
         f'| answers found by solve_all per goal (mean) | {np.mean(found):.2f} |',
         f'| goals with every analytic branch found | {np.mean(complete):.1%} |',
-        f'| solve_all time per goal, mean / max [ms] | {times.mean() * 1e3:.2f} / '
-        f'{times.max() * 1e3:.2f} |',
+        f'| solve_all time per goal, mean / p99 / max [ms] | {times.mean() * 1e3:.2f} / '
+        f'{np.percentile(times, 99) * 1e3:.2f} / {times.max() * 1e3:.2f} |',
+        f'| goals solved within 20 ms | {np.mean(times <= 0.02):.1%} |',
         f'| solve_all attempts per goal (mean) | {np.mean(attempts):.0f} |',
         f'| EAIK time per goal, mean [us] | {eaik_times.mean() * 1e6:.1f} |'])
 

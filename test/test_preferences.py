@@ -225,3 +225,54 @@ def test_the_solutions_command_writes_one_row_per_distinct_answer(tmp_path):
         bad = _solutions('--params', str(EXAMPLES / 'ur5.yaml'), *arguments)
         assert bad.returncode == 2 and words in bad.stderr, bad.stderr
         assert len(bad.stderr.splitlines()) == 1
+
+
+def _checked_solver(name, prefer):
+    """Return the shipped parameter file's solver (spheres, SRDF, exact meshes), unhurried."""
+    from ik_node.params import build_config, read_parameter_file
+    config = build_config(read_parameter_file(EXAMPLES / f'{name}.yaml'), base_dir=EXAMPLES)
+    # A timeout no busy machine reaches: answers depend on the restarts, not the clock.
+    settings = dataclasses.replace(config.settings, prefer=prefer, timeout=5.0)
+    return Solver(config.chain, settings, config.collision, config.solver.world)
+
+
+def _touching_but_free(solver, rng, count):
+    """Return configurations whose spheres touch but whose meshes are apart (their excess)."""
+    found = []
+    while len(found) < count:
+        for q in solver.chain.random_configurations(rng, 200):
+            if solver.collisions(q[None])[0] is not None and solver.exactly_free(q):
+                found.append(q)
+    return np.array(found[:count])
+
+
+@pytest.mark.parametrize('name', ['panda', 'ur5'])
+def test_nearest_weighs_answers_whose_spheres_touch_against_the_free_ones(name, rng):
+    # The known answer's spheres touch, its meshes do not: the exact check frees it, and
+    # nearest takes it (or one as near) over a farther answer the spheres find free.
+    solver = _checked_solver(name, 'nearest')
+    chain = solver.chain
+    known = _touching_but_free(solver, rng, 12)
+    seeds = np.clip(known + rng.uniform(-0.3, 0.3, known.shape), chain.lower, chain.upper)
+    tool = forward_kinematics(chain, known)
+    near = 0
+    for seed, q, pose in zip(seeds, known, tool):
+        result = solver.solve(pose[:3, 3], matrix_to_quaternion(pose[:3, :3]), seed)
+        assert result.converged and result.free and solver.exactly_free(result.positions)
+        near += np.abs(result.positions - seed).max() <= np.abs(q - seed).max() + 1e-3
+    # 10 of 12 (Panda) and 12 of 12 (UR5) when written; 7 and 12 before touching answers
+    # were weighed.
+    assert near >= 9, near
+
+
+def test_solve_all_keeps_the_branches_whose_spheres_touch_but_meshes_do_not(rng):
+    solver = _checked_solver('ur5', 'nearest')
+    chain = solver.chain
+    wrapped = chain.upper - chain.lower >= 2 * math.pi
+    for known in _touching_but_free(solver, rng, 4):
+        tool = forward_kinematics(chain, known)
+        found = solver.solve_all(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]),
+                                 chain.middle_configuration(), budget=0.5)
+        assert any(_same(q, known, wrapped, 5e-2) for q in found.positions)
+        # Every answer is free by the meshes, the touching ones included.
+        assert all(solver.exactly_free(q) for q in found.positions)

@@ -311,21 +311,39 @@ class Solver:
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(chain.dof)
         contact = np.empty(3, dtype=np.int64)
+        nearer = np.empty(chain.dof + 2)
         outcome = kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
                                     quaternion, kind, start, self._real, self._goal_integer,
-                                    answer, contact)
+                                    answer, contact, nearer)
         if kernel.INVALID_POSITION <= outcome[0] <= kernel.INVALID_SEED:
             raise self._invalid(0, outcome[0], target[None], quaternion[None], start[None])
         if outcome[0] == kernel.CONTACT:
             outcome = self._decide_contacts(outcome, target, quaternion, kind, start, answer,
-                                            contact)
+                                            contact, nearer)
+        outcome = self._take_nearer(outcome, nearer, answer, start, kind)
         status, iterations, restarts, position_error, orientation_error, value = outcome
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error,
                         self.contact_names(contact) if status == kernel.COLLISION else (),
                         bool(contact[2]), self.settings.prefer, value)
 
-    def _decide_contacts(self, outcome, target, quaternion, kind, seed, answer, contact):
+    def _take_nearer(self, outcome, nearer, answer, seed, kind):
+        """
+        Take the kernel's nearer answer whose spheres touch, if the real geometry frees it.
+
+        ``nearest`` weighs the answers whose spheres touch against the free ones: the
+        kernel returns the nearest free answer, and in ``nearer`` a touching one nearer
+        still (``kernel.solve_goal``). :return: the outcome, of whichever answer is taken
+        """
+        dof = self.chain.dof
+        if outcome[0] != kernel.CONVERGED or not np.isfinite(nearer[0]) or \
+                not self.exactly_free(nearer[:dof]):
+            return outcome
+        answer[:] = nearer[:dof]
+        return (outcome[0], outcome[1], outcome[2], float(nearer[dof]), float(nearer[dof + 1]),
+                self._preference_value(answer, seed, kind))
+
+    def _decide_contacts(self, outcome, target, quaternion, kind, seed, answer, contact, nearer):
         """
         Let the real geometry decide the answers whose spheres touch; return the outcome.
 
@@ -354,7 +372,7 @@ class Solver:
             began = time.monotonic()
             outcome = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                         target, quaternion, kind, seed, real, integer, answer,
-                                        contact)
+                                        contact, nearer)
             left -= time.monotonic() - began
             status, restarts = outcome[0], outcome[2]
             iterations += outcome[1]
@@ -381,7 +399,7 @@ class Solver:
                 kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                   np.full_like(target, np.nan), quaternion, kind, seed,
                                   self._real, self._goal_integer, np.empty(self.chain.dof),
-                                  np.empty(3, dtype=np.int64))
+                                  np.empty(3, dtype=np.int64), np.empty(self.chain.dof + 2))
                 _SINGLE_GOAL_LOADED = True
 
     def _preference_value(self, answer, seed, kind):
@@ -470,12 +488,20 @@ class Solver:
         start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)[0]
         answers = np.empty((int(limit), self.chain.dof))
         errors = np.empty((int(limit), 2))
-        code, count, attempts = kernel.solve_all_goal(
+        # Answers whose spheres touch: the real geometry decides, when the model has it.
+        room = int(limit) if self._exact is not None else 0
+        touching, touching_errors = np.empty((room, self.chain.dof)), np.empty((room, 2))
+        code, count, attempts, touched = kernel.solve_all_goal(
             self.chain.kernel_arrays, self._limits, *self._model, goal_positions[0],
             quaternions[0], kind, start, self._real, self._integer, float(budget),
-            float(distinct), answers, errors)
+            float(distinct), answers, errors, touching, touching_errors)
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
+        for index in range(touched):
+            if self.exactly_free(touching[index]):
+                count = kernel.keep_answer(touching[index], np.r_[0.0, touching_errors[index]],
+                                           start, self._limits[2], float(distinct), answers,
+                                           errors, count)
         answers, errors = answers[:count], errors[:count]
         values, scores = np.empty(count), np.empty(count)
         kernel.preference_values(self.chain.kernel_arrays, self._limits,
@@ -556,9 +582,10 @@ class Solver:
         errors = np.empty((count, 2))
         contacts = np.empty((count, 3), dtype=np.int64)
         values = np.empty(count)
+        nearer = np.empty((count, self.chain.dof + 2))
         model = (self.chain.kernel_arrays, self._limits, *self._model)
         rows = (goal_positions, quaternions, initial)
-        results = (answers, status, counts, errors, contacts, values)
+        results = (answers, status, counts, errors, contacts, values, nearer)
 
         def solve_slice(start, stop):
             kernel.solve_goals(*model, *(a[start:stop] for a in rows[:2]), kind,
@@ -569,9 +596,13 @@ class Solver:
             outcome = self._decide_contacts(
                 (status[row], *counts[row], *errors[row], values[row]), goal_positions[row],
                 quaternions[row], kind, initial[row],
-                answers[row], contacts[row])
+                answers[row], contacts[row], nearer[row])
             status[row], counts[row], errors[row], values[row] = \
                 outcome[0], outcome[1:3], outcome[3:5], outcome[5]
+        for row in np.flatnonzero(np.isfinite(nearer[:, 0]) & (status == kernel.CONVERGED)):
+            outcome = self._take_nearer((status[row], *counts[row], *errors[row], values[row]),
+                                        nearer[row], answers[row], initial[row], kind)
+            errors[row], values[row] = outcome[3:5], outcome[5]
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
@@ -644,7 +675,7 @@ class Solver:
         contact = np.empty(3, dtype=np.int64)
         status = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model, position,
                                    quaternion, kind, seed, self._real, self._diagnosis_integer,
-                                   answer, contact)[0]
+                                   answer, contact, np.empty(self.chain.dof + 2))[0]
         return status == kernel.CONVERGED, answer
 
     def _goal_arrays(self, positions, orientations):

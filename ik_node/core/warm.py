@@ -77,6 +77,10 @@ def warm_up():
     checked.solve_batch(goals)
     checked.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     checked.solve_all(goals[0], budget=1e-3)
+    # An answer of solve_all whose spheres touch joins the others once the exact check
+    # frees it: called from Python, not only from the kernel.
+    kernel.keep_answer(np.zeros(2), np.zeros(3), np.zeros(2), np.zeros(2, dtype=np.bool_), 1e-2,
+                       np.empty((1, 2)), np.empty((1, 2)), 0)
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
     checked.placed_spheres(np.zeros(2))

@@ -16,6 +16,7 @@ from ik_node.core.kernel.newton import workspace
 from ik_node.core.kernel.preferences import preference
 from ik_node.core.kernel.solve import solve_goal
 from numba import njit
+import numpy as np
 
 kernel_cache.register()
 
@@ -36,7 +37,7 @@ def preference_values(chain, limits, prefer, kind, seed, positions, values, scor
 @njit(cache=True, nogil=True)
 def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
                 seeds, real, integer, start_by, first_begins, positions, status, counts,
-                errors, contacts, values):
+                errors, contacts, values, nearer):
     """
     Solve goals one after another, each by the same ``solve_goal`` call.
 
@@ -57,6 +58,7 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     :param errors: (count, 2) result: position [m] and orientation [rad] errors
     :param contacts: (count, 3) result: ``solve_goal``'s contact of each goal
     :param values: (count,) result: the preference value of each answer
+    :param nearer: (count, n + 2) result: ``solve_goal``'s nearer touching answer of each
     """
     for goal in range(len(seeds)):
         if (goal > 0 or not first_begins) and start_by < math.inf and \
@@ -66,10 +68,11 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
             positions[goal, :] = seeds[goal]
             contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 0
             values[goal] = 0.0
+            nearer[goal, 0] = np.nan
             continue
         outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
                              goal_quaternions[goal], kind, seeds[goal], real, integer,
-                             positions[goal], contacts[goal])
+                             positions[goal], contacts[goal], nearer[goal])
         status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
         errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
         values[goal] = outcome[5]

@@ -20,12 +20,17 @@ import numpy as np
 
 kernel_cache.register()
 
-# ``nearest``: restarts after a failed first attempt start within this distance of the
-# seed on every joint, doubled every restart until the whole range is covered, so
-# the near branches are tried before the far ones. After the first answer of a restart,
-# this many more restarts look for a nearer one, within the answer's own distance.
+# ``nearest``: restart k starts within _NEIGHBOURHOOD * 2^(k - 1) of the seed on every
+# joint (doubled every restart until the whole range is covered), so the near branches
+# are tried before the far ones (a long chain's far restarts may all stall). After the
+# first answer, _NEAREST_CHECKS more restarts look for a nearer one, within the answer's
+# own distance: from the seed Newton may head for a far branch (its basins are not the
+# branches), on held-out UR5 goals for 5 in 200, by up to 3.7 rad more than a known
+# answer. An answer within _NEAR_ENOUGH of the seed on every joint needs no look, nor
+# the seed's own answer on a redundant chain.
 _NEIGHBOURHOOD = 0.25
-_NEAREST_CHECKS = 2
+_NEAREST_CHECKS = 4
+_NEAR_ENOUGH = 0.25
 # ``centered`` and ``manipulability`` compare this many answers (the first attempt's and
 # those of restarts).
 _CANDIDATES = 4
@@ -287,15 +292,19 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
 
 
 @njit(cache=True, nogil=True)
-def enough_answers(prefer, answers, restart, first_answer_restart):
-    """Tell whether a solve has compared enough answers to stop, given its preference."""
+def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value, redundant):
+    """
+    Tell whether a solve has compared enough answers to stop, given its preference.
+
+    ``nearest`` takes the seed's own answer on a redundant chain: the polish has moved
+    it along its self-motion towards the seed, and a restart costs a long chain much.
+    """
     if prefer == FIRST:
         return True
     if prefer == NEAREST:
-        # An answer of the seed's own attempt is the seed's nearest in practice (from the
-        # seed, Newton heads for the nearest branch; on redundant chains the pull holds
-        # the seed's posture); one found by a restart may be a far branch's.
-        return first_answer_restart == 0 or restart - first_answer_restart >= _NEAREST_CHECKS
+        if first_answer_restart == 0 and (redundant or chosen_value <= _NEAR_ENOUGH):
+            return True
+        return restart - first_answer_restart >= _NEAREST_CHECKS
     return answers >= _CANDIDATES
 
 

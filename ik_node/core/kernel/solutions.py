@@ -45,8 +45,31 @@ def _change(q, seed):
 
 
 @njit(cache=True, nogil=True)
+def keep_answer(q, q_errors, seed, wrapped, distinct, kept, kept_errors, count):
+    """
+    Keep q among the first ``count`` rows of ``kept`` unless one is the same answer.
+
+    Of two same answers the one nearer the seed stays. :return: the new count
+    """
+    same = -1
+    for other in range(count):
+        if _same_answer(q, kept[other], wrapped, distinct):
+            same = other
+            break
+    if same < 0:
+        if count == len(kept):
+            return count
+        same, count = count, count + 1
+    elif _change(q, seed) >= _change(kept[same], seed):
+        return count
+    kept[same] = q
+    kept_errors[same, 0], kept_errors[same, 1] = q_errors[1], q_errors[2]
+    return count
+
+
+@njit(cache=True, nogil=True)
 def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
-                   real, integer, budget, distinct, answers, errors):
+                   real, integer, budget, distinct, answers, errors, touching, touching_errors):
     """
     Find the distinct answers of one goal by many attempts, within a time budget.
 
@@ -55,20 +78,26 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
     in a row found nothing new. Each converged, collision-free answer is turned to the
     copy of its full-turn joints nearest the seed, and kept unless an answer already
     kept is the same (``_same_answer``), in which case the nearer of the two to the seed
-    stays. Answers are not polished: on a redundant chain they are samples of the
-    self-motion, as many as fit.
+    stays (``keep_answer``). Converged answers whose spheres touch are kept apart in
+    ``touching`` the same way, since the spheres' excess over the links makes some free
+    branches touch: the caller's exact check decides them. Answers are not polished: on a
+    redundant chain they are samples of the self-motion, as many as fit.
 
     :param budget: time in [s]; ``timeout`` and ``max_restarts`` do not apply
     :param distinct: two answers are one when every joint differs by less than this
         (full-turn joints modulo 2 pi), in [rad] or [m]
     :param answers: (capacity, n) result: the answers, in the order found
     :param errors: (capacity, 2) result: their position [m] and orientation [rad] errors
-    :return: (code, count, attempts): code 0, or the INVALID_* code of ``check_goal``
+    :param touching: (room, n) result: distinct converged answers whose spheres touch,
+        for an exact check to decide (room 0: such answers collide)
+    :param touching_errors: (room, 2) result: their errors
+    :return: (code, count, attempts, touching count): code 0, or the INVALID_* code of
+        ``check_goal``
     """
     goal_rotation = np.empty((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
-        return code, 0, 0
+        return code, 0, 0, 0
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
     wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
     method, max_iterations, random_seed = integer[0], integer[1], integer[3]
@@ -81,7 +110,7 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
     found = np.zeros(2, dtype=np.int64)
     best, attempt_errors = np.empty(dof), np.empty(3)
     q = seed.copy()
-    count, attempts, stale = 0, 0, 0
+    count, attempts, stale, touched = 0, 0, 0, 0
     while count < len(answers) and stale < _ALL_PATIENCE:
         attempt_errors[0] = np.inf
         status, _ = attempt(chain, bounds, goal_position, goal_rotation, kind, real, method,
@@ -89,22 +118,20 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
                             attempt_errors)
         attempts += 1
         stale += 1
-        if status == CONVERGED and not (checking and collision_contact(
-                collision, world, work[0], scratch, found)):
+        if status == CONVERGED:
+            hit = checking and collision_contact(collision, world, work[0], scratch, found)
             nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
-            same = -1
-            for other in range(count):
-                if _same_answer(q, answers[other], wrapped, distinct):
-                    same = other
-                    break
-            if same < 0:
-                same, count, stale = count, count + 1, 0
-            elif _change(q, seed) >= _change(answers[same], seed):
-                same = -1
-            if same >= 0:
-                answers[same] = q
-                errors[same, 0], errors[same, 1] = attempt_errors[1], attempt_errors[2]
+            if not hit:
+                kept = keep_answer(q, attempt_errors, seed, wrapped, distinct, answers, errors,
+                                   count)
+                fresh, count = kept > count, kept
+            else:
+                kept = keep_answer(q, attempt_errors, seed, wrapped, distinct, touching,
+                                   touching_errors, touched)
+                fresh, touched = kept > touched, kept
+            if fresh:
+                stale = 0
         if status == TIME_BUDGET or monotonic_seconds() > deadline:
             break
         restart_configuration(random_seed, attempts, limits[5], limits[6], q)
-    return 0, count, attempts
+    return 0, count, attempts, touched

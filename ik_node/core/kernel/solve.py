@@ -12,6 +12,7 @@ import math
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (CENTERED, COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
+                                       NEAREST,
                                        TIME_BUDGET)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
                                            world_views)
@@ -39,15 +40,15 @@ def _chain_frames(chain, q, work):
 
 @njit(cache=True, nogil=True)
 def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
-               real, integer, out, contact):
+               real, integer, out, contact, nearer):
     """
     Solve one goal by Newton's method with restarts; write the preferred configuration.
 
     Attempts (``attempt``) run from the seed, then from seeded random configurations,
     until the preference has its answer, ``max_restarts`` are used or the time budget
     ends. ``first`` takes the first answer met. ``nearest`` restarts near the seed
-    before far from it (``_NEIGHBOURHOOD``) and, when the seed's own attempt fails,
-    compares a restart's answer with a few more (``enough_answers``); ``centered`` and
+    before far from it (``_NEIGHBOURHOOD``) and compares the first answer, unless it is
+    near the seed already, with a few more (``enough_answers``); ``centered`` and
     ``manipulability`` compare ``_CANDIDATES`` answers. On a redundant chain every
     answer but ``first``'s is first moved along its self-motion towards the preference
     (``polish``). Unconverged, the answer is the lowest-cost configuration seen.
@@ -55,6 +56,10 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     With a collision model, an attempt that converges into a collision is no answer: the
     solve goes on with the next restart. Unconverged, the answer is then the lowest-cost
     end of an attempt that is free, and ``contact[2]`` says whether there was one.
+    With ``stop_at_contact`` (the model has exact geometry), an answer whose spheres touch
+    is the exact check's to decide: with no free answer met, the solve returns CONTACT
+    with it (after _CONTACT_PATIENCE more restarts); ``nearest`` with a free answer
+    returns that, and in ``nearer`` the nearest touching answer when it is nearer still.
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
     :param limits: (lower, upper, wrapped, wrap_lower, wrap_upper, sample_low,
@@ -73,6 +78,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     :param out: (n,) result: the answer
     :param contact: (3,) result: the pair of the last collision met (link, link or -1 -
         obstacle), and 1 when ``out`` is free (converged, checked, or nothing to check)
+    :param nearer: (n + 2,) result: with ``nearest`` and ``stop_at_contact``, an answer
+        nearer the seed than ``out`` whose spheres touch, then its position and
+        orientation errors; NaN first when there is none
     :return: (status, iterations, restarts, position error [m], orientation error [rad],
         preference value of the answer, see ``preference``); status is an INVALID_*
         code, and nothing else is set, for a goal ``check_goal`` refuses; COLLISION when
@@ -121,7 +129,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     answers, first_answer_restart = 0, -1
     chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
     collided = False
-    pending, pending_restart, pending_errors = False, 0, np.empty(3)
+    pending, pending_restart, pending_errors, pending_score = False, 0, np.empty(3), -np.inf
+    nearer[0] = np.nan
     pending_q, pending_pair = np.empty(dof), np.zeros(2, dtype=np.int64)
     if restart > 0:  # a solve taken up again where the exact check turned an answer down
         restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, 0, 0.0,
@@ -148,12 +157,15 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 q[:], attempt_errors[:] = unpolished, unpolished_errors
                 _chain_frames(chain, q, work)
                 hit = collision_contact(collision, world, frames, scratch, found)
-            if hit and stop_at_contact and answers == 0:
+            if hit and stop_at_contact and (answers == 0 or prefer == NEAREST):
                 # Spheres hold their links with some excess: the real geometry decides.
                 # First a few more restarts: an answer the spheres find free needs no
-                # exact check, which costs more than several attempts.
-                if not pending:
-                    pending, pending_restart = True, restart
+                # exact check, which costs more than several attempts. ``nearest``
+                # keeps the nearest such answer, to weigh against the free ones.
+                _, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
+                                      prismatic, frames, tip, kind, pulling)
+                if not pending or (prefer == NEAREST and score > pending_score):
+                    pending, pending_restart, pending_score = True, restart, score
                     pending_q[:] = q
                     pending_errors[:] = attempt_errors
                     pending_pair[0], pending_pair[1] = found[0], found[1]
@@ -170,7 +182,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 if answers == 0:
                     first_answer_restart = restart
                 answers += 1
-                if enough_answers(prefer, answers, restart, first_answer_restart):
+                if enough_answers(prefer, answers, restart, first_answer_restart,
+                                  chosen_value, dof > GOAL_ROWS[kind]):
                     break
         elif answers == 0 and attempt_errors[0] < fallback_cost:
             # No answer yet: keep the closest configuration of this attempt, if free.
@@ -195,6 +208,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                       chosen_value, low, high, q)
     if answers:
         contact[2] = 1
+        if pending and pending_score > chosen:
+            nearer[:dof] = pending_q
+            nearer[dof], nearer[dof + 1] = pending_errors[1], pending_errors[2]
         return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value
     if collided:
         status = COLLISION
