@@ -35,7 +35,10 @@ SLACK = 1e-3
 
 
 def _config(file):
-    return build_config(read_parameter_file(EXAMPLES / file), base_dir=EXAMPLES)
+    config = build_config(read_parameter_file(EXAMPLES / file), base_dir=EXAMPLES)
+    # Untimed: the meshes' trees, else built by the first exact check of a timed solve.
+    config.collision.exact.build()
+    return config
 
 
 def _bench_chain(title, config):
@@ -221,7 +224,6 @@ def _all_solutions(count, log):
     seeds = chain.random_configurations(rng, count)
     solver = config.solver
     wrapped = chain.upper - chain.lower >= 2 * math.pi
-    config.collision.exact.build()
     log('all solutions: UR5')
     branches, found, complete, times, eaik_times, attempts = [], [], [], [], [], []
     for index in range(count):

@@ -260,8 +260,8 @@ def test_nearest_weighs_answers_whose_spheres_touch_against_the_free_ones(name, 
         result = solver.solve(pose[:3, 3], matrix_to_quaternion(pose[:3, :3]), seed)
         assert result.converged and result.free and solver.exactly_free(result.positions)
         near += np.abs(result.positions - seed).max() <= np.abs(q - seed).max() + 1e-3
-    # 10 of 12 (Panda) and 12 of 12 (UR5) when written; 7 and 12 before touching answers
-    # were weighed.
+    # 9 of 12 (Panda) and 12 of 12 (UR5) when written; 7 and 12 before touching answers
+    # were weighed (the Panda's misses: other parts of its self-motion).
     assert near >= 9, near
 
 

@@ -26,8 +26,9 @@ kernel_cache.register()
 # first answer, _NEAREST_CHECKS more restarts look for a nearer one, within the answer's
 # own distance: from the seed Newton may head for a far branch (its basins are not the
 # branches), on held-out UR5 goals for 5 in 200, by up to 3.7 rad more than a known
-# answer. An answer within _NEAR_ENOUGH of the seed on every joint needs no look, nor
-# the seed's own answer on a redundant chain.
+# answer (on the Panda, another part of its self-motion than the polish reaches). An
+# answer within _NEAR_ENOUGH of the seed on every joint needs no look. The benchmark's
+# offset goals, as near as the known answer: Panda 97.6 % -> 99.2 %, UR5 97.6 -> 99.4 %.
 _NEIGHBOURHOOD = 0.25
 _NEAREST_CHECKS = 4
 _NEAR_ENOUGH = 0.25
@@ -292,17 +293,12 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
 
 
 @njit(cache=True, nogil=True)
-def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value, redundant):
-    """
-    Tell whether a solve has compared enough answers to stop, given its preference.
-
-    ``nearest`` takes the seed's own answer on a redundant chain: the polish has moved
-    it along its self-motion towards the seed, and a restart costs a long chain much.
-    """
+def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value):
+    """Tell whether a solve has compared enough answers to stop, given its preference."""
     if prefer == FIRST:
         return True
     if prefer == NEAREST:
-        if first_answer_restart == 0 and (redundant or chosen_value <= _NEAR_ENOUGH):
+        if first_answer_restart == 0 and chosen_value <= _NEAR_ENOUGH:
             return True
         return restart - first_answer_restart >= _NEAREST_CHECKS
     return answers >= _CANDIDATES

@@ -183,7 +183,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                     first_answer_restart = restart
                 answers += 1
                 if enough_answers(prefer, answers, restart, first_answer_restart,
-                                  chosen_value, dof > GOAL_ROWS[kind]):
+                                  chosen_value):
                     break
         elif answers == 0 and attempt_errors[0] < fallback_cost:
             # No answer yet: keep the closest configuration of this attempt, if free.
