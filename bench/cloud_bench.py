@@ -182,6 +182,21 @@ while rclpy.ok():
 """
 
 
+# A process that takes the stream and drops each cloud: what the transport of the clouds
+# alone costs the machine, the node's own work on them aside.
+_SINK = """
+import sys
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import PointCloud2
+rclpy.init()
+node = rclpy.create_node('cloud_sink')
+node.create_subscription(PointCloud2, sys.argv[1], lambda message: None,
+                         qos_profile_sensor_data, raw=True)
+rclpy.spin(node)
+"""
+
+
 def _latencies(client, goals):
     from ik_node.client import IKRequestTimeout
     times = []
@@ -233,10 +248,12 @@ def _stream(rounds=2, goals_per_round=200):
     streamed = f'{STREAM_RATE:g} Hz of {STREAM_POINTS:,}-point clouds'
     # The same stream on a topic no one takes: what the camera alone costs the machine.
     elsewhere = f'{streamed} on another topic (the camera process alone)'
+    sunk = f'{streamed} on another topic, taken by a process that drops them'
     capped = f'{streamed}, collision_cloud_max_rate {CAPPED_RATE:g} Hz'
-    results = {'without a cloud': [], elsewhere: [], streamed: [], capped: []}
-    streams = ((elsewhere, 'camera/points', 0.0), (streamed, 'collision_cloud', 0.0),
-               (capped, 'collision_cloud', CAPPED_RATE))
+    results = {'without a cloud': [], elsewhere: [], sunk: [], streamed: [], capped: []}
+    streams = ((elsewhere, 'camera/points', 0.0, False), (sunk, 'camera/points', 0.0, True),
+               (streamed, 'collision_cloud', 0.0, False),
+               (capped, 'collision_cloud', CAPPED_RATE, False))
     try:
         client = IKClient(node)
         deadline = time.monotonic() + 60
@@ -245,17 +262,20 @@ def _stream(rounds=2, goals_per_round=200):
         _latencies(client, goals[:20])
         for _ in range(rounds):
             results['without a cloud'].append(_latencies(client, goals))
-            for key, topic, rate in streams:
+            for key, topic, rate, sink in streams:
                 _set_parameter(node, 'collision_cloud_max_rate', rate)
-                streamer = subprocess.Popen([sys.executable, '-c', _STREAMER,
-                                             str(STREAM_POINTS), str(STREAM_RATE), topic],
-                                            env=env, stderr=subprocess.DEVNULL)
+                processes = [subprocess.Popen([sys.executable, '-c', _SINK, topic], env=env,
+                                              stderr=subprocess.DEVNULL)] if sink else []
+                processes.append(subprocess.Popen([sys.executable, '-c', _STREAMER,
+                                                   str(STREAM_POINTS), str(STREAM_RATE),
+                                                   topic], env=env, stderr=subprocess.DEVNULL))
                 try:
                     time.sleep(3.0)
                     results[key].append(_latencies(client, goals))
                 finally:
-                    streamer.send_signal(signal.SIGINT)
-                    streamer.wait(timeout=10)
+                    for process in processes:
+                        process.send_signal(signal.SIGINT)
+                        process.wait(timeout=10)
                 time.sleep(1.0)
     finally:
         ik.send_signal(signal.SIGINT)
@@ -279,7 +299,8 @@ def _stream(rounds=2, goals_per_round=200):
     lines.append(f'Median latency with the stream / without: '
                  f'{medians[streamed] / medians["without a cloud"]:.2f}x; with the same '
                  f'stream on a topic the node does not take: '
-                 f'{medians[elsewhere] / medians["without a cloud"]:.2f}x.')
+                 f'{medians[elsewhere] / medians["without a cloud"]:.2f}x, and taken there by '
+                 f'another process: {medians[sunk] / medians["without a cloud"]:.2f}x.')
     return '\n'.join(lines)
 
 
