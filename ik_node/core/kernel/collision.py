@@ -266,20 +266,6 @@ def _cloud_contact(collision, world, frames, scratch, first):
                 if cloud_touches(centres, starts, header, placed[sphere], radii[sphere]):
                     return link
     return -1
-    radii, bounds, group_start, groups = collision[1], collision[4], collision[6], collision[7]
-    group_spheres = collision[8]
-    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
-    if not near_cloud_box(header, placed_bounds[link], bounds[link, 3]):
-        return False
-    _ensure_placed(collision, frames, link, scratch)
-    for group in range(group_start[link], group_start[link + 1]):
-        if not cloud_touches(centres, starts, header, placed_groups[group], groups[group, 3]):
-            continue
-        _ensure_group_placed(collision, frames, link, group, scratch)
-        for sphere in range(group_spheres[group], group_spheres[group + 1]):
-            if cloud_touches(centres, starts, header, placed[sphere], radii[sphere]):
-                return True
-    return False
 
 
 @njit(cache=True, nogil=True)
