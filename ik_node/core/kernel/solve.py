@@ -12,8 +12,7 @@ import math
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (CENTERED, COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
-                                       NEAREST,
-                                       TIME_BUDGET)
+                                       NEAREST, TIME_BUDGET)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
                                            world_views)
 from ik_node.core.kernel.frames import placed_frames
