@@ -6,9 +6,9 @@ checked), so every answer of ik_node is collision-free; seeds, goals and known a
 are configurations free by pinocchio + coal on the meshes (with the SRDF), the truth
 that also judges the answers. TRAC-IK (pytracik, Speed and Distance modes, 5 ms) solves
 the same goals from the same seeds; it does not check collisions, so its share of
-answers in collision
-is reported beside. The analytic reference for every solution of a UR5 goal is EAIK
-(PyPI ``eaik``, subproblem decomposition), on the chain ik_node reads from the URDF.
+answers in collision is reported beside. The analytic reference for every solution of a
+UR5 goal is EAIK (PyPI ``eaik``, subproblem decomposition), on the chain ik_node reads
+from the URDF.
 Answers are judged by ik_node's FK and limits (``chains.check``), never by a flag.
 """
 
@@ -56,9 +56,8 @@ def _free(config, q):
     return [hit is None for hit in config.solver.collisions(np.atleast_2d(q))]
 
 
-def _exact(file):
+def _exact(config, file):
     """Return pinocchio + coal's check of a shipped parameter file's robot and SRDF."""
-    config = _config(file)
     return ExactCheck(config, ROBOTS / file.replace('.yaml', '.srdf'))
 
 
@@ -119,7 +118,8 @@ def _nearness(count, log):
              'max change | in collision | mean [us] |',
              '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
     for title, file in ARMS:
-        config, exact = _config(file), _exact(file)
+        config = _config(file)
+        exact = _exact(config, file)
         bench_chain = _bench_chain(title, config)
         seeds, known = _offset_goals(config, exact, count, np.random.default_rng(2015))
         goals = _goals(forward_kinematics(config.chain, known))
@@ -210,7 +210,8 @@ def _same(a, b, wrapped, tolerance):
 
 
 def _all_solutions(count, log):
-    config, exact = _config('ur5.yaml'), _exact('ur5.yaml')
+    config = _config('ur5.yaml')
+    exact = _exact(config, 'ur5.yaml')
     chain = config.chain
     bench_chain = _bench_chain('UR5', config)
     robot = _analytic(chain)
