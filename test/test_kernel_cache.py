@@ -99,6 +99,33 @@ def _run(site, probe, read_only=False):
     return json.loads(done.stdout.splitlines()[-1])
 
 
+_UNWARMED_PROBE = """
+import json, re, sys
+from pathlib import Path
+from ik_node.core import kernel
+from ik_node.core.warm import warm_up
+warm_up()
+package = Path(sys.argv[1])
+names = sorted({name for path in package.rglob('*.py') if 'kernel' not in path.parts
+                for name in re.findall(r'\\bkernel\\.(\\w+)\\(', path.read_text())})
+print(json.dumps({'names': names, 'unwarmed': [
+    name for name in names
+    if hasattr(getattr(kernel, name), 'signatures') and not getattr(kernel, name).signatures]}))
+"""
+
+
+def test_warm_up_loads_every_kernel_called_from_python():
+    # A kernel that warm_up leaves out is compiled at the first call that needs it: on a
+    # new workspace the node's first answer whose spheres touch waited 7 s for the exact
+    # check's sphere_contacts. Every kernel.<name>( outside the kernel package counts.
+    done = subprocess.run([sys.executable, '-c', _UNWARMED_PROBE, str(ROOT / 'ik_node')],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    found = json.loads(done.stdout.splitlines()[-1])
+    assert {'solve_goal', 'sphere_contacts', 'pair_contacts'} <= set(found['names'])
+    assert found['unwarmed'] == [], found
+
+
 @pytest.fixture
 def package_copy():
     """Copy ik_node to a folder of its own, as an install space or site-packages holds it."""

@@ -410,6 +410,25 @@ class Solver:
                                  np.ascontiguousarray(answer, dtype=float)[None], values, scores)
         return float(values[0])
 
+    def touching(self, positions):
+        """
+        Return where the spheres touch at a configuration: the exact check's candidates.
+
+        :param positions: (dof,) configuration
+        :return: ((dof, 4, 4) joint frames, (P,) True per checked pair whose spheres touch,
+            (links, obstacles + 1) True per link whose spheres touch an obstacle, the cloud
+            last)
+        """
+        model = self.collision
+        packed, packed_world = self._model
+        frames = np.empty((self.chain.dof, 4, 4))
+        pairs = np.empty(len(model.pairs), dtype=np.bool_)
+        obstacles = np.empty((len(model.link_frames), len(packed_world[0]) + 1), dtype=np.bool_)
+        kernel.sphere_contacts(self.chain.kernel_arrays, packed, packed_world,
+                               np.ascontiguousarray(positions, dtype=float), frames, pairs,
+                               obstacles)
+        return frames, pairs, obstacles
+
     def exactly_free(self, positions):
         """
         Tell whether a configuration is free by the real geometry (``exact.py``).
@@ -425,13 +444,7 @@ class Solver:
         model = self.collision
         if model is None or model.exact is None:
             raise ValueError('the collision model has no exact geometry')
-        q = np.ascontiguousarray(positions, dtype=float)
-        packed, packed_world = self._model
-        frames = np.empty((self.chain.dof, 4, 4))
-        pairs = np.empty(len(model.pairs), dtype=np.bool_)
-        obstacles = np.empty((len(model.link_frames), len(packed_world[0]) + 1), dtype=np.bool_)
-        kernel.sphere_contacts(self.chain.kernel_arrays, packed, packed_world, q, frames, pairs,
-                               obstacles)
+        frames, pairs, obstacles = self.touching(positions)
         links = model.pairs[np.flatnonzero(pairs)]
         for (a, b), relative in zip(links, model.relative_poses(frames, links)):
             if model.exact.touch_relative(a, b, relative):

@@ -83,6 +83,12 @@ def warm_up():
                        np.empty((1, 2)), np.empty((1, 2)), 0)
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
+    # The exact check's candidates and a new robot's sampled pair rules: kernels called
+    # from Python only for a robot with meshes or without an SRDF (a new workspace's node
+    # otherwise compiled sphere_contacts at its first answer whose spheres touch: 7 s).
+    checked.touching(np.zeros(2))
+    kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, np.zeros((1, 2)),
+                         np.zeros((1, len(model.pairs)), dtype=np.bool_))
     checked.placed_spheres(np.zeros(2))
     # A point cloud: its reading (float32 and float64 coordinates), its build, and the
     # solves and checks that query it.
