@@ -95,7 +95,7 @@ def bench_ik_node(bench_chain, paths):
 
 def _quintic_peaks(result, samples=200):
     """Return the (dof,) peaks of |velocity| and |acceleration| on the controller's curve."""
-    _, velocity, acceleration, _ = controller_curve(result, samples)
+    _, velocity, acceleration, _ = controller_curve(result.trajectory, samples)
     return np.abs(velocity).max(axis=(0, 1)), np.abs(acceleration).max(axis=(0, 1))
 
 
@@ -123,11 +123,15 @@ def _toppra(positions, velocity_limits, acceleration_limits):
 
 
 def _timing_rows(bench_chain, rows):
-    """Return the timing table's row of one arm: ik_node's timing against TOPP-RA's."""
+    """
+    Return the timing table's row of one arm: ik_node's timing against TOPP-RA's.
+
+    :return: (the row, the (paths,) duration ratios, the mean timing time a point in [s])
+    """
     from ik_node.core import kernel
     chain = bench_chain.chain
     velocity_limits, acceleration_limits = timing_limits(chain, PathSettings())
-    ratios, velocity_peaks, acceleration_peaks, ours, theirs = [], [], [], [], []
+    ratios, velocity_peaks, acceleration_peaks, ours, theirs, added = [], [], [], [], [], []
     failed = 0
     for row in rows:
         result = row[5]
@@ -141,19 +145,18 @@ def _timing_rows(bench_chain, rows):
         velocity, acceleration = _quintic_peaks(result)
         velocity_peaks.append(np.max(velocity / velocity_limits))
         acceleration_peaks.append(np.max(acceleration / acceleration_limits))
-        durations = np.empty(len(result) - 1)
-        scratch = np.empty_like(result.positions), np.empty_like(result.positions)
+        added.append(len(result.trajectory) / len(result))
         began = time.perf_counter()
         for _ in range(5):
             kernel.time_path(result.positions, velocity_limits, acceleration_limits,
-                             np.zeros(chain.dof), durations, *scratch)
+                             np.zeros(chain.dof))
         ours.append((time.perf_counter() - began) / 5 / len(result))
         theirs.append(seconds / len(result))
     ratios = np.array(ratios)
     return (f'| {bench_chain.name} | {len(ratios)} ({failed}) | {np.median(ratios):.4f} | '
             f'{ratios.min():.4f} - {ratios.max():.4f} | {max(velocity_peaks):.4f} | '
-            f'{max(acceleration_peaks):.4f} | {np.mean(ours) * 1e6:.1f} | '
-            f'{np.mean(theirs) * 1e6:.0f} |'), ratios
+            f'{max(acceleration_peaks):.4f} | {np.mean(added):.2f} | '
+            f'{np.mean(ours) * 1e6:.1f} | {np.mean(theirs) * 1e6:.0f} |'), ratios, np.mean(ours)
 
 
 def bench_trac_ik(bench_chain, paths, seeding, rng):
@@ -216,13 +219,14 @@ def run(count=100):
                        bench_trac_ik(bench_chain, paths, 'previous', rng),
                    'TRAC-IK, seeded at random each point':
                        bench_trac_ik(bench_chain, paths, 'random', rng)}
-        timing_row, ratios = _timing_rows(bench_chain, results['ik_node solve_path'])
+        timing_row, ratios, per_point = _timing_rows(bench_chain, results['ik_node solve_path'])
         timing.append(timing_row)
         timing_targets.append(
             f'- {bench_chain.name}: duration <= 1.05x TOPP-RA on every path: '
             f'{"MET" if ratios.max() <= 1.05 else "NOT MET"} (max {ratios.max():.4f}); '
             f'median <= 1.02x: {"MET" if np.median(ratios) <= 1.02 else "NOT MET"} '
-            f'({np.median(ratios):.4f})')
+            f'({np.median(ratios):.4f}); timing <= 20 us a point: '
+            f'{"MET" if per_point <= 20e-6 else "NOT MET"} ({per_point * 1e6:.1f} us)')
         for name, rows in results.items():
             fraction, jumps, clean, per_point, bad = (np.array([row[i] for row in rows])
                                                       for i in range(5))
@@ -264,9 +268,11 @@ _TIMING_HEADER = (
     'spline through them, the same limits, a grid 10x finer than the points. Peaks: the '
     "largest velocity and acceleration of the controller's curve (quintic segments through "
     "the points' positions, velocities and accelerations, sampled 200 times a segment), "
-    "relative to each joint's limit. Time: ik_node's `time_path` per point, and TOPP-RA's "
-    '(spline, constraints and solve) per point.\n\n'
+    "relative to each joint's limit. Trajectory points: the trajectory's points over the "
+    "path's (ik_node adds points of the spline where the optimal acceleration switches). "
+    "Time: ik_node's `time_path` per path point, and TOPP-RA's (spline, constraints and "
+    'solve) per point.\n\n'
     '| arm | paths (TOPP-RA failed) | duration / TOPP-RA, median | min - max | '
-    'velocity peak / limit | '
-    'acceleration peak / limit | ik_node timing [us/point] | TOPP-RA [us/point] |\n'
-    '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n')
+    'velocity peak / limit | acceleration peak / limit | trajectory points / path points | '
+    'ik_node timing [us/point] | TOPP-RA [us/point] |\n'
+    '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n')

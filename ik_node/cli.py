@@ -297,14 +297,16 @@ def _path(arguments):
         writer.writerow(['time_from_start', *chain.joint_names,
                          *(f'{name}_velocity' for name in chain.joint_names),
                          *(f'{name}_acceleration' for name in chain.joint_names)])
-        for row in zip(result.times, result.positions, result.velocities,
-                       result.accelerations):
+        trajectory = result.trajectory
+        for row in zip(trajectory.times, trajectory.positions, trajectory.velocities,
+                       trajectory.accelerations):
             writer.writerow([repr(float(row[0])),
                              *(repr(float(v)) for values in row[1:] for v in values)])
     finally:
         if arguments.out:
             out_file.close()
-    print(f'fraction {result.fraction:.6g}, {len(result)} points, {result.times[-1]:.6g} s, '
+    print(f'fraction {result.fraction:.6g}, {len(result)} path points, '
+          f'{len(result.trajectory)} trajectory points, {result.times[-1]:.6g} s, '
           f'reason {result.reason}: {result.message}', file=sys.stderr)
     return 0 if result.complete else 1
 

@@ -150,7 +150,8 @@ def joint_trajectory(chain, result, stamp):
     Return a ``JointTrajectory`` of a path result: positions, velocities, accelerations.
 
     :param chain: ``Chain``
-    :param result: ``PathResult``; its first point, the seed, is at ``time_from_start`` 0
+    :param result: ``PathResult``; the points of its trajectory, the first (the seed) at
+        ``time_from_start`` 0
     :param stamp: ``builtin_interfaces/Time`` of the path answered
     :return: ``trajectory_msgs/JointTrajectory``
     """
@@ -158,12 +159,14 @@ def joint_trajectory(chain, result, stamp):
     message.header.stamp = stamp
     message.header.frame_id = chain.base_frame
     message.joint_names = list(chain.joint_names)
+    trajectory = result.trajectory
     message.points = [
         JointTrajectoryPoint(positions=positions.tolist(), velocities=velocities.tolist(),
                              accelerations=accelerations.tolist(),
                              time_from_start=_duration(seconds))
         for positions, velocities, accelerations, seconds in zip(
-            result.positions, result.velocities, result.accelerations, result.times.tolist())]
+            trajectory.positions, trajectory.velocities, trajectory.accelerations,
+            trajectory.times.tolist())]
     return message
 
 

@@ -60,10 +60,11 @@ def test_a_trajectory_message_holds_the_result():
     message = joint_trajectory(chain, result, stamp)
     assert (message.header.stamp.sec, message.header.stamp.nanosec) == (12, 345)
     assert list(message.joint_names) == ['joint1', 'joint2', 'joint3']
-    assert len(message.points) == len(result)
+    trajectory = result.trajectory
+    assert len(message.points) == len(trajectory) >= len(result)
     for point, positions, velocities, accelerations, seconds in zip(
-            message.points, result.positions, result.velocities, result.accelerations,
-            result.times):
+            message.points, trajectory.positions, trajectory.velocities,
+            trajectory.accelerations, trajectory.times):
         assert list(point.positions) == positions.tolist()
         assert list(point.velocities) == velocities.tolist()
         assert list(point.accelerations) == accelerations.tolist()

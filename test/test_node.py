@@ -745,8 +745,10 @@ def test_a_path_request_is_answered_with_a_timed_trajectory(start_node, ros_node
     # From rest, accelerating: a controller runs quintic segments through these.
     assert np.abs(accelerations[0]).max() > 0.0
     assert np.abs(np.diff(positions, axis=0)).max() <= 0.2
-    assert float(values['largest_joint_step']) == pytest.approx(
-        np.abs(np.diff(positions, axis=0)).max())
+    # The largest step between path points; the points the timing adds lie between them.
+    assert 0.0 < np.abs(np.diff(positions, axis=0)).max() <= \
+        float(values['largest_joint_step']) + 1e-12
+    assert 2 <= int(values['path_points']) <= len(trajectory.points)
     # The trajectory ends on the last waypoint, and the next request starts there.
     tool = forward_kinematics(DEFAULT_CHAIN, positions[-1])[:2, 3]
     assert np.linalg.norm(tool - waypoints[-1]) < 1e-5
@@ -846,8 +848,10 @@ def test_a_path_starts_from_where_the_robot_is(start_node, ros_node):
         answer = client.solve_path([tool + [0.0, 0.049]], timeout=20.0)
         assert answer.complete and answer.values['seed'] == 'joint_states', answer.values
         assert list(answer.trajectory.points[0].positions) == here
-        # The tool path starts at the robot's tool: 4.9 cm at 5 mm, 10 points after the seed.
-        assert len(answer.trajectory.points) == 11
+        # The tool path starts at the robot's tool: 4.9 cm at 5 mm, 10 points after the seed
+        # (and the timing may add points between them).
+        assert int(answer.values['path_points']) == 11
+        assert len(answer.trajectory.points) >= 11
     finally:
         ros_node.destroy_publisher(publisher)
 

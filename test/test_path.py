@@ -195,8 +195,8 @@ def _controller_curve(result, samples=200):
         quintic's own derivatives, and the (segments, samples, dof) velocities by finite
         differences of its positions
     """
-    position, velocity, acceleration, jerk = controller_curve(result, samples)
-    h = np.diff(result.times)[:, None, None]
+    position, velocity, acceleration, jerk = controller_curve(result.trajectory, samples)
+    h = np.diff(result.trajectory.times)[:, None, None]
     return velocity, acceleration, jerk, np.diff(position, axis=1) / (h / samples)
 
 
@@ -253,6 +253,9 @@ def test_per_joint_accelerations_and_a_jerk_limit_are_kept():
     assert np.all(np.abs(velocity) <= velocity_limits * 1.005)
     assert np.all(np.abs(acceleration) <= acceleration_limits * 1.005)
     assert np.abs(jerk).max() <= 4.0 * 1.005
+    # With a jerk limit no point is added: a switch bracketed by points a few grid steps
+    # apart would take a jerk far beyond it.
+    assert len(result.trajectory) == len(result)
     free = _timed_path('panda', max_accelerations=accelerations)[2]
     # The jerk limit costs time; without it the jerk is higher.
     assert result.times[-1] > free.times[-1]
@@ -262,13 +265,74 @@ def test_per_joint_accelerations_and_a_jerk_limit_are_kept():
 def test_timing_of_a_straight_joint_ramp_is_the_optimum():
     from ik_node.core import kernel
     positions = np.linspace(0.0, 1.0, 201)[:, None]
-    durations, velocities, accelerations = np.empty(200), np.empty((201, 1)), np.empty((201, 1))
-    kernel.time_path(positions, np.ones(1), np.full(1, 2.0), np.zeros(1), durations, velocities,
-                     accelerations)
-    # Bang-coast-bang at 1 rad/s and 2 rad/s^2 takes 1.5 s for 1 rad.
-    assert durations.sum() == pytest.approx(1.5, rel=1e-3)
-    assert velocities.max() == pytest.approx(1.0, rel=1e-3)
-    assert np.abs(accelerations).max() == pytest.approx(2.0, rel=1e-3)
+    durations, trajectory, velocities, accelerations, rows = kernel.time_path(
+        positions, np.ones(1), np.full(1, 2.0), np.zeros(1))
+    # Bang-coast-bang at 1 rad/s and 2 rad/s^2 takes 1.5 s for 1 rad (an overshoot of
+    # the controller's curve below 0.5 % is met by slowing all of it, 0.25 % at most).
+    assert 1.5 <= durations.sum() <= 1.5 * 1.0025
+    assert 1.0 / 1.0025 <= velocities.max() <= 1.0
+    assert 2.0 / 1.0025 ** 2 <= np.abs(accelerations).max() <= 2.0
+    np.testing.assert_array_equal(trajectory[rows], positions)
+
+
+def _natural_spline(positions, parameters):
+    """Return the natural cubic spline through (k, positions[k]) at the parameters."""
+    count = len(positions)
+    system = np.zeros((count, count))
+    right = np.zeros((count,) + positions.shape[1:])
+    system[0, 0] = system[-1, -1] = 1.0
+    for k in range(1, count - 1):
+        system[k, k - 1:k + 2] = 1.0, 4.0, 1.0
+        right[k] = 6.0 * (positions[k + 1] - 2.0 * positions[k] + positions[k - 1])
+    moments = np.linalg.solve(system, right)
+    segment = np.minimum(parameters.astype(int), count - 2)
+    t = (parameters - segment)[:, None]
+    u = 1.0 - t
+    return (u * positions[segment] + t * positions[segment + 1] +
+            ((u ** 3 - u) * moments[segment] + (t ** 3 - t) * moments[segment + 1]) / 6.0)
+
+
+def test_a_short_ramp_gets_points_where_its_acceleration_switches():
+    from ik_node.core import kernel
+    from ik_node.core.path import Trajectory
+    # Three points of one joint, from rest to rest: bang-bang at 2 rad/s^2 takes
+    # 2 sqrt(1 / 2) s. Two quintics cannot follow the switch in the middle (1.15x at
+    # best); points added around it bring the trajectory within 5 %.
+    positions = np.array([[0.0], [0.5], [1.0]])
+    durations, joints, velocities, accelerations, rows = kernel.time_path(
+        positions, np.full(1, 10.0), np.full(1, 2.0), np.zeros(1))
+    assert len(joints) > 3
+    np.testing.assert_array_equal(rows[[0, -1]], [0, len(joints) - 1])
+    np.testing.assert_array_equal(joints[rows], positions)
+    # The added points lie on the path's spline (here the straight line).
+    np.testing.assert_allclose(joints, _natural_spline(positions, joints[:, 0] * 2.0),
+                               atol=1e-12)
+    assert 2.0 * np.sqrt(0.5) < durations.sum() <= 1.05 * 2.0 * np.sqrt(0.5)
+    curve = Trajectory(np.concatenate([[0.0], np.cumsum(durations)]), joints, velocities,
+                       accelerations, rows)
+    _, velocity, acceleration, _ = controller_curve(curve, 400)
+    assert np.abs(acceleration).max() <= 2.0 * 1.005
+    assert velocity.min() >= -1e-9
+
+
+def test_added_trajectory_points_lie_on_the_spline_through_the_path():
+    chain, settings, result = _timed_path('panda')
+    trajectory = result.trajectory
+    assert len(trajectory) > len(result)
+    np.testing.assert_array_equal(trajectory.positions[trajectory.path_rows], result.positions)
+    # Each added point's spline parameter is found from the joint that moves most in its
+    # segment, then all joints are checked against the independent spline.
+    segment = np.searchsorted(trajectory.path_rows, np.arange(len(trajectory)),
+                              side='right') - 1
+    segment = np.minimum(segment, len(result) - 2)
+    moving = np.argmax(np.abs(np.diff(result.positions, axis=0)), axis=1)[segment]
+    dense = np.linspace(0.0, len(result) - 1, 200 * (len(result) - 1) + 1)
+    spline = _natural_spline(result.positions, dense)
+    for row in range(len(trajectory)):
+        k, joint = segment[row], moving[row]
+        near = (dense >= k) & (dense <= k + 1)
+        closest = np.argmin(np.abs(spline[near, joint] - trajectory.positions[row, joint]))
+        assert np.abs(spline[near][closest] - trajectory.positions[row]).max() < 1e-4
 
 
 def test_paths_are_deterministic_bit_for_bit():

@@ -16,7 +16,9 @@ Cartesian paths: waypoints in, a timed joint path without joint-space jumps out.
    acceleration limits (and a jerk limit, if set), all scaled, from rest to rest, on
    the natural cubic spline through its points; each point gets a position, velocity
    and acceleration, and the quintic curve a controller runs between two such points
-   keeps the limits too (``kernel.time_path``).
+   keeps the limits too (``kernel.time_path``). Where the fastest timing's acceleration
+   switches between two points, no quintic follows it: the trajectory gets points of
+   the spline there (``Trajectory``; the path's own points are among them).
 
 The trajectory's first point is the seed itself, at t = 0. ``fraction`` is MoveIt's:
 each waypoint's segment counts 1 / (number of waypoints), a partly solved segment its
@@ -36,7 +38,7 @@ from ik_node.core.settings import PathSettings
 import numpy as np
 
 __all__ = ['controller_curve', 'interpolate', 'PATH_REASONS', 'PathResult', 'PathSettings',
-           'solve_path', 'timing_limits']
+           'solve_path', 'timing_limits', 'Trajectory']
 
 #: Why a path ended, with words for people.
 PATH_REASONS = {
@@ -58,14 +60,36 @@ _HALVINGS = 6
 
 
 @dataclass(frozen=True, eq=False)
+class Trajectory:
+    """
+    The timed trajectory a controller runs: the path's points and those the timing adds.
+
+    :param times: (m,) time from start of each point in [s]; 0 for the first
+    :param positions: (m, dof) joint positions; the rows ``path_rows`` are the path's
+        points, the others lie on the natural spline through them
+    :param velocities: (m, dof) joint velocities in [rad/s] or [m/s]
+    :param accelerations: (m, dof) joint accelerations in [rad/s^2] or [m/s^2]
+    :param path_rows: (points,) the row of each path point
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    path_rows: np.ndarray
+
+    def __len__(self):
+        """Return the number of trajectory points."""
+        return len(self.times)
+
+
+@dataclass(frozen=True, eq=False)
 class PathResult:
     """
     The outcome of a path solve: a value, never an exception.
 
     :param positions: (points, dof) joint positions; row 0 is the seed
-    :param velocities: (points, dof) joint velocities in [rad/s] or [m/s]
-    :param accelerations: (points, dof) joint accelerations in [rad/s^2] or [m/s^2]
-    :param times: (points,) time from start of each point in [s]; 0 for the seed
+    :param trajectory: ``Trajectory`` through the points, what a controller runs
     :param fraction: share of the path achieved, 0 .. 1, as MoveIt defines it
     :param reason: a key of ``PATH_REASONS``
     :param tool_points: (points, 2 or 3) the tool positions the rows meet (the seed's
@@ -83,9 +107,7 @@ class PathResult:
     """
 
     positions: np.ndarray
-    velocities: np.ndarray
-    accelerations: np.ndarray
-    times: np.ndarray
+    trajectory: Trajectory
     fraction: float
     reason: str
     tool_points: np.ndarray
@@ -108,9 +130,24 @@ class PathResult:
             return f'{PATH_REASONS[self.reason]} ({" / ".join(self.contact)})'
         return PATH_REASONS[self.reason]
 
+    @property
+    def times(self):
+        """Return the (points,) time from start of each path point in [s]."""
+        return self.trajectory.times[self.trajectory.path_rows]
+
+    @property
+    def velocities(self):
+        """Return the (points, dof) joint velocities at the path points."""
+        return self.trajectory.velocities[self.trajectory.path_rows]
+
+    @property
+    def accelerations(self):
+        """Return the (points, dof) joint accelerations at the path points."""
+        return self.trajectory.accelerations[self.trajectory.path_rows]
+
     def __len__(self):
-        """Return the number of trajectory points, the seed included."""
-        return len(self.times)
+        """Return the number of path points, the seed included."""
+        return len(self.positions)
 
 
 def interpolate(start_position, start_quaternion, positions, quaternions, max_step,
@@ -257,10 +294,8 @@ def solve_path(solver, positions, orientations=None, seed=None, settings=None):
             tool_orientations = None if tool_orientations is None else tool_orientations[:cut]
             reason, position_error = 'relative_jump', 0.0
     fraction = 1.0 if reason == 'complete' else float(done[cut - 1][3])
-    times, velocities, accelerations = _timing(chain, joint_path, settings)
-    return PathResult(joint_path, velocities, accelerations, times, fraction, reason,
-                      tool_points,
-                      tool_orientations,
+    return PathResult(joint_path, _timing(chain, joint_path, settings), fraction, reason,
+                      tool_points, tool_orientations,
                       float(steps_taken.max()) if len(steps_taken) else 0.0, int(iterations),
                       time.perf_counter() - started,
                       0.0 if reason == 'complete' else float(position_error),
@@ -313,21 +348,21 @@ def timing_limits(chain, settings):
     return velocity, acceleration * settings.acceleration_scaling
 
 
-def controller_curve(result, samples=200):
+def controller_curve(trajectory, samples=200):
     """
     Sample the quintic segments joint_trajectory_controller runs through a trajectory.
 
     Each segment is the quintic that meets both points' positions, velocities and
     accelerations, as the controller builds it when accelerations are given.
 
-    :param result: ``PathResult`` (times, positions, velocities, accelerations)
+    :param trajectory: ``Trajectory``
     :param samples: intervals per segment
     :return: (position, velocity, acceleration, jerk), each (segments, samples + 1, dof)
     """
-    h = np.diff(result.times)[:, None, None]
-    q0, q1 = result.positions[:-1, None], result.positions[1:, None]
-    v0, v1 = result.velocities[:-1, None], result.velocities[1:, None]
-    a0, a1 = result.accelerations[:-1, None], result.accelerations[1:, None]
+    h = np.diff(trajectory.times)[:, None, None]
+    q0, q1 = trajectory.positions[:-1, None], trajectory.positions[1:, None]
+    v0, v1 = trajectory.velocities[:-1, None], trajectory.velocities[1:, None]
+    a0, a1 = trajectory.accelerations[:-1, None], trajectory.accelerations[1:, None]
     d = q1 - q0
     c3 = (20 * d - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h ** 2) / (2 * h ** 3)
     c4 = (-30 * d + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h ** 2) / (2 * h ** 4)
@@ -341,14 +376,14 @@ def controller_curve(result, samples=200):
 
 
 def _timing(chain, joint_path, settings):
-    """Return (times, velocities, accelerations) of a joint path within the scaled limits."""
+    """Return the ``Trajectory`` of a joint path within the scaled limits."""
     count = len(joint_path)
-    velocities, accelerations = np.zeros_like(joint_path), np.zeros_like(joint_path)
     if count < 2:
-        return np.zeros(count), velocities, accelerations
+        return Trajectory(np.zeros(count), joint_path.copy(), np.zeros_like(joint_path),
+                          np.zeros_like(joint_path), np.arange(count))
     velocity_limits, acceleration_limits = timing_limits(chain, settings)
-    durations = np.empty(count - 1)
-    kernel.time_path(np.ascontiguousarray(joint_path), velocity_limits, acceleration_limits,
-                     np.full(chain.dof, settings.max_jerk), durations, velocities,
-                     accelerations)
-    return np.concatenate([[0.0], np.cumsum(durations)]), velocities, accelerations
+    durations, positions, velocities, accelerations, path_rows = kernel.time_path(
+        np.ascontiguousarray(joint_path), velocity_limits, acceleration_limits,
+        np.full(chain.dof, settings.max_jerk))
+    return Trajectory(np.concatenate([[0.0], np.cumsum(durations)]), positions, velocities,
+                      accelerations, path_rows)

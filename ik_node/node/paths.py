@@ -122,7 +122,8 @@ class PathServer:
         if result.complete:
             self._robot.previous_solution = result.positions[-1]
             level = 'ok'
-            words = f'path complete: {len(result)} points, {result.times[-1]:.3g} s'
+            words = (f'path complete: {len(result)} path points, {len(result.trajectory)} '
+                     f'trajectory points, {result.times[-1]:.3g} s')
         else:
             level = 'warn'
             words = (f'{result.message}; fraction {result.fraction:.3f}, closest position '
@@ -131,7 +132,8 @@ class PathServer:
                                          throttle_duration_sec=1.0)
         self._diagnostics.answer(request, level, words, {
             'kind': 'path', 'converged': result.complete, 'reason': result.reason,
-            'fraction': result.fraction, 'points': len(result),
+            'fraction': result.fraction, 'points': len(result.trajectory),
+            'path_points': len(result),
             'largest_joint_step': result.largest_step,
             'duration': float(result.times[-1]), 'solution_published': published,
             'iterations': result.iterations, 'position_error': result.position_error,

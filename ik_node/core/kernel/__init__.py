@@ -23,7 +23,8 @@ The rooms, each calling only those below it (a test checks it):
 ``goals``       a goal's checks before any iteration, a quaternion's rotation
 ``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map
 ``joints``      limits, full turns, restart configurations, blocked joints
-``timing``      a joint path's time-optimal timing (TOPP-RA) and its quintic check
+``timing``      a joint path's timing: its grid, the quintic check, the added points
+``topp``        TOPP-RA on the natural spline through a path's points, on a grid
 ``clock``       CLOCK_MONOTONIC in nopython mode
 ``codes``       status codes, goal kinds, methods, preferences, settings layout
 ``fitting``     the sphere fit's loops (``spheres.py`` calls it), apart from the solve

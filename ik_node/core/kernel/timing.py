@@ -4,127 +4,51 @@ The timing of a joint path within velocity, acceleration and jerk limits: ``time
 Time-optimal path parameterization by reachability analysis (TOPP-RA, Pham and Pham
 2018) on the natural cubic spline through the path points, then the curve the
 controller builds from positions, velocities and accelerations (quintic segments,
-joint_trajectory_controller) checked and, where it overshoots, re-timed.
+joint_trajectory_controller) checked and, where it overshoots, mended: by a point added
+on the spline where the optimal acceleration switches, or by a lower bound.
 
-Calls nothing in the kernels.
+Calls ``topp``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
+from ik_node.core.kernel.topp import HIGHEST_RATE_SQUARED, parameterize, spline, spline_moments
 from numba import njit
 import numpy as np
 
 kernel_cache.register()
 
-# The squared path rate x = (ds/dt)^2 (s counts grid steps) stays below this, so a path
-# whose points do not move still takes a finite, tiny time.
-_HIGHEST_RATE_SQUARED = 1e12
 # Grid steps: _GRID_STEPS a path segment, and at least _SHORTEST_GRID in all, so that a
 # path of few points can speed up and slow down (TOPP-RA's rate is constant over a step
-# from rest). In the benchmark 8 steps a segment against 4 brought the median duration
-# from 1.025x to 1.010x TOPP-RA's on a 10x finer grid (Panda), at 14 against 8 us a point.
+# from rest).
 _SHORTEST_GRID = 16
-_GRID_STEPS = 8
-# Samples of each quintic segment in the check of the controller's curve; and the rounds
-# of lowering the acceleration bound of a segment that overshoots, before the whole
-# trajectory is slowed by what remains.
+_GRID_STEPS = 4
+# Where a joint's optimal acceleration jumps by more than _SWITCH of its limit between
+# two grid steps (bang-bang, or leaving a velocity limit), the _SWITCH_WIDTH steps on
+# either side are cut into _FINE_STEPS: the switch can then be bracketed closely. On the
+# benchmark's paths (and 200 held-out ones) 4 steps a segment so refined came within
+# 1.05x TOPP-RA's duration on every path, as 8 did, in about two thirds of the time.
+_SWITCH = 0.2
+_SWITCH_WIDTH = 2
+_FINE_STEPS = 8
+# Samples of each quintic segment in the check of the controller's curve.
 _CURVE_SAMPLES = 12
-_REPAIR_ROUNDS = 8
-
-
-@njit(cache=True, nogil=True)
-def _spline(positions, steps, first, second):
-    """
-    Write q' and q'' on a grid of ``steps`` points a segment, of the natural spline.
-
-    The natural cubic spline through the points in s = point index (unit spacing): per
-    joint the knots' second derivatives M solve M[k-1] + 4 M[k] + M[k+1] =
-    6 (q[k+1] - 2 q[k] + q[k-1]) with M = 0 at both ends (the Thomas algorithm). The
-    derivatives are per grid step (s / steps).
-    """
-    count, dof = positions.shape
-    segments = count - 1
-    moments = np.zeros(count)
-    factor = np.empty(count)
-    for j in range(dof):
-        moments[:] = 0.0
-        if segments >= 2:
-            # Forward elimination over the interior knots 1 .. count - 2.
-            factor[1] = 0.25
-            moments[1] = 6.0 * (positions[2, j] - 2.0 * positions[1, j] + positions[0, j]) / 4.0
-            for k in range(2, segments):
-                pivot = 4.0 - factor[k - 1]
-                factor[k] = 1.0 / pivot
-                right = 6.0 * (positions[k + 1, j] - 2.0 * positions[k, j] + positions[k - 1, j])
-                moments[k] = (right - moments[k - 1]) / pivot
-            for k in range(segments - 2, 0, -1):
-                moments[k] -= factor[k] * moments[k + 1]
-        for k in range(segments):
-            q0, q1, m0, m1 = positions[k, j], positions[k + 1, j], moments[k], moments[k + 1]
-            for i in range(steps):
-                t = i / steps
-                node = k * steps + i
-                first[node, j] = (q1 - q0 - (3.0 * (1.0 - t) ** 2 - 1.0) * m0 / 6.0
-                                  + (3.0 * t * t - 1.0) * m1 / 6.0) / steps
-                second[node, j] = ((1.0 - t) * m0 + t * m1) / (steps * steps)
-        last = segments * steps
-        first[last, j] = (positions[segments, j] - positions[segments - 1, j]
-                          + (moments[segments - 1] + 2.0 * moments[segments]) / 6.0) / steps
-        second[last, j] = moments[segments] / (steps * steps)
-
-
-@njit(cache=True, nogil=True)
-def _push_bounds(first, second, acceleration, next_rate, lows, highs):
-    """
-    Write the bounds on u = d(x)/ds / 2 at a grid point, each linear in the rate x.
-
-    Joint j's acceleration q' u + q'' x must lie within +-acceleration[j]; the next
-    point's rate x + 2 u within [0, next_rate]. Row i of ``lows`` is (alpha, beta) of
-    u >= alpha + beta x, of ``highs`` (gamma, delta) of u <= gamma + delta x.
-
-    :return: the number of rows written (a joint with q' = 0 bounds x alone, not u)
-    """
-    lows[0, 0], lows[0, 1] = 0.0, -0.5
-    highs[0, 0], highs[0, 1] = 0.5 * next_rate, -0.5
-    count = 1
-    for j in range(len(first)):
-        slope, curve, limit = first[j], second[j], acceleration[j]
-        if slope == 0.0:
-            continue
-        lower_limit, upper_limit = (-limit, limit) if slope > 0.0 else (limit, -limit)
-        lows[count, 0], lows[count, 1] = lower_limit / slope, -curve / slope
-        highs[count, 0], highs[count, 1] = upper_limit / slope, -curve / slope
-        count += 1
-    return count
-
-
-@njit(cache=True, nogil=True)
-def _highest_controllable(first, second, max_velocity, acceleration, next_rate, lows, highs):
-    """
-    Return the largest rate x at a grid point from which the next point's set is reached.
-
-    The one-step set of TOPP-RA: the largest x with some u meeting every bound of
-    ``_push_bounds`` and the velocity limits |q' sqrt(x)| <= v. Every lower bound on u
-    and every upper bound is linear in x, so each pair bounds x linearly: exact, no LP.
-
-    :param lows, highs: (n + 1, 2) scratch for ``_push_bounds``
-    """
-    best = _HIGHEST_RATE_SQUARED
-    for j in range(len(first)):
-        slope, curve = abs(first[j]), second[j]
-        if slope > 0.0:
-            best = min(best, (max_velocity[j] / slope) ** 2)
-        elif curve != 0.0:
-            best = min(best, acceleration[j] / abs(curve))
-    count = _push_bounds(first, second, acceleration, next_rate, lows, highs)
-    for a in range(count):
-        for b in range(count):
-            # alpha_a + beta_a x <= gamma_b + delta_b x
-            grow = lows[a, 1] - highs[b, 1]
-            if grow > 0.0:
-                best = min(best, (highs[b, 0] - lows[a, 0]) / grow)
-    return max(best, 0.0)
+# The mending of the controller's curve. No quintic through two points follows an
+# acceleration that jumps between them (its acceleration is a cubic), and lowering the
+# bound of the whole segment loses time in proportion to its length: on the benchmark's
+# paths up to 1.19x TOPP-RA's duration. So a segment overshooting by more than
+# _SPLIT_ABOVE gets a point on the spline: _HALO grid steps before and after its largest
+# jump of acceleration (that jump in a span of a few fine steps only), else at its
+# middle; a span of _SHORTEST_SPAN grid steps or less, or one overshooting less, has its
+# acceleration bound lowered by the overshoot and the path is timed again. Overshoot
+# below _TOLERANCE is left to the final slowing of the whole trajectory (a factor of
+# its square root at most). Both bounded by _REPAIR_ROUNDS rounds.
+_SPLIT_ABOVE = 1.05
+_HALO = 3
+_SHORTEST_SPAN = 6
+_TOLERANCE = 0.005
+_REPAIR_ROUNDS = 32
 
 
 @njit(cache=True, nogil=True)
@@ -174,111 +98,185 @@ def _quintic_excess(q0, v0, a0, q1, v1, a1, h, max_velocity, max_acceleration, m
 
 
 @njit(cache=True, nogil=True)
-def _parameterize(first, second, max_velocity, acceleration, scale, rates, pushes):
-    """
-    Write TOPP-RA's time-optimal squared rates x and path accelerations u on the grid.
-
-    A backward pass finds, from the end at rest, the largest controllable rate at every
-    point (``_highest_controllable``); a forward pass from rest takes at every point the
-    largest u that keeps the next rate controllable. ``scale`` lowers the acceleration
-    bounds of each step (the repair of ``time_path``).
-    """
-    nodes, dof = first.shape
-    limits = np.empty(dof)
-    lows, highs = np.empty((dof + 1, 2)), np.empty((dof + 1, 2))
-    controllable = np.empty(nodes)
-    controllable[nodes - 1] = 0.0
-    for k in range(nodes - 2, -1, -1):
-        for j in range(dof):
-            limits[j] = acceleration[j] * scale[k]
-        controllable[k] = _highest_controllable(first[k], second[k], max_velocity, limits,
-                                                controllable[k + 1], lows, highs)
-    rates[0] = 0.0
-    for k in range(nodes - 1):
-        for j in range(dof):
-            limits[j] = acceleration[j] * scale[k]
-        # The largest u of the upper bounds; the next rate stays controllable.
-        count = _push_bounds(first[k], second[k], limits, controllable[k + 1], lows, highs)
-        high = np.inf
-        for i in range(count):
-            high = min(high, highs[i, 0] + highs[i, 1] * rates[k])
-        push = max(high, -0.5 * rates[k])
-        pushes[k] = push
-        rates[k + 1] = min(max(rates[k] + 2.0 * push, 0.0), controllable[k + 1])
-    pushes[nodes - 1] = pushes[nodes - 2]
+def _acceleration_jump(first, pushes, acceleration, node):
+    """Return the largest jump of a joint's acceleration at a grid point, over its limit."""
+    jump = 0.0
+    for j in range(first.shape[1]):
+        jump = max(jump, abs(first[node, j] * (pushes[node] - pushes[node - 1])) / acceleration[j])
+    return jump
 
 
 @njit(cache=True, nogil=True)
-def time_path(positions, max_velocity, max_acceleration, max_jerk, durations, velocities,
-              accelerations):
+def _grid(positions, moments, max_velocity, max_acceleration, refine):
+    """
+    Return the grid of s: _GRID_STEPS a segment, cut finer around the switches.
+
+    A first TOPP-RA on the even grid finds where the optimal acceleration switches; with
+    ``refine`` false (a jerk limit: the switch is spread out anyway) the even grid.
+
+    :return: ((nodes,) s of each grid point, (nodes,) step to the next point, the even
+        grid's steps a segment)
+    """
+    count, dof = positions.shape
+    segments = count - 1
+    per_segment = max(_GRID_STEPS, -(-_SHORTEST_GRID // segments))
+    nodes = segments * per_segment + 1
+    grid = np.arange(nodes) / per_segment
+    cuts = np.ones(nodes - 1, np.int64)
+    if refine:
+        values, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), \
+            np.empty((nodes, dof))
+        spline(positions, moments, grid, values, first, second)
+        controllable, rates, pushes = np.empty(nodes), np.empty(nodes), np.empty(nodes)
+        parameterize(first, second, np.full(nodes, 1.0 / per_segment), max_velocity,
+                     max_acceleration, np.ones(nodes), 0, nodes - 1, controllable, rates, pushes)
+        for node in range(1, nodes - 1):
+            if _acceleration_jump(first, pushes, max_acceleration, node) > _SWITCH:
+                cuts[max(node - _SWITCH_WIDTH, 0):min(node + _SWITCH_WIDTH, nodes - 1)] = \
+                    _FINE_STEPS
+    fine = np.empty(cuts.sum() + 1)
+    steps = np.empty(len(fine))
+    node = 0
+    for k in range(nodes - 1):
+        for i in range(cuts[k]):
+            fine[node] = (k + i / cuts[k]) / per_segment
+            steps[node] = 1.0 / (per_segment * cuts[k])
+            node += 1
+    fine[node], steps[node] = segments, 1.0
+    return fine, steps, per_segment
+
+
+@njit(cache=True, nogil=True)
+def _mend(first, pushes, max_acceleration, scale, trajectory, start, end, overshoot, may_add):
+    """
+    Mend one span of the controller's curve that overshoots: a point, or a lower bound.
+
+    :param trajectory: (nodes,) true at the grid points that are trajectory points
+    :param start, end: the span's grid points
+    :param may_add: whether a point may be added (false: the bound is lowered)
+    :return: whether the bounds changed (the path must be timed again)
+    """
+    if not may_add or end - start <= _SHORTEST_SPAN or overshoot <= _SPLIT_ABOVE:
+        for node in range(start, end + 1):
+            scale[node] = min(scale[node], scale[node] / overshoot)
+        return True
+    largest, at = 0.0, (start + end) // 2
+    for node in range(start + 1, end):
+        jump = _acceleration_jump(first, pushes, max_acceleration, node)
+        if jump > largest:
+            largest, at = jump, node
+    if largest <= _SWITCH:
+        trajectory[(start + end) // 2] = True
+    elif at - _HALO <= start and at + _HALO >= end:
+        trajectory[at] = True
+    else:
+        trajectory[max(at - _HALO, start + 1)] = True
+        trajectory[min(at + _HALO, end - 1)] = True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def time_path(positions, max_velocity, max_acceleration, max_jerk):
     """
     Time a joint path within velocity, acceleration (and jerk) limits, rest to rest.
 
     The path is the natural cubic spline through the points; TOPP-RA
-    (``_parameterize``) times it on a grid of the points (subdivided for short paths),
-    and each point gets the velocity q' ds/dt and the acceleration q' d2s/dt2 + q''
-    (ds/dt)^2 of that timing. The controller's quintic between two points
-    (``_quintic_excess``) may still overshoot where the optimal acceleration switches;
-    the acceleration bound of such a segment is lowered by its overshoot and the path
-    timed again, up to _REPAIR_ROUNDS times; what overshoot remains (and any jerk above
-    ``max_jerk``) slows the whole trajectory by one factor: scaling time by c divides
-    velocities by c, accelerations by c^2 and jerks by c^3, and keeps the shape.
+    (``topp.parameterize``) times it on a grid of the points (``_grid``), and each
+    trajectory point gets the velocity q' ds/dt and the acceleration q' d2s/dt2 + q''
+    (ds/dt)^2 of that timing. The controller's quintic between two trajectory points
+    (``_quintic_excess``) may still overshoot where the optimal acceleration switches:
+    ``_mend`` adds a point of the spline there or lowers the acceleration bound, up to
+    _REPAIR_ROUNDS times. What overshoot remains (and any jerk above ``max_jerk``) slows
+    the whole trajectory by one factor: scaling time by c divides velocities by c,
+    accelerations by c^2 and jerks by c^3, and keeps the shape. With a jerk limit no
+    point is added (a switch a few grid steps long breaks it).
 
     :param positions: (count, n) joint positions in [rad] or [m], count >= 2
     :param max_velocity: (n,) velocity limits in [rad/s] or [m/s], > 0
     :param max_acceleration: (n,) acceleration limits in [rad/s^2] or [m/s^2], > 0
     :param max_jerk: (n,) jerk limits in [rad/s^3] or [m/s^3]; 0 for none
-    :param durations: (count - 1,) result: the time of each segment in [s]
-    :param velocities: (count, n) result: the joint velocities at the points
-    :param accelerations: (count, n) result: the joint accelerations at the points
+    :return: the trajectory: ((m - 1,) the time of each segment in [s], (m, n) joint
+        positions, (m, n) velocities, (m, n) accelerations, (count,) the row of each
+        path point), m >= count; the rows between path points lie on the spline
     """
     count, dof = positions.shape
-    segments = count - 1
-    steps = max(_GRID_STEPS, -(-_SHORTEST_GRID // segments))
-    nodes = segments * steps + 1
-    first, second = np.empty((nodes, dof)), np.empty((nodes, dof))
-    _spline(positions, steps, first, second)
-    rates, pushes = np.empty(nodes), np.empty(nodes)
+    refine = True
+    for j in range(dof):
+        refine = refine and max_jerk[j] <= 0.0
+    moments = spline_moments(positions)
+    grid, steps, per_segment = _grid(positions, moments, max_velocity, max_acceleration,
+                                     refine)
+    nodes = len(grid)
+    values, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), \
+        np.empty((nodes, dof))
+    spline(positions, moments, grid, values, first, second)
+    trajectory = np.zeros(nodes, np.bool_)
+    for node in range(nodes):
+        trajectory[node] = grid[node] == math.floor(grid[node])
+    controllable, rates, pushes = np.empty(nodes), np.empty(nodes), np.empty(nodes)
     scale = np.ones(nodes)
-    worst = 1.0
+    # A span that met the limits and whose grid points' timing has not changed since is
+    # not checked again: passed[start] and its share of the final slowing, excess[start].
+    passed, excess = np.zeros(nodes, np.bool_), np.ones(nodes)
+    low, high = 0, nodes - 1
     for round_ in range(_REPAIR_ROUNDS + 1):
-        _parameterize(first, second, max_velocity, max_acceleration, scale, rates, pushes)
-        for k in range(segments):
-            time = 0.0
-            for i in range(steps):
-                node = k * steps + i
-                time += 2.0 / max(math.sqrt(rates[node]) + math.sqrt(rates[node + 1]),
-                                  2.0 / _HIGHEST_RATE_SQUARED)
-            durations[k] = time
-        for k in range(count):
-            node = k * steps
+        changed_from, changed_to = nodes, -1
+        if low <= high:
+            changed_from, changed_to = parameterize(
+                first, second, steps, max_velocity, max_acceleration, scale, low, high,
+                controllable, rates, pushes)
+        rows = np.flatnonzero(trajectory)
+        points = len(rows)
+        durations = np.zeros(points - 1)
+        velocities, accelerations = np.empty((points, dof)), np.empty((points, dof))
+        for p in range(points - 1):
+            for node in range(rows[p], rows[p + 1]):
+                durations[p] += 2.0 * steps[node] / max(
+                    math.sqrt(rates[node]) + math.sqrt(rates[node + 1]),
+                    2.0 / HIGHEST_RATE_SQUARED)
+        for p in range(points):
+            node = rows[p]
             rate = math.sqrt(rates[node])
             # The path acceleration at a point: the mean of the steps' on either side.
-            push = pushes[node] if k == 0 else (pushes[node - 1] if k == segments else
-                                                0.5 * (pushes[node - 1] + pushes[node]))
+            push = pushes[node] if node == 0 else (pushes[node - 1] if node == nodes - 1 else
+                                                   0.5 * (pushes[node - 1] + pushes[node]))
             for j in range(dof):
-                velocities[k, j] = first[node, j] * rate
-                accelerations[k, j] = first[node, j] * push + second[node, j] * rates[node]
-        worst, repaired = 1.0, False
-        for k in range(segments):
-            segment_worst = 1.0
+                velocities[p, j] = first[node, j] * rate
+                accelerations[p, j] = first[node, j] * push + second[node, j] * rates[node]
+        worst, low, high, mended = 1.0, nodes, -1, False
+        for p in range(points - 1):
+            start, end = rows[p], rows[p + 1]
+            if passed[start] and (end < changed_from or start > changed_to + 1):
+                worst = max(worst, excess[start])
+                continue
+            span_worst, excess[start] = 1.0, 1.0
             for j in range(dof):
                 speed, push, jerk = _quintic_excess(
-                    positions[k, j], velocities[k, j], accelerations[k, j], positions[k + 1, j],
-                    velocities[k + 1, j], accelerations[k + 1, j], durations[k],
+                    values[start, j], velocities[p, j], accelerations[p, j], values[end, j],
+                    velocities[p + 1, j], accelerations[p + 1, j], durations[p],
                     max_velocity[j], max_acceleration[j], max_jerk[j])
-                segment_worst = max(segment_worst, speed, push)
-                worst = max(worst, speed, math.sqrt(push), jerk ** (1.0 / 3.0))
-            if segment_worst > 1.0 + 1e-9 and round_ < _REPAIR_ROUNDS:
-                repaired = True
-                for node in range(k * steps, (k + 1) * steps + 1):
-                    scale[node] = min(scale[node], scale[node] / segment_worst)
-        if not repaired:
+                span_worst = max(span_worst, speed, push)
+                excess[start] = max(excess[start], speed, math.sqrt(push), jerk ** (1.0 / 3.0))
+            worst = max(worst, excess[start])
+            passed[start] = span_worst <= 1.0 + _TOLERANCE
+            if not passed[start] and round_ < _REPAIR_ROUNDS:
+                mended = True
+                if _mend(first, pushes, max_acceleration, scale, trajectory, start, end,
+                         span_worst, refine):
+                    low, high = min(low, start), max(high, end)
+        if not mended:
             break
     if worst > 1.0:
-        for k in range(segments):
-            durations[k] *= worst * (1.0 + 1e-12)
-        for k in range(count):
+        for p in range(points - 1):
+            durations[p] *= worst * (1.0 + 1e-12)
+        for p in range(points):
             for j in range(dof):
-                velocities[k, j] /= worst
-                accelerations[k, j] /= worst * worst
+                velocities[p, j] /= worst
+                accelerations[p, j] /= worst * worst
+    joint_positions = np.empty((points, dof))
+    path_rows = np.empty(count, np.int64)
+    for p in range(points):
+        joint_positions[p] = values[rows[p]]
+        if grid[rows[p]] == math.floor(grid[rows[p]]):
+            path_rows[int(grid[rows[p]])] = p
+    return durations, joint_positions, velocities, accelerations, path_rows
