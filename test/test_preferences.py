@@ -173,6 +173,35 @@ def test_solve_all_finds_distinct_answers_in_order_including_the_known_one(rng):
         assert any(_same(q, known, wrapped, 1e-2) for q in found.positions)
 
 
+def test_a_full_answer_list_stays_spread_over_the_answers_found():
+    from ik_node.core import kernel
+    wrapped = np.zeros(2, dtype=np.bool_)
+    seed = np.array([-0.01, 0.0])
+    kept, errors = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 0.0]]), np.zeros((3, 2))
+
+    def keep(q):
+        return kernel.keep_answer(np.array(q), np.array([0.0, 1e-7, 2e-7]), seed, wrapped,
+                                  1e-2, kept, errors, 3)
+
+    # Nearer to the closest kept answer than the closest two are apart: left out.
+    assert keep([0.05, 0.0]) == (3, False)
+    assert kept.tolist() == [[0.0, 0.0], [0.1, 0.0], [1.0, 0.0]]
+    # Farther: it takes the place of one of the closest two; new ground when more than
+    # twice as far as they are apart.
+    assert keep([1.15, 0.0]) == (3, False)
+    assert kept.tolist() == [[0.0, 0.0], [1.15, 0.0], [1.0, 0.0]]
+    assert keep([3.0, 0.0]) == (3, True)
+    assert kept.tolist() == [[0.0, 0.0], [1.15, 0.0], [3.0, 0.0]]
+    np.testing.assert_array_equal(errors[2], [1e-7, 2e-7])
+    # The same answer (every joint within 0.01) nearer the seed takes its copy's place.
+    assert keep([-0.005, 0.0]) == (3, False)
+    assert kept[0].tolist() == [-0.005, 0.0]
+    # Not full: a distinct answer is added.
+    assert kernel.keep_answer(np.array([5.0, 0.0]), np.zeros(3), seed, wrapped, 1e-2,
+                              np.vstack([kept, np.zeros((1, 2))]), np.zeros((4, 2)),
+                              3) == (4, True)
+
+
 def test_solve_all_refuses_bad_input_and_finds_nothing_out_of_reach():
     solver = _solver('panda', 'first')
     with pytest.raises(GoalError, match='budget must be a positive number'):

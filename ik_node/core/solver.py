@@ -40,6 +40,9 @@ REASONS = {
     'not_started': 'not solved: the batch ran out of time before this goal began',
     'collision': 'no solution: every answer found collides',
 }
+# solve_all's share of its budget for the search when an exact check decides the answers
+# whose spheres touch afterwards (0.3-0.7 ms each, a few per goal on the Panda).
+_SEARCH_SHARE = 0.9
 _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
                    'not_started', '', 'collision', 'collision')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
@@ -474,8 +477,12 @@ class Solver:
         allows (or until 256 in a row find nothing new); two answers are the same when
         every joint differs by less than ``distinct``, a full-turn joint modulo 2 pi, and
         of such copies the one nearest the seed is kept. ``max_restarts`` and
-        ``timeout`` do not apply. On a redundant chain the answers are samples of a
-        continuous family, as many as ``limit``.
+        ``timeout`` do not apply. The budget is the whole call's: with exact geometry
+        the search takes 90 % of it, and the exact checks of new answers whose spheres
+        touch stop when it is spent. On a redundant chain the answers are samples of
+        continuous families, as many as ``limit``, kept spread over them: once ``limit``
+        are found, a new answer farther from all of them than the two closest are from
+        each other takes the place of one of those two.
 
         :param position: goal position, see ``solve``
         :param orientation: optional goal quaternion (x, y, z, w)
@@ -498,6 +505,7 @@ class Solver:
             None if orientation is None else np.atleast_2d(np.asarray(orientation, dtype=float)))
         if len(goal_positions) != 1:
             raise GoalError(f'solve_all takes one goal, got {len(goal_positions)}')
+        began = time.monotonic()
         start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)[0]
         answers = np.empty((int(limit), self.chain.dof))
         errors = np.empty((int(limit), 2))
@@ -506,15 +514,29 @@ class Solver:
         touching, touching_errors = np.empty((room, self.chain.dof)), np.empty((room, 2))
         code, count, attempts, touched = kernel.solve_all_goal(
             self.chain.kernel_arrays, self._limits, *self._model, goal_positions[0],
-            quaternions[0], kind, start, self._real, self._integer, float(budget),
-            float(distinct), answers, errors, touching, touching_errors)
+            quaternions[0], kind, start, self._real, self._integer,
+            float(budget) * (_SEARCH_SHARE if room else 1.0), float(distinct), answers, errors,
+            touching, touching_errors)
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
+        longest = 0.0
         for index in range(touched):
-            if self.exactly_free(touching[index]):
-                count = kernel.keep_answer(touching[index], np.r_[0.0, touching_errors[index]],
-                                           start, self._limits[2], float(distinct), answers,
-                                           errors, count)
+            # The exact check only for an answer that would be new (a sample a little
+            # farther out on a family already found is not worth its 0.5 ms), and only
+            # while the budget lasts.
+            _, new = kernel.answer_place(touching[index], start, self._limits[2],
+                                         float(distinct), answers, count)
+            if not new:
+                continue
+            checked = time.monotonic()
+            if checked - began + longest > budget:
+                break
+            free = self.exactly_free(touching[index])
+            longest = max(longest, time.monotonic() - checked)
+            if free:
+                count, _ = kernel.keep_answer(
+                    touching[index], np.r_[0.0, touching_errors[index]], start,
+                    self._limits[2], float(distinct), answers, errors, count)
         answers, errors = answers[:count], errors[:count]
         values, scores = np.empty(count), np.empty(count)
         kernel.preference_values(self.chain.kernel_arrays, self._limits,

@@ -79,6 +79,8 @@ def warm_up():
     checked.solve_all(goals[0], budget=1e-3)
     # An answer of solve_all whose spheres touch joins the others once the exact check
     # frees it: called from Python, not only from the kernel.
+    kernel.answer_place(np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.bool_), 1e-2,
+                        np.empty((1, 2)), 0)
     kernel.keep_answer(np.zeros(2), np.zeros(3), np.zeros(2), np.zeros(2, dtype=np.bool_), 1e-2,
                        np.empty((1, 2)), np.empty((1, 2)), 0)
     solve_path(checked, goals[:1], None, None, unhurried)

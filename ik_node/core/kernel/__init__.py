@@ -55,20 +55,20 @@ from ik_node.core.kernel.joints import (nearest_copy, project, release_blocked,
 from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposition
 from ik_node.core.kernel.paths import solve_path_points
 from ik_node.core.kernel.preferences import manipulability, preference
-from ik_node.core.kernel.solutions import keep_answer, solve_all_goal
+from ik_node.core.kernel.solutions import answer_place, keep_answer, solve_all_goal
 from ik_node.core.kernel.solve import solve_goal
 from ik_node.core.kernel.steps import newton_step
 from ik_node.core.kernel.timing import time_path
 
-__all__ = ['build_cloud', 'chain_frames', 'chain_kinematics', 'check_goal', 'cholesky_solve',
-           'COLLISION', 'collision_contact', 'collision_scratch', 'configuration_contacts',
-           'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST', 'first_invalid_goal',
-           'forward_kinematics', 'gather_points', 'GOAL_KINDS', 'INTEGER_SETTINGS',
-           'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED', 'ITERATION_LIMIT',
-           'jacobian', 'JUMP', 'keep_answer', 'log_map', 'manipulability', 'monotonic_seconds',
-           'nearest_copy', 'newton_step', 'NOT_STARTED', 'pair_contacts', 'placed_spheres',
-           'POSITION',
-           'preference', 'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
-           'release_blocked', 'restart_configuration', 'singular_value_decomposition',
-           'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',
-           'STALLED', 'TIME_BUDGET', 'time_path', 'ZERO_QUATERNION']
+__all__ = ['answer_place', 'build_cloud', 'chain_frames', 'chain_kinematics', 'check_goal',
+           'cholesky_solve', 'COLLISION', 'collision_contact', 'collision_scratch',
+           'configuration_contacts', 'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST',
+           'first_invalid_goal', 'forward_kinematics', 'gather_points', 'GOAL_KINDS',
+           'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
+           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'log_map', 'manipulability',
+           'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED', 'pair_contacts',
+           'placed_spheres', 'POSITION', 'preference', 'preference_values', 'project',
+           'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
+           'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
+           'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET', 'time_path',
+           'ZERO_QUATERNION']

@@ -21,18 +21,22 @@ kernel_cache.register()
 
 # ``solve_all_goal`` ends once this many attempts in a row found no new answer.
 _ALL_PATIENCE = 256
+# Once the answers are full, an answer is new when it lies this many times farther from
+# every kept answer than the two closest kept ones from each other (new ground, not a
+# finer spread over ground already covered).
+_NEW_GROUND = 2.0
 
 
 @njit(cache=True, nogil=True)
-def _same_answer(a, b, wrapped, distinct):
-    """Tell whether two answers differ by less than ``distinct`` on every joint (turns aside)."""
+def _distance(a, b, wrapped):
+    """Return the largest difference of any joint of two answers (full turns aside)."""
+    largest = 0.0
     for j in range(len(a)):
         difference = a[j] - b[j]
         if wrapped[j]:
             difference = (difference + math.pi) % TWO_PI - math.pi
-        if abs(difference) >= distinct:
-            return False
-    return True
+        largest = max(largest, abs(difference))
+    return largest
 
 
 @njit(cache=True, nogil=True)
@@ -45,26 +49,51 @@ def _change(q, seed):
 
 
 @njit(cache=True, nogil=True)
+def answer_place(q, seed, wrapped, distinct, kept, count):
+    """
+    Return where ``keep_answer`` puts q among the first ``count`` rows of ``kept``.
+
+    Two answers are the same when every joint differs by less than ``distinct``; of two
+    same answers the one nearer the seed stays. When ``kept`` is full, q takes the place
+    of one of the two closest kept answers if it lies farther from every kept answer than
+    they lie from each other: a redundant chain's samples then spread over all its
+    families of answers instead of filling up with the first family found.
+
+    :return: (row, or -1 for none; whether q is new: a row added, or a place taken
+        more than _NEW_GROUND times farther from the others than the closest two)
+    """
+    nearest, gap = -1, np.inf
+    for other in range(count):
+        distance = _distance(q, kept[other], wrapped)
+        if distance < gap:
+            nearest, gap = other, distance
+    if gap < distinct:
+        return (nearest if _change(q, seed) < _change(kept[nearest], seed) else -1), False
+    if count < len(kept):
+        return count, True
+    closest, place = np.inf, -1
+    for first in range(count):
+        for second in range(first + 1, count):
+            distance = _distance(kept[first], kept[second], wrapped)
+            if distance < closest:
+                closest, place = distance, second
+    if gap <= closest:
+        return -1, False
+    return place, gap > _NEW_GROUND * closest
+
+
+@njit(cache=True, nogil=True)
 def keep_answer(q, q_errors, seed, wrapped, distinct, kept, kept_errors, count):
     """
-    Keep q among the first ``count`` rows of ``kept`` unless one is the same answer.
+    Keep q among the first ``count`` rows of ``kept`` where ``answer_place`` says.
 
-    Of two same answers the one nearer the seed stays. :return: the new count
+    :return: (the new count, whether q is new, see ``answer_place``)
     """
-    same = -1
-    for other in range(count):
-        if _same_answer(q, kept[other], wrapped, distinct):
-            same = other
-            break
-    if same < 0:
-        if count == len(kept):
-            return count
-        same, count = count, count + 1
-    elif _change(q, seed) >= _change(kept[same], seed):
-        return count
-    kept[same] = q
-    kept_errors[same, 0], kept_errors[same, 1] = q_errors[1], q_errors[2]
-    return count
+    place, new = answer_place(q, seed, wrapped, distinct, kept, count)
+    if place >= 0:
+        kept[place] = q
+        kept_errors[place, 0], kept_errors[place, 1] = q_errors[1], q_errors[2]
+    return max(count, place + 1), new
 
 
 @njit(cache=True, nogil=True)
@@ -74,11 +103,11 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
     Find the distinct answers of one goal by many attempts, within a time budget.
 
     Attempts run from the seed, then from the seeded random restarts of ``solve_goal``,
-    until ``budget`` seconds have passed, ``answers`` is full, or _ALL_PATIENCE attempts
-    in a row found nothing new. Each converged, collision-free answer is turned to the
-    copy of its full-turn joints nearest the seed, and kept unless an answer already
-    kept is the same (``_same_answer``), in which case the nearer of the two to the seed
-    stays (``keep_answer``). Converged answers whose spheres touch are kept apart in
+    until ``budget`` seconds have passed or _ALL_PATIENCE attempts in a row found nothing
+    new. Each converged, collision-free answer is turned to the copy of its full-turn
+    joints nearest the seed, and kept unless an answer already kept is the same, in
+    which case the nearer of the two to the seed stays; a full ``answers`` keeps its
+    answers spread (``keep_answer``). Converged answers whose spheres touch are kept apart in
     ``touching`` the same way, since the spheres' excess over the links makes some free
     branches touch: the caller's exact check decides them. Answers are not polished: on a
     redundant chain they are samples of the self-motion, as many as fit.
@@ -111,7 +140,7 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
     best, attempt_errors = np.empty(dof), np.empty(3)
     q = seed.copy()
     count, attempts, stale, touched = 0, 0, 0, 0
-    while count < len(answers) and stale < _ALL_PATIENCE:
+    while stale < _ALL_PATIENCE:
         attempt_errors[0] = np.inf
         status, _ = attempt(chain, bounds, goal_position, goal_rotation, kind, real, method,
                             max_iterations, deadline, seed, dof < 0, q, work, best,
@@ -122,13 +151,11 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
             hit = checking and collision_contact(collision, world, work[0], scratch, found)
             nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
             if not hit:
-                kept = keep_answer(q, attempt_errors, seed, wrapped, distinct, answers, errors,
-                                   count)
-                fresh, count = kept > count, kept
+                count, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct, answers,
+                                           errors, count)
             else:
-                kept = keep_answer(q, attempt_errors, seed, wrapped, distinct, touching,
-                                   touching_errors, touched)
-                fresh, touched = kept > touched, kept
+                touched, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct,
+                                             touching, touching_errors, touched)
             if fresh:
                 stale = 0
         if status == TIME_BUDGET or monotonic_seconds() > deadline:
