@@ -86,9 +86,10 @@ setup(
         # pin (pinocchio + coal): the exact mesh collision check, the benchmark's truth;
         # eaik: the UR5's analytic branches, the truth of solve_all; toppra: the reference
         # of the trajectory timing (the node's own TOPP-RA is in the kernel);
-        # example-robot-data: arms the package does not ship (bench/robot_bench.py).
+        # example-robot-data: arms the package does not ship (bench/robot_bench.py);
+        # scipy: the families of a Panda goal's answers (bench/prefer_bench.py).
         'bench': [*MAPS, 'pytracik', 'ikpy', 'roboticstoolbox-python', 'pin', 'eaik',
-                  'toppra', 'example-robot-data'],
+                  'toppra', 'example-robot-data', 'scipy'],
     },
     zip_safe=True,
     maintainer='ik_node developers',

@@ -269,6 +269,80 @@ def _all_solutions(count, log):
         f'| EAIK time per goal, mean [us] | {eaik_times.mean() * 1e6:.1f} |'])
 
 
+def _families(answers, reach):
+    """Return each answer's family: the connected parts of answers ``reach`` apart or less."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    pairs = cKDTree(answers).query_pairs(reach, p=np.inf, output_type='ndarray')
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(answers), len(answers)))
+    return connected_components(graph, directed=False)[1]
+
+
+def _panda_families(count, log, restarts=10_000, reach=0.4, budget=0.02):
+    """
+    Return the section of solve_all on the Panda against the families of 10,000 restarts.
+
+    A redundant arm's answers of one goal form continuous families (self-motion
+    manifolds, cut by the limits and by collisions). The truth: ``restarts`` random
+    seeds solved by ik_node with collision checking off (a batch; plain Newton from each
+    seed, not solve_all's search), the converged answers free by pinocchio + coal, and
+    their families by single linkage (answers within ``reach`` rad on every joint are
+    one family). A family counts as found when an answer of solve_all lies within
+    ``reach`` of one of its members.
+    """
+    config = _config('panda.yaml')
+    exact = _exact(config, 'panda.yaml')
+    chain = config.chain
+    rng = np.random.default_rng(2019)
+    targets = np.array([q for q in chain.random_configurations(rng, 3 * count)
+                        if not exact.collides(q)][:count])
+    tool = forward_kinematics(chain, targets)
+    goals = _goals(tool)
+    seeds = chain.random_configurations(rng, count)
+    plain = Solver(chain, dataclasses.replace(config.settings, max_restarts=0, prefer='first'))
+    log('solve_all families: Panda')
+    families, found, complete, times, samples = [], [], [], [], []
+    for index in range(count):
+        batch = plain.solve_batch(np.tile(goals.positions[index], (restarts, 1)),
+                                  np.tile(goals.quaternions[index], (restarts, 1)),
+                                  seeds=chain.random_configurations(rng, restarts))
+        truth = batch.positions[batch.converged]
+        truth = truth[[not exact.collides(q) for q in truth]]
+        family = _families(truth, reach) if len(truth) else np.zeros(0, int)
+        start = time.perf_counter()
+        answers = config.solver.solve_all(goals.positions[index], goals.quaternions[index],
+                                          seeds[index], budget=budget)
+        times.append(time.perf_counter() - start)
+        hit = set()
+        for q in answers.positions:
+            near = np.flatnonzero(np.abs(truth - q).max(axis=1) <= reach)
+            hit.update(family[near].tolist())
+        families.append(len(set(family.tolist())))
+        found.append(len(hit))
+        complete.append(len(hit) == families[-1])
+        samples.append(len(truth))
+    times = np.array(times)
+    return '\n'.join([
+        '### Every family of a Panda goal', '',
+        f'{count} Panda goals (tool poses of random free configurations), random seeds. '
+        f'Truth: {restarts:,} random seeds per goal solved by plain Newton (collision '
+        'checking off, no restarts), the converged answers free by pinocchio + coal on the '
+        f'meshes, grouped into families by single linkage (answers within {reach} rad on '
+        'every joint are one family: a self-motion manifold, cut by limits and '
+        f'collisions). `solve_all` (budget 20 ms, its defaults) finds a family when one of '
+        f'its answers lies within {reach} rad of a member.', '',
+        '| | value |', '| --- | ---: |',
+        f'| free answers of the restarts per goal (mean) | {np.mean(samples):.0f} |',
+        f'| families per goal (mean / max) | {np.mean(families):.2f} / {max(families)} |',
+        f'| families found by solve_all per goal (mean) | {np.mean(found):.2f} |',
+        f'| goals with every family found | {np.mean(complete):.1%} |',
+        f'| solve_all time per goal, mean / p99 / max [ms] | {times.mean() * 1e3:.2f} / '
+        f'{np.percentile(times, 99) * 1e3:.2f} / {times.max() * 1e3:.2f} |',
+        f'| goals solved within 20 ms | {np.mean(times <= 0.02):.1%} |'])
+
+
 def _measures(count, log):
     config = _config('panda.yaml')
     chain = config.chain
@@ -313,4 +387,5 @@ def run(count=500, steps=1000, log=print):
     """Run the preference benchmark; return its Markdown section."""
     warm_up()
     return '\n\n'.join([_nearness(count, log), _streams(steps, log),
-                        _all_solutions(min(count, 200), log), _measures(min(count, 200), log)])
+                        _all_solutions(min(count, 200), log),
+                        _panda_families(min(count, 50), log), _measures(min(count, 200), log)])

@@ -150,6 +150,22 @@ def test_the_kernel_check_agrees_with_a_brute_force_reference(params, rng):
     assert 0.0 < kernel_hits.mean() < 1.0
 
 
+def test_relative_poses_are_one_links_pose_in_the_others(rng):
+    config = _panda_config()
+    model = config.collision
+    links = model.pairs[rng.choice(len(model.pairs), 5, replace=False)]
+    frames = joint_frames(config.chain, config.chain.random_configurations(rng, 5))[0]
+    poses = model.link_poses(frames)
+    # Each pair at a configuration of its own, and every pair at one (the exact check's).
+    np.testing.assert_allclose(
+        model.relative_poses(frames, links),
+        [np.linalg.inv(poses[k, a]) @ poses[k, b] for k, (a, b) in enumerate(links)],
+        atol=1e-12)
+    np.testing.assert_allclose(
+        model.relative_poses(frames[0], links),
+        [np.linalg.inv(poses[0, a]) @ poses[0, b] for a, b in links], atol=1e-12)
+
+
 def test_obstacles_of_each_kind_against_a_reference(rng):
     chain = planar_chain([0.5, 0.5])
     model = model_from_spheres(None, chain, {'tool': np.array([[0.0, 0.0, 0.0, 0.05]])})

@@ -180,19 +180,19 @@ class CollisionModel:
             those of each pair's own
         """
         links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
-        if frames.ndim == 3:
-            frames = np.broadcast_to(frames, (len(links),) + frames.shape)
-        # Only the two links of each pair, from (k, dof + 1, 4, 4) carriers.
+        # Only the two links of each pair, from (dof + 1, 4, 4) carriers of one
+        # configuration (the exact check's case: a few pairs, so no copy per pair) or
+        # (k, dof + 1, 4, 4) of each pair's own.
         carriers = _with_base(frames)
-        rows = np.arange(len(links))
-        first = carriers[rows, self.link_frames[links[:, 0]] + 1] @ self.link_offsets[links[:, 0]]
-        second = carriers[rows, self.link_frames[links[:, 1]] + 1] @ \
+        rows = () if frames.ndim == 3 else (np.arange(len(links)),)
+        first = carriers[rows + (self.link_frames[links[:, 0]] + 1,)] @ \
+            self.link_offsets[links[:, 0]]
+        second = carriers[rows + (self.link_frames[links[:, 1]] + 1,)] @ \
             self.link_offsets[links[:, 1]]
         rotation = np.swapaxes(first[:, :3, :3], 1, 2)
         relative = np.zeros((len(links), 4, 4))
         relative[:, :3, :3] = rotation @ second[:, :3, :3]
-        relative[:, :3, 3] = np.einsum('kij,kj->ki', rotation,
-                                       second[:, :3, 3] - first[:, :3, 3])
+        relative[:, :3, 3:] = rotation @ (second[:, :3, 3:] - first[:, :3, 3:])
         relative[:, 3, 3] = 1.0
         return relative
 
