@@ -114,8 +114,7 @@ def _grid(positions, moments, max_velocity, max_acceleration, refine):
     A first TOPP-RA on the even grid finds where the optimal acceleration switches; with
     ``refine`` false (a jerk limit: the switch is spread out anyway) the even grid.
 
-    :return: ((nodes,) s of each grid point, (nodes,) step to the next point, the even
-        grid's steps a segment)
+    :return: ((nodes,) s of each grid point, (nodes,) step to the next point)
     """
     count, dof = positions.shape
     segments = count - 1
@@ -143,7 +142,7 @@ def _grid(positions, moments, max_velocity, max_acceleration, refine):
             steps[node] = 1.0 / (per_segment * cuts[k])
             node += 1
     fine[node], steps[node] = segments, 1.0
-    return fine, steps, per_segment
+    return fine, steps
 
 
 @njit(cache=True, nogil=True)
@@ -204,8 +203,7 @@ def time_path(positions, max_velocity, max_acceleration, max_jerk):
     for j in range(dof):
         refine = refine and max_jerk[j] <= 0.0
     moments = spline_moments(positions)
-    grid, steps, per_segment = _grid(positions, moments, max_velocity, max_acceleration,
-                                     refine)
+    grid, steps = _grid(positions, moments, max_velocity, max_acceleration, refine)
     nodes = len(grid)
     values, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), \
         np.empty((nodes, dof))
