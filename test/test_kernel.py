@@ -14,12 +14,14 @@ import sys
 import time
 
 from conftest import ALL_CHAINS, build_chain, SPATIAL_CHAINS
-from ik_node.core import (forward_kinematics, kernel, matrix_to_quaternion, METHODS, Solver,
-                          SolverSettings)
+from ik_node.core import (chain_from_urdf, forward_kinematics, kernel, matrix_to_quaternion,
+                          METHODS, Solver, SolverSettings)
+from ik_node.core.kernel.lanes import LANES
 from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
 import numba
 import numpy as np
 import pytest
+from test_urdf import SMALL
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -225,6 +227,34 @@ def test_batch_equals_single_bit_for_bit_on_any_number_of_threads(name, method, 
     # Any split of the batch gives the same answers.
     _assert_same(solver.solve_batch(positions[:5], None if orientations is None else
                                     orientations[:5], seeds[:5]), singles[:5])
+
+
+@pytest.mark.parametrize('name', ALL_CHAINS + ('prismatic',))
+def test_a_batch_in_lanes_equals_single_solves_bit_for_bit(name, rng):
+    # lm, prefer first, no collision model: the batch runs kernel.lanes, several goals an
+    # iteration; a single solve runs solve_goal. 21 goals: lanes refilled, the last idle.
+    chain = chain_from_urdf(SMALL, 'a', 'd') if name == 'prismatic' else build_chain(name)
+    settings = SolverSettings(prefer='first', max_iterations=300, max_restarts=3, timeout=10.0)
+    solver = Solver(chain, settings)
+    count = 3 * LANES - 3
+    positions, orientations = _goals(chain, rng, count)
+    positions[3] *= 10.0  # unreachable: every restart ends, the lowest-cost one is the answer
+    positions[7] *= 10.0
+    seeds = chain.random_configurations(rng, count)
+    # Every limited joint on its lower limit: the first steps release blocked joints.
+    seeds[5] = np.where(chain.limited, chain.lower, 0.0)
+    singles = [solver.solve(positions[i], None if orientations is None else orientations[i],
+                            seeds[i]) for i in range(count)]
+    assert not singles[3].converged and sum(single.converged for single in singles) > count // 2
+    threads = numba.get_num_threads()
+    try:
+        for used in sorted({1, threads}):
+            numba.set_num_threads(used)
+            _assert_same(solver.solve_batch(positions, orientations, seeds), singles)
+    finally:
+        numba.set_num_threads(threads)
+    batch = solver.solve_batch(positions, orientations, seeds)
+    assert np.array_equal(batch.preference_values, [one.preference_value for one in singles])
 
 
 @pytest.mark.parametrize('name', SPATIAL_CHAINS)

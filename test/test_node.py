@@ -874,7 +874,12 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
 
         def dropped():
             return sum(int(status_values(s)['goals_dropped']) for s in reports)
-        assert spin_until(ros_node, lambda: dropped() >= 50, 20.0), dropped()
+
+        def dropped_total():
+            return max((int(status_values(s)['goals_dropped_total']) for s in reports),
+                       default=0)
+        # A busy machine takes the flood slowly: wait for the node's own count of it.
+        assert spin_until(ros_node, lambda: dropped_total() >= 50, 90.0), dropped_total()
         assert spin_until(ros_node, lambda: blocker.done() and flood[-1].done(), 60.0)
         # The newest goals are the ones kept and answered.
         assert flood[-1].result().converged, flood[-1].result().values

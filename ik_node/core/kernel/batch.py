@@ -2,8 +2,10 @@
 Many goals in one call: ``solve_goals``, and the preference values of answers.
 
 The Python layer runs one call per thread over a slice of the goals; each goal is the
-same ``solve_goal`` call a single goal makes. Calls ``solve``, ``preferences``,
-``newton``, ``frames``, ``clock`` and ``codes``.
+same ``solve_goal`` call a single goal makes, or for the common settings (lm, ``first``,
+no collision model) the same arithmetic in lanes of several goals at once
+(``solve_lanes``). Calls ``lanes``, ``solve``, ``preferences``, ``newton``, ``frames``,
+``clock`` and ``codes``.
 """
 
 import math
@@ -12,6 +14,7 @@ from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import NOT_STARTED
 from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.lanes import lanes_apply, solve_lanes
 from ik_node.core.kernel.newton import workspace
 from ik_node.core.kernel.preferences import preference
 from ik_node.core.kernel.solve import solve_goal
@@ -60,6 +63,11 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     :param values: (count,) result: the preference value of each answer
     :param nearer: (count, n + 2) result: ``solve_goal``'s nearer touching answer of each
     """
+    if lanes_apply(collision, integer):
+        solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
+                    start_by, first_begins,
+                    (positions, status, counts, errors, contacts, values, nearer))
+        return
     for goal in range(len(seeds)):
         if (goal > 0 or not first_begins) and start_by < math.inf and \
                 monotonic_seconds() > start_by:

@@ -25,10 +25,16 @@ def project(q, lower, upper, wrapped, wrap_lower, wrap_upper):
     a limit it is turned back by 2 pi (the same pose) instead of pinned there.
     """
     for j in range(len(q)):
-        value = min(max(q[j], lower[j]), upper[j])
-        if wrapped[j] and (value < wrap_lower[j] or value > wrap_upper[j]):
-            value = wrap_lower[j] + (value - wrap_lower[j]) % TWO_PI
-        q[j] = value
+        q[j] = projected(q[j], lower[j], upper[j], wrapped[j], wrap_lower[j], wrap_upper[j])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def projected(value, lower, upper, wrapped, wrap_lower, wrap_upper):
+    """Return one joint's value brought within its limits, as ``project`` does."""
+    value = min(max(value, lower), upper)
+    if wrapped and (value < wrap_lower or value > wrap_upper):
+        value = wrap_lower + (value - wrap_lower) % TWO_PI
+    return value
 
 
 @njit(cache=True, nogil=True)
@@ -85,8 +91,14 @@ def release_blocked(q, lower, upper, delta, jacobian_rows):
     """
     blocked = False
     for j in range(len(q)):
-        if (q[j] <= lower[j] and delta[j] < 0.0) or (q[j] >= upper[j] and delta[j] > 0.0):
+        if pushed_past(q[j], lower[j], upper[j], delta[j]):
             blocked = True
             for i in range(jacobian_rows.shape[0]):
                 jacobian_rows[i, j] = 0.0
     return blocked
+
+
+@njit(cache=True, nogil=True, inline='always')
+def pushed_past(value, lower, upper, step):
+    """Tell whether a joint on a limit is stepped past it: ``release_blocked``'s test."""
+    return (value <= lower and step < 0.0) or (value >= upper and step > 0.0)

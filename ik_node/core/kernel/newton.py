@@ -25,8 +25,8 @@ kernel_cache.register()
 # 3 iterations without 1 % progress gives up early with no solve lost in the benchmark;
 # the transpose method is gradient descent, whose slow, steady progress needs a longer
 # and more lenient look.
-_STALL_ITERATIONS = 3
-_PROGRESS_FRACTION = 1e-2
+STALL_ITERATIONS = 3
+PROGRESS_FRACTION = 1e-2
 _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
@@ -82,7 +82,7 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
     if method == TRANSPOSE:
         window, fraction = _STALL_ITERATIONS_TRANSPOSE, _PROGRESS_FRACTION_TRANSPOSE
     else:
-        window, fraction = _STALL_ITERATIONS, _PROGRESS_FRACTION
+        window, fraction = STALL_ITERATIONS, PROGRESS_FRACTION
     dof = len(q)
     rows = len(residual)
     project(q, lower, upper, wrapped, wrap_lower, wrap_upper)

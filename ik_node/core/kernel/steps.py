@@ -12,9 +12,9 @@ from numba import njit
 
 kernel_cache.register()
 
-# lm's damping is _ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
+# lm's damping is ERROR_DAMPING * E + damping^2 (Sugihara 2011 uses E + w): a tenth of
 # E damps less far from the goal, which saves about a fifth of the iterations.
-_ERROR_DAMPING = 0.1
+ERROR_DAMPING = 0.1
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -106,7 +106,7 @@ def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch,
     if method == LM:
         # Sugihara (2011): damping that shrinks with the error keeps Newton's quadratic
         # convergence near a solution and stays bounded at singularities.
-        _damped_step(jacobian_rows, residual, _ERROR_DAMPING * cost + damping * damping,
+        _damped_step(jacobian_rows, residual, ERROR_DAMPING * cost + damping * damping,
                      scratch, delta)
     elif method == DLS:
         _damped_step(jacobian_rows, residual, damping * damping, scratch, delta)
