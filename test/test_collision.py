@@ -234,6 +234,28 @@ def test_answers_are_free_and_goals_with_a_free_answer_are_met(params, rng):
         np.testing.assert_array_equal(single.positions, batch.positions[index])
 
 
+@pytest.mark.parametrize('params', ['panda.yaml', 'panda_shelf.yaml', 'ur5_table.yaml'])
+def test_a_batch_in_lanes_checks_answers_as_single_solves_do(params, rng):
+    # prefer first: the batch runs in kernel lanes, each answer met checked by the spheres
+    # and those they touch left to the exact check, as a single solve does. Half the goals
+    # are poses of any configuration: some are met only in collision.
+    config = build_config({**read_parameter_file(EXAMPLES / params), 'prefer': 'first'},
+                          base_dir=EXAMPLES)
+    free_positions, free_quaternions = _free_goals(config, rng, 30)
+    tool = forward_kinematics(config.chain, config.chain.random_configurations(rng, 30))
+    positions = np.concatenate([free_positions, tool[:, :3, 3]])
+    quaternions = np.concatenate([free_quaternions, matrix_to_quaternion(tool[:, :3, :3])])
+    seeds = config.chain.random_configurations(rng, len(positions))
+    batch = config.solver.solve_batch(positions, quaternions, seeds)
+    assert batch.converged[:30].mean() >= 0.9
+    for index in range(len(positions)):
+        single = config.solver.solve(positions[index], quaternions[index], seeds[index])
+        np.testing.assert_array_equal(single.positions, batch.positions[index])
+        assert (single.reason, single.iterations, single.restarts, single.free) == (
+            batch.reasons[index], batch.iterations[index], batch.restarts[index],
+            batch.free[index])
+
+
 def test_a_goal_met_only_in_collision_names_the_pair_and_gives_no_free_answer():
     config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
     # The tool below the table top: only answers through the table meet it.

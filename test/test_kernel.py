@@ -231,7 +231,7 @@ def test_batch_equals_single_bit_for_bit_on_any_number_of_threads(name, method, 
 
 @pytest.mark.parametrize('name', ALL_CHAINS + ('prismatic',))
 def test_a_batch_in_lanes_equals_single_solves_bit_for_bit(name, rng):
-    # lm, prefer first, no collision model: the batch runs kernel.lanes, several goals an
+    # lm, prefer first: the batch runs kernel.lanes, several goals an
     # iteration; a single solve runs solve_goal. 21 goals: lanes refilled, the last idle.
     chain = chain_from_urdf(SMALL, 'a', 'd') if name == 'prismatic' else build_chain(name)
     settings = SolverSettings(prefer='first', max_iterations=300, max_restarts=3, timeout=10.0)

@@ -4,13 +4,15 @@ The point-cloud room: ``collision_cloud`` in, the cloud answers avoid swapped in
 A depth camera publishes ``sensor_msgs/PointCloud2`` at 15-30 Hz. The latest message
 waits in one slot (a newer one replaces it); a thread of this room reads and builds it
 (``clouds.cloud_points``, ``Cloud.build``: within reach, one point per voxel, the
-robot's own points removed where fresh joint_states say it stands) and swaps it into
-the robot model, so goals are never held up by a build. A bad cloud is refused with a
+robot's own points removed where fresh joint_states say it stands), at a lower
+priority than the goals' threads, and swaps it into the robot model, so goals are never
+held up by a build. A bad cloud is refused with a
 line saying why, once a second at most, and the last good one stays in force;
 ``collision_cloud_timeout`` drops a cloud that has grown too old. Statuses say which
 cloud an answer was checked against (``describe``).
 """
 
+import os
 import threading
 import time
 
@@ -30,6 +32,10 @@ __all__ = ['CloudListener', 'MARKER_PERIOD']
 MARKER_PERIOD = 1.0
 #: How often a cloud's age is checked against ``collision_cloud_timeout``, in [s].
 _EXPIRY_PERIOD = 0.1
+#: The build thread's niceness above the node's: on a busy machine the scheduler gives
+#: goals the cores first and builds clouds in what is left (weight 110 against 1024, by
+#: the kernel's table); a build that falls behind takes the newest cloud when it can.
+_BUILD_NICENESS = 10
 
 
 class CloudListener:
@@ -70,6 +76,11 @@ class CloudListener:
             self._wake.notify()
 
     def _build_loop(self):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                           os.getpriority(os.PRIO_PROCESS, 0) + _BUILD_NICENESS)
+        except (AttributeError, OSError):  # not Linux: the build keeps the node's priority
+            pass
         began = -float('inf')
         while True:
             with self._wake:

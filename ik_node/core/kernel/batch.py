@@ -2,8 +2,8 @@
 Many goals in one call: ``solve_goals``, and the preference values of answers.
 
 The Python layer runs one call per thread over a slice of the goals; each goal is the
-same ``solve_goal`` call a single goal makes, or for the common settings (lm, ``first``,
-no collision model) the same arithmetic in lanes of several goals at once
+same ``solve_goal`` call a single goal makes, or for the common settings (lm, ``first``)
+the same arithmetic in lanes of several goals at once
 (``solve_lanes``). Calls ``lanes``, ``solve``, ``preferences``, ``newton``, ``frames``,
 ``clock`` and ``codes``.
 """
@@ -63,9 +63,9 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     :param values: (count,) result: the preference value of each answer
     :param nearer: (count, n + 2) result: ``solve_goal``'s nearer touching answer of each
     """
-    if lanes_apply(collision, integer):
-        solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
-                    start_by, first_begins,
+    if lanes_apply(integer):
+        solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
+                    seeds, real, integer, start_by, first_begins,
                     (positions, status, counts, errors, contacts, values, nearer))
         return
     for goal in range(len(seeds)):

@@ -1,30 +1,36 @@
 """
 Goals in lanes: one Newton iteration of several goals at once.
 
-``solve_lanes`` is ``solve_goal`` for a batch of the common settings -- lm, ``first``,
-no collision model -- in structure-of-arrays form (``lane_math``): each step of an
-iteration runs over ``LANES`` goals in one loop, so the bookkeeping of a goal, a call
-and its arrays' reference counts is paid once a step for all of them, and the lanes'
-independent arithmetic keeps the core's units busy. A lane whose goal ends (met, or
-out of restarts or time) takes the next goal; a failed attempt restarts in its lane.
-The arithmetic is ``attempt``'s and ``solve_goal``'s, operation for operation and in the
-same order, so the answers equal a single solve's bit for bit (the batch tests hold
-it). Lane by lane: the checks that end an attempt, the limits, and the step of a lane
-whose Gram matrix Cholesky refuses (``newton_step``'s SVD). Calls ``lane_math``,
-``newton``, ``steps``, ``goals``, ``joints``, ``clock`` and ``codes``.
+``solve_lanes`` is ``solve_goal`` for a batch of the common settings (lm, ``first``) in
+structure-of-arrays form (``lane_math``): each step of an iteration runs over ``LANES``
+goals in one loop, so the bookkeeping of a goal, a call and its arrays' reference
+counts is paid once a step for all of them, and the lanes' independent arithmetic keeps
+the core's units busy. A lane whose goal ends (met, or out of restarts or time) takes
+the next goal; a failed attempt restarts in its lane. The arithmetic is ``attempt``'s
+and ``solve_goal``'s, operation for operation and in the same order, so the answers
+equal a single solve's bit for bit (the batch tests hold it). Lane by lane: the checks
+that end an attempt, the spheres' check of an answer (``_attempt_ended``), the limits,
+and the step of a lane whose Gram matrix Cholesky refuses (``newton_step``'s SVD).
+Calls ``lane_math``, ``solve``, ``newton``, ``steps``, ``collision``, ``goals``,
+``joints``, ``frames``, ``clock`` and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (CONVERGED, FIRST, GOAL_ROWS, ITERATION_LIMIT, LM,
-                                       NOT_STARTED, POSE, STALLED, TIME_BUDGET)
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
+                                       ITERATION_LIMIT, LM, NOT_STARTED, POSE, STALLED,
+                                       TIME_BUDGET)
+from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
+                                           world_views)
+from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import (projected, pushed_past, release_blocked,
                                         restart_configuration)
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
 from ik_node.core.kernel.newton import PROGRESS_FRACTION, STALL_ITERATIONS, workspace
+from ik_node.core.kernel.solve import CONTACT_PATIENCE
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
 from numba import njit
 import numpy as np
@@ -33,10 +39,9 @@ kernel_cache.register()
 
 
 @njit(cache=True, nogil=True)
-def lanes_apply(collision, integer):
+def lanes_apply(integer):
     """Tell whether ``solve_lanes`` solves goals of these settings as ``solve_goal`` does."""
-    return (integer[0] == LM and integer[4] == FIRST and len(collision[0]) == 0
-            and (len(integer) < 6 or integer[5] == 0) and (len(integer) < 7 or integer[6] == 0))
+    return integer[0] == LM and integer[4] == FIRST and (len(integer) < 6 or integer[5] == 0)
 
 
 @njit(cache=True, nogil=True)
@@ -52,8 +57,12 @@ def _begin_attempt(lane, start, limits, q, attempt_errors, progress):
 
 @njit(cache=True, nogil=True)
 def _answer(goal, code, answer, lane, iterations, restart, position_error, orientation_error,
-            seed, results):
-    """Write a goal's outcome as ``solve_goals`` writes ``solve_goal``'s, for ``first``."""
+            seed, contact, results):
+    """
+    Write a goal's outcome as ``solve_goals`` writes ``solve_goal``'s, for ``first``.
+
+    :param contact: (3,) ``solve_goal``'s contact
+    """
     positions, status, counts, errors, contacts, values, nearer = results
     largest = 0.0
     for j in range(len(seed)):
@@ -61,14 +70,110 @@ def _answer(goal, code, answer, lane, iterations, restart, position_error, orien
         largest = max(largest, abs(answer[j, lane] - seed[j]))  # first's value: joint change
     status[goal], counts[goal, 0], counts[goal, 1] = code, iterations, restart
     errors[goal, 0], errors[goal, 1] = position_error, orientation_error
-    contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = 0, 0, 1
-    values[goal] = largest
+    contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = contact[0], contact[1], contact[2]
+    values[goal] = 0.0 if code == CONTACT else largest
     nearer[goal, 0] = np.nan
 
 
 @njit(cache=True, nogil=True)
-def solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, real, integer,
-                start_by, first_begins, results):
+def _first_score(values, lane, seed):
+    """``preference``'s score of a lane's configuration for ``first``."""
+    largest, total = 0.0, 0.0
+    for j in range(len(seed)):
+        change = abs(values[j, lane] - seed[j])
+        largest, total = max(largest, change), total + change
+    return -(largest + total * 1e-6 / len(seed))
+
+
+@njit(cache=True, nogil=True)
+def _free(chain, values, lane, collision, world, scratch, one):
+    """Tell whether a lane's configuration is free by the spheres (``collision_contact``)."""
+    one_q, frames, tip, local, found = one[0], one[1], one[2], one[3], one[4]
+    for j in range(len(one_q)):
+        one_q[j] = values[j, lane]
+    placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, frames, tip, local)
+    return not collision_contact(collision, world, frames, scratch, found)
+
+
+@njit(cache=True, nogil=True)
+def _attempt_ended(lane, code, chain, seeds, integer, limits, checking, collision, world,
+                   scratch, lanes, touches, q, attempt_q, attempt_errors, progress, one,
+                   results):
+    """
+    Do what ``solve_goal`` does for ``first`` after an attempt of a lane's goal.
+
+    A free answer ends the goal; one the spheres touch is pending for the exact check
+    (``stop_at_contact``) or collided; else the attempt's best is the fallback, if free.
+    Then the goal's outcome (CONVERGED, CONTACT, COLLISION or the attempt's), or a restart.
+
+    :return: True when the lane goes on with a restart, False when its goal is done
+    """
+    goal, best_errors, fallback_cost, fallback, restart, total_iterations = \
+        lanes[0], lanes[4], lanes[5], lanes[6], lanes[7], lanes[8]
+    pairs, marks, pending_restart, pending_errors, pending_q, pending_score = touches
+    found = one[4]
+    max_restarts, random_seed = integer[2], integer[3]
+    stop_at_contact = len(integer) > 6 and integer[6] != 0
+    g = goal[lane]
+    seed, nearer = seeds[g], results[6]
+    dof = len(seed)
+    total_iterations[lane] += progress[2][lane]
+    if attempt_errors[0, lane] < best_errors[0, lane]:
+        for k in range(3):
+            best_errors[k, lane] = attempt_errors[k, lane]
+    if code == CONVERGED:
+        hit = checking and not _free(chain, attempt_q, lane, collision, world, scratch, one)
+        if hit and stop_at_contact:
+            if marks[1, lane] == 0:
+                marks[1, lane], pending_restart[lane] = 1, restart[lane]
+                pending_score[lane] = _first_score(attempt_q, lane, seed)
+                for j in range(dof):
+                    pending_q[j, lane] = attempt_q[j, lane]
+                for k in range(3):
+                    pending_errors[k, lane] = attempt_errors[k, lane]
+                pairs[2, lane], pairs[3, lane] = found[0], found[1]
+        elif hit:
+            marks[0, lane] = 1
+            pairs[0, lane], pairs[1, lane] = found[0], found[1]
+        else:
+            _answer(g, CONVERGED, attempt_q, lane, total_iterations[lane], restart[lane],
+                    attempt_errors[1, lane], attempt_errors[2, lane], seed,
+                    (pairs[0, lane], pairs[1, lane], 1), results)
+            if marks[1, lane] and pending_score[lane] > _first_score(attempt_q, lane, seed):
+                for j in range(dof):
+                    nearer[g, j] = pending_q[j, lane]
+                nearer[g, dof], nearer[g, dof + 1] = pending_errors[1, lane], \
+                    pending_errors[2, lane]
+            return False
+    elif attempt_errors[0, lane] < fallback_cost[lane] and (
+            not checking or _free(chain, attempt_q, lane, collision, world, scratch, one)):
+        fallback_cost[lane] = attempt_errors[0, lane]
+        for j in range(dof):
+            fallback[j, lane] = attempt_q[j, lane]
+        marks[2, lane] = 1
+    out_of_time = code == TIME_BUDGET or restart[lane] >= max_restarts
+    if marks[1, lane] and (out_of_time or
+                           restart[lane] - pending_restart[lane] >= CONTACT_PATIENCE):
+        _answer(g, CONTACT, pending_q, lane, total_iterations[lane], pending_restart[lane],
+                pending_errors[1, lane], pending_errors[2, lane], seed,
+                (pairs[2, lane], pairs[3, lane], marks[2, lane]), results)
+        return False
+    if out_of_time:
+        _answer(g, COLLISION if marks[0, lane] else code, fallback, lane,
+                total_iterations[lane], restart[lane], best_errors[1, lane],
+                best_errors[2, lane], seed, (pairs[0, lane], pairs[1, lane], marks[2, lane]),
+                results)
+        return False
+    restart[lane] += 1
+    start = one[5]
+    restart_configuration(random_seed, restart[lane], limits[5], limits[6], start)
+    _begin_attempt(lane, start, limits, q, attempt_errors, progress)
+    return True
+
+
+@njit(cache=True, nogil=True)
+def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternions, kind, seeds,
+                real, integer, start_by, first_begins, results):
     """
     Solve goals in ``LANES`` lanes, each goal as ``solve_goal`` does (``lanes_apply``).
 
@@ -80,7 +185,7 @@ def solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
     origins, axes, prismatic, tool = chain
     position_tolerance, orientation_tolerance, weight = real[0], real[1], real[2]
     damping, cutoff, max_joint_step, timeout = real[3], real[4], real[5], real[6]
-    max_iterations, max_restarts, random_seed = integer[1], integer[2], integer[3]
+    max_iterations = integer[1]
     lower, upper, wrapped, wrap_lower, wrap_upper = limits[0], limits[1], limits[2], \
         limits[3], limits[4]
     # The lanes' state, lane last; a lane of goal -1 is idle (its arithmetic is ignored).
@@ -104,17 +209,28 @@ def solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
     deadline, fallback_cost = np.empty(LANES), np.empty(LANES)
     attempt_errors, best_errors = np.empty((3, LANES)), np.empty((3, LANES))
     attempt_q, fallback = np.empty((dof, LANES)), np.empty((dof, LANES))
-    # One lane's step, when it is the single-goal one's.
+    # What ``solve_goal`` keeps of collisions: the last pair met and the touching answer
+    # pending for the exact check, (collided, pending, free), the pending answer's restart,
+    # errors, configuration and score.
+    touches = (np.zeros((4, LANES), dtype=np.int64), np.zeros((3, LANES), dtype=np.int64),
+               np.zeros(LANES, dtype=np.int64), np.zeros((3, LANES)), np.zeros((dof, LANES)),
+               np.zeros(LANES))
+    checking = len(collision[0]) > 0
+    collision, world = model_views(collision), world_views(world)
+    scratch_collision = collision_scratch(collision)
+    # One lane's step, when it is the single-goal one's, and its frames for the checks.
     one_q, one_delta, one_rows, one_residual = np.empty(dof), np.empty(dof), \
         np.empty((rows, dof)), np.empty(rows)
     scratch, goal_rotation, start = workspace(dof, kind)[3], np.empty((3, 3)), np.empty(dof)
+    one = (one_q, np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)),
+           np.zeros(2, dtype=np.int64), start)
     lanes = (goal, target, rotation, deadline, best_errors, fallback_cost, fallback, restart,
              total_iterations)
     taken = 0
     for lane in range(LANES):
         taken = _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeout,
-                           start_by, first_begins, limits, lanes, q, attempt_errors, progress,
-                           goal_rotation, results)
+                           start_by, first_begins, limits, lanes, touches, checking, q,
+                           attempt_errors, progress, goal_rotation, results)
     while True:
         busy = False
         for lane in range(LANES):
@@ -160,29 +276,13 @@ def solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
                     stepping[lane] = True
                     damping_squared[lane] = ERROR_DAMPING * cost + damping * damping
                     continue
-            # ``solve_goal`` after an attempt: the answer, a restart, or the fallback.
-            g = goal[lane]
-            total_iterations[lane] += iterations[lane]
-            if attempt_errors[0, lane] < best_errors[0, lane]:
-                best_errors[:, lane] = attempt_errors[:, lane]
-            if code == CONVERGED:
-                _answer(g, code, attempt_q, lane, total_iterations[lane], restart[lane],
-                        attempt_errors[1, lane], attempt_errors[2, lane], seeds[g], results)
-            else:
-                if attempt_errors[0, lane] < fallback_cost[lane]:
-                    fallback_cost[lane] = attempt_errors[0, lane]
-                    fallback[:, lane] = attempt_q[:, lane]
-                if code != TIME_BUDGET and restart[lane] < max_restarts:
-                    restart[lane] += 1
-                    restart_configuration(random_seed, restart[lane], limits[5], limits[6],
-                                          start)
-                    _begin_attempt(lane, start, limits, q, attempt_errors, progress)
-                    continue
-                _answer(g, code, fallback, lane, total_iterations[lane], restart[lane],
-                        best_errors[1, lane], best_errors[2, lane], seeds[g], results)
+            if _attempt_ended(lane, code, chain, seeds, integer, limits, checking, collision,
+                              world, scratch_collision, lanes, touches, q, attempt_q,
+                              attempt_errors, progress, one, results):
+                continue
             taken = _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds,
-                               timeout, start_by, first_begins, limits, lanes, q,
-                               attempt_errors, progress, goal_rotation, results)
+                               timeout, start_by, first_begins, limits, lanes, touches,
+                               checking, q, attempt_errors, progress, goal_rotation, results)
         # ``attempt``'s step: solved, and where a joint on a limit is pushed past it, solved
         # again without that joint (``release_blocked``), for all lanes at once; a lane
         # whose Gram matrix Cholesky refuses takes the single-goal step (the SVD).
@@ -232,8 +332,8 @@ def solve_lanes(chain, limits, goal_positions, goal_quaternions, kind, seeds, re
 
 @njit(cache=True, nogil=True)
 def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeout, start_by,
-               first_begins, limits, lanes, q, attempt_errors, progress, goal_rotation,
-               results):
+               first_begins, limits, lanes, touches, checking, q, attempt_errors, progress,
+               goal_rotation, results):
     """
     Begin the next goal in a lane, or leave it idle; return the number of goals taken.
 
@@ -270,6 +370,11 @@ def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeo
         fallback_cost[lane] = np.inf
         fallback[:, lane] = seed
         restart[lane], total_iterations[lane] = 0, 0
+        pairs, marks, pending_score = touches[0], touches[1], touches[5]
+        for k in range(4):
+            pairs[k, lane] = 0
+        marks[0, lane], marks[1, lane], marks[2, lane] = 0, 0, 0 if checking else 1
+        pending_score[lane] = -np.inf
         _begin_attempt(lane, seed, limits, q, attempt_errors, progress)
         return taken
     goal[lane] = -1

@@ -27,7 +27,7 @@ kernel_cache.register()
 
 # With ``stop_at_contact``: restarts tried after the first answer whose spheres touch,
 # for one they find free, before that answer goes to the exact check.
-_CONTACT_PATIENCE = 3
+CONTACT_PATIENCE = 3
 
 
 @njit(cache=True, nogil=True)
@@ -57,7 +57,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     end of an attempt that is free, and ``contact[2]`` says whether there was one.
     With ``stop_at_contact`` (the model has exact geometry), an answer whose spheres touch
     is the exact check's to decide: with no free answer met, the solve returns CONTACT
-    with it (after _CONTACT_PATIENCE more restarts); ``nearest`` with a free answer
+    with it (after CONTACT_PATIENCE more restarts); ``nearest`` with a free answer
     returns that, and in ``nearer`` the nearest touching answer when it is nearer still.
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
@@ -193,7 +193,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 out[:] = attempt_best
                 contact[2] = 1
         if pending and answers == 0 and (status == TIME_BUDGET or restart >= max_restarts or
-                                         restart - pending_restart >= _CONTACT_PATIENCE):
+                                         restart - pending_restart >= CONTACT_PATIENCE):
             # Taken up again, the solve goes on after the touching answer's restart, so
             # that a later one the spheres touch gets its exact check too.
             out[:] = pending_q
