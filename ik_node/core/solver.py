@@ -505,18 +505,22 @@ class Solver:
             None if orientation is None else np.atleast_2d(np.asarray(orientation, dtype=float)))
         if len(goal_positions) != 1:
             raise GoalError(f'solve_all takes one goal, got {len(goal_positions)}')
-        began = time.monotonic()
         start = self._seed_array(None if seed is None else np.asarray(seed, dtype=float), 1)[0]
         answers = np.empty((int(limit), self.chain.dof))
         errors = np.empty((int(limit), 2))
         # Answers whose spheres touch: the real geometry decides, when the model has it.
         room = int(limit) if self._exact is not None else 0
         touching, touching_errors = np.empty((room, self.chain.dof)), np.empty((room, 2))
+        search = float(budget) * (_SEARCH_SHARE if room else 1.0)
+        called = time.monotonic()
         code, count, attempts, touched = kernel.solve_all_goal(
             self.chain.kernel_arrays, self._limits, *self._model, goal_positions[0],
-            quaternions[0], kind, start, self._real, self._integer,
-            float(budget) * (_SEARCH_SHARE if room else 1.0), float(distinct), answers, errors,
-            touching, touching_errors)
+            quaternions[0], kind, start, self._real, self._integer, search, float(distinct),
+            answers, errors, touching, touching_errors)
+        # The kernel keeps its search within its share; a call that took longer compiled
+        # or loaded the kernel first, which is no part of the goal's budget.
+        returned = time.monotonic()
+        began = returned - min(returned - called, search)
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
         longest = 0.0
