@@ -296,7 +296,8 @@ def test_a_batch_begins_no_goal_after_its_start_within():
     batch = solver.solve_batch(goals, start_within=0.01)
     elapsed = time.monotonic() - start
     begun = batch.reasons != 'not_started'
-    assert 1 <= begun.sum() <= 2 * numba_threads and elapsed < 0.9
+    # lm batches run in lanes: each thread begins LANES goals at once, then one a lane.
+    assert 1 <= begun.sum() <= 2 * numba_threads * LANES and elapsed < 0.9
     assert set(batch.reasons[begun]) == {'time_budget'}
     skipped = int((~begun).sum())
     assert np.array_equal(batch.positions[~begun],

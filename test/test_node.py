@@ -860,9 +860,11 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
     from diagnostic_msgs.msg import DiagnosticArray
     from ik_node.node import QUEUE_DEPTH
     _, client = start_node()
-    # A 10 s solve on the solver thread, while the executor takes every goal that comes
+    # A 20 s solve on the solver thread, while the executor takes every goal that comes
     # and queues it.
-    assert set_parameters(ros_node, LONG_SOLVE, atomically=True)[0].successful
+    blocking = [Parameter('timeout', value=20.0) if parameter.name == 'timeout' else parameter
+                for parameter in LONG_SOLVE]
+    assert set_parameters(ros_node, blocking, atomically=True)[0].successful
     reports = []
     subscription = ros_node.create_subscription(
         DiagnosticArray, '/diagnostics', lambda array: reports.extend(
@@ -870,7 +872,13 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
     try:
         blocker = client.solve_async([5.0, 0.0])
         spin_until(ros_node, lambda: False, 1.0)
-        flood = [client.solve_async([0.5, 0.002 * index]) for index in range(QUEUE_DEPTH + 50)]
+        # In three parts: past the subscription's depth (QUEUE_DEPTH) at once, the
+        # middleware would drop the oldest before the node takes them, uncounted.
+        flood = []
+        for index in range(QUEUE_DEPTH + 50):
+            flood.append(client.solve_async([0.5, 0.002 * index]))
+            if index % 50 == 49:
+                spin_until(ros_node, lambda: False, 0.5)
 
         def dropped():
             return sum(int(status_values(s)['goals_dropped']) for s in reports)
@@ -880,9 +888,11 @@ def test_goals_past_the_queue_are_dropped_oldest_first_and_counted(start_node, r
                        default=0)
         # A busy machine takes the flood slowly: wait for the node's own count of it.
         assert spin_until(ros_node, lambda: dropped_total() >= 50, 90.0), dropped_total()
-        assert spin_until(ros_node, lambda: blocker.done() and flood[-1].done(), 60.0)
-        # The newest goals are the ones kept and answered.
+        assert spin_until(ros_node, lambda: blocker.done() and flood[-1].done(), 90.0)
+        # The newest goals are the ones kept and answered, the oldest never.
+        assert spin_until(ros_node, lambda: all(goal.done() for goal in flood[50:]), 30.0)
         assert flood[-1].result().converged, flood[-1].result().values
+        assert not any(goal.done() for goal in flood[:50])
         assert dropped() == 50
         assert int(status_values(reports[-1])['goals_dropped_total']) == 50
     finally:

@@ -11,7 +11,8 @@ The rooms, each calling only those below it (a test checks it):
 
 =============== ==========================================================================
 ``batch``       many goals in one call (``solve_goals``), preference values of answers
-``lanes``       the common batch in lanes: one iteration of several goals at once
+``lanes``       an lm batch in lanes: one iteration of several goals at once
+``lane_ends``   a lane's goal between attempts: solve_goal's bookkeeping, lane by lane
 ``lane_math``   the lanes' arithmetic: evaluate and the damped step, lane last
 ``solutions``   all the distinct answers of one goal (``solve_all_goal``)
 ``paths``       the points of a Cartesian path in order, never jumping

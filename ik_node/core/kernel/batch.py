@@ -2,10 +2,9 @@
 Many goals in one call: ``solve_goals``, and the preference values of answers.
 
 The Python layer runs one call per thread over a slice of the goals; each goal is the
-same ``solve_goal`` call a single goal makes, or for the common settings (lm, ``first``)
-the same arithmetic in lanes of several goals at once
-(``solve_lanes``). Calls ``lanes``, ``solve``, ``preferences``, ``newton``, ``frames``,
-``clock`` and ``codes``.
+same ``solve_goal`` call a single goal makes, or with lm the same arithmetic in lanes of
+several goals at once (``solve_lanes``). Calls ``lanes``, ``solve``, ``preferences``,
+``newton``, ``frames``, ``clock`` and ``codes``.
 """
 
 import math

@@ -1,36 +1,32 @@
 """
 Goals in lanes: one Newton iteration of several goals at once.
 
-``solve_lanes`` is ``solve_goal`` for a batch of the common settings (lm, ``first``) in
-structure-of-arrays form (``lane_math``): each step of an iteration runs over ``LANES``
-goals in one loop, so the bookkeeping of a goal, a call and its arrays' reference
-counts is paid once a step for all of them, and the lanes' independent arithmetic keeps
-the core's units busy. A lane whose goal ends (met, or out of restarts or time) takes
-the next goal; a failed attempt restarts in its lane. The arithmetic is ``attempt``'s
-and ``solve_goal``'s, operation for operation and in the same order, so the answers
-equal a single solve's bit for bit (the batch tests hold it). Lane by lane: the checks
-that end an attempt, the spheres' check of an answer (``_attempt_ended``), the limits,
+``solve_lanes`` is ``solve_goal`` for a batch solved by lm (any preference, collision
+model or not) in structure-of-arrays form (``lane_math``): each step of an iteration
+runs over ``LANES`` goals in one loop, so the bookkeeping of a goal, a call and its
+arrays' reference counts is paid once a step for all of them, and the lanes'
+independent arithmetic keeps the core's units busy. A lane whose goal ends takes the
+next goal; between attempts a lane's goal is ``solve_goal``'s to weigh, one lane at a
+time (``lane_ends``). The arithmetic is ``attempt``'s and ``solve_goal``'s, operation
+for operation and in the same order, so the answers equal a single solve's bit for bit
+(the batch tests hold it). Lane by lane: the checks that end an attempt, the limits,
 and the step of a lane whose Gram matrix Cholesky refuses (``newton_step``'s SVD).
-Calls ``lane_math``, ``solve``, ``newton``, ``steps``, ``collision``, ``goals``,
-``joints``, ``frames``, ``clock`` and ``codes``.
+Calls ``lane_ends``, ``lane_math``, ``newton``, ``steps``, ``collision``, ``goals``,
+``joints``, ``clock`` and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
-                                       ITERATION_LIMIT, LM, NOT_STARTED, POSE, STALLED,
-                                       TIME_BUDGET)
-from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           world_views)
-from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.codes import (CENTERED, CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM,
+                                       NOT_STARTED, POSE, STALLED, TIME_BUDGET)
+from ik_node.core.kernel.collision import collision_scratch, model_views, world_views
 from ik_node.core.kernel.goals import check_goal
-from ik_node.core.kernel.joints import (projected, pushed_past, release_blocked,
-                                        restart_configuration)
+from ik_node.core.kernel.joints import projected, pushed_past, release_blocked
+from ik_node.core.kernel.lane_ends import attempt_ended, begin_attempt
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
 from ik_node.core.kernel.newton import PROGRESS_FRACTION, STALL_ITERATIONS, workspace
-from ik_node.core.kernel.solve import CONTACT_PATIENCE
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
 from numba import njit
 import numpy as np
@@ -41,134 +37,7 @@ kernel_cache.register()
 @njit(cache=True, nogil=True)
 def lanes_apply(integer):
     """Tell whether ``solve_lanes`` solves goals of these settings as ``solve_goal`` does."""
-    return integer[0] == LM and integer[4] == FIRST and (len(integer) < 6 or integer[5] == 0)
-
-
-@njit(cache=True, nogil=True)
-def _begin_attempt(lane, start, limits, q, attempt_errors, progress):
-    """Put an attempt from ``start`` (projected, as ``attempt`` begins) into a lane."""
-    for j in range(len(start)):
-        q[j, lane] = projected(start[j], limits[0][j], limits[1][j], limits[2][j], limits[3][j],
-                               limits[4][j])
-    attempt_errors[0, lane] = np.inf
-    lowest, since, iterations = progress
-    lowest[lane], since[lane], iterations[lane] = np.inf, 0, 0
-
-
-@njit(cache=True, nogil=True)
-def _answer(goal, code, answer, lane, iterations, restart, position_error, orientation_error,
-            seed, contact, results):
-    """
-    Write a goal's outcome as ``solve_goals`` writes ``solve_goal``'s, for ``first``.
-
-    :param contact: (3,) ``solve_goal``'s contact
-    """
-    positions, status, counts, errors, contacts, values, nearer = results
-    largest = 0.0
-    for j in range(len(seed)):
-        positions[goal, j] = answer[j, lane]
-        largest = max(largest, abs(answer[j, lane] - seed[j]))  # first's value: joint change
-    status[goal], counts[goal, 0], counts[goal, 1] = code, iterations, restart
-    errors[goal, 0], errors[goal, 1] = position_error, orientation_error
-    contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = contact[0], contact[1], contact[2]
-    values[goal] = 0.0 if code == CONTACT else largest
-    nearer[goal, 0] = np.nan
-
-
-@njit(cache=True, nogil=True)
-def _first_score(values, lane, seed):
-    """``preference``'s score of a lane's configuration for ``first``."""
-    largest, total = 0.0, 0.0
-    for j in range(len(seed)):
-        change = abs(values[j, lane] - seed[j])
-        largest, total = max(largest, change), total + change
-    return -(largest + total * 1e-6 / len(seed))
-
-
-@njit(cache=True, nogil=True)
-def _free(chain, values, lane, collision, world, scratch, one):
-    """Tell whether a lane's configuration is free by the spheres (``collision_contact``)."""
-    one_q, frames, tip, local, found = one[0], one[1], one[2], one[3], one[4]
-    for j in range(len(one_q)):
-        one_q[j] = values[j, lane]
-    placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, frames, tip, local)
-    return not collision_contact(collision, world, frames, scratch, found)
-
-
-@njit(cache=True, nogil=True)
-def _attempt_ended(lane, code, chain, seeds, integer, limits, checking, collision, world,
-                   scratch, lanes, touches, q, attempt_q, attempt_errors, progress, one,
-                   results):
-    """
-    Do what ``solve_goal`` does for ``first`` after an attempt of a lane's goal.
-
-    A free answer ends the goal; one the spheres touch is pending for the exact check
-    (``stop_at_contact``) or collided; else the attempt's best is the fallback, if free.
-    Then the goal's outcome (CONVERGED, CONTACT, COLLISION or the attempt's), or a restart.
-
-    :return: True when the lane goes on with a restart, False when its goal is done
-    """
-    goal, best_errors, fallback_cost, fallback, restart, total_iterations = \
-        lanes[0], lanes[4], lanes[5], lanes[6], lanes[7], lanes[8]
-    pairs, marks, pending_restart, pending_errors, pending_q, pending_score = touches
-    found = one[4]
-    max_restarts, random_seed = integer[2], integer[3]
-    stop_at_contact = len(integer) > 6 and integer[6] != 0
-    g = goal[lane]
-    seed, nearer = seeds[g], results[6]
-    dof = len(seed)
-    total_iterations[lane] += progress[2][lane]
-    if attempt_errors[0, lane] < best_errors[0, lane]:
-        for k in range(3):
-            best_errors[k, lane] = attempt_errors[k, lane]
-    if code == CONVERGED:
-        hit = checking and not _free(chain, attempt_q, lane, collision, world, scratch, one)
-        if hit and stop_at_contact:
-            if marks[1, lane] == 0:
-                marks[1, lane], pending_restart[lane] = 1, restart[lane]
-                pending_score[lane] = _first_score(attempt_q, lane, seed)
-                for j in range(dof):
-                    pending_q[j, lane] = attempt_q[j, lane]
-                for k in range(3):
-                    pending_errors[k, lane] = attempt_errors[k, lane]
-                pairs[2, lane], pairs[3, lane] = found[0], found[1]
-        elif hit:
-            marks[0, lane] = 1
-            pairs[0, lane], pairs[1, lane] = found[0], found[1]
-        else:
-            _answer(g, CONVERGED, attempt_q, lane, total_iterations[lane], restart[lane],
-                    attempt_errors[1, lane], attempt_errors[2, lane], seed,
-                    (pairs[0, lane], pairs[1, lane], 1), results)
-            if marks[1, lane] and pending_score[lane] > _first_score(attempt_q, lane, seed):
-                for j in range(dof):
-                    nearer[g, j] = pending_q[j, lane]
-                nearer[g, dof], nearer[g, dof + 1] = pending_errors[1, lane], \
-                    pending_errors[2, lane]
-            return False
-    elif attempt_errors[0, lane] < fallback_cost[lane] and (
-            not checking or _free(chain, attempt_q, lane, collision, world, scratch, one)):
-        fallback_cost[lane] = attempt_errors[0, lane]
-        for j in range(dof):
-            fallback[j, lane] = attempt_q[j, lane]
-        marks[2, lane] = 1
-    out_of_time = code == TIME_BUDGET or restart[lane] >= max_restarts
-    if marks[1, lane] and (out_of_time or
-                           restart[lane] - pending_restart[lane] >= CONTACT_PATIENCE):
-        _answer(g, CONTACT, pending_q, lane, total_iterations[lane], pending_restart[lane],
-                pending_errors[1, lane], pending_errors[2, lane], seed,
-                (pairs[2, lane], pairs[3, lane], marks[2, lane]), results)
-        return False
-    if out_of_time:
-        _answer(g, COLLISION if marks[0, lane] else code, fallback, lane,
-                total_iterations[lane], restart[lane], best_errors[1, lane],
-                best_errors[2, lane], seed, (pairs[0, lane], pairs[1, lane], marks[2, lane]),
-                results)
-        return False
-    restart[lane] += 1
-    start = one[5]
-    restart_configuration(random_seed, restart[lane], limits[5], limits[6], start)
-    _begin_attempt(lane, start, limits, q, attempt_errors, progress)
-    return True
+    return integer[0] == LM and (len(integer) < 6 or integer[5] == 0)
 
 
 @njit(cache=True, nogil=True)
@@ -212,18 +81,32 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
     # What ``solve_goal`` keeps of collisions: the last pair met and the touching answer
     # pending for the exact check, (collided, pending, free), the pending answer's restart,
     # errors, configuration and score.
+    # and the answers met: how many, the first one's restart, the chosen one's score,
+    # value and errors (the chosen answer itself in ``fallback``, ``solve_goal``'s out).
     touches = (np.zeros((4, LANES), dtype=np.int64), np.zeros((3, LANES), dtype=np.int64),
                np.zeros(LANES, dtype=np.int64), np.zeros((3, LANES)), np.zeros((dof, LANES)),
-               np.zeros(LANES))
+               np.zeros(LANES), np.zeros(LANES, dtype=np.int64),
+               np.zeros(LANES, dtype=np.int64), np.zeros(LANES), np.zeros(LANES),
+               np.zeros((3, LANES)))
     checking = len(collision[0]) > 0
     collision, world = model_views(collision), world_views(world)
     scratch_collision = collision_scratch(collision)
     # One lane's step, when it is the single-goal one's, and its frames for the checks.
     one_q, one_delta, one_rows, one_residual = np.empty(dof), np.empty(dof), \
         np.empty((rows, dof)), np.empty(rows)
-    scratch, goal_rotation, start = workspace(dof, kind)[3], np.empty((3, 3)), np.empty(dof)
-    one = (one_q, np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)),
-           np.zeros(2, dtype=np.int64), start)
+    work = workspace(dof, kind)
+    scratch, goal_rotation = work[3], np.empty((3, 3))
+    # What polish moves answers towards: the seed, or the middle of each range relative
+    # to the range (a joint without limits has no middle and counts for nothing).
+    anchor, scale = np.zeros(dof), np.ones(dof)
+    if integer[4] == CENTERED:
+        for j in range(dof):
+            span = limits[4][j] - limits[3][j]
+            finite = math.isfinite(span) and span > 0.0
+            anchor[j] = 0.5 * (limits[3][j] + limits[4][j]) if finite else 0.0
+            scale[j] = 1.0 / span if finite else 0.0
+    one = (one_q, work, np.empty(3), np.empty(dof), np.empty(3), np.zeros(2, dtype=np.int64),
+           np.empty(dof), np.empty(dof), np.empty(dof), np.empty((3, 3)), anchor, scale)
     lanes = (goal, target, rotation, deadline, best_errors, fallback_cost, fallback, restart,
              total_iterations)
     taken = 0
@@ -276,9 +159,10 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                     stepping[lane] = True
                     damping_squared[lane] = ERROR_DAMPING * cost + damping * damping
                     continue
-            if _attempt_ended(lane, code, chain, seeds, integer, limits, checking, collision,
-                              world, scratch_collision, lanes, touches, q, attempt_q,
-                              attempt_errors, progress, one, results):
+            if attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limits,
+                             kind, checking, collision, world, scratch_collision, lanes,
+                             touches, q, jacobian_rows, attempt_q, attempt_errors, progress,
+                             one, results):
                 continue
             taken = _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds,
                                timeout, start_by, first_begins, limits, lanes, touches,
@@ -375,7 +259,9 @@ def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeo
             pairs[k, lane] = 0
         marks[0, lane], marks[1, lane], marks[2, lane] = 0, 0, 0 if checking else 1
         pending_score[lane] = -np.inf
-        _begin_attempt(lane, seed, limits, q, attempt_errors, progress)
+        touches[6][lane], touches[7][lane], touches[8][lane], touches[9][lane] = \
+            0, -1, -np.inf, 0.0
+        begin_attempt(lane, seed, limits, q, attempt_errors, progress)
         return taken
     goal[lane] = -1
     return taken
