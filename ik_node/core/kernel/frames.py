@@ -160,6 +160,19 @@ def log_map(goal, tip, out):
         _row_dot(goal, 0, tip, 0), _row_dot(goal, 0, tip, 1), _row_dot(goal, 0, tip, 2),
         _row_dot(goal, 1, tip, 0), _row_dot(goal, 1, tip, 1), _row_dot(goal, 1, tip, 2),
         _row_dot(goal, 2, tip, 0), _row_dot(goal, 2, tip, 1), _row_dot(goal, 2, tip, 2))
+    angle, x, y, z = rotation_vector(d00, d01, d02, d10, d11, d12, d20, d21, d22)
+    out[0], out[1], out[2] = x, y, z
+    return angle
+
+
+@njit(cache=True, nogil=True, inline='always')
+def rotation_vector(d00, d01, d02, d10, d11, d12, d20, d21, d22):
+    """
+    Return (angle, x, y, z): the rotation vector of delta = G R^T, from its nine entries.
+
+    ``log_map``'s arithmetic on scalars, so that the lanes (``lane_math``), which hold
+    their rotations lane last, compute it as a single solve does, bit for bit.
+    """
     sx = 0.5 * (d21 - d12)
     sy = 0.5 * (d02 - d20)
     sz = 0.5 * (d10 - d01)
@@ -176,11 +189,9 @@ def log_map(goal, tip, out):
         n2 = c2[0] * c2[0] + c2[1] * c2[1] + c2[2] * c2[2]
         column, norm = (c0, n0) if n0 >= n1 and n0 >= n2 else ((c1, n1) if n1 >= n2 else (c2, n2))
         scale = angle / math.sqrt(norm)
-        out[0], out[1], out[2] = column[0] * scale, column[1] * scale, column[2] * scale
-        return angle
+        return angle, column[0] * scale, column[1] * scale, column[2] * scale
     scale = angle / max(sine, 1e-300)
-    out[0], out[1], out[2] = sx * scale, sy * scale, sz * scale
-    return angle
+    return angle, sx * scale, sy * scale, sz * scale
 
 
 @njit(cache=True, nogil=True)

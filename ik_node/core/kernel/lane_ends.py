@@ -9,12 +9,13 @@ Calls ``preferences``, ``solve``, ``collision``, ``joints``, ``frames`` and ``co
 """
 
 from ik_node.core import kernel_cache
-from ik_node.core.kernel.codes import (CENTERED, COLLISION, CONTACT, CONVERGED, FIRST,
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST,
                                        GOAL_ROWS, NEAREST, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_contact
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.joints import nearest_copy, projected
-from ik_node.core.kernel.preferences import enough_answers, polish, preference, restart_start
+from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
+                                             restart_start)
 from ik_node.core.kernel.solve import CONTACT_PATIENCE
 from numba import njit
 import numpy as np
@@ -112,8 +113,7 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
             for i in range(3):
                 for j in range(3):
                     one_rotation[i, j] = rotation[i, j, lane]
-            if prefer != CENTERED:
-                anchor[:] = seed
+            polish_target(prefer, seed, chain_lower, chain_upper, anchor, scale)
             polish(chain, (lower, upper, wrapped, chain_lower, chain_upper), goal_positions[g],
                    one_rotation, kind, real, method, deadline[lane], prefer, anchor, scale,
                    one_q, work, one_errors)

@@ -6,14 +6,15 @@ the arithmetic of ``frames``, ``newton.evaluate`` and ``steps`` operation for op
 so that a lane's numbers are a single solve's bit for bit. numba's LLVM unrolls these
 8-long loops rather than emit vector instructions (its SLP vectorizer is off, and a
 loop of unknown length pays alias checks that cost more than 8 lanes save): the gain
-is in amortized overhead and independent work in flight, not SIMD. Calls ``codes``
-only.
+is in amortized overhead and independent work in flight, not SIMD. Calls ``frames``
+(the log map's scalar arithmetic) and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.codes import PLANAR, POSE
+from ik_node.core.kernel.frames import rotation_vector
 from numba import njit
 
 kernel_cache.register()
@@ -156,30 +157,10 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
                + rotation[2, 2, lane] * tip[1, 2, lane])
         d22 = (rotation[2, 0, lane] * tip[2, 0, lane] + rotation[2, 1, lane] * tip[2, 1, lane]
                + rotation[2, 2, lane] * tip[2, 2, lane])
-        sx = 0.5 * (d21 - d12)
-        sy = 0.5 * (d02 - d20)
-        sz = 0.5 * (d10 - d01)
-        sine = math.sqrt(sx * sx + sy * sy + sz * sz)
-        cosine = 0.5 * (d00 + d11 + d22 - 1.0)
-        angle = math.atan2(sine, cosine)
-        if sine < 1e-6 and cosine < 0.0:
-            # The largest column of delta + I = 2 a a^T is the axis (up to sign).
-            n0 = (d00 + 1.0) * (d00 + 1.0) + d10 * d10 + d20 * d20
-            n1 = d01 * d01 + (d11 + 1.0) * (d11 + 1.0) + d21 * d21
-            n2 = d02 * d02 + d12 * d12 + (d22 + 1.0) * (d22 + 1.0)
-            if n0 >= n1 and n0 >= n2:
-                ax, ay, az, norm = d00 + 1.0, d10, d20, n0
-            elif n1 >= n2:
-                ax, ay, az, norm = d01, d11 + 1.0, d21, n1
-            else:
-                ax, ay, az, norm = d02, d12, d22 + 1.0, n2
-            scale = angle / math.sqrt(norm)
-        else:
-            ax, ay, az = sx, sy, sz
-            scale = angle / max(sine, 1e-300)
-        residual[3, lane] = ax * scale * weight
-        residual[4, lane] = ay * scale * weight
-        residual[5, lane] = az * scale * weight
+        angle, x, y, z = rotation_vector(d00, d01, d02, d10, d11, d12, d20, d21, d22)
+        residual[3, lane] = x * weight
+        residual[4, lane] = y * weight
+        residual[5, lane] = z * weight
         errors[0, lane] = 0.5 * (squared + (weight * angle) ** 2)
         errors[2, lane] = angle
 

@@ -19,7 +19,7 @@ import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (CENTERED, CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM,
+from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM,
                                        NOT_STARTED, POSE, STALLED, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_scratch, model_views, world_views
 from ik_node.core.kernel.goals import check_goal
@@ -96,15 +96,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
         np.empty((rows, dof)), np.empty(rows)
     work = workspace(dof, kind)
     scratch, goal_rotation = work[3], np.empty((3, 3))
-    # What polish moves answers towards: the seed, or the middle of each range relative
-    # to the range (a joint without limits has no middle and counts for nothing).
-    anchor, scale = np.zeros(dof), np.ones(dof)
-    if integer[4] == CENTERED:
-        for j in range(dof):
-            span = limits[4][j] - limits[3][j]
-            finite = math.isfinite(span) and span > 0.0
-            anchor[j] = 0.5 * (limits[3][j] + limits[4][j]) if finite else 0.0
-            scale[j] = 1.0 / span if finite else 0.0
+    anchor, scale = np.empty(dof), np.empty(dof)  # polish's, per answer (lane_ends)
     one = (one_q, work, np.empty(3), np.empty(dof), np.empty(3), np.zeros(2, dtype=np.int64),
            np.empty(dof), np.empty(dof), np.empty(dof), np.empty((3, 3)), anchor, scale)
     lanes = (goal, target, rotation, deadline, best_errors, fallback_cost, fallback, restart,

@@ -305,6 +305,24 @@ def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value)
 
 
 @njit(cache=True, nogil=True)
+def polish_target(prefer, seed, lower, upper, anchor, scale):
+    """
+    Write what ``polish`` moves an answer towards: ``anchor`` and ``scale`` (n,).
+
+    The seed, or for ``centered`` the middle of each range, relative to the range (a
+    joint without limits has no middle and counts for nothing).
+    """
+    for j in range(len(seed)):
+        if prefer != CENTERED:
+            anchor[j], scale[j] = seed[j], 1.0
+            continue
+        span = upper[j] - lower[j]
+        finite = math.isfinite(span) and span > 0.0
+        anchor[j] = 0.5 * (lower[j] + upper[j]) if finite else 0.0
+        scale[j] = 1.0 / span if finite else 0.0
+
+
+@njit(cache=True, nogil=True)
 def restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
                   chosen_value, low, high, q):
     """Write restart ``restart``'s start into q: near the seed first for ``nearest``."""

@@ -7,19 +7,18 @@ a choice of what J^-1 means. Calls ``preferences``, ``newton``, ``collision``,
 ``goals``, ``joints``, ``frames``, ``clock`` and ``codes``.
 """
 
-import math
-
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (CENTERED, COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
-                                       NEAREST, TIME_BUDGET)
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
+                                       TIME_BUDGET)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
                                            world_views)
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy
 from ik_node.core.kernel.newton import attempt, workspace
-from ik_node.core.kernel.preferences import enough_answers, polish, preference, restart_start
+from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
+                                             restart_start)
 from numba import njit
 import numpy as np
 
@@ -110,17 +109,10 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     best_errors = np.array([np.inf, 0.0, 0.0])
     attempt_best, attempt_errors, answer_errors = np.empty(dof), np.empty(3), np.empty(3)
     low, high = np.empty(dof), np.empty(dof)
-    # What polish moves answers towards: the seed, or the middle of each range relative
-    # to the range (a joint without limits has no middle and counts for nothing).
     polishing = prefer != FIRST and dof > GOAL_ROWS[kind]
-    anchor, scale = seed.copy(), np.ones(dof)
+    anchor, scale = np.empty(dof), np.empty(dof)
+    polish_target(prefer, seed, chain_lower, chain_upper, anchor, scale)
     unpolished, unpolished_errors = np.empty(dof), np.empty(3)
-    if prefer == CENTERED:
-        for j in range(dof):
-            span = chain_upper[j] - chain_lower[j]
-            finite = math.isfinite(span) and span > 0.0
-            anchor[j] = 0.5 * (chain_lower[j] + chain_upper[j]) if finite else 0.0
-            scale[j] = 1.0 / span if finite else 0.0
     q = seed.copy()
     out[:] = seed
     contact[0], contact[1], contact[2] = 0, 0, 0 if checking else 1
