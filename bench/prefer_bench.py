@@ -65,6 +65,13 @@ def _goals(tool):
     return Goals(tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3]), tool[:, :3, :3], {})
 
 
+def _free_goals(chain, free, rng, count):
+    """Return (tool frames, goals, seeds) of random configurations ``free`` accepts."""
+    targets = np.array([q for q in chain.random_configurations(rng, 3 * count) if free(q)][:count])
+    tool = forward_kinematics(chain, targets)
+    return tool, _goals(tool), chain.random_configurations(rng, count)
+
+
 def _offset_goals(config, exact, count, rng):
     """Return (seeds, known answers): a free seed, and a free answer within 0.05-1 rad."""
     chain = config.chain
@@ -218,11 +225,7 @@ def _all_solutions(count, log):
     if robot is None:
         return '### Every solution of a goal\n\nNot run: eaik is not installed (bench extra).'
     rng = np.random.default_rng(2017)
-    targets = np.array([q for q in chain.random_configurations(rng, 3 * count)
-                        if not exact.collides(q)][:count])
-    tool = forward_kinematics(chain, targets)
-    goals = _goals(tool)
-    seeds = chain.random_configurations(rng, count)
+    tool, goals, seeds = _free_goals(chain, lambda q: not exact.collides(q), rng, count)
     solver = config.solver
     wrapped = chain.upper - chain.lower >= 2 * math.pi
     log('all solutions: UR5')
@@ -296,11 +299,7 @@ def _panda_families(count, log, restarts=10_000, reach=0.4, budget=0.02):
     exact = _exact(config, 'panda.yaml')
     chain = config.chain
     rng = np.random.default_rng(2019)
-    targets = np.array([q for q in chain.random_configurations(rng, 3 * count)
-                        if not exact.collides(q)][:count])
-    tool = forward_kinematics(chain, targets)
-    goals = _goals(tool)
-    seeds = chain.random_configurations(rng, count)
+    _, goals, seeds = _free_goals(chain, lambda q: not exact.collides(q), rng, count)
     plain = Solver(chain, dataclasses.replace(config.settings, max_restarts=0, prefer='first'))
     log('solve_all families: Panda')
     families, found, complete, times, samples = [], [], [], [], []
@@ -347,11 +346,7 @@ def _measures(count, log):
     config = _config('panda.yaml')
     chain = config.chain
     rng = np.random.default_rng(2018)
-    targets = np.array([q for q in chain.random_configurations(rng, 3 * count)
-                        if _free(config, q)[0]][:count])
-    tool = forward_kinematics(chain, targets)
-    goals = _goals(tool)
-    seeds = chain.random_configurations(rng, count)
+    _, goals, seeds = _free_goals(chain, lambda q: _free(config, q)[0], rng, count)
     bench_chain = _bench_chain('Panda', config)
     log('preferences: Panda')
     lines = ['### What the preferences buy on the Panda', '',

@@ -205,6 +205,17 @@ def _assert_same(batch, singles):
         assert batch.orientation_error[index] == single.orientation_error
 
 
+def _assert_same_on_every_thread_count(solver, positions, orientations, seeds, singles):
+    """Assert that a batch on one thread and on every thread equals the single solves."""
+    threads = numba.get_num_threads()
+    try:
+        for count in sorted({1, threads}):
+            numba.set_num_threads(count)
+            _assert_same(solver.solve_batch(positions, orientations, seeds), singles)
+    finally:
+        numba.set_num_threads(threads)
+
+
 @pytest.mark.parametrize('method', METHODS)
 @pytest.mark.parametrize('name', ALL_CHAINS)
 def test_batch_equals_single_bit_for_bit_on_any_number_of_threads(name, method, rng):
@@ -217,13 +228,7 @@ def test_batch_equals_single_bit_for_bit_on_any_number_of_threads(name, method, 
     seeds = chain.random_configurations(rng, 12)
     singles = [solver.solve(positions[i], None if orientations is None else orientations[i],
                             seeds[i]) for i in range(12)]
-    threads = numba.get_num_threads()
-    try:
-        for count in sorted({1, threads}):
-            numba.set_num_threads(count)
-            _assert_same(solver.solve_batch(positions, orientations, seeds), singles)
-    finally:
-        numba.set_num_threads(threads)
+    _assert_same_on_every_thread_count(solver, positions, orientations, seeds, singles)
     # Any split of the batch gives the same answers.
     _assert_same(solver.solve_batch(positions[:5], None if orientations is None else
                                     orientations[:5], seeds[:5]), singles[:5])
@@ -246,13 +251,7 @@ def test_a_batch_in_lanes_equals_single_solves_bit_for_bit(name, rng):
     singles = [solver.solve(positions[i], None if orientations is None else orientations[i],
                             seeds[i]) for i in range(count)]
     assert not singles[3].converged and sum(single.converged for single in singles) > count // 2
-    threads = numba.get_num_threads()
-    try:
-        for used in sorted({1, threads}):
-            numba.set_num_threads(used)
-            _assert_same(solver.solve_batch(positions, orientations, seeds), singles)
-    finally:
-        numba.set_num_threads(threads)
+    _assert_same_on_every_thread_count(solver, positions, orientations, seeds, singles)
     batch = solver.solve_batch(positions, orientations, seeds)
     assert np.array_equal(batch.preference_values, [one.preference_value for one in singles])
 
