@@ -54,7 +54,7 @@ def box_surface(obstacle, spacing=SPACING):
 def _queries(centres, starts, header, points, radius):
     hits = 0
     for row in range(points.shape[0]):
-        hits += clouds.cloud_touches(centres, starts, header, points[row], radius)
+        hits += clouds.cloud_touches(centres, starts, header, points, row, radius)
     return hits
 
 

@@ -133,7 +133,7 @@ def test_the_query_finds_exactly_the_points_a_brute_force_finds(rng):
     for _ in range(2000):
         point, radius = rng.uniform(-1.1, 1.1, 3) * [1.0, 1.0, 0.3], rng.uniform(0.0, 0.1)
         truth = np.any(np.linalg.norm(centres - point, axis=1) < radius + header[7])
-        assert clouds.cloud_touches(centres, starts, header, point, radius) == truth
+        assert clouds.cloud_touches(centres, starts, header, point[None], 0, radius) == truth
 
 
 def test_a_cloud_keeps_one_point_a_voxel_within_reach_and_drops_the_robot(rng):

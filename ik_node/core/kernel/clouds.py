@@ -142,38 +142,42 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding,
 
 
 @njit(cache=True, nogil=True, inline='always')
-def near_cloud_box(header, point, radius):
-    """Tell whether a sphere meets the box of the cloud's centres, grown by the inflation."""
+def near_cloud_box(header, points, row, radius):
+    """Tell whether a sphere at ``points[row]`` meets the centres' box, grown by the inflation."""
     reach = radius + header[7]
     gap = 0.0
     for axis in range(3):
-        below = header[8 + axis] - point[axis]
-        above = point[axis] - header[11 + axis]
-        outside = max(below, above, 0.0)
+        outside = max(header[8 + axis] - points[row, axis], points[row, axis] - header[11 + axis],
+                      0.0)
         gap += outside * outside
     return gap < reach * reach
 
 
-@njit(cache=True, nogil=True)
-def cloud_touches(centres, starts, header, point, radius):
-    """Tell whether any point of the cloud lies within ``radius`` of ``point``."""
+@njit(cache=True, nogil=True, _nrt=False)
+def cloud_touches(centres, starts, header, points, row, radius):
+    """Tell whether any point of the cloud lies within ``radius`` of ``points[row]``."""
     reach = radius + header[7]
     cell = header[3]
     cells = int(header[4])
-    first, last = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
-    for axis in range(3):
-        first[axis] = max(0, int(math.floor((point[axis] - reach - header[axis]) / cell)))
-        last[axis] = min(cells - 1, int(math.floor((point[axis] + reach - header[axis]) / cell)))
-        if first[axis] > last[axis]:
-            return False
+    x, y, z = points[row, 0], points[row, 1], points[row, 2]
+    # The cells the sphere's box meets, clipped to the grid: scalars, so that a query
+    # allocates nothing.
+    first_x = max(0, int(math.floor((x - reach - header[0]) / cell)))
+    last_x = min(cells - 1, int(math.floor((x + reach - header[0]) / cell)))
+    first_y = max(0, int(math.floor((y - reach - header[1]) / cell)))
+    last_y = min(cells - 1, int(math.floor((y + reach - header[1]) / cell)))
+    first_z = max(0, int(math.floor((z - reach - header[2]) / cell)))
+    last_z = min(cells - 1, int(math.floor((z + reach - header[2]) / cell)))
+    if first_x > last_x or first_y > last_y or first_z > last_z:
+        return False
     squared = reach * reach
-    for k in range(first[2], last[2] + 1):
-        for j in range(first[1], last[1] + 1):
-            row = (k * cells + j) * cells
-            for index in range(starts[row + first[0]], starts[row + last[0] + 1]):
-                dx = centres[index, 0] - point[0]
-                dy = centres[index, 1] - point[1]
-                dz = centres[index, 2] - point[2]
+    for k in range(first_z, last_z + 1):
+        for j in range(first_y, last_y + 1):
+            row_start = (k * cells + j) * cells
+            for index in range(starts[row_start + first_x], starts[row_start + last_x + 1]):
+                dx = centres[index, 0] - x
+                dy = centres[index, 1] - y
+                dz = centres[index, 2] - z
                 if dx * dx + dy * dy + dz * dz < squared:
                     return True
     return False

@@ -68,16 +68,22 @@ def world_views(world):
             primitives[:, 4, 0], centres, starts, header)
 
 
+# The checks allocate nothing, so they run without numba's reference counts
+# (``_nrt=False``): each array a function names, a tuple's member or a row taken as a
+# view, otherwise costs an atomic increment and decrement, and those were 40 % of a self
+# check's time. Rows are indexed in place (``points[row, axis]``), not taken as views.
+
+
 @njit(cache=True, nogil=True, inline='always')
-def _place(frames, frame, point, out):
-    """Write ``point`` of the carrying ``frame`` (a joint index, -1: the base) in the base."""
+def _place(frames, frame, source, row, out, out_row):
+    """Write ``source[row]``, in the carrying ``frame`` (-1: the base), in the base."""
+    x, y, z = source[row, 0], source[row, 1], source[row, 2]
     if frame < 0:
-        out[0], out[1], out[2] = point[0], point[1], point[2]
+        out[out_row, 0], out[out_row, 1], out[out_row, 2] = x, y, z
         return
-    f = frames[frame]
-    for row in range(3):
-        out[row] = f[row, 0] * point[0] + f[row, 1] * point[1] + f[row, 2] * point[2] + \
-            f[row, 3]
+    for axis in range(3):
+        out[out_row, axis] = frames[frame, axis, 0] * x + frames[frame, axis, 1] * y + \
+            frames[frame, axis, 2] * z + frames[frame, axis, 3]
 
 
 @njit(cache=True, nogil=True)
@@ -99,7 +105,7 @@ def _ensure_placed(collision, frames, link, scratch):
         return
     link_frames, group_start, groups = collision[3], collision[6], collision[7]
     for group in range(group_start[link], group_start[link + 1]):
-        _place(frames, link_frames[link], groups[group], placed_groups[group])
+        _place(frames, link_frames[link], groups, group, placed_groups, group)
         group_ready[group] = False
     ready[link] = True
 
@@ -112,39 +118,53 @@ def _ensure_group_placed(collision, frames, link, group, scratch):
         return
     centers, link_frames, group_spheres = collision[0], collision[3], collision[8]
     for sphere in range(group_spheres[group], group_spheres[group + 1]):
-        _place(frames, link_frames[link], centers[sphere], placed[sphere])
+        _place(frames, link_frames[link], centers, sphere, placed, sphere)
     group_ready[group] = True
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _apart(p, q, reach):
-    """Tell whether two points are at least ``reach`` apart."""
-    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+def _apart(p, i, q, j, reach):
+    """Tell whether points ``p[i]`` and ``q[j]`` are at least ``reach`` apart."""
+    dx, dy, dz = p[i, 0] - q[j, 0], p[i, 1] - q[j, 1], p[i, 2] - q[j, 2]
     return dx * dx + dy * dy + dz * dz >= reach * reach
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _obstacle_gap_squared(world, index, point):
-    """Return the squared distance from ``point`` to obstacle ``index`` (0 inside it)."""
-    kind, frame, half = world[0][index], world[1][index], world[2][index]
-    dx, dy, dz = point[0] - frame[0, 3], point[1] - frame[1, 3], point[2] - frame[2, 3]
+def _obstacle_gap_squared(world, index, points, row):
+    """Return the squared distance from ``points[row]`` to obstacle ``index`` (0 inside it)."""
+    kind, frames, half = world[0][index], world[1], world[2]
+    dx = points[row, 0] - frames[index, 0, 3]
+    dy = points[row, 1] - frames[index, 1, 3]
+    dz = points[row, 2] - frames[index, 2, 3]
     if kind == 1:
-        return max(math.sqrt(dx * dx + dy * dy + dz * dz) - half[0], 0.0) ** 2
+        return max(math.sqrt(dx * dx + dy * dy + dz * dz) - half[index, 0], 0.0) ** 2
     # The point in the obstacle's frame: R^T (p - c).
-    x = frame[0, 0] * dx + frame[1, 0] * dy + frame[2, 0] * dz
-    y = frame[0, 1] * dx + frame[1, 1] * dy + frame[2, 1] * dz
-    z = frame[0, 2] * dx + frame[1, 2] * dy + frame[2, 2] * dz
+    x = frames[index, 0, 0] * dx + frames[index, 1, 0] * dy + frames[index, 2, 0] * dz
+    y = frames[index, 0, 1] * dx + frames[index, 1, 1] * dy + frames[index, 2, 1] * dz
+    z = frames[index, 0, 2] * dx + frames[index, 1, 2] * dy + frames[index, 2, 2] * dz
     if kind == 0:
-        gx = max(abs(x) - half[0], 0.0)
-        gy = max(abs(y) - half[1], 0.0)
-        gz = max(abs(z) - half[2], 0.0)
+        gx = max(abs(x) - half[index, 0], 0.0)
+        gy = max(abs(y) - half[index, 1], 0.0)
+        gz = max(abs(z) - half[index, 2], 0.0)
         return gx * gx + gy * gy + gz * gz
-    radial = max(math.sqrt(x * x + y * y) - half[0], 0.0)
-    axial = max(abs(z) - half[1], 0.0)
+    radial = max(math.sqrt(x * x + y * y) - half[index, 0], 0.0)
+    axial = max(abs(z) - half[index, 1], 0.0)
     return radial * radial + axial * axial
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
+def _link_meets_obstacle(world, index, placed_bounds, link, radius):
+    """Tell whether link ``link``'s bounding sphere meets obstacle ``index``."""
+    frames, bounding = world[1], world[3]
+    dx = placed_bounds[link, 0] - frames[index, 0, 3]
+    dy = placed_bounds[link, 1] - frames[index, 1, 3]
+    dz = placed_bounds[link, 2] - frames[index, 2, 3]
+    reach = radius + bounding[index]
+    return dx * dx + dy * dy + dz * dz < reach * reach and \
+        _obstacle_gap_squared(world, index, placed_bounds, link) < radius * radius
+
+
+@njit(cache=True, nogil=True, _nrt=False)
 def _links_touch(collision, frames, a, b, scratch):
     """
     Tell whether any sphere of link a overlaps any sphere of link b.
@@ -159,26 +179,26 @@ def _links_touch(collision, frames, a, b, scratch):
     _ensure_placed(collision, frames, a, scratch)
     placed_b = False
     for ga in range(group_start[a], group_start[a + 1]):
-        if _apart(placed_groups[ga], placed_bounds[b], groups[ga, 3] + bounds[b, 3]):
+        if _apart(placed_groups, ga, placed_bounds, b, groups[ga, 3] + bounds[b, 3]):
             continue
         if not placed_b:
             _ensure_placed(collision, frames, b, scratch)
             placed_b = True
         for gb in range(group_start[b], group_start[b + 1]):
-            if _apart(placed_groups[ga], placed_groups[gb], groups[ga, 3] + groups[gb, 3]):
+            if _apart(placed_groups, ga, placed_groups, gb, groups[ga, 3] + groups[gb, 3]):
                 continue
             _ensure_group_placed(collision, frames, a, ga, scratch)
             _ensure_group_placed(collision, frames, b, gb, scratch)
             for i in range(group_spheres[ga], group_spheres[ga + 1]):
-                if _apart(placed[i], placed_groups[gb], radii[i] + groups[gb, 3]):
+                if _apart(placed, i, placed_groups, gb, radii[i] + groups[gb, 3]):
                     continue
                 for j in range(group_spheres[gb], group_spheres[gb + 1]):
-                    if not _apart(placed[i], placed[j], radii[i] + radii[j]):
+                    if not _apart(placed, i, placed, j, radii[i] + radii[j]):
                         return True
     return False
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def collision_contact(collision, world, frames, scratch, contact):
     """
     Tell whether the robot, with joint frames ``frames``, collides with itself or the world.
@@ -200,11 +220,11 @@ def collision_contact(collision, world, frames, scratch, contact):
     placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
     links = len(link_frames)
     for link in range(links):
-        _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+        _place(frames, link_frames[link], bounds, link, placed_bounds, link)
         ready[link] = False
     for pair in range(len(pairs) // 2):
         a, b = pairs[2 * pair], pairs[2 * pair + 1]
-        if _apart(placed_bounds[a], placed_bounds[b], bounds[a, 3] + bounds[b, 3]):
+        if _apart(placed_bounds, a, placed_bounds, b, bounds[a, 3] + bounds[b, 3]):
             continue
         if _links_touch(collision, frames, a, b, scratch):
             contact[0], contact[1] = a, b
@@ -213,19 +233,16 @@ def collision_contact(collision, world, frames, scratch, contact):
         if link_frames[link] < 0:
             continue
         for index in range(len(world[0])):
-            if _apart(placed_bounds[link], world[1][index][:, 3],
-                      bounds[link, 3] + world[3][index]) or \
-                    _obstacle_gap_squared(world, index, placed_bounds[link]) >= \
-                    bounds[link, 3] ** 2:
+            if not _link_meets_obstacle(world, index, placed_bounds, link, bounds[link, 3]):
                 continue
             _ensure_placed(collision, frames, link, scratch)
             for group in range(group_start[link], group_start[link + 1]):
-                if _obstacle_gap_squared(world, index, placed_groups[group]) >= \
+                if _obstacle_gap_squared(world, index, placed_groups, group) >= \
                         groups[group, 3] ** 2:
                     continue
                 _ensure_group_placed(collision, frames, link, group, scratch)
                 for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                    if _obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
                         contact[0], contact[1] = link, -1 - index
                         return True
     if not len(world[4]):
@@ -237,7 +254,7 @@ def collision_contact(collision, world, frames, scratch, contact):
     return False
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _cloud_contact(collision, world, frames, scratch, first):
     """
     Return the first moving link from ``first`` on with a cloud point within a sphere, or -1.
@@ -254,16 +271,16 @@ def _cloud_contact(collision, world, frames, scratch, first):
     placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
     for link in range(first, len(link_frames)):
         if link_frames[link] < 0 or \
-                not near_cloud_box(header, placed_bounds[link], bounds[link, 3]):
+                not near_cloud_box(header, placed_bounds, link, bounds[link, 3]):
             continue
         _ensure_placed(collision, frames, link, scratch)
         for group in range(group_start[link], group_start[link + 1]):
-            if not cloud_touches(centres, starts, header, placed_groups[group],
+            if not cloud_touches(centres, starts, header, placed_groups, group,
                                  groups[group, 3]):
                 continue
             _ensure_group_placed(collision, frames, link, group, scratch)
             for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                if cloud_touches(centres, starts, header, placed[sphere], radii[sphere]):
+                if cloud_touches(centres, starts, header, placed, sphere, radii[sphere]):
                     return link
     return -1
 
@@ -281,7 +298,7 @@ def pair_contacts(chain, packed, positions, touching):
     for row in range(len(positions)):
         placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
         for link in range(len(link_frames)):
-            _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+            _place(frames, link_frames[link], bounds, link, placed_bounds, link)
             ready[link] = False
         for pair in range(len(pairs) // 2):
             touching[row, pair] = _links_touch(collision, frames, pairs[2 * pair],
@@ -310,7 +327,7 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     group_start, groups, group_spheres = collision[6], collision[7], collision[8]
     placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
     for link in range(len(link_frames)):
-        _place(frames, link_frames[link], bounds[link], placed_bounds[link])
+        _place(frames, link_frames[link], bounds, link, placed_bounds, link)
         ready[link] = False
     for pair in range(len(pairs) // 2):
         pairs_touching[pair] = _links_touch(collision, frames, pairs[2 * pair],
@@ -318,21 +335,18 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     for link in range(len(link_frames)):
         for index in range(len(world[0])):
             obstacles_touching[link, index] = False
-            if link_frames[link] < 0 or _apart(
-                    placed_bounds[link], world[1][index][:, 3],
-                    bounds[link, 3] + world[3][index]) or \
-                    _obstacle_gap_squared(world, index, placed_bounds[link]) >= \
-                    bounds[link, 3] ** 2:
+            if link_frames[link] < 0 or not _link_meets_obstacle(
+                    world, index, placed_bounds, link, bounds[link, 3]):
                 continue
             _ensure_placed(collision, frames, link, scratch)
             for group in range(group_start[link], group_start[link + 1]):
                 if obstacles_touching[link, index] or \
-                        _obstacle_gap_squared(world, index, placed_groups[group]) >= \
+                        _obstacle_gap_squared(world, index, placed_groups, group) >= \
                         groups[group, 3] ** 2:
                     continue
                 _ensure_group_placed(collision, frames, link, group, scratch)
                 for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if _obstacle_gap_squared(world, index, placed[sphere]) < radii[sphere] ** 2:
+                    if _obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
                         obstacles_touching[link, index] = True
                         break
     for link in range(len(link_frames)):
@@ -375,5 +389,5 @@ def placed_spheres(chain, packed, q, out):
     centers, radii, start, link_frames = collision[0], collision[1], collision[2], collision[3]
     for link in range(len(link_frames)):
         for sphere in range(start[link], start[link + 1]):
-            _place(frames, link_frames[link], centers[sphere], out[sphere])
+            _place(frames, link_frames[link], centers, sphere, out, sphere)
             out[sphere, 3] = radii[sphere]

@@ -31,7 +31,7 @@ _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
              jacobian_rows, residual):
     """
@@ -55,7 +55,7 @@ def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, 
     return 0.5 * (squared + (weight * angle) ** 2), math.sqrt(squared), angle
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
             deadline, anchor, hold, q, work, best, best_errors):
     """
@@ -96,10 +96,12 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
         if cost < best_errors[0]:
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
-            best[:] = q
+            for j in range(dof):  # not best[:] = q: a slice's copy needs the counts
+                best[j] = q[j]
         if position_error < position_tolerance and (
                 kind != POSE or orientation_error < orientation_tolerance):
-            best[:] = q
+            for j in range(dof):
+                best[j] = q[j]
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
             return CONVERGED, iterations

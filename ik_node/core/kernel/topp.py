@@ -53,7 +53,7 @@ def spline_moments(positions):
     return moments
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def spline(positions, moments, grid, values, first, second):
     """
     Write q, q' and q'' of the natural spline at the grid's parameters (per unit of s).
@@ -73,7 +73,7 @@ def spline(positions, moments, grid, values, first, second):
             second[node, j] = u * m0 + t * m1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _push_bounds(first, second, acceleration, next_rate, step, lows, highs):
     """
     Write the bounds on u = d(x)/ds / 2 at a grid point, each linear in the rate x.
@@ -99,7 +99,7 @@ def _push_bounds(first, second, acceleration, next_rate, step, lows, highs):
     return count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _highest_controllable(first, second, max_velocity, acceleration, next_rate, step, lows,
                           highs):
     """
