@@ -13,7 +13,8 @@ Calls ``topp``.
 import math
 
 from ik_node.core import kernel_cache
-from ik_node.core.kernel.topp import HIGHEST_RATE_SQUARED, parameterize, spline, spline_moments
+from ik_node.core.kernel.topp import (HIGHEST_RATE_SQUARED, parameterize, parameterize_scratch,
+                                      spline, spline_moments)
 from numba import njit
 import numpy as np
 
@@ -107,7 +108,7 @@ def _acceleration_jump(first, pushes, acceleration, node):
 
 
 @njit(cache=True, nogil=True)
-def _grid(positions, moments, max_velocity, max_acceleration, refine):
+def _grid(positions, moments, max_velocity, max_acceleration, refine, scratch):
     """
     Return the grid of s: _GRID_STEPS a segment, cut finer around the switches.
 
@@ -128,7 +129,8 @@ def _grid(positions, moments, max_velocity, max_acceleration, refine):
         spline(positions, moments, grid, values, first, second)
         controllable, rates, pushes = np.empty(nodes), np.empty(nodes), np.empty(nodes)
         parameterize(first, second, np.full(nodes, 1.0 / per_segment), max_velocity,
-                     max_acceleration, np.ones(nodes), 0, nodes - 1, controllable, rates, pushes)
+                     max_acceleration, np.ones(nodes), 0, nodes - 1, controllable, rates, pushes,
+                     scratch)
         for node in range(1, nodes - 1):
             if _acceleration_jump(first, pushes, max_acceleration, node) > _SWITCH:
                 cuts[max(node - _SWITCH_WIDTH, 0):min(node + _SWITCH_WIDTH, nodes - 1)] = \
@@ -203,7 +205,8 @@ def time_path(positions, max_velocity, max_acceleration, max_jerk):
     for j in range(dof):
         refine = refine and max_jerk[j] <= 0.0
     moments = spline_moments(positions)
-    grid, steps = _grid(positions, moments, max_velocity, max_acceleration, refine)
+    scratch = parameterize_scratch(dof)
+    grid, steps = _grid(positions, moments, max_velocity, max_acceleration, refine, scratch)
     nodes = len(grid)
     values, first, second = np.empty((nodes, dof)), np.empty((nodes, dof)), \
         np.empty((nodes, dof))
@@ -222,7 +225,7 @@ def time_path(positions, max_velocity, max_acceleration, max_jerk):
         if low <= high:
             changed_from, changed_to = parameterize(
                 first, second, steps, max_velocity, max_acceleration, scale, low, high,
-                controllable, rates, pushes)
+                controllable, rates, pushes, scratch)
         rows = np.flatnonzero(trajectory)
         points = len(rows)
         durations = np.zeros(points - 1)

@@ -74,9 +74,9 @@ def spline(positions, moments, grid, values, first, second):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _push_bounds(first, second, acceleration, next_rate, step, lows, highs):
+def _push_bounds(first, second, k, acceleration, next_rate, step, lows, highs):
     """
-    Write the bounds on u = d(x)/ds / 2 at a grid point, each linear in the rate x.
+    Write the bounds on u = d(x)/ds / 2 at grid point k, each linear in the rate x.
 
     Joint j's acceleration q' u + q'' x must lie within +-acceleration[j]; the next
     point's rate x + 2 u step within [0, next_rate]. Row i of ``lows`` is (alpha, beta)
@@ -85,25 +85,28 @@ def _push_bounds(first, second, acceleration, next_rate, step, lows, highs):
     :param step: the grid step to the next point, in s
     :return: the number of rows written (a joint with q' = 0 bounds x alone, not u)
     """
-    lows[0, 0], lows[0, 1] = 0.0, -0.5 / step
-    highs[0, 0], highs[0, 1] = 0.5 * next_rate / step, -0.5 / step
+    half = 0.5 / step
+    lows[0, 0], lows[0, 1] = 0.0, -half
+    highs[0, 0], highs[0, 1] = next_rate * half, -half
     count = 1
-    for j in range(len(first)):
-        slope, curve, limit = first[j], second[j], acceleration[j]
+    for j in range(first.shape[1]):
+        slope, curve, limit = first[k, j], second[k, j], acceleration[j]
         if slope == 0.0:
             continue
-        lower_limit, upper_limit = (-limit, limit) if slope > 0.0 else (limit, -limit)
-        lows[count, 0], lows[count, 1] = lower_limit / slope, -curve / slope
-        highs[count, 0], highs[count, 1] = upper_limit / slope, -curve / slope
+        # One division, not three: divisions were most of a grid point's time.
+        inverse = 1.0 / slope
+        reach, beta = abs(limit * inverse), -curve * inverse
+        lows[count, 0], lows[count, 1] = -reach, beta
+        highs[count, 0], highs[count, 1] = reach, beta
         count += 1
     return count
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _highest_controllable(first, second, max_velocity, acceleration, next_rate, step, lows,
+def _highest_controllable(first, second, k, max_velocity, acceleration, next_rate, step, lows,
                           highs):
     """
-    Return the largest rate x at a grid point from which the next point's set is reached.
+    Return the largest rate x at grid point k from which the next point's set is reached.
 
     The one-step set of TOPP-RA: the largest x with some u meeting every bound of
     ``_push_bounds`` and the velocity limits |q' sqrt(x)| <= v. Every lower bound on u
@@ -112,25 +115,33 @@ def _highest_controllable(first, second, max_velocity, acceleration, next_rate, 
     :param lows, highs: (n + 1, 2) scratch for ``_push_bounds``
     """
     best = HIGHEST_RATE_SQUARED
-    for j in range(len(first)):
-        slope, curve = abs(first[j]), second[j]
+    for j in range(first.shape[1]):
+        slope, curve = abs(first[k, j]), second[k, j]
+        # Divide only where the bound is lower (the comparison costs a product).
         if slope > 0.0:
-            best = min(best, (max_velocity[j] / slope) ** 2)
+            if max_velocity[j] ** 2 < best * slope * slope:
+                best = (max_velocity[j] / slope) ** 2
         elif curve != 0.0:
             best = min(best, acceleration[j] / abs(curve))
-    count = _push_bounds(first, second, acceleration, next_rate, step, lows, highs)
+    count = _push_bounds(first, second, k, acceleration, next_rate, step, lows, highs)
     for a in range(count):
         for b in range(count):
             # alpha_a + beta_a x <= gamma_b + delta_b x
             grow = lows[a, 1] - highs[b, 1]
-            if grow > 0.0:
-                best = min(best, (highs[b, 0] - lows[a, 0]) / grow)
+            if grow > 0.0 and highs[b, 0] - lows[a, 0] < best * grow:
+                best = (highs[b, 0] - lows[a, 0]) / grow
     return max(best, 0.0)
 
 
 @njit(cache=True, nogil=True)
+def parameterize_scratch(dof):
+    """Return the working arrays of ``parameterize`` for ``dof`` joints."""
+    return np.empty(dof), np.empty((dof + 1, 2)), np.empty((dof + 1, 2))
+
+
+@njit(cache=True, nogil=True, _nrt=False)
 def parameterize(first, second, steps, max_velocity, acceleration, scale, low, high,
-                 controllable, rates, pushes):
+                 controllable, rates, pushes, scratch):
     """
     Write TOPP-RA's time-optimal squared rates x and path accelerations u on the grid.
 
@@ -146,17 +157,17 @@ def parameterize(first, second, steps, max_velocity, acceleration, scale, low, h
     :param steps: (nodes,) the grid step from each point to the next, in s
     :param low, high: the grid steps whose scale changed; 0 and nodes - 1 the first time
     :param controllable: (nodes,) the backward pass's rates, kept between calls
+    :param scratch: ``parameterize_scratch(n)``
     :return: (first, last) grid point whose rate or path acceleration may have changed
     """
     nodes, dof = first.shape
-    limits = np.empty(dof)
-    lows, highs = np.empty((dof + 1, 2)), np.empty((dof + 1, 2))
+    limits, lows, highs = scratch
     controllable[nodes - 1] = 0.0
     start = low
     for k in range(min(high, nodes - 2), -1, -1):
         for j in range(dof):
             limits[j] = acceleration[j] * scale[k]
-        rate = _highest_controllable(first[k], second[k], max_velocity, limits,
+        rate = _highest_controllable(first, second, k, max_velocity, limits,
                                      controllable[k + 1], steps[k], lows, highs)
         if k < low and abs(rate - controllable[k]) <= _REJOINED * controllable[k]:
             break
@@ -169,7 +180,7 @@ def parameterize(first, second, steps, max_velocity, acceleration, scale, low, h
         for j in range(dof):
             limits[j] = acceleration[j] * scale[k]
         # The largest u of the upper bounds; the next rate stays controllable.
-        count = _push_bounds(first[k], second[k], limits, controllable[k + 1], steps[k], lows,
+        count = _push_bounds(first, second, k, limits, controllable[k + 1], steps[k], lows,
                              highs)
         push = np.inf
         for i in range(count):
