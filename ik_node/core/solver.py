@@ -278,6 +278,11 @@ class Solver:
         # Where the spheres touch, the real geometry decides (``_decide_contacts``): the
         # kernel stops at such an answer instead of going on to the next restart.
         self._exact = None if collision is None else collision.exact
+        # The longest exact check of the last solve_all, in [s]: the next call's checks
+        # stop where one more, that long, would pass its budget (the first check of a
+        # call with no estimate passed a 20 ms budget by 0.2 ms). The last call's only,
+        # so that one slow check (a tree built) does not stop the checks for good.
+        self._longest_exact_check = 0.0
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
@@ -523,7 +528,7 @@ class Solver:
         began = returned - min(returned - called, search)
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
-        longest = 0.0
+        longest, before = 0.0, self._longest_exact_check
         for index in range(touched):
             # The exact check only for an answer that would be new (a sample a little
             # farther out on a family already found is not worth its 0.5 ms), and only
@@ -533,10 +538,11 @@ class Solver:
             if not new:
                 continue
             checked = time.monotonic()
-            if checked - began + longest > budget:
+            if checked - began + max(longest, before) > budget:
                 break
             free = self.exactly_free(touching[index])
             longest = max(longest, time.monotonic() - checked)
+            self._longest_exact_check = longest
             if free:
                 count, _ = kernel.keep_answer(
                     touching[index], np.r_[0.0, touching_errors[index]], start,
