@@ -43,12 +43,19 @@ REASONS = {
 # solve_all's share of its budget for the search when an exact check decides the answers
 # whose spheres touch afterwards (0.3-0.7 ms each, a few per goal on the Panda).
 _SEARCH_SHARE = 0.9
+# ... and the share by which those checks end: the rest is for ordering the answers and
+# for a machine that holds the process up (on a shared machine, one Panda goal in 50 ran
+# 0.2 ms past a 20 ms budget when the checks could use all of it).
+_CHECKS_SHARE = 0.95
 _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
                    'not_started', '', 'collision', 'collision')
 assert [kernel.CONVERGED, kernel.ITERATION_LIMIT, kernel.STALLED, kernel.TIME_BUDGET] == \
     list(range(4)) and kernel.NOT_STARTED == 8 and kernel.COLLISION == 10
 # Whether this process has loaded kernel.solve_goal (``Solver._load_single_goal_kernel``).
 _SINGLE_GOAL_LOADED = False
+# Whether solve_all's kernel has run in this process: its first call may compile or load
+# it, which is no part of that goal's budget.
+_SOLVE_ALL_LOADED = False
 _SINGLE_GOAL_LOCK = threading.Lock()
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
@@ -484,10 +491,11 @@ class Solver:
         of such copies the one nearest the seed is kept. ``max_restarts`` and
         ``timeout`` do not apply. The budget is the whole call's: with exact geometry
         the search takes 90 % of it, and the exact checks of new answers whose spheres
-        touch stop when it is spent. On a redundant chain the answers are samples of
-        continuous families, as many as ``limit``, kept spread over them: once ``limit``
-        are found, a new answer farther from all of them than the two closest are from
-        each other takes the place of one of those two.
+        touch stop by 95 % (where one more, as long as the longest yet, would pass it).
+        On a redundant chain the answers are samples of continuous families, as many as
+        ``limit``, kept spread over them: once ``limit`` are found, a new answer farther
+        from all of them than the two closest are from each other takes the place of
+        one of those two.
 
         :param position: goal position, see ``solve``
         :param orientation: optional goal quaternion (x, y, z, w)
@@ -522,10 +530,14 @@ class Solver:
             self.chain.kernel_arrays, self._limits, *self._model, goal_positions[0],
             quaternions[0], kind, start, self._real, self._integer, search, float(distinct),
             answers, errors, touching, touching_errors)
-        # The kernel keeps its search within its share; a call that took longer compiled
-        # or loaded the kernel first, which is no part of the goal's budget.
+        # The kernel keeps its search within its share. The budget counts from the call,
+        # so that a process the machine held up still returns in time, but for the
+        # first call in a process, whose loading or compiling of the kernel is no part
+        # of the goal's budget.
+        global _SOLVE_ALL_LOADED
         returned = time.monotonic()
-        began = returned - min(returned - called, search)
+        began = called if _SOLVE_ALL_LOADED else returned - min(returned - called, search)
+        _SOLVE_ALL_LOADED = True
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
         longest, before = 0.0, self._longest_exact_check
@@ -538,7 +550,7 @@ class Solver:
             if not new:
                 continue
             checked = time.monotonic()
-            if checked - began + max(longest, before) > budget:
+            if checked - began + max(longest, before) > budget * _CHECKS_SHARE:
                 break
             free = self.exactly_free(touching[index])
             longest = max(longest, time.monotonic() - checked)
