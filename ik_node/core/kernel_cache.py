@@ -21,7 +21,8 @@ import hashlib
 import os
 from pathlib import Path
 
-__all__ = ['KERNEL_SOURCES', 'kernel_cache_directory', 'kernel_digest', 'register']
+__all__ = ['KERNEL_SOURCES', 'UNCOUNTED', 'kernel_cache_directory', 'kernel_digest',
+           'register']
 
 _CORE = Path(__file__).resolve().parent
 #: The files, relative to ``ik_node/core``, whose content the compiled kernels depend on:
@@ -31,6 +32,14 @@ KERNEL_SOURCES = tuple(sorted(str(path.relative_to(_CORE))
                               for path in (_CORE / 'kernel').glob('*.py'))) + ('limits.py',)
 #: Digest folders kept beside the one in use; older ones are removed.
 KEPT_DIGESTS = 8
+try:
+    from numba.core.cpu import CPUTargetOptions
+except ImportError:  # numba not installed yet: nothing compiles anyway
+    CPUTargetOptions = None
+#: ``njit``'s options for a function that allocates nothing: no reference counts
+#: (``kernel/__init__.py`` says why), where numba has the option (0.68 does; it is
+#: numba's own, with a leading underscore, so a numba without it compiles with counts).
+UNCOUNTED = {'_nrt': False} if hasattr(CPUTargetOptions, '_nrt') else {}
 
 
 @functools.lru_cache(maxsize=None)

@@ -34,11 +34,12 @@ The rooms, each calling only those below it (a test checks it):
 =============== ==========================================================================
 
 Functions that allocate nothing (and call only such functions) are compiled with
-``_nrt=False``: without numba's reference counts, which cost an atomic increment and
-decrement for every array a function names (a tuple's member, a row taken as a view).
-Those counts were 40 % of a self-collision check's time and a tenth of a Newton
-attempt's; the flag also passes to what such a function calls, so one that allocates
-(``np.empty``, a slice copy ``a[:] = b``) keeps the counts, and the compile says so.
+``kernel_cache.UNCOUNTED`` (``_nrt=False``): without numba's reference counts, which
+cost an atomic increment and decrement for every array a function names (a tuple's
+member, a row taken as a view). Those counts were 40 % of a self-collision check's time;
+single solves with a collision model ran 10-20 % faster without them. The flag also
+passes to what such a function calls, so one that allocates (``np.empty``, a slice copy
+``a[:] = b``) keeps the counts, and the compile says so.
 
 The public names the rest of ik_node uses are importable from here. With
 ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python (slowly), for debugging;

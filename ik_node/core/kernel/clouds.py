@@ -153,7 +153,7 @@ def near_cloud_box(header, points, row, radius):
     return gap < reach * reach
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def cloud_touches(centres, starts, header, points, row, radius):
     """Tell whether any point of the cloud lies within ``radius`` of ``points[row]``."""
     reach = radius + header[7]

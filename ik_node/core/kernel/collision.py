@@ -164,7 +164,7 @@ def _link_meets_obstacle(world, index, placed_bounds, link, radius):
         _obstacle_gap_squared(world, index, placed_bounds, link) < radius * radius
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _links_touch(collision, frames, a, b, scratch):
     """
     Tell whether any sphere of link a overlaps any sphere of link b.
@@ -198,7 +198,7 @@ def _links_touch(collision, frames, a, b, scratch):
     return False
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def collision_contact(collision, world, frames, scratch, contact):
     """
     Tell whether the robot, with joint frames ``frames``, collides with itself or the world.
@@ -254,7 +254,7 @@ def collision_contact(collision, world, frames, scratch, contact):
     return False
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _cloud_contact(collision, world, frames, scratch, first):
     """
     Return the first moving link from ``first`` on with a cloud point within a sphere, or -1.

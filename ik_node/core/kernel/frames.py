@@ -85,7 +85,7 @@ def forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local):
     compose(frames[len(q) - 1], tool, tip)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def placed_frames(origins, axes, prismatic, tool, q, frames, tip, local):
     """
     ``forward_kinematics`` as a function of its own, for every caller off the hot loop.

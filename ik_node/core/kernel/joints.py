@@ -16,7 +16,7 @@ kernel_cache.register()
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def project(q, lower, upper, wrapped, wrap_lower, wrap_upper):
     """
     Bring q within limits: clipped, or turned by 2 pi for full-turn joints.
@@ -37,7 +37,7 @@ def projected(value, lower, upper, wrapped, wrap_lower, wrap_upper):
     return value
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def nearest_copy(q, seed, wrapped, wrap_lower, wrap_upper):
     """Turn each full-turn joint of q by whole turns to its copy nearest the seed, in range."""
     for j in range(len(q)):
@@ -64,7 +64,7 @@ def _mix32(value):
     return value
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def restart_configuration(random_seed, restart, low, high, q):
     """
     Write restart number ``restart``'s configuration, uniform in [low, high) per joint.

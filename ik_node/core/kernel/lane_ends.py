@@ -23,7 +23,7 @@ import numpy as np
 kernel_cache.register()
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def begin_attempt(lane, start, limits, q, attempt_errors, progress):
     """Put an attempt from ``start`` (projected, as ``attempt`` begins) into a lane."""
     for j in range(len(start)):
@@ -34,7 +34,7 @@ def begin_attempt(lane, start, limits, q, attempt_errors, progress):
     lowest[lane], since[lane], iterations[lane] = np.inf, 0, 0
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def write_outcome(goal, code, answer, lane, iterations, restart, position_error,
                   orientation_error, value, contact, results):
     """
@@ -52,7 +52,7 @@ def write_outcome(goal, code, answer, lane, iterations, restart, position_error,
     nearer[goal, 0] = np.nan
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _placed(chain, values, lane, one_q, work):
     """Copy a lane's configuration into ``one_q`` and write its frames into ``work``."""
     for j in range(len(one_q)):

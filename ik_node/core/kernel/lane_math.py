@@ -23,7 +23,7 @@ kernel_cache.register()
 LANES = 8
 
 
-@njit(cache=True, nogil=True, error_model='numpy', _nrt=False)
+@njit(cache=True, nogil=True, error_model='numpy', **kernel_cache.UNCOUNTED)
 def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, weight, goal,
                    turn, local, frames, tip, jacobian_rows, residual, errors):
     """
@@ -165,7 +165,7 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
         errors[2, lane] = angle
 
 
-@njit(cache=True, nogil=True, error_model='numpy', _nrt=False)
+@njit(cache=True, nogil=True, error_model='numpy', **kernel_cache.UNCOUNTED)
 def damped_steps(jacobian_rows, residual, damping_squared, gram, factor, solution, total,
                  refused, delta):
     """

@@ -55,7 +55,7 @@ def cholesky_solve(matrix, right, factor, out):
     return True
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def singular_value_decomposition(matrix, columns, rotations, singular):
     """
     Factor a short, wide (m, n) ``matrix`` as V diag(s) (W / s)^T by one-sided Jacobi.

@@ -31,7 +31,7 @@ _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
              jacobian_rows, residual):
     """
@@ -55,7 +55,7 @@ def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, 
     return 0.5 * (squared + (weight * angle) ** 2), math.sqrt(squared), angle
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
             deadline, anchor, hold, q, work, best, best_errors):
     """

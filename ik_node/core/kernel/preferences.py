@@ -50,7 +50,7 @@ _MANIPULABILITY_STEP = 0.2
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def manipulability(axes, prismatic, frames, tip, kind, pulling):
     """
     Return Yoshikawa's manipulability sqrt(det(J J^T)) over a goal's rows, at ``frames``.
@@ -123,7 +123,7 @@ def _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling):
         gradient[k] = total
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def preference(prefer, q, seed, lower, upper, axes, prismatic, frames, tip, kind, pulling):
     """
     Return (value, score) of an answer q under a preference; a higher score is preferred.
@@ -151,7 +151,7 @@ def preference(prefer, q, seed, lower, upper, axes, prismatic, frames, tip, kind
     return largest, -(largest + total * 1e-6 / len(q))
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _largest_scaled(q, anchor, scale):
     """Return max_j scale_j |q_j - anchor_j|: ``nearest``'s and ``centered``'s objective."""
     largest = 0.0
@@ -160,7 +160,7 @@ def _largest_scaled(q, anchor, scale):
     return largest
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _null_projection(jacobian_rows, direction, pulling, out):
     """
     Write (I - J^T (J J^T)^-1 J) direction: its part in J's null space.
@@ -186,7 +186,7 @@ def _null_projection(jacobian_rows, direction, pulling, out):
     return True
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _line_minimum(q, anchor, scale, direction, longest):
     """
     Return the t in [0, longest] that minimizes max_j scale_j |q_j + t d_j - anchor_j|.
@@ -292,7 +292,7 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
             return
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value):
     """Tell whether a solve has compared enough answers to stop, given its preference."""
     if prefer == FIRST:
@@ -304,7 +304,7 @@ def enough_answers(prefer, answers, restart, first_answer_restart, chosen_value)
     return answers >= _CANDIDATES
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def polish_target(prefer, seed, lower, upper, anchor, scale):
     """
     Write what ``polish`` moves an answer towards: ``anchor`` and ``scale`` (n,).
@@ -322,7 +322,7 @@ def polish_target(prefer, seed, lower, upper, anchor, scale):
         scale[j] = 1.0 / span if finite else 0.0
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
                   chosen_value, low, high, q):
     """Write restart ``restart``'s start into q: near the seed first for ``nearest``."""

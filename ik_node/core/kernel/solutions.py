@@ -27,7 +27,7 @@ _ALL_PATIENCE = 256
 _NEW_GROUND = 2.0
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _distance(a, b, wrapped):
     """Return the largest difference of any joint of two answers (full turns aside)."""
     largest = 0.0
@@ -39,7 +39,7 @@ def _distance(a, b, wrapped):
     return largest
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _change(q, seed):
     """Return the largest change of any joint from the seed."""
     largest = 0.0
@@ -48,7 +48,7 @@ def _change(q, seed):
     return largest
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def answer_place(q, seed, wrapped, distinct, kept, count):
     """
     Return where ``keep_answer`` puts q among the first ``count`` rows of ``kept``.

@@ -29,7 +29,7 @@ kernel_cache.register()
 CONTACT_PATIENCE = 3
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _chain_frames(chain, q, work):
     """Write the frames of q into ``workspace`` arrays (``placed_frames``)."""
     origins, axes, prismatic, tool = chain

@@ -88,7 +88,7 @@ def _transpose_step(jacobian_rows, residual, delta):
         delta[k] *= alpha
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def newton_step(method, jacobian_rows, residual, cost, damping, cutoff, scratch, delta):
     """
     Write the step delta = J^-1 r of ``method`` (LM, DLS, PINV, SVD or TRANSPOSE).

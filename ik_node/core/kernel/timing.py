@@ -52,7 +52,7 @@ _TOLERANCE = 0.005
 _REPAIR_ROUNDS = 32
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _quintic_excess(q0, v0, a0, q1, v1, a1, h, max_velocity, max_acceleration, max_jerk):
     """
     Return (velocity, acceleration, jerk) peaks of a quintic segment over their limits.
@@ -98,7 +98,7 @@ def _quintic_excess(q0, v0, a0, q1, v1, a1, h, max_velocity, max_acceleration, m
             jerk / max_jerk if max_jerk > 0.0 else 0.0)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _acceleration_jump(first, pushes, acceleration, node):
     """Return the largest jump of a joint's acceleration at a grid point, over its limit."""
     jump = 0.0
@@ -147,7 +147,7 @@ def _grid(positions, moments, max_velocity, max_acceleration, refine, scratch):
     return fine, steps
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _mend(first, pushes, max_acceleration, scale, trajectory, start, end, overshoot, may_add):
     """
     Mend one span of the controller's curve that overshoots: a point, or a lower bound.

@@ -53,7 +53,7 @@ def spline_moments(positions):
     return moments
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def spline(positions, moments, grid, values, first, second):
     """
     Write q, q' and q'' of the natural spline at the grid's parameters (per unit of s).
@@ -73,7 +73,7 @@ def spline(positions, moments, grid, values, first, second):
             second[node, j] = u * m0 + t * m1
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _push_bounds(first, second, k, acceleration, next_rate, step, lows, highs):
     """
     Write the bounds on u = d(x)/ds / 2 at grid point k, each linear in the rate x.
@@ -102,7 +102,7 @@ def _push_bounds(first, second, k, acceleration, next_rate, step, lows, highs):
     return count
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _highest_controllable(first, second, k, max_velocity, acceleration, next_rate, step, lows,
                           highs):
     """
@@ -139,7 +139,7 @@ def parameterize_scratch(dof):
     return np.empty(dof), np.empty((dof + 1, 2)), np.empty((dof + 1, 2))
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def parameterize(first, second, steps, max_velocity, acceleration, scale, low, high,
                  controllable, rates, pushes, scratch):
     """
