@@ -44,8 +44,9 @@ REASONS = {
 # whose spheres touch afterwards (0.3-0.7 ms each, a few per goal on the Panda).
 _SEARCH_SHARE = 0.9
 # ... and the share by which those checks end: the rest is for ordering the answers and
-# for a machine that holds the process up (on a shared machine, one Panda goal in 50 ran
-# 0.2 ms past a 20 ms budget when the checks could use all of it).
+# for a machine that holds the process up (on a shared machine, where a kernel call held
+# up ran 1.5 ms past its search share, 1 to 2 Panda goals in 50 ended 0.2 ms past a 20 ms
+# budget when the checks could use all of it).
 _CHECKS_SHARE = 0.95
 _STATUS_REASONS = ('converged', 'iteration_limit', 'stalled', 'time_budget', '', '', '', '',
                    'not_started', '', 'collision', 'collision')
@@ -286,9 +287,9 @@ class Solver:
         # kernel stops at such an answer instead of going on to the next restart.
         self._exact = None if collision is None else collision.exact
         # The longest exact check of the last solve_all, in [s]: the next call's checks
-        # stop where one more, that long, would pass its budget (the first check of a
-        # call with no estimate passed a 20 ms budget by 0.2 ms). The last call's only,
-        # so that one slow check (a tree built) does not stop the checks for good.
+        # stop where one more, that long, would pass its share of the budget, so that a
+        # call's first check has an estimate too. The last call's only, so that one slow
+        # check (a tree built) does not stop the checks for good.
         self._longest_exact_check = 0.0
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']

@@ -147,8 +147,9 @@ def near_cloud_box(header, points, row, radius):
     reach = radius + header[7]
     gap = 0.0
     for axis in range(3):
-        outside = max(header[8 + axis] - points[row, axis], points[row, axis] - header[11 + axis],
-                      0.0)
+        below = header[8 + axis] - points[row, axis]
+        above = points[row, axis] - header[11 + axis]
+        outside = max(below, above, 0.0)
         gap += outside * outside
     return gap < reach * reach
 

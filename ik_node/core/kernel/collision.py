@@ -68,10 +68,9 @@ def world_views(world):
             primitives[:, 4, 0], centres, starts, header)
 
 
-# The checks allocate nothing, so they run without numba's reference counts
-# (``_nrt=False``): each array a function names, a tuple's member or a row taken as a
-# view, otherwise costs an atomic increment and decrement, and those were 40 % of a self
-# check's time. Rows are indexed in place (``points[row, axis]``), not taken as views.
+# The checks allocate nothing and run without reference counts (``kernel_cache.UNCOUNTED``,
+# see ``kernel/__init__.py``); rows are indexed in place (``points[row, axis]``), not
+# taken as views, which would each be counted.
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -95,6 +94,15 @@ def collision_scratch(collision):
     flags = np.zeros(links + groups, np.bool_)
     return (points[:spheres], points[spheres:spheres + links], flags[:links],
             points[spheres + links:], flags[links:])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _place_link_bounds(collision, frames, scratch):
+    """Place every link's bounding sphere for a new configuration; no group placed yet."""
+    link_frames, bounds, placed_bounds, ready = collision[3], collision[4], scratch[1], scratch[2]
+    for link in range(len(link_frames)):
+        _place(frames, link_frames[link], bounds, link, placed_bounds, link)
+        ready[link] = False
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -217,11 +225,9 @@ def collision_contact(collision, world, frames, scratch, contact):
     """
     radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
     group_start, groups, group_spheres = collision[6], collision[7], collision[8]
-    placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
     links = len(link_frames)
-    for link in range(links):
-        _place(frames, link_frames[link], bounds, link, placed_bounds, link)
-        ready[link] = False
+    _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
         a, b = pairs[2 * pair], pairs[2 * pair + 1]
         if _apart(placed_bounds, a, placed_bounds, b, bounds[a, 3] + bounds[b, 3]):
@@ -293,13 +299,10 @@ def pair_contacts(chain, packed, positions, touching):
     dof = positions.shape[1]
     frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
     scratch = collision_scratch(collision)
-    placed_bounds, ready = scratch[1], scratch[2]
-    link_frames, bounds, pairs = collision[3], collision[4], collision[5]
+    pairs = collision[5]
     for row in range(len(positions)):
         placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
-        for link in range(len(link_frames)):
-            _place(frames, link_frames[link], bounds, link, placed_bounds, link)
-            ready[link] = False
+        _place_link_bounds(collision, frames, scratch)
         for pair in range(len(pairs) // 2):
             touching[row, pair] = _links_touch(collision, frames, pairs[2 * pair],
                                                pairs[2 * pair + 1], scratch)
@@ -322,13 +325,11 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     origins, axes, prismatic, tool = chain
     tip, local = np.empty((4, 4)), np.empty((4, 4))
     scratch = collision_scratch(collision)
-    placed, placed_bounds, ready, placed_groups = scratch[0], scratch[1], scratch[2], scratch[3]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
     radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
     group_start, groups, group_spheres = collision[6], collision[7], collision[8]
     placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
-    for link in range(len(link_frames)):
-        _place(frames, link_frames[link], bounds, link, placed_bounds, link)
-        ready[link] = False
+    _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
         pairs_touching[pair] = _links_touch(collision, frames, pairs[2 * pair],
                                             pairs[2 * pair + 1], scratch)
