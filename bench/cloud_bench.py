@@ -246,14 +246,22 @@ def _stream(rounds=2, goals_per_round=200):
             tool = forward_kinematics(config.chain, q)
             goals.append((tool[:3, 3], matrix_to_quaternion(tool[:3, :3])))
     streamed = f'{STREAM_RATE:g} Hz of {STREAM_POINTS:,}-point clouds'
+    # The same cloud sent once and kept: the table in force, no stream. Against it the
+    # stream's own cost; against no cloud at all, also the cost of avoiding the table.
+    once = f'the same {STREAM_POINTS:,}-point cloud, sent once'
     # The same stream on a topic no one takes: what the camera alone costs the machine.
     elsewhere = f'{streamed} on another topic (the camera process alone)'
     sunk = f'{streamed} on another topic, taken by a process that drops them'
     capped = f'{streamed}, collision_cloud_max_rate {CAPPED_RATE:g} Hz'
-    results = {'without a cloud': [], elsewhere: [], sunk: [], streamed: [], capped: []}
-    streams = ((elsewhere, 'camera/points', 0.0, False), (sunk, 'camera/points', 0.0, True),
-               (streamed, 'collision_cloud', 0.0, False),
-               (capped, 'collision_cloud', CAPPED_RATE, False))
+    results = {'without a cloud': [], once: [], elsewhere: [], sunk: [], streamed: [],
+               capped: []}
+    # (row, topic, collision_cloud_max_rate, a sink process, the stream stops before goals)
+    modes = (('without a cloud', None, 0.0, False, False),
+             (once, 'collision_cloud', 0.0, False, True),
+             (elsewhere, 'camera/points', 0.0, False, False),
+             (sunk, 'camera/points', 0.0, True, False),
+             (streamed, 'collision_cloud', 0.0, False, False),
+             (capped, 'collision_cloud', CAPPED_RATE, False, False))
     try:
         client = IKClient(node)
         deadline = time.monotonic() + 60
@@ -261,9 +269,15 @@ def _stream(rounds=2, goals_per_round=200):
             rclpy.spin_once(node, timeout_sec=0.1)
         _latencies(client, goals[:20])
         for _ in range(rounds):
-            results['without a cloud'].append(_latencies(client, goals))
-            for key, topic, rate, sink in streams:
+            for key, topic, rate, sink, stops in modes:
+                # The cloud of the mode before goes: collision_cloud_timeout drops it.
+                _set_parameter(node, 'collision_cloud_timeout', 0.05)
+                time.sleep(0.5)
+                _set_parameter(node, 'collision_cloud_timeout', 0.0)
                 _set_parameter(node, 'collision_cloud_max_rate', rate)
+                if topic is None:
+                    results[key].append(_latencies(client, goals))
+                    continue
                 processes = [subprocess.Popen([sys.executable, '-c', _SINK, topic], env=env,
                                               stderr=subprocess.DEVNULL)] if sink else []
                 processes.append(subprocess.Popen([sys.executable, '-c', _STREAMER,
@@ -271,11 +285,12 @@ def _stream(rounds=2, goals_per_round=200):
                                                    topic], env=env, stderr=subprocess.DEVNULL))
                 try:
                     time.sleep(3.0)
+                    if stops:
+                        _stop(processes)
+                        time.sleep(1.0)
                     results[key].append(_latencies(client, goals))
                 finally:
-                    for process in processes:
-                        process.send_signal(signal.SIGINT)
-                        process.wait(timeout=10)
+                    _stop(processes)
                 time.sleep(1.0)
     finally:
         ik.send_signal(signal.SIGINT)
@@ -286,8 +301,9 @@ def _stream(rounds=2, goals_per_round=200):
         node.destroy_node()
         rclpy.try_shutdown()
     lines = ['### The node while a camera streams (UR5, goal by goal over DDS)', '',
-             f'{goals_per_round} goals a round, {rounds} rounds of each, alternated; '
-             'latency from request to answer at the client.', '',
+             f'{goals_per_round} goals a round (free of the table the clouds show), '
+             f'{rounds} rounds of each, alternated; latency from request to answer at the '
+             'client. The clouds are the table top (2 m x 2 m at z = 0).', '',
              '| clouds | p50 [ms] | p95 [ms] | answered |', '| --- | ---: | ---: | ---: |']
     for name, runs in results.items():
         times = np.concatenate(runs)
@@ -296,12 +312,21 @@ def _stream(rounds=2, goals_per_round=200):
                      f'{len(times)} of {goals_per_round * rounds} |')
     medians = {name: np.percentile(np.concatenate(runs), 50) for name, runs in results.items()}
     lines.append('')
-    lines.append(f'Median latency with the stream / without: '
-                 f'{medians[streamed] / medians["without a cloud"]:.2f}x; with the same '
-                 f'stream on a topic the node does not take: '
+    lines.append(f'Median latency with the stream / without a cloud: '
+                 f'{medians[streamed] / medians["without a cloud"]:.2f}x; with the stream / '
+                 "the same cloud sent once (the stream's own cost): "
+                 f'{medians[streamed] / medians[once]:.2f}x; with the same stream on a topic '
+                 f'the node does not take: '
                  f'{medians[elsewhere] / medians["without a cloud"]:.2f}x, and taken there by '
                  f'another process: {medians[sunk] / medians["without a cloud"]:.2f}x.')
     return '\n'.join(lines)
+
+
+def _stop(processes):
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=10)
 
 
 def run(count=300, log=print):

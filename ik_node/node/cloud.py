@@ -1,14 +1,18 @@
 """
 The point-cloud room: ``collision_cloud`` in, the cloud answers avoid swapped in whole.
 
-A depth camera publishes ``sensor_msgs/PointCloud2`` at 15-30 Hz. The latest message
-waits in one slot (a newer one replaces it); a thread of this room reads and builds it
-(``clouds.cloud_points``, ``Cloud.build``: within reach, one point per voxel, the
-robot's own points removed where fresh joint_states say it stands), at a lower
-priority than the goals' threads, and swaps it into the robot model, so goals are never
-held up by a build. A bad cloud is refused with a
-line saying why, once a second at most, and the last good one stays in force;
-``collision_cloud_timeout`` drops a cloud that has grown too old. Statuses say which
+A depth camera publishes ``sensor_msgs/PointCloud2`` at 15-30 Hz. The clouds come in
+through a DDS participant of their own (node ``<name>_cloud``, spun on a thread of this
+room): a participant takes its messages in on one thread per transport port, and a
+cloud's 4.8 MB of fragments ahead of a goal there held the goal up (measured: p95 goal
+latency under a 30 Hz stream 7.5-8.8 ms with one participant, 6.2-7.3 ms with two).
+The latest message waits in one slot (a newer one replaces it); a thread of this room
+reads and builds it (``clouds.cloud_points``, ``Cloud.build``: within reach, one point
+per voxel, the robot's own points removed where fresh joint_states say it stands), at
+a lower priority than the goals' threads, and swaps it into the robot model, so goals
+are never held up by a build. A bad cloud is refused with a line saying why, once a
+second at most, and the last good one stays in force; ``collision_cloud_timeout`` drops
+a cloud that has grown too old. Statuses say which
 cloud an answer was checked against (``describe``).
 """
 
@@ -21,7 +25,10 @@ from ik_node.conversions import cloud_marker
 from ik_node.core import IKError
 from ik_node.core.cloud import Cloud
 from ik_node.core.limits import shorten_text
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
@@ -54,9 +61,24 @@ class CloudListener:
         # only the newest cloud matters.
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
+        # The node's own name resolution (namespace, remappings) picks the topic; the
+        # participant joins the node's domain and leaves signals to the node's context.
+        self._context = rclpy.Context()
+        rclpy.init(args=[], context=self._context, domain_id=node.context.get_domain_id(),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self._receiver = rclpy.create_node(f'{node.get_name()}_cloud',
+                                           namespace=node.get_namespace(),
+                                           context=self._context,
+                                           start_parameter_services=False)
         # Raw: a 300,000-point cloud is 4.8 MB, and its conversion to Python would hold the
-        # executor, and every goal behind it; the build thread deserializes the newest.
-        node.create_subscription(PointCloud2, 'collision_cloud', self._on_cloud, qos, raw=True)
+        # interpreter for milliseconds; the build thread deserializes the newest only.
+        topic = node.resolve_topic_name('collision_cloud')
+        self._receiver.create_subscription(PointCloud2, topic, self._on_cloud, qos, raw=True)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._receiver)
+        self._receiving = threading.Thread(target=self._receive, name='ik_node cloud in',
+                                           daemon=True)
+        self._receiving.start()
         self._markers = node.create_publisher(MarkerArray, 'markers', 10)
         node.create_timer(_EXPIRY_PERIOD, self._expire)
         self._thread = threading.Thread(target=self._build_loop, name='ik_node cloud',
@@ -69,6 +91,18 @@ class CloudListener:
             self._stopped = True
             self._wake.notify()
         self._thread.join(timeout=5.0)
+        self._executor.shutdown(timeout_sec=5.0)
+        self._receiver.destroy_node()
+        self._context.try_shutdown()
+        self._receiving.join(timeout=5.0)
+
+    def _receive(self):
+        try:
+            self._executor.spin()
+        except ExternalShutdownException:
+            pass
+        except Exception:  # noqa: B902 - the boundary: say so; goals are served on
+            self._diagnostics.report_failure('receiving collision_cloud')
 
     def _on_cloud(self, serialized):
         with self._wake:
