@@ -40,6 +40,7 @@ import numpy as np
 __all__ = ['CollisionError', 'CollisionModel',
            'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
            'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
+           'relative_pose',
            'srdf_disabled_pairs', 'standing_joints', 'World']
 
 #: Largest mesh file read, in bytes.
@@ -156,45 +157,46 @@ class CollisionModel:
         """Return this model with another padding."""
         return dataclasses.replace(self, padding=padding)
 
-    def carrier_poses(self, frames):
-        """
-        Return the pose (..., L, 4, 4) of the frame that carries each link, in the base frame.
-
-        :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
-        """
-        return _with_base(frames)[..., self.link_frames + 1, :, :]
-
     def link_poses(self, frames):
         """
         Return each link's pose (..., L, 4, 4) in the base frame, from the joint frames.
 
         :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
         """
-        return self.carrier_poses(frames) @ self.link_offsets
+        return _with_base(frames)[..., self.link_frames + 1, :, :] @ self.link_offsets
+
+    def link_pose(self, frames, link):
+        """
+        Return one link's pose (4, 4) in the base frame: the exact check's few links.
+
+        :param frames: (dof, 4, 4) joint frames of one configuration
+        """
+        carrier, offset = self.link_frames[link], self.link_offsets[link]
+        return offset if carrier < 0 else frames[carrier] @ offset
 
     def relative_poses(self, frames, links):
         """
         Return, for each (a, b) of ``links`` (k, 2), b's frame in a's (k, 4, 4).
 
-        :param frames: (dof, 4, 4) joint frames of one configuration, or (k, dof, 4, 4):
-            those of each pair's own
+        :param frames: (k, dof, 4, 4) joint frames of each pair's own configuration
         """
         links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
-        # Only the two links of each pair, from (dof + 1, 4, 4) carriers of one
-        # configuration (the exact check's case: a few pairs, so no copy per pair) or
-        # (k, dof + 1, 4, 4) of each pair's own.
         carriers = _with_base(frames)
-        rows = () if frames.ndim == 3 else (np.arange(len(links)),)
-        first = carriers[rows + (self.link_frames[links[:, 0]] + 1,)] @ \
-            self.link_offsets[links[:, 0]]
-        second = carriers[rows + (self.link_frames[links[:, 1]] + 1,)] @ \
+        rows = np.arange(len(links))
+        first = carriers[rows, self.link_frames[links[:, 0]] + 1] @ self.link_offsets[links[:, 0]]
+        second = carriers[rows, self.link_frames[links[:, 1]] + 1] @ \
             self.link_offsets[links[:, 1]]
-        rotation = np.swapaxes(first[:, :3, :3], 1, 2)
-        relative = np.zeros((len(links), 4, 4))
-        relative[:, :3, :3] = rotation @ second[:, :3, :3]
-        relative[:, :3, 3:] = rotation @ (second[:, :3, 3:] - first[:, :3, 3:])
-        relative[:, 3, 3] = 1.0
-        return relative
+        return relative_pose(first, second)
+
+
+def relative_pose(first, second):
+    """Return the pose of ``second`` in ``first`` (..., 4, 4), both given in one frame."""
+    rotation = np.swapaxes(first[..., :3, :3], -1, -2)
+    relative = np.zeros(np.broadcast_shapes(first.shape, second.shape))
+    relative[..., :3, :3] = rotation @ second[..., :3, :3]
+    relative[..., :3, 3:] = rotation @ (second[..., :3, 3:] - first[..., :3, 3:])
+    relative[..., 3, 3] = 1.0
+    return relative
 
 
 def _with_base(frames):

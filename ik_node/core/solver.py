@@ -22,6 +22,7 @@ import threading
 import time
 
 from ik_node.core import kernel
+from ik_node.core.collision import relative_pose
 from ik_node.core.errors import GoalError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
 from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
@@ -461,23 +462,25 @@ class Solver:
         if model is None or model.exact is None:
             raise ValueError('the collision model has no exact geometry')
         frames, pairs, obstacles = self.touching(positions)
-        links = model.pairs[np.flatnonzero(pairs)]
-        for (a, b), relative in zip(links, model.relative_poses(frames, links)):
-            if model.exact.touch_relative(a, b, relative):
-                return False
         if np.any(obstacles[:, -1]):
             return False  # a point of the cloud within a sphere: the spheres decide clouds
-        near = np.argwhere(obstacles)
+        exact = model.exact
+        # One link's pose at a time, for the few links the spheres name: numpy's cost a
+        # call, not its arithmetic, is what a check of a pair or two takes.
+        for a, b in model.pairs[np.flatnonzero(pairs)]:
+            if exact.touch_relative(a, b, relative_pose(model.link_pose(frames, a),
+                                                        model.link_pose(frames, b))):
+                return False
+        near = np.argwhere(obstacles[:, :-1])
         if not len(near):
             return True
-        poses = model.link_poses(frames)
-        with model.exact.lock:
+        with exact.lock:
             placed = -1
             for link, index in near:
                 if link != placed:
-                    model.exact.place(link, poses[link])
+                    exact.place(link, model.link_pose(frames, link))
                     placed = link
-                if model.exact.touches_obstacle(link, self.world.obstacles[index]):
+                if exact.touches_obstacle(link, self.world.obstacles[index]):
                     return False
         return True
 
