@@ -8,8 +8,7 @@ from conftest import EXAMPLES, PANDA_URDF, ROBOTS, UR5_URDF
 from ik_node.core import (chain_from_urdf_file, forward_kinematics, joint_frames,
                           matrix_to_quaternion, planar_chain, Solver)
 from ik_node.core.collision import (CollisionError, model_from_spheres, model_from_urdf,
-                                    obstacle, read_sphere_file, relative_pose, srdf_disabled_pairs,
-                                    World)
+                                    obstacle, read_sphere_file, srdf_disabled_pairs, World)
 from ik_node.core.path import solve_path
 from ik_node.core.spheres import fit_cached, fit_spheres, MOST_SPHERES
 from ik_node.obstacles import apply_markers, read_obstacle_file
@@ -157,15 +156,14 @@ def test_relative_poses_are_one_links_pose_in_the_others(rng):
     links = model.pairs[rng.choice(len(model.pairs), 5, replace=False)]
     frames = joint_frames(config.chain, config.chain.random_configurations(rng, 5))[0]
     poses = model.link_poses(frames)
-    # Each pair at a configuration of its own, and every pair at one (the exact check's).
+    # Each pair at a configuration of its own (the sampled pairs'); one link's pose (the
+    # exact check's of one configuration).
     np.testing.assert_allclose(
         model.relative_poses(frames, links),
         [np.linalg.inv(poses[k, a]) @ poses[k, b] for k, (a, b) in enumerate(links)],
         atol=1e-12)
-    np.testing.assert_allclose(
-        [relative_pose(model.link_pose(frames[0], a), model.link_pose(frames[0], b))
-         for a, b in links],
-        [np.linalg.inv(poses[0, a]) @ poses[0, b] for a, b in links], atol=1e-12)
+    np.testing.assert_allclose([model.link_pose(frames[0], link) for link in links[:, 0]],
+                               poses[0, links[:, 0]], atol=1e-15)
 
 
 def test_obstacles_of_each_kind_against_a_reference(rng):

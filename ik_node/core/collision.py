@@ -40,7 +40,6 @@ import numpy as np
 __all__ = ['CollisionError', 'CollisionModel',
            'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
            'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
-           'relative_pose',
            'srdf_disabled_pairs', 'standing_joints', 'World']
 
 #: Largest mesh file read, in bytes.
@@ -186,17 +185,12 @@ class CollisionModel:
         first = carriers[rows, self.link_frames[links[:, 0]] + 1] @ self.link_offsets[links[:, 0]]
         second = carriers[rows, self.link_frames[links[:, 1]] + 1] @ \
             self.link_offsets[links[:, 1]]
-        return relative_pose(first, second)
-
-
-def relative_pose(first, second):
-    """Return the pose of ``second`` in ``first`` (..., 4, 4), both given in one frame."""
-    rotation = np.swapaxes(first[..., :3, :3], -1, -2)
-    relative = np.zeros(np.broadcast_shapes(first.shape, second.shape))
-    relative[..., :3, :3] = rotation @ second[..., :3, :3]
-    relative[..., :3, 3:] = rotation @ (second[..., :3, 3:] - first[..., :3, 3:])
-    relative[..., 3, 3] = 1.0
-    return relative
+        rotation = np.swapaxes(first[:, :3, :3], 1, 2)
+        relative = np.zeros((len(links), 4, 4))
+        relative[:, :3, :3] = rotation @ second[:, :3, :3]
+        relative[:, :3, 3:] = rotation @ (second[:, :3, 3:] - first[:, :3, 3:])
+        relative[:, 3, 3] = 1.0
+        return relative
 
 
 def _with_base(frames):

@@ -22,7 +22,6 @@ import threading
 import time
 
 from ik_node.core import kernel
-from ik_node.core.collision import relative_pose
 from ik_node.core.errors import GoalError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
 from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
@@ -465,21 +464,23 @@ class Solver:
         if np.any(obstacles[:, -1]):
             return False  # a point of the cloud within a sphere: the spheres decide clouds
         exact = model.exact
-        # One link's pose at a time, for the few links the spheres name: numpy's cost a
-        # call, not its arithmetic, is what a check of a pair or two takes.
-        for a, b in model.pairs[np.flatnonzero(pairs)]:
-            if exact.touch_relative(a, b, relative_pose(model.link_pose(frames, a),
-                                                        model.link_pose(frames, b))):
-                return False
-        near = np.argwhere(obstacles[:, :-1])
-        if not len(near):
-            return True
+        placed = set()
+
+        def place(link):
+            # One link's pose at a time, and only the few links the spheres name: numpy's
+            # cost a call, not its arithmetic, is what a check of a pair or two takes.
+            if link not in placed:
+                exact.place(link, model.link_pose(frames, link))
+                placed.add(link)
+
         with exact.lock:
-            placed = -1
-            for link, index in near:
-                if link != placed:
-                    exact.place(link, model.link_pose(frames, link))
-                    placed = link
+            for a, b in model.pairs[np.flatnonzero(pairs)]:
+                place(a)
+                place(b)
+                if exact.touch(a, b):
+                    return False
+            for link, index in np.argwhere(obstacles[:, :-1]):
+                place(link)
                 if exact.touches_obstacle(link, self.world.obstacles[index]):
                     return False
         return True
