@@ -25,8 +25,12 @@ import numpy as np
 kernel_cache.register()
 
 # With ``stop_at_contact``: restarts tried after the first answer whose spheres touch,
-# for one they find free, before that answer goes to the exact check.
-CONTACT_PATIENCE = 3
+# for one they find free, before that answer goes to the exact check. One: where a pair's
+# spheres touch in most answers (a UR arm's base and upper arm without an SRDF), each
+# restart more is wasted, and an exact check now costs about three attempts (measured:
+# UR3 45 -> 25 iterations a goal at the same exact checks; UR5 table 0.21 -> 0.29 checks
+# for 0.9 fewer iterations).
+CONTACT_PATIENCE = 1
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
@@ -150,8 +154,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 hit = collision_contact(collision, world, frames, scratch, found)
             if hit and stop_at_contact and (answers == 0 or prefer == NEAREST):
                 # Spheres hold their links with some excess: the real geometry decides.
-                # First a few more restarts: an answer the spheres find free needs no
-                # exact check, which costs more than several attempts. ``nearest``
+                # First CONTACT_PATIENCE more restarts: an answer the spheres find free
+                # needs no exact check, which costs more than an attempt. ``nearest``
                 # keeps the nearest such answer, to weigh against the free ones.
                 _, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
                                       prismatic, frames, tip, kind, pulling)
