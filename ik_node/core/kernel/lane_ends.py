@@ -16,7 +16,7 @@ from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.joints import nearest_copy, projected
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
                                              restart_start)
-from ik_node.core.kernel.solve import CONTACT_PATIENCE
+from ik_node.core.kernel.solve import contact_patience
 from numba import njit
 import numpy as np
 
@@ -161,7 +161,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
             marks[2, lane] = 1
     out_of_time = code == TIME_BUDGET or restart[lane] >= max_restarts
     if not done and marks[1, lane] and answers[lane] == 0 and (
-            out_of_time or restart[lane] - pending_restart[lane] >= CONTACT_PATIENCE):
+            out_of_time or
+            restart[lane] - pending_restart[lane] >= contact_patience(pairs[3, lane])):
         write_outcome(g, CONTACT, pending_q, lane, total_iterations[lane],
                       pending_restart[lane], pending_errors[1, lane], pending_errors[2, lane],
                       0.0, (pairs[2, lane], pairs[3, lane], marks[2, lane]), results)

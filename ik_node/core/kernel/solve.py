@@ -25,12 +25,20 @@ import numpy as np
 kernel_cache.register()
 
 # With ``stop_at_contact``: restarts tried after the first answer whose spheres touch,
-# for one they find free, before that answer goes to the exact check. One: where a pair's
-# spheres touch in most answers (a UR arm's base and upper arm without an SRDF), each
-# restart more is wasted, and an exact check now costs about three attempts (measured:
-# UR3 45 -> 25 iterations a goal at the same exact checks; UR5 table 0.21 -> 0.29 checks
-# for 0.9 fewer iterations).
-CONTACT_PATIENCE = 1
+# for one they find free, before that answer goes to the exact check (an exact check
+# costs about three attempts). Where two of the robot's links touch, one: a pair whose
+# spheres touch in most postures (a UR arm's base and upper arm without an SRDF) touches
+# after each restart too (measured, UR3: 45 -> 25 iterations a goal at the same 1.1
+# exact checks). Where a link touches an obstacle, three: another posture is often clear
+# of it (UR5 table: 0.29 -> 0.21 exact checks a goal for 0.9 more iterations).
+SELF_CONTACT_PATIENCE = 1
+WORLD_CONTACT_PATIENCE = 3
+
+
+@njit(cache=True, nogil=True, inline='always', **kernel_cache.UNCOUNTED)
+def contact_patience(other):
+    """Return the restarts for a free answer after a touching one with ``other`` (a link >= 0)."""
+    return SELF_CONTACT_PATIENCE if other >= 0 else WORLD_CONTACT_PATIENCE
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
@@ -60,7 +68,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     end of an attempt that is free, and ``contact[2]`` says whether there was one.
     With ``stop_at_contact`` (the model has exact geometry), an answer whose spheres touch
     is the exact check's to decide: with no free answer met, the solve returns CONTACT
-    with it (after CONTACT_PATIENCE more restarts); ``nearest`` with a free answer
+    with it (after ``contact_patience`` more restarts); ``nearest`` with a free answer
     returns that, and in ``nearer`` the nearest touching answer when it is nearer still.
 
     :param chain: (origins, axes, prismatic, tool) arrays of the chain
@@ -154,7 +162,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 hit = collision_contact(collision, world, frames, scratch, found)
             if hit and stop_at_contact and (answers == 0 or prefer == NEAREST):
                 # Spheres hold their links with some excess: the real geometry decides.
-                # First CONTACT_PATIENCE more restarts: an answer the spheres find free
+                # First ``contact_patience`` more restarts: an answer the spheres find free
                 # needs no exact check, which costs more than an attempt. ``nearest``
                 # keeps the nearest such answer, to weigh against the free ones.
                 _, score = preference(prefer, q, seed, chain_lower, chain_upper, axes,
@@ -188,8 +196,9 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 fallback_cost = attempt_errors[0]
                 out[:] = attempt_best
                 contact[2] = 1
-        if pending and answers == 0 and (status == TIME_BUDGET or restart >= max_restarts or
-                                         restart - pending_restart >= CONTACT_PATIENCE):
+        if pending and answers == 0 and (
+                status == TIME_BUDGET or restart >= max_restarts or
+                restart - pending_restart >= contact_patience(pending_pair[1])):
             # Taken up again, the solve goes on after the touching answer's restart, so
             # that a later one the spheres touch gets its exact check too.
             out[:] = pending_q
