@@ -229,6 +229,9 @@ def _all_solutions(count, log):
     solver = config.solver
     wrapped = chain.upper - chain.lower >= 2 * math.pi
     log('all solutions: UR5')
+    # Untimed, as for every solver here: the first call loads the kernels and builds the
+    # meshes' trees.
+    solver.solve_all(goals.positions[0], goals.quaternions[0], seeds[0])
     branches, found, complete, times, eaik_times, attempts = [], [], [], [], [], []
     for index in range(count):
         start = time.perf_counter()
@@ -302,6 +305,7 @@ def _panda_families(count, log, restarts=10_000, reach=0.4, budget=0.02):
     _, goals, seeds = _free_goals(chain, lambda q: not exact.collides(q), rng, count)
     plain = Solver(chain, dataclasses.replace(config.settings, max_restarts=0, prefer='first'))
     log('solve_all families: Panda')
+    config.solver.solve_all(goals.positions[0], goals.quaternions[0], seeds[0])  # untimed
     families, found, complete, times, samples = [], [], [], [], []
     for index in range(count):
         batch = plain.solve_batch(np.tile(goals.positions[index], (restarts, 1)),

@@ -305,3 +305,19 @@ def test_solve_all_keeps_the_branches_whose_spheres_touch_but_meshes_do_not(rng)
         assert any(_same(q, known, wrapped, 5e-2) for q in found.positions)
         # Every answer is free by the meshes, the touching ones included.
         assert all(solver.exactly_free(q) for q in found.positions)
+
+
+def test_a_check_the_machine_held_up_does_not_stop_the_checks_of_later_calls(rng):
+    solver = _checked_solver('ur5', 'nearest')
+    chain = solver.chain
+    wrapped = chain.upper - chain.lower >= 2 * math.pi
+    known = _touching_but_free(solver, rng, 1)[0]
+    tool = forward_kinematics(chain, known)
+    goal = (tool[:3, 3], matrix_to_quaternion(tool[:3, :3]), chain.middle_configuration())
+    # As if the last check had taken 4 s: no check fits in a 0.5 s budget after it, and
+    # the branch whose spheres touch is not found; the estimate halves with each call,
+    # and within a few calls the checks run again.
+    solver._longest_exact_check = 4.0
+    found = [solver.solve_all(*goal, budget=0.5).positions for _ in range(8)]
+    assert not any(_same(q, known, wrapped, 5e-2) for q in found[0])
+    assert any(_same(q, known, wrapped, 5e-2) for q in found[-1])

@@ -2,11 +2,11 @@
 The Newton IK solver of the lecture, with a choice of Jacobian inverse, limits and restarts.
 
 This is the Python face of the compiled kernels (the ``kernel`` package): it validates
-goals and seeds, turns settings into the kernel's arrays, and turns the kernel's status codes into
-``IKResult`` and ``BatchResult`` values. One engine serves single goals and batches:
-every goal, alone or in a batch of any size on any number of threads, is solved by the
-same ``kernel.solve_goal``, so a batch gives bit for bit the answers of one-at-a-time
-solves.
+goals and seeds, turns settings into the kernel's arrays, and turns the kernel's status
+codes into ``IKResult``, ``BatchResult`` and ``Solutions`` values (``results.py``). One
+engine serves single goals and batches: every goal, alone or in a batch of any size on
+any number of threads, is solved by the same ``kernel.solve_goal``, so a batch gives bit
+for bit the answers of one-at-a-time solves.
 
 Each goal runs attempts. An attempt iterates ``theta <- limits(theta + J^-1 (g - e))``
 until the goal is met, ``max_iterations`` run out, or the error stops falling (stalls);
@@ -16,7 +16,6 @@ spent. The answer is the best configuration seen over all attempts.
 """
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 import itertools
 import threading
 import time
@@ -24,6 +23,7 @@ import time
 from ik_node.core import kernel
 from ik_node.core.errors import GoalError
 from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten
+from ik_node.core.results import BatchResult, IKResult, REASONS, Solutions
 from ik_node.core.settings import METHODS, PREFERENCES, SolverSettings
 import numba
 import numpy as np
@@ -31,18 +31,11 @@ import numpy as np
 __all__ = ['BatchResult', 'IKResult', 'NO_COLLISION', 'NO_WORLD', 'REASONS', 'Solutions',
            'Solver']
 
-#: Why a solve ended, with words for people.
-REASONS = {
-    'converged': 'converged',
-    'iteration_limit': 'no solution: iteration limit reached on the last attempt',
-    'stalled': 'no solution: every attempt stalled (goal unreachable or blocked by limits)',
-    'time_budget': 'no solution within the time budget',
-    'not_started': 'not solved: the batch ran out of time before this goal began',
-    'collision': 'no solution: every answer found collides',
-}
 # solve_all's share of its budget for the search when an exact check decides the answers
-# whose spheres touch afterwards (0.3-0.7 ms each, a few per goal on the Panda).
-_SEARCH_SHARE = 0.9
+# whose spheres touch afterwards (0.1-0.6 ms each). A family whose every answer the spheres
+# touch (the Panda's hand beside its own links) is found only by those checks: with 0.9,
+# 0 to 2 checks fitted and 2 of 50 Panda goals missed such a family; with 0.8, none.
+_SEARCH_SHARE = 0.8
 # ... and the share by which those checks end: the rest is for ordering the answers and
 # for a machine that holds the process up (on a shared machine, where a kernel call held
 # up ran 1.5 ms past its search share, 1 to 2 Panda goals in 50 ended 0.2 ms past a 20 ms
@@ -107,122 +100,6 @@ def _run_in_slices(solve_slice, count):
     take_slices()
     for future in waiting:
         future.result()
-
-
-@dataclass(frozen=True, eq=False)
-class IKResult:
-    """
-    The outcome of one IK solve: a value, never an exception.
-
-    :param positions: (dof,) joint positions in [rad] or [m], the best found
-    :param converged: True when both tolerances are met
-    :param reason: a key of ``REASONS``
-    :param iterations: Newton iterations over all attempts
-    :param restarts: restarts used
-    :param position_error: distance from the goal position in [m]
-    :param orientation_error: angle from the goal orientation in [rad]; 0 for position goals
-    :param contact: the two things of the last collision met (a link and a link or an
-        obstacle), empty when none was
-    :param free: False when answers are collision-checked and this one could not be
-        shown free (it must not be sent to a robot); True otherwise
-    :param preference: the settings' ``prefer``
-    :param preference_value: the answer's measure under it (``PREFERENCES``: the
-        largest joint change from the seed, the limit margin, or the manipulability)
-    """
-
-    positions: np.ndarray
-    converged: bool
-    reason: str
-    iterations: int
-    restarts: int
-    position_error: float
-    orientation_error: float
-    contact: tuple = ()
-    free: bool = True
-    preference: str = 'nearest'
-    preference_value: float = 0.0
-
-    @property
-    def preference_measure(self):
-        """Return the name of ``preference_value``: joint_change, limit_margin, ..."""
-        return PREFERENCES[self.preference]
-
-    @property
-    def message(self):
-        """Return the reason in words."""
-        if self.reason == 'collision' and self.contact:
-            return f'{REASONS[self.reason]} ({" / ".join(self.contact)})'
-        return REASONS[self.reason]
-
-
-@dataclass(frozen=True, eq=False)
-class BatchResult:
-    """
-    The outcomes of a batch solve, one row per goal, in goal order.
-
-    :param positions: (count, dof) joint positions
-    :param converged: (count,) booleans
-    :param reasons: (count,) keys of ``REASONS``
-    :param iterations: (count,) Newton iterations
-    :param restarts: (count,) restarts used
-    :param position_error: (count,) position errors in [m]
-    :param orientation_error: (count,) orientation errors in [rad]
-    :param contacts: (count,) tuples, see ``IKResult.contact``
-    :param free: (count,) booleans, see ``IKResult.free``
-    :param preference: see ``IKResult.preference``
-    :param preference_values: (count,) see ``IKResult.preference_value``
-    """
-
-    positions: np.ndarray
-    converged: np.ndarray
-    reasons: np.ndarray
-    iterations: np.ndarray
-    restarts: np.ndarray
-    position_error: np.ndarray
-    orientation_error: np.ndarray
-    contacts: tuple = ()
-    free: np.ndarray = None
-    preference: str = 'nearest'
-    preference_values: np.ndarray = None
-
-    def __len__(self):
-        """Return the number of goals."""
-        return len(self.converged)
-
-    def __getitem__(self, index):
-        """Return goal ``index`` as an ``IKResult``."""
-        return IKResult(self.positions[index].copy(), bool(self.converged[index]),
-                        str(self.reasons[index]), int(self.iterations[index]),
-                        int(self.restarts[index]), float(self.position_error[index]),
-                        float(self.orientation_error[index]), self.contacts[index],
-                        bool(self.free[index]), self.preference,
-                        float(self.preference_values[index]))
-
-
-@dataclass(frozen=True, eq=False)
-class Solutions:
-    """
-    The distinct answers of one goal (``Solver.solve_all``), the preferred first.
-
-    :param positions: (count, dof) answers, each converged and collision-free when
-        answers are checked
-    :param position_error: (count,) position errors in [m]
-    :param orientation_error: (count,) orientation errors in [rad]
-    :param preference: the ``prefer`` they are ordered by
-    :param preference_values: (count,) their measures under it (``IKResult``)
-    :param attempts: attempts made
-    """
-
-    positions: np.ndarray
-    position_error: np.ndarray
-    orientation_error: np.ndarray
-    preference: str
-    preference_values: np.ndarray
-    attempts: int
-
-    def __len__(self):
-        """Return the number of distinct answers."""
-        return len(self.positions)
 
 
 class Solver:
@@ -290,7 +167,7 @@ class Solver:
         # stop where one more, that long, would pass its share of the budget, so that a
         # call's first check has an estimate too. The last call's only, so that one slow
         # check (a tree built) does not stop the checks for good.
-        self._longest_exact_check = 0.0
+        self._longest_exact_check, self._exact_ready = 0.0, False
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
@@ -495,7 +372,7 @@ class Solver:
         every joint differs by less than ``distinct``, a full-turn joint modulo 2 pi, and
         of such copies the one nearest the seed is kept. ``max_restarts`` and
         ``timeout`` do not apply. The budget is the whole call's: with exact geometry
-        the search takes 90 % of it, and the exact checks of new answers whose spheres
+        the search takes 80 % of it, and the exact checks of new answers whose spheres
         touch stop by 95 % (where one more, as long as the longest yet, would pass it).
         On a redundant chain the answers are samples of continuous families, as many as
         ``limit``, kept spread over them: once ``limit`` are found, a new answer farther
@@ -528,6 +405,11 @@ class Solver:
         errors = np.empty((int(limit), 2))
         # Answers whose spheres touch: the real geometry decides, when the model has it.
         room = int(limit) if self._exact is not None else 0
+        if room and not self._exact_ready:
+            # The meshes' trees, built once (tens of ms): no part of a goal's budget, nor
+            # of the checks' estimate below (``warm.warm_up`` loads the kernels).
+            self._exact.build()
+            self._exact_ready = True
         touching, touching_errors = np.empty((room, self.chain.dof)), np.empty((room, 2))
         search = float(budget) * (_SEARCH_SHARE if room else 1.0)
         called = time.monotonic()
@@ -545,10 +427,15 @@ class Solver:
         _SOLVE_ALL_LOADED = True
         if code:
             raise self._invalid(0, code, goal_positions, quaternions, start[None])
+        # ``before``: the longest check of the last call that ran one, halved for each call
+        # since that ran none, so that one check the machine held up (or the first, which
+        # built the meshes' trees, before they were built ahead) cannot stop the checks of
+        # every later call, as it did.
         longest, before = 0.0, self._longest_exact_check
+        self._longest_exact_check = before / 2.0
         for index in range(touched):
             # The exact check only for an answer that would be new (a sample a little
-            # farther out on a family already found is not worth its 0.5 ms), and only
+            # farther out on a family already found is not worth its check), and only
             # while the budget lasts.
             _, new = kernel.answer_place(touching[index], start, self._limits[2],
                                          float(distinct), answers, count)
