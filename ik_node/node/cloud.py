@@ -12,8 +12,8 @@ per voxel, the robot's own points removed where fresh joint_states say it stands
 a lower priority than the goals' threads, and swaps it into the robot model, so goals
 are never held up by a build. A bad cloud is refused with a line saying why, once a
 second at most, and the last good one stays in force; ``collision_cloud_timeout`` drops
-a cloud that has grown too old. Statuses say which
-cloud an answer was checked against (``describe``).
+a cloud that has grown too old. Statuses say which cloud an answer was checked against
+(``describe``).
 """
 
 import os
