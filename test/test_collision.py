@@ -155,15 +155,12 @@ def test_relative_poses_are_one_links_pose_in_the_others(rng):
     model = config.collision
     links = model.pairs[rng.choice(len(model.pairs), 5, replace=False)]
     frames = joint_frames(config.chain, config.chain.random_configurations(rng, 5))[0]
-    poses = model.link_poses(frames)
-    # Each pair at a configuration of its own (the sampled pairs'); one link's pose (the
-    # exact check's of one configuration).
+    # Each pair at a configuration of its own (the sampled pairs'), against each link's
+    # own pose (the exact check's).
     np.testing.assert_allclose(
         model.relative_poses(frames, links),
-        [np.linalg.inv(poses[k, a]) @ poses[k, b] for k, (a, b) in enumerate(links)],
-        atol=1e-12)
-    np.testing.assert_allclose([model.link_pose(frames[0], link) for link in links[:, 0]],
-                               poses[0, links[:, 0]], atol=1e-15)
+        [np.linalg.inv(model.link_pose(frames[k], a)) @ model.link_pose(frames[k], b)
+         for k, (a, b) in enumerate(links)], atol=1e-12)
 
 
 def test_obstacles_of_each_kind_against_a_reference(rng):

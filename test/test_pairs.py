@@ -56,7 +56,8 @@ class _Truth:
         from ik_node.core import joint_frames
         fcl, model = self.fcl, self.config.collision
         frames, _ = joint_frames(self.config.chain, np.asarray(q)[None])
-        poses = dict(zip(model.link_names, model.link_poses(frames[0])))
+        poses = {name: model.link_pose(frames[0], link)
+                 for link, name in enumerate(model.link_names)}
         for link, origin, item in self.parts:
             pose = poses[link] @ origin
             item.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))

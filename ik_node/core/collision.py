@@ -156,17 +156,9 @@ class CollisionModel:
         """Return this model with another padding."""
         return dataclasses.replace(self, padding=padding)
 
-    def link_poses(self, frames):
-        """
-        Return each link's pose (..., L, 4, 4) in the base frame, from the joint frames.
-
-        :param frames: (..., dof, 4, 4) joint frames (``kinematics.joint_frames``)
-        """
-        return _with_base(frames)[..., self.link_frames + 1, :, :] @ self.link_offsets
-
     def link_pose(self, frames, link):
         """
-        Return one link's pose (4, 4) in the base frame: the exact check's few links.
+        Return one link's pose (4, 4) in the base frame, from one configuration's frames.
 
         :param frames: (dof, 4, 4) joint frames of one configuration
         """

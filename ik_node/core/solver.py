@@ -163,11 +163,8 @@ class Solver:
         # Where the spheres touch, the real geometry decides (``_decide_contacts``): the
         # kernel stops at such an answer instead of going on to the next restart.
         self._exact = None if collision is None else collision.exact
-        # The longest exact check of the last solve_all, in [s]: the next call's checks
-        # stop where one more, that long, would pass its share of the budget, so that a
-        # call's first check has an estimate too. The last call's only, so that one slow
-        # check (a tree built) does not stop the checks for good.
-        self._longest_exact_check, self._exact_ready = 0.0, False
+        # solve_all's estimate of one exact check, in [s] (see there).
+        self._longest_exact_check = 0.0
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
 
@@ -405,11 +402,10 @@ class Solver:
         errors = np.empty((int(limit), 2))
         # Answers whose spheres touch: the real geometry decides, when the model has it.
         room = int(limit) if self._exact is not None else 0
-        if room and not self._exact_ready:
-            # The meshes' trees, built once (tens of ms): no part of a goal's budget, nor
-            # of the checks' estimate below (``warm.warm_up`` loads the kernels).
+        if room:
+            # The meshes' trees, built at the first call (tens of ms): no part of a goal's
+            # budget, nor of the checks' estimate below (``warm.warm_up`` loads the kernels).
             self._exact.build()
-            self._exact_ready = True
         touching, touching_errors = np.empty((room, self.chain.dof)), np.empty((room, 2))
         search = float(budget) * (_SEARCH_SHARE if room else 1.0)
         called = time.monotonic()
