@@ -68,12 +68,11 @@ setup(
     # ros-jazzy-* wheels of requirements-ros.txt that dev.sh installs.
     # numba compiles the solver's kernels (ik_node/core/kernel/); trimesh reads the
     # collision meshes a URDF names (ik_node/core/collision.py): STL, OBJ and PLY itself,
-    # DAE (Collada) through pycollada; fast-simplification makes the inside test of a
-    # fine mesh's fit cheap (ik_node/core/spheres.py; without it the fit is slower, as exact);
-    # python-fcl checks the real meshes where the spheres touch (ik_node/core/exact.py:
-    # the link pairs of a robot without an SRDF, the answers the spheres refused).
+    # DAE (Collada) through pycollada; python-fcl checks the real meshes where the spheres
+    # touch (ik_node/core/exact.py: the link pairs of a robot without an SRDF, the answers
+    # the spheres refused).
     install_requires=['setuptools', 'numpy', 'PyYAML', 'numba', 'trimesh', 'pycollada',
-                      'fast-simplification', 'python-fcl'],
+                      'python-fcl'],
     extras_require={
         # Reachability maps (python -m ik_node reach): the file, its picture, clusters.
         # Extras, not dependencies: the node and the other commands never import them.

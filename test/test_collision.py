@@ -48,11 +48,47 @@ def test_spheres_cover_every_vertex_and_the_surface_sampled_at_2_mm(mesh_path):
     _assert_covered_closely(mesh, spheres)
 
 
-def test_a_fine_mesh_is_fitted_on_a_simplified_inside_test_and_still_covered():
-    from ik_node.core.spheres import INSIDE_FACES
-    mesh = trimesh.creation.capsule(height=0.06, radius=0.02, count=[48, 48])
-    assert len(mesh.faces) > INSIDE_FACES
-    _assert_covered_closely(mesh, fit_spheres(mesh.vertices, mesh.faces))
+def _radial_reach(spheres, radius):
+    """Return how far each sphere reaches beyond a z-axis cylinder of ``radius``."""
+    return np.hypot(spheres[:, 0], spheres[:, 1]) + spheres[:, 3] - radius
+
+
+def test_a_link_exported_as_overlapping_shells_is_fitted_as_closely_as_one_shell():
+    # CAD exports often cut a link into closed bodies that overlap (a UR3's upper arm: 89
+    # of them); the faces where two overlap lie inside the link. Here a tube of 4.5 cm
+    # radius, as one shell and as nine overlapping ones (2,304 triangles). Before, the
+    # inside test of a simplified copy and the depth below the inner faces left the
+    # shells' spheres 6 mm farther out (17.8 against 11.4 mm at the median).
+    one = trimesh.creation.cylinder(radius=0.045, height=0.30, sections=64)
+    shells = trimesh.util.concatenate([
+        trimesh.creation.cylinder(radius=0.045, height=0.06, sections=64,
+                                  transform=trimesh.transformations.translation_matrix([0, 0, z]))
+        for z in np.linspace(-0.12, 0.12, 9)])
+    single = fit_spheres(one.vertices, one.faces)
+    overlapping = fit_spheres(shells.vertices, shells.faces)
+    _assert_covered_closely(shells, overlapping)
+    assert np.median(_radial_reach(overlapping, 0.045)) <= \
+        np.median(_radial_reach(single, 0.045)) + 0.002
+
+
+@pytest.mark.parametrize('hole, sealed', [(0.003, True), (0.012, False)])
+def test_a_hole_of_a_few_millimetres_is_sealed_and_a_wide_one_is_not(hole, sealed):
+    # A ball of 5 cm without the faces whose centres lie within ``hole`` of the top: an
+    # 8 mm hole (3 cells of the samples' 2.5 mm) is sealed, a 24 mm one lets the outside in.
+    from ik_node.core.kernel import fitting
+    from ik_node.core.spheres import FIT_EDGE
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    centres = ball.triangles_center
+    kept = (np.hypot(centres[:, 0], centres[:, 1]) > hole) | (centres[:, 2] < 0)
+    holed = trimesh.Trimesh(ball.vertices, ball.faces[kept], process=False)
+    assert 0 < np.sum(~kept) and not holed.is_watertight
+    points = fitting.voxel_samples(np.ascontiguousarray(holed.triangles), FIT_EDGE,
+                                   holed.vertices.min(axis=0),
+                                   (np.floor(holed.extents / FIT_EDGE) + 1).astype(np.int64))
+    queries = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03], [0.0, 0.0, 0.07], [0.06, 0.0, 0.0]])
+    inside, facing = fitting.enclosed(queries, points, FIT_EDGE)
+    assert inside.tolist() == [sealed, sealed, False, False]
+    assert facing.all()  # one shell: every sample faces the outside
 
 
 def test_a_box_is_covered_by_few_spheres_that_stay_close():

@@ -9,11 +9,13 @@ The fit (deterministic; its loops compiled in ``fitting``):
    only samples of it. A large link gets a longer edge, so that it has at most
    ``MOST_SAMPLES`` samples.
 2. Candidate centres are the points of a grid of about ``_GRID_CELLS`` over the box that
-   lie inside the mesh (generalized winding number, robust to small holes; for a mesh
-   of more than ``INSIDE_FACES`` triangles, of a copy simplified to that many, which
-   only chooses candidates: the cover below is still of the whole surface). A candidate
-   at depth d below the surface gets radius d + ``excess``: its ball reaches at most
-   ``excess`` beyond the surface, so the union never bulges far past the geometry.
+   the surface encloses (``fitting.enclosed``: cells the outside cannot reach past the
+   samples; robust to small holes and to links exported as many overlapping shells,
+   where a winding number of a simplified copy found 2-5 % of the inside of a UR3's
+   links and left their spheres 2-5 cm too large). A candidate at depth d below the
+   surface that faces the outside (faces where two shells overlap lie within the link)
+   gets radius d + ``excess``: its ball reaches at most ``excess`` beyond the surface,
+   so the union never bulges far past the geometry.
 3. Greedy set cover picks the candidate that covers the most uncovered samples until
    all are covered; samples no candidate reaches (a sharp corner) get spheres of radius
    ``excess`` centred on them. When more than ``most`` spheres are needed, the allowed
@@ -36,7 +38,7 @@ from ik_node.core.kernel import fitting
 import numpy as np
 
 __all__ = ['cache_directory', 'fit_cached', 'fit_name', 'fit_spheres', 'FIT_EDGE',
-           'FIT_EXCESS', 'MOST_SPHERES', 'save_atomically', 'SHIPPED_FITS', 'winding_numbers']
+           'FIT_EXCESS', 'MOST_SPHERES', 'save_atomically', 'SHIPPED_FITS']
 
 #: Side of the voxels that sample the surface, in [m] (``fitting.voxel_samples``).
 FIT_EDGE = 0.0025
@@ -54,10 +56,9 @@ _GRID = 20
 #: (the step grows past either, and the slack with it).
 MOST_SAMPLES = 40_000
 MOST_LATTICE = 20_000_000
-#: Most triangles the inside test of the grid runs on; a finer mesh is simplified first
-#: (its winding numbers cost a grid point times a triangle: 50,000 triangles took minutes
-#: and gigabytes, a copy of 2,000 a second).
-INSIDE_FACES = 2000
+#: Most cells of the inside test's grid (``fitting.enclosed``): a larger box gets
+#: longer cells (a byte and a word of memory each).
+MOST_INSIDE_CELLS = 4_000_000
 _SMALLEST_SPACING = 0.003
 #: Fits that come with the package: those of the shipped robots (``bash dev.sh fits``
 #: writes them anew after the fit changes; a test says when they are stale).
@@ -67,7 +68,7 @@ SHIPPED_FITS = Path(__file__).resolve().parent / 'fits'
 # at a time.
 _LOADING = threading.Lock()
 # Bump when the fit changes, so that old cache entries are not read.
-_FIT_VERSION = 4
+_FIT_VERSION = 5
 
 
 def cache_directory():
@@ -77,35 +78,6 @@ def cache_directory():
         return Path(configured)
     base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
     return Path(base) / 'ik_node'
-
-
-def winding_numbers(points, vertices, faces):
-    """
-    Return the generalized winding number of each point: +-1 inside, 0 outside.
-
-    :param points: (p, 3) query points
-    :param vertices: (v, 3) mesh vertices
-    :param faces: (f, 3) vertex indices
-    :return: (p,) winding numbers; the sign is the faces' orientation
-    """
-    triangles = np.ascontiguousarray(np.asarray(vertices, dtype=float)[faces])
-    return fitting.winding_numbers(np.ascontiguousarray(points, dtype=float), triangles)
-
-
-def _inside_proxy(vertices, faces):
-    """Return the mesh, or for more than ``INSIDE_FACES`` triangles a simplified copy."""
-    if len(faces) <= INSIDE_FACES:
-        return vertices, faces
-    try:
-        import fast_simplification
-    except ImportError:  # a ROS install without it (no rosdep key): slower, as exact
-        return vertices, faces
-    simple_vertices, simple_faces = fast_simplification.simplify(
-        vertices.astype(np.float32), faces.astype(np.int32),
-        target_reduction=1.0 - INSIDE_FACES / len(faces))
-    if not len(simple_faces):
-        return vertices, faces
-    return np.asarray(simple_vertices, dtype=float), np.asarray(simple_faces, dtype=np.int64)
 
 
 def _samples(triangles, step):
@@ -173,13 +145,21 @@ def fit_spheres(vertices, faces, edge=FIT_EDGE, excess=FIT_EXCESS, most=None):
     axes = [np.arange(lo + 0.5 * spacing, hi, spacing) if hi - lo > spacing else
             np.array([0.5 * (lo + hi)]) for lo, hi in zip(low, high)]
     grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
-    inside = grid[np.abs(winding_numbers(grid, *_inside_proxy(vertices, faces))) > 0.5]
+    cell = edge
+    if np.prod((high - low) / edge + 6.0) > MOST_INSIDE_CELLS:
+        cell = max(1.5 * edge, float(np.prod(high - low + 6.0 * edge) / MOST_INSIDE_CELLS)
+                   ** (1.0 / 3.0))
+    enclosed, facing = fitting.enclosed(grid, points, cell)
+    inside = grid[enclosed]
     if not len(inside):
         # Too thin for the grid (or open): one sphere about the middle covers it.
         inside = 0.5 * (low + high)[None]
     inside = np.ascontiguousarray(inside)
     samples = _Grid(points, max(spacing, longest / _GRID_CELLS ** (1.0 / 3.0)))
-    depth = fitting.nearest_distances(inside, *samples.arrays())
+    # Depth below the surface that faces the outside: faces where two bodies of the mesh
+    # overlap lie inside the link, and a ball may pass them (it must still cover them).
+    outer = _Grid(points[facing], samples.cell) if np.any(facing) else samples
+    depth = fitting.nearest_distances(inside, *outer.arrays())
     # Covering a subset never takes more spheres than covering the whole: the excess at
     # which every eighth sample is covered by ``most`` is where the full search starts,
     # which spares it most of its rounds.

@@ -17,11 +17,17 @@ import numpy as np
 
 kernel_cache.register()
 
-__all__ = ['cover', 'lattice_count', 'nearest_distances', 'point_grid', 'shrink',
-           'SLACK_PER_STEP', 'voxel_samples', 'winding_numbers']
+__all__ = ['cover', 'enclosed', 'lattice_count', 'nearest_distances', 'point_grid', 'shrink',
+           'SLACK_PER_STEP', 'voxel_samples', 'WALL']
 
 #: How far a surface point may lie from its voxel sample, per voxel side (``voxel_samples``).
 SLACK_PER_STEP = 1.0 / math.sqrt(3.0) + math.sqrt(3.0) / 2.0
+#: Cells the wall of ``enclosed`` grows each way from a sample's cell. On cells of the
+#: samples' own step, each sample at its cell's centre, that holds every point of the
+#: surface (within ``SLACK_PER_STEP``, 1.45 steps, of a sample: less than the 1.5 the
+#: grown cell reaches), so the outside cannot leak in between two samples. More would
+#: also seal grooves and gaps up to 2 * WALL + 1 cells wide, and count them inside.
+WALL = 1
 
 
 @njit(cache=True, nogil=True)
@@ -269,29 +275,106 @@ def shrink(spheres, points, order, start, low, cell, shape):
 
 
 @njit(cache=True, nogil=True)
-def winding_numbers(queries, triangles):
+def enclosed(queries, samples, cell):
     """
-    Return the generalized winding number of each query point: +-1 inside, 0 outside.
+    Tell which query points the surface encloses, and which samples face the outside.
 
-    Van Oosterom and Strackee's solid angle of every (f, 3, 3) triangle, over 4 pi; the
-    sign is the faces' orientation.
+    The samples' cells, grown by ``WALL`` cells each way, make a wall; the outside is
+    every cell a walk of face-neighbours reaches from the grid's border without entering
+    the wall, and then, ``WALL`` steps more, the wall's cells that hold no sample (so the
+    outside comes back to the surface, and no further: a gap in the samples lets it in
+    ``WALL`` cells, not through). A point is inside when its cell is neither outside
+    nor a sample's (a sample's cell may reach past the surface); a sample faces the
+    outside when a cell within two of its own is outside. Unlike a winding
+    number, this does not care how the surface is cut into shells: a link exported as
+    overlapping closed bodies, or with small holes, encloses its whole volume, and the
+    faces inside it (where two bodies overlap) are told from those outside.
+
+    :param queries: (q, 3) points
+    :param samples: (s, 3) voxel samples of the surface (``voxel_samples``)
+    :param cell: side of the grid's cells in [m]: the samples' step (each sample is then
+        its cell's centre), or at least 1.5 steps
+    :return: ((q,) True inside, (s,) True facing the outside)
     """
-    out = np.empty(queries.shape[0])
-    for q in range(queries.shape[0]):
-        qx, qy, qz = queries[q, 0], queries[q, 1], queries[q, 2]
-        total = 0.0
-        for f in range(triangles.shape[0]):
-            t = triangles[f]
-            ax, ay, az = t[0, 0] - qx, t[0, 1] - qy, t[0, 2] - qz
-            bx, by, bz = t[1, 0] - qx, t[1, 1] - qy, t[1, 2] - qz
-            cx, cy, cz = t[2, 0] - qx, t[2, 1] - qy, t[2, 2] - qz
-            la = math.sqrt(ax * ax + ay * ay + az * az)
-            lb = math.sqrt(bx * bx + by * by + bz * bz)
-            lc = math.sqrt(cx * cx + cy * cy + cz * cz)
-            numerator = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) \
-                + az * (bx * cy - by * cx)
-            denominator = la * lb * lc + (ax * bx + ay * by + az * bz) * lc \
-                + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb
-            total += math.atan2(numerator, denominator)
-        out[q] = total / (2.0 * math.pi)
-    return out
+    border = WALL + 1
+    low = np.empty(3)
+    shape = np.empty(3, dtype=np.int64)
+    for axis in range(3):
+        low[axis] = samples[:, axis].min() - (border + 0.5) * cell
+        shape[axis] = int((samples[:, axis].max() - low[axis]) / cell) + border + 2
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    wall = np.zeros(nx * ny * nz, dtype=np.bool_)
+    surface = np.zeros(wall.shape[0], dtype=np.bool_)
+    keys = np.empty(samples.shape[0], dtype=np.int64)
+    for index in range(samples.shape[0]):
+        x = int((samples[index, 0] - low[0]) / cell)
+        y = int((samples[index, 1] - low[1]) / cell)
+        z = int((samples[index, 2] - low[2]) / cell)
+        keys[index] = x + nx * (y + ny * z)
+        surface[keys[index]] = True
+        for k in range(z - WALL, z + WALL + 1):
+            for j in range(y - WALL, y + WALL + 1):
+                for i in range(x - WALL, x + WALL + 1):
+                    wall[i + nx * (j + ny * k)] = True
+    # The border layer holds no wall: a walk from cell 0 reaches all of the outside.
+    outside = np.zeros(wall.shape[0], dtype=np.bool_)
+    stack = np.empty(wall.shape[0], dtype=np.int64)
+    outside[0] = True
+    stack[0] = 0
+    top = 1
+    while top:
+        top -= 1
+        key = stack[top]
+        i, j, k = key % nx, (key // nx) % ny, key // (nx * ny)
+        for side in range(6):
+            neighbour = _beside(i, j, k, side, nx, ny, nz)
+            if neighbour >= 0 and not wall[neighbour] and not outside[neighbour]:
+                outside[neighbour] = True
+                stack[top] = neighbour
+                top += 1
+    for _ in range(WALL):
+        reached = outside.copy()
+        for key in range(wall.shape[0]):
+            if outside[key] or surface[key]:
+                continue
+            i, j, k = key % nx, (key // nx) % ny, key // (nx * ny)
+            for side in range(6):
+                neighbour = _beside(i, j, k, side, nx, ny, nz)
+                if neighbour >= 0 and outside[neighbour]:
+                    reached[key] = True
+                    break
+        outside = reached
+    inside = np.empty(queries.shape[0], dtype=np.bool_)
+    for index in range(queries.shape[0]):
+        key = 0
+        for axis in range(2, -1, -1):
+            c = min(max(int((queries[index, axis] - low[axis]) / cell), 0), shape[axis] - 1)
+            key = key * shape[axis] + c
+        inside[index] = not outside[key] and not surface[key]
+    # The samples of a surface are a sheet of one to three cells: a sample of its inner
+    # layer lies two cells from the outside.
+    facing = np.zeros(samples.shape[0], dtype=np.bool_)
+    for index in range(samples.shape[0]):
+        key = keys[index]
+        i, j, k = key % nx, (key // nx) % ny, key // (nx * ny)
+        for c in range(max(k - 2, 0), min(k + 3, nz)):
+            for b in range(max(j - 2, 0), min(j + 3, ny)):
+                for a in range(max(i - 2, 0), min(i + 3, nx)):
+                    if outside[a + nx * (b + ny * c)]:
+                        facing[index] = True
+    return inside, facing
+
+
+@njit(cache=True, nogil=True)
+def _beside(i, j, k, side, nx, ny, nz):
+    """Return the key of cell (i, j, k)'s neighbour on ``side`` (0-5), -1 past the grid."""
+    axis, sign = side // 2, 2 * (side % 2) - 1
+    if axis == 0:
+        i += sign
+    elif axis == 1:
+        j += sign
+    else:
+        k += sign
+    if i < 0 or j < 0 or k < 0 or i >= nx or j >= ny or k >= nz:
+        return -1
+    return i + nx * (j + ny * k)
