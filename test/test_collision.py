@@ -167,6 +167,8 @@ def _reference_contacts(config, positions):
                 half = item.size / 2
                 if item.kind == 'box':
                     gap = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+                    if _beside(model, link, q_frames, item):
+                        continue
                 elif item.kind == 'sphere':
                     gap = np.maximum(np.linalg.norm(local, axis=1) - half[0], 0.0)
                 else:
@@ -177,6 +179,23 @@ def _reference_contacts(config, positions):
     return np.array(results)
 
 
+def _in_box_frame(model, link, q_frames, box):
+    """Return the link's vertices and corners (its outline) in a box's frame, or None."""
+    if model.exact is None or not model.exact.link_shapes[link]:
+        return None
+    pose = q_frames[model.link_frames[link]] @ model.link_offsets[link]
+    points = np.vstack([shape.outline_points() for shape in model.exact.link_shapes[link]])
+    return (points @ pose[:3, :3].T + pose[:3, 3] - box.pose[:3, 3]) @ box.pose[:3, :3]
+
+
+def _beside(model, link, q_frames, box):
+    """Tell whether every vertex of the link's real geometry is beyond one face of a box."""
+    local = _in_box_frame(model, link, q_frames, box)
+    reach = box.size / 2 + model.padding
+    return local is not None and bool(np.any(local.min(axis=0) > reach) or
+                                      np.any(local.max(axis=0) < -reach))
+
+
 @pytest.mark.parametrize('params', ['panda.yaml', 'panda_shelf.yaml', 'ur5_table.yaml'])
 def test_the_kernel_check_agrees_with_a_brute_force_reference(params, rng):
     config = build_config(read_parameter_file(EXAMPLES / params), base_dir=EXAMPLES)
@@ -184,6 +203,36 @@ def test_the_kernel_check_agrees_with_a_brute_force_reference(params, rng):
     kernel_hits = np.array([hit is not None for hit in config.solver.collisions(positions)])
     np.testing.assert_array_equal(kernel_hits, _reference_contacts(config, positions))
     assert 0.0 < kernel_hits.mean() < 1.0
+
+
+@pytest.mark.parametrize('params', ['ur5_table.yaml', 'panda_shelf.yaml'])
+def test_a_link_beside_a_box_is_free_where_its_spheres_reach_it_and_never_where_it_touches(
+        params, rng):
+    # The spheres reach 8-12 mm past a link's mesh; where they touch a box the link's
+    # outline decides: every vertex beyond one face, the link is clear of the box; a
+    # vertex inside it, the link surely collides (no exact check needed).
+    config = build_config(read_parameter_file(EXAMPLES / params), base_dir=EXAMPLES)
+    solver, model = config.solver, config.collision
+    spheres_only = Solver(config.chain, config.settings,
+                          dataclasses.replace(model, exact=None), solver.world)
+    cleared = sure = 0
+    for q in config.chain.random_configurations(rng, 400):
+        frames, _, by_outline = solver.touching(q)
+        _, _, by_spheres = spheres_only.touching(q)
+        assert not np.any(by_outline & ~by_spheres)
+        for link, index in np.argwhere(by_spheres[:, :-1]):
+            box = solver.world.obstacles[index]
+            model.exact.place(link, model.link_pose(frames, link))
+            touches = model.exact.touches_obstacle(link, box)
+            if not by_outline[link, index]:
+                cleared += 1
+                assert not touches
+            # A vertex inside the box (the kernel's sure contact): python-fcl agrees.
+            if np.any(np.all(np.abs(_in_box_frame(model, link, frames, box)) < box.size / 2,
+                             axis=1)):
+                sure += 1
+                assert touches
+    assert cleared >= 5 and sure >= 5
 
 
 def test_relative_poses_are_one_links_pose_in_the_others(rng):

@@ -126,11 +126,16 @@ class CollisionModel:
         object.__setattr__(self, 'radii', radii)
         object.__setattr__(self, 'sphere_start', start)
         spheres = np.column_stack([np.vstack(centers), radii]) if centers else np.zeros((0, 4))
+        # The links' outlines (``exact.outline_arrays``) follow the spheres and the groups.
+        points, clusters, cluster_start, cluster_points = exact_geometry.outline_arrays(
+            self.exact, self.link_offsets, self.padding)
         index = np.concatenate([[len(counts), len(groups), len(pairs)], start,
                                 np.asarray(self.link_frames, dtype=np.int64), pairs.ravel(),
-                                group_start, group_spheres]).astype(np.int64)
-        arrays = (np.ascontiguousarray(spheres),
-                  np.ascontiguousarray(np.vstack([bounds, np.array(groups).reshape(-1, 4)])),
+                                group_start, group_spheres, [len(clusters)], cluster_start,
+                                cluster_points + len(spheres)]).astype(np.int64)
+        arrays = (np.ascontiguousarray(np.vstack([spheres, points])),
+                  np.ascontiguousarray(np.vstack([bounds, np.array(groups).reshape(-1, 4),
+                                                  clusters])),
                   np.ascontiguousarray(index))
         object.__setattr__(self, 'kernel_arrays', arrays)
 

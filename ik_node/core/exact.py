@@ -17,11 +17,15 @@ import threading
 
 import numpy as np
 
-__all__ = ['available', 'ExactGeometry', 'Shape']
+__all__ = ['available', 'ExactGeometry', 'outline_arrays', 'OUTLINE_CLUSTER', 'Shape']
 
 #: Obstacles whose FCL objects one geometry keeps; past it the store starts afresh (a
 #: scene streamed as markers brings new obstacles for ever).
 KEPT_OBSTACLES = 1024
+#: Most points of a link's outline under one bounding sphere (``ExactGeometry.outline``).
+OUTLINE_CLUSTER = 16
+#: Sides of the prism whose corners hold a cylinder in an outline.
+_PRISM_SIDES = 16
 
 
 def available():
@@ -55,6 +59,30 @@ class Shape:
         else:
             parts.append(np.asarray(self.data, dtype=float).tobytes())
         return b'|'.join(parts)
+
+    def outline_points(self):
+        """
+        Return points in the link's frame whose convex hull holds the shape (n, 3).
+
+        A mesh's distinct vertices; a box's corners; the corners of a prism about a
+        cylinder (its polygon's sides touch the circle) and of a cube about a sphere.
+        """
+        if self.kind == 'mesh':
+            points = np.unique(np.asarray(self.data[0], dtype=float), axis=0)
+        elif self.kind == 'sphere':
+            side = float(self.data[0])
+            points = np.array(np.meshgrid(*[[-side, side]] * 3)).reshape(3, -1).T
+        elif self.kind == 'box':
+            points = 0.5 * np.array(np.meshgrid(*[[-size, size] for size in map(float, self.data)]
+                                                )).reshape(3, -1).T
+        else:
+            radius, length = float(self.data[0]), float(self.data[1])
+            angles = 2.0 * np.pi * np.arange(_PRISM_SIDES) / _PRISM_SIDES
+            ring = radius / np.cos(np.pi / _PRISM_SIDES) * np.column_stack(
+                [np.cos(angles), np.sin(angles)])
+            points = np.vstack([np.column_stack([ring, np.full(_PRISM_SIDES, z)])
+                                for z in (-0.5 * length, 0.5 * length)])
+        return points @ self.origin[:3, :3].T + self.origin[:3, 3]
 
     def fcl_geometry(self):
         """Return the FCL geometry of this shape."""
@@ -95,6 +123,7 @@ class ExactGeometry:
         self._built = [None] * len(self.link_shapes)
         self._request = fcl.CollisionRequest()
         self._obstacles = {}
+        self._outlines = {}
         #: Held while shapes are placed and checked: the FCL objects are shared, and two
         #: batches may check on two threads (the offline solve). ``place`` callers hold it.
         self.lock = threading.RLock()
@@ -126,6 +155,44 @@ class ExactGeometry:
         for index, shapes in enumerate(self.link_shapes):
             self._built[index] = [(fcl.CollisionObject(shape.fcl_geometry(), fcl.Transform()),
                                    shape.origin, _transform(shape.origin)) for shape in shapes]
+
+    def outline(self, link):
+        """
+        Return points whose convex hull holds a link's geometry, in clusters of neighbours.
+
+        For the kernel's exact test of a link beside a box (``kernel.collision``): every
+        point beyond one face of the box puts the whole link beyond it. The points are
+        split along their longest side at the median until at most ``OUTLINE_CLUSTER``
+        are left, so each cluster is compact and one test of its bounding sphere stands
+        for its points where it lies clear of the face. Computed once a link.
+
+        :return: (points (n, 3) in cluster order, clusters (c, 4) centre and radius,
+            (c + 1,) each cluster's first point), in the link's frame
+        """
+        if link not in self._outlines:
+            shapes = self.link_shapes[link]
+            points = np.vstack([shape.outline_points() for shape in shapes]) if shapes else \
+                np.zeros((0, 3))
+            order, bounds, pending = np.arange(len(points)), [], [(0, len(points))]
+            while pending:
+                first, last = pending.pop()
+                part = points[order[first:last]]
+                if last - first <= OUTLINE_CLUSTER:
+                    if last > first:
+                        bounds.append(first)
+                    continue
+                axis = int(np.argmax(np.ptp(part, axis=0)))
+                middle = (last - first) // 2
+                order[first:last] = order[first:last][np.argpartition(part[:, axis], middle)]
+                pending += [(first, first + middle), (first + middle, last)]
+            points, bounds = points[order], sorted(bounds) + [len(points)]
+            clusters = np.zeros((len(bounds) - 1, 4))
+            for row, (first, last) in enumerate(zip(bounds[:-1], bounds[1:])):
+                part = points[first:last]
+                centre = 0.5 * (part.min(axis=0) + part.max(axis=0))
+                clusters[row] = [*centre, np.linalg.norm(part - centre, axis=1).max()]
+            self._outlines[link] = (points, clusters, np.array(bounds, dtype=np.int64))
+        return self._outlines[link]
 
     def digest_bytes(self):
         """Return bytes that identify every link's geometry (for cache keys)."""
@@ -180,3 +247,30 @@ class ExactGeometry:
             other = self._obstacles[key] = fcl.CollisionObject(geometry, _transform(pose))
         collide, request, result = fcl.collide, self._request, fcl.CollisionResult
         return any(collide(item, other, request, result()) for item, _, _ in self._link(link))
+
+
+def outline_arrays(exact, offsets, padding):
+    """
+    Return every link's outline (``ExactGeometry.outline``) in its carrying frame.
+
+    :param exact: an ``ExactGeometry`` or None (no outlines: the kernel's test is off)
+    :param offsets: (L, 4, 4) each link's frame in its carrying frame
+    :param padding: kept beside each point (the kernel keeps it from the face too)
+    :return: (points (V, 4): x, y, z, padding; clusters (C, 4); each link's first
+        cluster (L + 1,); each cluster's first point (C + 1,), from 0)
+    """
+    points, clusters, cluster_start, point_start = [np.zeros((0, 4))], [np.zeros((0, 4))], \
+        [0], [0]
+    for link, offset in enumerate(offsets):
+        count = 0
+        if exact is not None and exact.link_shapes[link]:
+            placed, bounds, starts = exact.outline(link)
+            rotation, shift = offset[:3, :3], offset[:3, 3]
+            points.append(np.column_stack([placed @ rotation.T + shift,
+                                           np.full(len(placed), padding)]))
+            clusters.append(np.column_stack([bounds[:, :3] @ rotation.T + shift, bounds[:, 3]]))
+            point_start += list(point_start[-1] + starts[1:])
+            count = len(bounds)
+        cluster_start.append(cluster_start[-1] + count)
+    return (np.vstack(points), np.vstack(clusters), np.array(cluster_start, dtype=np.int64),
+            np.array(point_start, dtype=np.int64))

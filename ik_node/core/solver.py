@@ -52,7 +52,7 @@ _SINGLE_GOAL_LOADED = False
 _SOLVE_ALL_LOADED = False
 _SINGLE_GOAL_LOCK = threading.Lock()
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
-NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(6, dtype=np.int64))
+NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(9, dtype=np.int64))
 NO_WORLD = (np.zeros((0, 5, 4)), *kernel.empty_cloud())
 
 # A batch runs in slices of at least _SLICE_GOALS goals on numba.get_num_threads()

@@ -22,6 +22,7 @@ The rooms, each calling only those below it (a test checks it):
 ``steps``       what J^-1 means: the steps of lm, dls, pinv, svd and transpose
 ``linalg``      Cholesky, the Jacobi SVD, the Gram matrix
 ``collision``   the spheres against each other and the world's primitives and cloud
+``obstacles``   the world's primitives: a point's gap, a link's outline beside a box
 ``clouds``      point clouds: downsampled, the robot filtered out, gridded, queried
 ``goals``       a goal's checks before any iteration, a quaternion's rotation
 ``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map

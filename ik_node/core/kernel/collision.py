@@ -8,7 +8,10 @@ Packed, a model is three arrays and a world one, so that a call's dispatch unbox
 arrays rather than thirteen: spheres (S, 4) (centre in its carrying frame, radius),
 boxes (L + G, 4) (the links' bounding spheres, then the groups'), and one int64 index
 [L, G, P, first sphere of each link (L + 1), carrying frame of each link (L), the pairs
-(2 P), first group of each link (L + 1), first sphere of each group (G + 1)]; a world
+(2 P), first group of each link (L + 1), first sphere of each group (G + 1), C, first
+cluster of each link (L + 1), first row of each cluster (C + 1)]; the links' outlines
+(points whose hull holds the link's real geometry, ``exact.outline_arrays``) follow the
+spheres (their rows) and the groups (their C clusters' bounding spheres); a world
 is (O, 5, 4): rows 0-2 the obstacle's rotation and centre, row 3 (kind, half sizes),
 row 4 (bounding radius, 0, 0, 0). ``model_views`` and ``world_views`` unpack them into the
 tuples below.
@@ -22,14 +25,14 @@ tested only where the one above it touches. A world is
 half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
 bounding radii (O,)). ``ik_node/core/collision.py`` packs them.
 
-Calls ``clouds`` and ``frames``.
+Calls ``clouds``, ``frames`` and ``obstacles``.
 """
-
-import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clouds import cloud_touches, near_cloud_box
 from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.obstacles import (beside_box, inside_box, link_meets_obstacle,
+                                           obstacle_gap_squared)
 from numba import njit
 import numpy as np
 
@@ -38,7 +41,12 @@ kernel_cache.register()
 
 @njit(cache=True, nogil=True)
 def model_views(collision):
-    """Return the unpacked model: (centres, radii, link starts, frames, bounds, pairs, ...)."""
+    """
+    Return the unpacked model: (centres, radii, link starts, frames, bounds, pairs, ...).
+
+    Then the outlines: rows of ``spheres`` (x, y, z, padding), the clusters' bounding
+    spheres, each link's first cluster, each cluster's first row (``obstacles.beside_box``).
+    """
     spheres, boxes, index = collision
     links, groups, pairs = index[0], index[1], index[2]
     offset = 3
@@ -51,8 +59,14 @@ def model_views(collision):
     group_start = index[offset:offset + links + 1]
     offset += links + 1
     group_spheres = index[offset:offset + groups + 1]
-    return (spheres[:, :3], spheres[:, 3], start, link_frames, boxes[:links], pair_links,
-            group_start, boxes[links:], group_spheres)
+    offset += groups + 1
+    clusters = index[offset]
+    cluster_start = index[offset + 1:offset + links + 2]
+    cluster_points = index[offset + links + 2:offset + links + clusters + 3]
+    count = start[links]
+    return (spheres[:count, :3], spheres[:count, 3], start, link_frames, boxes[:links],
+            pair_links, group_start, boxes[links:links + groups], group_spheres, spheres,
+            boxes[links + groups:], cluster_start, cluster_points)
 
 
 @njit(cache=True, nogil=True)
@@ -137,41 +151,6 @@ def _apart(p, i, q, j, reach):
     return dx * dx + dy * dy + dz * dz >= reach * reach
 
 
-@njit(cache=True, nogil=True, inline='always')
-def _obstacle_gap_squared(world, index, points, row):
-    """Return the squared distance from ``points[row]`` to obstacle ``index`` (0 inside it)."""
-    kind, frames, half = world[0][index], world[1], world[2]
-    dx = points[row, 0] - frames[index, 0, 3]
-    dy = points[row, 1] - frames[index, 1, 3]
-    dz = points[row, 2] - frames[index, 2, 3]
-    if kind == 1:
-        return max(math.sqrt(dx * dx + dy * dy + dz * dz) - half[index, 0], 0.0) ** 2
-    # The point in the obstacle's frame: R^T (p - c).
-    x = frames[index, 0, 0] * dx + frames[index, 1, 0] * dy + frames[index, 2, 0] * dz
-    y = frames[index, 0, 1] * dx + frames[index, 1, 1] * dy + frames[index, 2, 1] * dz
-    z = frames[index, 0, 2] * dx + frames[index, 1, 2] * dy + frames[index, 2, 2] * dz
-    if kind == 0:
-        gx = max(abs(x) - half[index, 0], 0.0)
-        gy = max(abs(y) - half[index, 1], 0.0)
-        gz = max(abs(z) - half[index, 2], 0.0)
-        return gx * gx + gy * gy + gz * gz
-    radial = max(math.sqrt(x * x + y * y) - half[index, 0], 0.0)
-    axial = max(abs(z) - half[index, 1], 0.0)
-    return radial * radial + axial * axial
-
-
-@njit(cache=True, nogil=True, inline='always')
-def _link_meets_obstacle(world, index, placed_bounds, link, radius):
-    """Tell whether link ``link``'s bounding sphere meets obstacle ``index``."""
-    frames, bounding = world[1], world[3]
-    dx = placed_bounds[link, 0] - frames[index, 0, 3]
-    dy = placed_bounds[link, 1] - frames[index, 1, 3]
-    dz = placed_bounds[link, 2] - frames[index, 2, 3]
-    reach = radius + bounding[index]
-    return dx * dx + dy * dy + dz * dz < reach * reach and \
-        _obstacle_gap_squared(world, index, placed_bounds, link) < radius * radius
-
-
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _links_touch(collision, frames, a, b, scratch):
     """
@@ -239,18 +218,23 @@ def collision_contact(collision, world, frames, scratch, contact):
         if link_frames[link] < 0:
             continue
         for index in range(len(world[0])):
-            if not _link_meets_obstacle(world, index, placed_bounds, link, bounds[link, 3]):
+            if not link_meets_obstacle(world, index, placed_bounds, link, bounds[link, 3]):
                 continue
             _ensure_placed(collision, frames, link, scratch)
+            beside = False
             for group in range(group_start[link], group_start[link + 1]):
-                if _obstacle_gap_squared(world, index, placed_groups, group) >= \
+                if beside or obstacle_gap_squared(world, index, placed_groups, group) >= \
                         groups[group, 3] ** 2:
                     continue
                 _ensure_group_placed(collision, frames, link, group, scratch)
                 for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if _obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
-                        contact[0], contact[1] = link, -1 - index
-                        return True
+                    if obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
+                        # The spheres' excess, where the link itself is clear of the box.
+                        beside = beside_box(collision, world, frames, link, index)
+                        if not beside:
+                            contact[0], contact[1] = link, -1 - index
+                            return True
+                        break
     if not len(world[4]):
         return False  # no cloud: not even the call, which passes some twenty arrays
     link = _cloud_contact(collision, world, frames, scratch, 0)
@@ -258,6 +242,19 @@ def collision_contact(collision, world, frames, scratch, contact):
         contact[0], contact[1] = link, -1 - len(world[0])
         return True
     return False
+
+
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
+def sure_contact(collision, world, frames, contact):
+    """
+    Tell whether a contact ``collision_contact`` found is a collision of the real geometry.
+
+    A link in a box by a point of its outline (``obstacles.inside_box``): the exact check
+    would say so too, so the answer is refused at once, as the spheres alone refuse one.
+    Contacts of two links, with other primitives or with the cloud stay the exact check's.
+    """
+    index = -1 - contact[1]
+    return 0 <= index < len(world[0]) and inside_box(collision, world, frames, contact[0], index)
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
@@ -336,19 +333,21 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     for link in range(len(link_frames)):
         for index in range(len(world[0])):
             obstacles_touching[link, index] = False
-            if link_frames[link] < 0 or not _link_meets_obstacle(
+            if link_frames[link] < 0 or not link_meets_obstacle(
                     world, index, placed_bounds, link, bounds[link, 3]):
                 continue
             _ensure_placed(collision, frames, link, scratch)
+            decided = False
             for group in range(group_start[link], group_start[link + 1]):
-                if obstacles_touching[link, index] or \
-                        _obstacle_gap_squared(world, index, placed_groups, group) >= \
+                if decided or obstacle_gap_squared(world, index, placed_groups, group) >= \
                         groups[group, 3] ** 2:
                     continue
                 _ensure_group_placed(collision, frames, link, group, scratch)
                 for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if _obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
-                        obstacles_touching[link, index] = True
+                    if obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
+                        obstacles_touching[link, index] = \
+                            not beside_box(collision, world, frames, link, index)
+                        decided = True
                         break
     for link in range(len(link_frames)):
         obstacles_touching[link, len(world[0])] = False

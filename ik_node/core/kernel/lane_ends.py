@@ -11,7 +11,7 @@ Calls ``preferences``, ``solve``, ``collision``, ``joints``, ``frames`` and ``co
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST,
                                        GOAL_ROWS, NEAREST, TIME_BUDGET)
-from ik_node.core.kernel.collision import collision_contact
+from ik_node.core.kernel.collision import collision_contact, sure_contact
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.joints import nearest_copy, projected
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
@@ -124,7 +124,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
             placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, work[0], work[1],
                           work[2])
             hit = collision_contact(collision, world, work[0], scratch, found)
-        if hit and stop_at_contact and (answers[lane] == 0 or prefer == NEAREST):
+        if hit and stop_at_contact and (answers[lane] == 0 or prefer == NEAREST) and \
+                not sure_contact(collision, world, work[0], found):
             _, score = preference(prefer, one_q, seed, chain_lower, chain_upper, axes,
                                   prismatic, work[0], work[1], kind, work[8])
             if marks[1, lane] == 0 or (prefer == NEAREST and score > pending_score[lane]):

@@ -10,7 +10,7 @@ from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import CONVERGED, TIME_BUDGET
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           world_views)
+                                           sure_contact, world_views)
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy, restart_configuration, TWO_PI
 from ik_node.core.kernel.newton import attempt, workspace
@@ -153,6 +153,8 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
             if not hit:
                 count, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct, answers,
                                            errors, count)
+            elif sure_contact(collision, world, work[0], found):
+                fresh = False  # a link in a box: no exact check would find it free
             else:
                 touched, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct,
                                              touching, touching_errors, touched)

@@ -12,7 +12,7 @@ from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
                                        TIME_BUDGET)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           world_views)
+                                           sure_contact, world_views)
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy
@@ -160,7 +160,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 q[:], attempt_errors[:] = unpolished, unpolished_errors
                 _chain_frames(chain, q, work)
                 hit = collision_contact(collision, world, frames, scratch, found)
-            if hit and stop_at_contact and (answers == 0 or prefer == NEAREST):
+            if hit and stop_at_contact and (answers == 0 or prefer == NEAREST) and \
+                    not sure_contact(collision, world, frames, found):
                 # Spheres hold their links with some excess: the real geometry decides.
                 # First ``contact_patience`` more restarts: an answer the spheres find free
                 # needs no exact check, which costs more than an attempt. ``nearest``
