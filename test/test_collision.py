@@ -181,10 +181,12 @@ def _reference_contacts(config, positions):
 
 def _in_box_frame(model, link, q_frames, box):
     """Return the link's vertices and corners (its outline) in a box's frame, or None."""
-    if model.exact is None or not model.exact.link_shapes[link]:
+    parts = [] if model.exact is None else \
+        [shape.outline_points() for shape in model.exact.link_shapes[link]]
+    if not parts or any(part is None for part in parts):
         return None
     pose = q_frames[model.link_frames[link]] @ model.link_offsets[link]
-    points = np.vstack([shape.outline_points() for shape in model.exact.link_shapes[link]])
+    points = np.vstack(parts)
     return (points @ pose[:3, :3].T + pose[:3, 3] - box.pose[:3, 3]) @ box.pose[:3, :3]
 
 
@@ -228,11 +230,31 @@ def test_a_link_beside_a_box_is_free_where_its_spheres_reach_it_and_never_where_
                 cleared += 1
                 assert not touches
             # A vertex inside the box (the kernel's sure contact): python-fcl agrees.
-            if np.any(np.all(np.abs(_in_box_frame(model, link, frames, box)) < box.size / 2,
-                             axis=1)):
+            local = _in_box_frame(model, link, frames, box)
+            if local is not None and np.any(np.all(np.abs(local) < box.size / 2, axis=1)):
                 sure += 1
                 assert touches
     assert cleared >= 5 and sure >= 5
+
+
+def test_an_outline_holds_only_points_of_the_geometry_and_a_round_shape_has_none():
+    from ik_node.core.exact import ExactGeometry, OUTLINE_CLUSTER, Shape
+    box = trimesh.creation.box(extents=[0.2, 0.1, 0.05])
+    stray = np.vstack([box.vertices, [[5.0, 5.0, 5.0]]])  # a vertex no triangle uses
+    shifted = np.eye(4)
+    shifted[:3, 3] = [0.0, 0.0, 1.0]
+    geometry = ExactGeometry([[Shape('mesh', (stray, box.faces), np.eye(4)),
+                               Shape('box', np.array([0.1, 0.1, 0.1]), shifted)],
+                              [Shape('cylinder', np.array([0.05, 0.2]), np.eye(4))]])
+    points, clusters, starts = geometry.outline(0)
+    expected = np.vstack([box.vertices, [[x, y, 1.0 + z] for x in (-0.05, 0.05)
+                                         for y in (-0.05, 0.05) for z in (-0.05, 0.05)]])
+    assert sorted(map(tuple, np.round(points, 9))) == sorted(map(tuple, np.round(expected, 9)))
+    assert starts[-1] == len(points) and np.all(np.diff(starts) <= OUTLINE_CLUSTER)
+    for cluster, (first, last) in enumerate(zip(starts[:-1], starts[1:])):
+        assert np.all(np.linalg.norm(points[first:last] - clusters[cluster, :3], axis=1)
+                      <= clusters[cluster, 3] + 1e-12)
+    assert len(geometry.outline(1)[0]) == 0
 
 
 def test_relative_poses_are_one_links_pose_in_the_others(rng):

@@ -24,8 +24,6 @@ __all__ = ['available', 'ExactGeometry', 'outline_arrays', 'OUTLINE_CLUSTER', 'S
 KEPT_OBSTACLES = 1024
 #: Most points of a link's outline under one bounding sphere (``ExactGeometry.outline``).
 OUTLINE_CLUSTER = 16
-#: Sides of the prism whose corners hold a cylinder in an outline.
-_PRISM_SIDES = 16
 
 
 def available():
@@ -62,26 +60,20 @@ class Shape:
 
     def outline_points(self):
         """
-        Return points in the link's frame whose convex hull holds the shape (n, 3).
+        Return points of the shape that hold it in their convex hull (n, 3), or None.
 
-        A mesh's distinct vertices; a box's corners; the corners of a prism about a
-        cylinder (its polygon's sides touch the circle) and of a cube about a sphere.
+        A mesh's vertices (those its triangles use), a box's corners, in the link's frame:
+        every point lies on the geometry and the geometry in their hull. A cylinder or a
+        sphere has no such finite set: None.
         """
         if self.kind == 'mesh':
-            points = np.unique(np.asarray(self.data[0], dtype=float), axis=0)
-        elif self.kind == 'sphere':
-            side = float(self.data[0])
-            points = np.array(np.meshgrid(*[[-side, side]] * 3)).reshape(3, -1).T
+            vertices, faces = self.data
+            points = np.asarray(vertices, dtype=float)[np.unique(np.asarray(faces))]
         elif self.kind == 'box':
-            points = 0.5 * np.array(np.meshgrid(*[[-size, size] for size in map(float, self.data)]
-                                                )).reshape(3, -1).T
+            half = 0.5 * np.asarray(self.data, dtype=float)
+            points = np.array(np.meshgrid(*[[-size, size] for size in half])).reshape(3, -1).T
         else:
-            radius, length = float(self.data[0]), float(self.data[1])
-            angles = 2.0 * np.pi * np.arange(_PRISM_SIDES) / _PRISM_SIDES
-            ring = radius / np.cos(np.pi / _PRISM_SIDES) * np.column_stack(
-                [np.cos(angles), np.sin(angles)])
-            points = np.vstack([np.column_stack([ring, np.full(_PRISM_SIDES, z)])
-                                for z in (-0.5 * length, 0.5 * length)])
+            return None
         return points @ self.origin[:3, :3].T + self.origin[:3, 3]
 
     def fcl_geometry(self):
@@ -158,40 +150,23 @@ class ExactGeometry:
 
     def outline(self, link):
         """
-        Return points whose convex hull holds a link's geometry, in clusters of neighbours.
+        Return points of a link's geometry whose convex hull holds it, in clusters.
 
-        For the kernel's exact test of a link beside a box (``kernel.collision``): every
-        point beyond one face of the box puts the whole link beyond it. The points are
-        split along their longest side at the median until at most ``OUTLINE_CLUSTER``
-        are left, so each cluster is compact and one test of its bounding sphere stands
-        for its points where it lies clear of the face. Computed once a link.
+        For the kernel's exact tests of a link against a box (``kernel.obstacles``):
+        every point beyond one face puts the whole link beyond it; one point inside the
+        box puts the link in it. The points are ordered along a Morton curve and cut into
+        runs of ``OUTLINE_CLUSTER``, each under a bounding sphere, so that one test of a
+        cluster stands for its points where it lies clear of a face. Computed once a
+        link; a link with a cylinder or a sphere has none (the tests do not apply).
 
         :return: (points (n, 3) in cluster order, clusters (c, 4) centre and radius,
             (c + 1,) each cluster's first point), in the link's frame
         """
         if link not in self._outlines:
-            shapes = self.link_shapes[link]
-            points = np.vstack([shape.outline_points() for shape in shapes]) if shapes else \
-                np.zeros((0, 3))
-            order, bounds, pending = np.arange(len(points)), [], [(0, len(points))]
-            while pending:
-                first, last = pending.pop()
-                part = points[order[first:last]]
-                if last - first <= OUTLINE_CLUSTER:
-                    if last > first:
-                        bounds.append(first)
-                    continue
-                axis = int(np.argmax(np.ptp(part, axis=0)))
-                middle = (last - first) // 2
-                order[first:last] = order[first:last][np.argpartition(part[:, axis], middle)]
-                pending += [(first, first + middle), (first + middle, last)]
-            points, bounds = points[order], sorted(bounds) + [len(points)]
-            clusters = np.zeros((len(bounds) - 1, 4))
-            for row, (first, last) in enumerate(zip(bounds[:-1], bounds[1:])):
-                part = points[first:last]
-                centre = 0.5 * (part.min(axis=0) + part.max(axis=0))
-                clusters[row] = [*centre, np.linalg.norm(part - centre, axis=1).max()]
-            self._outlines[link] = (points, clusters, np.array(bounds, dtype=np.int64))
+            parts = [shape.outline_points() for shape in self.link_shapes[link]]
+            points = np.zeros((0, 3)) if any(part is None for part in parts) or not parts \
+                else np.vstack(parts)
+            self._outlines[link] = _clustered(points)
         return self._outlines[link]
 
     def digest_bytes(self):
@@ -274,3 +249,36 @@ def outline_arrays(exact, offsets, padding):
         cluster_start.append(cluster_start[-1] + count)
     return (np.vstack(points), np.vstack(clusters), np.array(cluster_start, dtype=np.int64),
             np.array(point_start, dtype=np.int64))
+
+
+def _clustered(points):
+    """Return ``outline``'s (points, clusters, starts) of points (n, 3)."""
+    if not len(points):
+        return points, np.zeros((0, 4)), np.zeros(1, dtype=np.int64)
+    low, high = points.min(axis=0), points.max(axis=0)
+    cells = np.minimum(((points - low) / max(float(np.max(high - low)), 1e-12) * 1023.0)
+                       .astype(np.int64), 1023)
+    code = _SPREAD[cells[:, 0]] | (_SPREAD[cells[:, 1]] << 1) | (_SPREAD[cells[:, 2]] << 2)
+    points = points[np.argsort(code, kind='stable')]
+    # A mesh stored a triangle at a time repeats each vertex; the copies now lie together.
+    points = points[np.concatenate([[True], np.any(points[1:] != points[:-1], axis=1)])]
+    count = len(points)
+    starts = np.append(np.arange(0, count, OUTLINE_CLUSTER), count).astype(np.int64)
+    # Runs padded with their last point to OUTLINE_CLUSTER rows, for one vectorized bound.
+    rows = np.minimum(starts[:-1, None] + np.arange(OUTLINE_CLUSTER), starts[1:, None] - 1)
+    runs = points[rows]
+    centres = 0.5 * (runs.min(axis=1) + runs.max(axis=1))
+    radii = np.linalg.norm(runs - centres[:, None], axis=2).max(axis=1)
+    return points, np.column_stack([centres, radii]), starts
+
+
+def _spread_bits():
+    """Return each 10-bit number with two zero bits after each of its bits (Morton codes)."""
+    values = np.arange(1024, dtype=np.int64)
+    spread = np.zeros(1024, dtype=np.int64)
+    for bit in range(10):
+        spread |= ((values >> bit) & 1) << (3 * bit)
+    return spread
+
+
+_SPREAD = _spread_bits()
