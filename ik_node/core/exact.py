@@ -7,7 +7,9 @@ links touch that never do. Wherever the spheres say "touch", this module decides
 link pairs of a robot without an SRDF (``pairs.py``), and the answers the spheres
 refused (``solver.py``). Each link holds its ``<collision>`` elements as FCL objects:
 meshes as bounding-volume trees of their triangles, boxes, cylinders and spheres as
-themselves; obstacles are FCL primitives too.
+themselves; obstacles are FCL primitives too. Each link's outline (its vertices and
+corners, ``outline``) goes to the kernel, which settles a link against a box with it
+(beside a face: clear; a point inside: a collision) before anything comes here.
 
 python-fcl (the library trimesh's ``CollisionManager`` drives) is imported when a model
 is built; without it, ``available()`` says so and the spheres alone decide, as before.

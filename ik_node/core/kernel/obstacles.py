@@ -64,6 +64,17 @@ def _to_box(box, index, frames, carrier, row, col):
 
 
 @njit(cache=True, nogil=True, inline='always')
+def _box_transform(box, index, frames, carrier):
+    """Return R^T [F | t - c] row by row (12 entries): a carrying frame to a box's."""
+    return (_to_box(box, index, frames, carrier, 0, 0), _to_box(box, index, frames, carrier, 0, 1),
+            _to_box(box, index, frames, carrier, 0, 2), _to_box(box, index, frames, carrier, 0, 3),
+            _to_box(box, index, frames, carrier, 1, 0), _to_box(box, index, frames, carrier, 1, 1),
+            _to_box(box, index, frames, carrier, 1, 2), _to_box(box, index, frames, carrier, 1, 3),
+            _to_box(box, index, frames, carrier, 2, 0), _to_box(box, index, frames, carrier, 2, 1),
+            _to_box(box, index, frames, carrier, 2, 2), _to_box(box, index, frames, carrier, 2, 3))
+
+
+@njit(cache=True, nogil=True, inline='always')
 def _along(m, axis, points, row):
     """Return coordinate ``axis`` in the box's frame of ``points[row]`` (m: 12 entries)."""
     base = 4 * axis
@@ -81,7 +92,7 @@ def beside_box(collision, world, frames, link, index):
     of the link does, and the link is clear of the box however far its spheres reach past
     its surface. A cluster whose bounding sphere lies beyond a face stands for its points;
     the others' points are tested one by one, and the test ends once no face is left.
-    A link without an outline (spheres from a file) is never beside.
+    A link without an outline (spheres from a file, a cylinder or a sphere) never is.
     """
     link_frames, outline, clusters = collision[3], collision[9], collision[10]
     cluster_start, cluster_points = collision[11], collision[12]
@@ -90,12 +101,7 @@ def beside_box(collision, world, frames, link, index):
     if first == last or carrier < 0 or world[0][index] != 0:
         return False
     box, half = world[1], world[2]
-    m = (_to_box(box, index, frames, carrier, 0, 0), _to_box(box, index, frames, carrier, 0, 1),
-         _to_box(box, index, frames, carrier, 0, 2), _to_box(box, index, frames, carrier, 0, 3),
-         _to_box(box, index, frames, carrier, 1, 0), _to_box(box, index, frames, carrier, 1, 1),
-         _to_box(box, index, frames, carrier, 1, 2), _to_box(box, index, frames, carrier, 1, 3),
-         _to_box(box, index, frames, carrier, 2, 0), _to_box(box, index, frames, carrier, 2, 1),
-         _to_box(box, index, frames, carrier, 2, 2), _to_box(box, index, frames, carrier, 2, 3))
+    m = _box_transform(box, index, frames, carrier)
     padding = outline[cluster_points[first], 3]
     # The faces still beside, one bit each: +x, -x, +y, -y, +z, -z (beyond +x: x > half
     # x + padding).
@@ -134,12 +140,7 @@ def inside_box(collision, world, frames, link, index):
     if first == last or carrier < 0 or world[0][index] != 0:
         return False
     box, half = world[1], world[2]
-    m = (_to_box(box, index, frames, carrier, 0, 0), _to_box(box, index, frames, carrier, 0, 1),
-         _to_box(box, index, frames, carrier, 0, 2), _to_box(box, index, frames, carrier, 0, 3),
-         _to_box(box, index, frames, carrier, 1, 0), _to_box(box, index, frames, carrier, 1, 1),
-         _to_box(box, index, frames, carrier, 1, 2), _to_box(box, index, frames, carrier, 1, 3),
-         _to_box(box, index, frames, carrier, 2, 0), _to_box(box, index, frames, carrier, 2, 1),
-         _to_box(box, index, frames, carrier, 2, 2), _to_box(box, index, frames, carrier, 2, 3))
+    m = _box_transform(box, index, frames, carrier)
     for cluster in range(first, last):
         reach, gap = clusters[cluster, 3], 0.0
         for axis in range(3):
