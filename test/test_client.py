@@ -215,20 +215,26 @@ def test_a_reused_stamp_with_other_content_is_solved_as_new(start_node, ros_node
 
 
 @pytest.mark.parametrize('kind', ['goal', 'path'])
-def test_the_clients_resends_to_a_stalled_node_are_solved_once(start_node, ros_node, kind):
+def test_the_clients_resends_to_a_stalled_node_are_solved_once(start_node, ros_node, kind,
+                                                               monkeypatch):
     import signal
     import threading
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from ik_node.client import MAX_RESENDS
+    import ik_node.client
     from ik_node.conversions import status_values
+    # Resends every 2 s, as with the default 3 in 8 s, but for 24 s: on a machine busy
+    # with a compile and two other suites the path's answer had not come 5.5 s after the
+    # node went on (0.4 s on a quiet one, 0.1 s beside four busy loops), past the 8 s.
+    monkeypatch.setattr(ik_node.client, 'MAX_RESENDS', 11)
+    MAX_RESENDS = ik_node.client.MAX_RESENDS
     process, client = start_node()
     statuses, reports = [], []
     subscriptions = [
         ros_node.create_subscription(DiagnosticStatus, 'status', statuses.append, 100),
         ros_node.create_subscription(DiagnosticArray, '/diagnostics', reports.append, 10)]
     # The node is stopped (SIGSTOP) for 2.5 s from just before the request is sent: the
-    # client's first resend (every 2 s of its 8 s) reaches a node still busy with the
-    # first copy, or one that has just answered it.
+    # client's first resend (every 2 s) reaches a node still busy with the first copy, or
+    # one that has just answered it.
     stopped = threading.Event()
 
     def stall():
@@ -249,9 +255,9 @@ def test_the_clients_resends_to_a_stalled_node_are_solved_once(start_node, ros_n
     staller.start()
     stopped.wait()
     if kind == 'goal':
-        answer = client.solve([1.2, 0.8], timeout=8.0)
+        answer = client.solve([1.2, 0.8], timeout=24.0)
     else:
-        answer = client.solve_path([[2.0, 1.0], [1.0, 2.0]], timeout=8.0)
+        answer = client.solve_path([[2.0, 1.0], [1.0, 2.0]], timeout=24.0)
     staller.join()
     try:
         assert 2 <= len(sent) <= 1 + MAX_RESENDS
