@@ -31,6 +31,22 @@ def _command(*args, env=None):
                           capture_output=True, text=True, timeout=300, env=env)
 
 
+def _unhurried(tmp_path, name):
+    """
+    Return a copy of an example's parameter file with a time budget that never binds.
+
+    Bit for bit holds where no solve runs out of time: on a machine busy with other
+    suites, a thread held off the core for the 50 ms of panda.yaml's budget gave one of
+    3000 answers another last digit.
+    """
+    import yaml
+    from ik_node.params import read_parameter_file
+    values = dict(read_parameter_file(EXAMPLES / name), timeout=5.0)
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump({'ik_node': {'ros__parameters': values}}))
+    return path
+
+
 def _datasets(path):
     with h5py.File(path, 'r') as stream:
         return [stream[name][()] for name in ('Spheres/sphere_dataset', 'Poses/poses_dataset')], \
@@ -38,7 +54,7 @@ def _datasets(path):
 
 
 def test_a_map_on_the_cluster_equals_the_local_map_bit_for_bit(cluster, tmp_path):
-    common = ('reach', '--params', EXAMPLES / 'ur5.yaml', '--resolution', '0.1',
+    common = ('reach', '--params', _unhurried(tmp_path, 'ur5.yaml'), '--resolution', '0.1',
               '--orientations', '12')
     local = _command(*common, '--out', tmp_path / 'local.h5')
     assert local.returncode == 0, local.stderr
@@ -63,7 +79,7 @@ def test_a_goal_file_on_the_cluster_gives_the_local_output_byte_for_byte(
     rows = np.hstack([tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3])]).tolist()
     body = ''.join(','.join(map(repr, row)) + '\n' for row in rows)
     goals.write_text('x,y,z,qx,qy,qz,qw\n' + body)
-    common = ('solve', '--params', EXAMPLES / 'panda.yaml', '--goals', goals,
+    common = ('solve', '--params', _unhurried(tmp_path, 'panda.yaml'), '--goals', goals,
               '--batch-size', 500)
     local = _command(*common, '--out', tmp_path / 'local.csv')
     remote = _command(*common, '--out', tmp_path / 'dask.csv', '--scheduler',
