@@ -322,7 +322,10 @@ def _free_goals(config, rng, count):
 
 @pytest.mark.parametrize('params', ['panda.yaml', 'panda_shelf.yaml', 'ur5_table.yaml'])
 def test_answers_are_free_and_goals_with_a_free_answer_are_met(params, rng):
-    config = build_config(read_parameter_file(EXAMPLES / params), base_dir=EXAMPLES)
+    # A budget that cannot bind: bit for bit holds where no solve runs out of time (a
+    # solve held off a busy machine's core for the examples' 50 ms would).
+    config = build_config({**read_parameter_file(EXAMPLES / params), 'timeout': 5.0},
+                          base_dir=EXAMPLES)
     positions, quaternions = _free_goals(config, rng, 150)
     seeds = config.chain.random_configurations(rng, len(positions))
     batch = config.solver.solve_batch(positions, quaternions, seeds)
@@ -343,7 +346,8 @@ def test_a_batch_in_lanes_checks_answers_as_single_solves_do(params, rng):
     # prefer first: the batch runs in kernel lanes, each answer met checked by the spheres
     # and those they touch left to the exact check, as a single solve does. Half the goals
     # are poses of any configuration: some are met only in collision.
-    config = build_config({**read_parameter_file(EXAMPLES / params), 'prefer': 'first'},
+    config = build_config({**read_parameter_file(EXAMPLES / params), 'prefer': 'first',
+                           'timeout': 5.0},
                           base_dir=EXAMPLES)
     free_positions, free_quaternions = _free_goals(config, rng, 30)
     tool = forward_kinematics(config.chain, config.chain.random_configurations(rng, 30))
