@@ -82,6 +82,20 @@ def _along(m, axis, points, row):
         m[base + 2] * points[row, 2] + m[base + 3]
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _outline_clusters(collision, world, link, index):
+    """
+    Return the first and last cluster of a link's outline to test against obstacle ``index``.
+
+    None (first == last) for a link without an outline, one the chain does not move, or an
+    obstacle that is not a box.
+    """
+    first, last = collision[11][link], collision[11][link + 1]
+    if collision[3][link] < 0 or world[0][index] != 0:
+        return first, first
+    return first, last
+
+
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def beside_box(collision, world, frames, link, index):
     """
@@ -94,14 +108,11 @@ def beside_box(collision, world, frames, link, index):
     the others' points are tested one by one, and the test ends once no face is left.
     A link without an outline (spheres from a file, a cylinder or a sphere) never is.
     """
-    link_frames, outline, clusters = collision[3], collision[9], collision[10]
-    cluster_start, cluster_points = collision[11], collision[12]
-    first, last = cluster_start[link], cluster_start[link + 1]
-    carrier = link_frames[link]
-    if first == last or carrier < 0 or world[0][index] != 0:
+    outline, clusters, cluster_points = collision[9], collision[10], collision[12]
+    first, last = _outline_clusters(collision, world, link, index)
+    if first == last:
         return False
-    box, half = world[1], world[2]
-    m = _box_transform(box, index, frames, carrier)
+    half, m = world[2], _box_transform(world[1], index, frames, collision[3][link])
     padding = outline[cluster_points[first], 3]
     # The faces still beside, one bit each: +x, -x, +y, -y, +z, -z (beyond +x: x > half
     # x + padding).
@@ -133,14 +144,11 @@ def inside_box(collision, world, frames, link, index):
     (python-fcl meets the triangle or primitive there with the box's solid). A cluster
     whose bounding sphere misses the box is passed whole.
     """
-    link_frames, outline, clusters = collision[3], collision[9], collision[10]
-    cluster_start, cluster_points = collision[11], collision[12]
-    first, last = cluster_start[link], cluster_start[link + 1]
-    carrier = link_frames[link]
-    if first == last or carrier < 0 or world[0][index] != 0:
+    outline, clusters, cluster_points = collision[9], collision[10], collision[12]
+    first, last = _outline_clusters(collision, world, link, index)
+    if first == last:
         return False
-    box, half = world[1], world[2]
-    m = _box_transform(box, index, frames, carrier)
+    half, m = world[2], _box_transform(world[1], index, frames, collision[3][link])
     for cluster in range(first, last):
         reach, gap = clusters[cluster, 3], 0.0
         for axis in range(3):
