@@ -185,6 +185,32 @@ def _links_touch(collision, frames, a, b, scratch):
     return False
 
 
+@njit(cache=True, nogil=True, inline='always', **kernel_cache.UNCOUNTED)
+def _link_touches_obstacle(collision, world, frames, scratch, link, index):
+    """
+    Tell whether a moving link's spheres touch obstacle ``index`` where the link may.
+
+    The link's bounding sphere, then its groups, then its spheres; at the first sphere
+    that touches, the link's outline decides (``obstacles.beside_box``): beside the box,
+    the touch is the spheres' excess and the link is clear of it.
+    """
+    radii, link_frames, bounds = collision[1], collision[3], collision[4]
+    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    if link_frames[link] < 0 or not link_meets_obstacle(world, index, placed_bounds, link,
+                                                        bounds[link, 3]):
+        return False
+    _ensure_placed(collision, frames, link, scratch)
+    for group in range(group_start[link], group_start[link + 1]):
+        if obstacle_gap_squared(world, index, placed_groups, group) >= groups[group, 3] ** 2:
+            continue
+        _ensure_group_placed(collision, frames, link, group, scratch)
+        for sphere in range(group_spheres[group], group_spheres[group + 1]):
+            if obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
+                return not beside_box(collision, world, frames, link, index)
+    return False
+
+
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def collision_contact(collision, world, frames, scratch, contact):
     """
@@ -202,9 +228,8 @@ def collision_contact(collision, world, frames, scratch, contact):
         -1 - the obstacle's index
     :return: True on a collision
     """
-    radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
-    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
-    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
+    link_frames, bounds, pairs, placed_bounds = collision[3], collision[4], collision[5], \
+        scratch[1]
     links = len(link_frames)
     _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
@@ -215,26 +240,10 @@ def collision_contact(collision, world, frames, scratch, contact):
             contact[0], contact[1] = a, b
             return True
     for link in range(links):
-        if link_frames[link] < 0:
-            continue
         for index in range(len(world[0])):
-            if not link_meets_obstacle(world, index, placed_bounds, link, bounds[link, 3]):
-                continue
-            _ensure_placed(collision, frames, link, scratch)
-            beside = False
-            for group in range(group_start[link], group_start[link + 1]):
-                if beside or obstacle_gap_squared(world, index, placed_groups, group) >= \
-                        groups[group, 3] ** 2:
-                    continue
-                _ensure_group_placed(collision, frames, link, group, scratch)
-                for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
-                        # The spheres' excess, where the link itself is clear of the box.
-                        beside = beside_box(collision, world, frames, link, index)
-                        if not beside:
-                            contact[0], contact[1] = link, -1 - index
-                            return True
-                        break
+            if _link_touches_obstacle(collision, world, frames, scratch, link, index):
+                contact[0], contact[1] = link, -1 - index
+                return True
     if not len(world[4]):
         return False  # no cloud: not even the call, which passes some twenty arrays
     link = _cloud_contact(collision, world, frames, scratch, 0)
@@ -322,9 +331,7 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     origins, axes, prismatic, tool = chain
     tip, local = np.empty((4, 4)), np.empty((4, 4))
     scratch = collision_scratch(collision)
-    placed, placed_bounds, placed_groups = scratch[0], scratch[1], scratch[3]
-    radii, link_frames, bounds, pairs = collision[1], collision[3], collision[4], collision[5]
-    group_start, groups, group_spheres = collision[6], collision[7], collision[8]
+    link_frames, pairs = collision[3], collision[5]
     placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
     _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
@@ -332,23 +339,8 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
                                             pairs[2 * pair + 1], scratch)
     for link in range(len(link_frames)):
         for index in range(len(world[0])):
-            obstacles_touching[link, index] = False
-            if link_frames[link] < 0 or not link_meets_obstacle(
-                    world, index, placed_bounds, link, bounds[link, 3]):
-                continue
-            _ensure_placed(collision, frames, link, scratch)
-            decided = False
-            for group in range(group_start[link], group_start[link + 1]):
-                if decided or obstacle_gap_squared(world, index, placed_groups, group) >= \
-                        groups[group, 3] ** 2:
-                    continue
-                _ensure_group_placed(collision, frames, link, group, scratch)
-                for sphere in range(group_spheres[group], group_spheres[group + 1]):
-                    if obstacle_gap_squared(world, index, placed, sphere) < radii[sphere] ** 2:
-                        obstacles_touching[link, index] = \
-                            not beside_box(collision, world, frames, link, index)
-                        decided = True
-                        break
+            obstacles_touching[link, index] = _link_touches_obstacle(
+                collision, world, frames, scratch, link, index)
     for link in range(len(link_frames)):
         obstacles_touching[link, len(world[0])] = False
     link = _cloud_contact(collision, world, frames, scratch, 0)
