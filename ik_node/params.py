@@ -111,7 +111,8 @@ PARAMETERS = (
                   'Largest change of any joint in one iteration; the step is scaled to it.',
                   1e-4, 10.0),
     ParameterSpec('max_restarts', 'integer', 100, '',
-                  'Restarts from seeded random in-limit configurations after a failed attempt.',
+                  'Restarts after a failed attempt: from the middle of the joint ranges, then '
+                  'from seeded random in-limit configurations.',
                   0, 100000),
     ParameterSpec('timeout', 'double', 0.05, 's',
                   'Time budget of one solve; the best configuration so far is returned then.',

@@ -41,8 +41,8 @@ class SolverSettings(_Settings):
         largest are dropped
     :param max_joint_step: largest change of any joint in one iteration, in [rad] or [m];
         the whole step is scaled down to respect it
-    :param max_restarts: restarts from random in-limit configurations after an attempt
-        stalls or runs out of iterations
+    :param max_restarts: restarts after an attempt stalls or runs out of iterations:
+        from the middle of the joint ranges, then from random in-limit configurations
     :param timeout: time budget of one solve in [s]; a batch gets this per goal
     :param random_seed: seed of the restart configurations, so results are reproducible
     :param respect_limits: keep every iterate, hence every answer, within joint limits

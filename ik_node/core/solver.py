@@ -10,9 +10,10 @@ for bit the answers of one-at-a-time solves.
 
 Each goal runs attempts. An attempt iterates ``theta <- limits(theta + J^-1 (g - e))``
 until the goal is met, ``max_iterations`` run out, or the error stops falling (stalls);
-a failed attempt restarts from the next of a seeded sequence of random in-limit
-configurations (the KDL-RR idea behind TRAC-IK), until the restart or time budget is
-spent. The answer is the best configuration seen over all attempts.
+a failed attempt restarts, first from the middle of the joint ranges, then from the
+next of a seeded sequence of random in-limit configurations (the KDL-RR idea behind
+TRAC-IK), until the restart or time budget is spent. The answer is the best
+configuration seen over all attempts.
 """
 
 from concurrent.futures import ThreadPoolExecutor

@@ -325,7 +325,16 @@ def polish_target(prefer, seed, lower, upper, anchor, scale):
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, answers,
                   chosen_value, low, high, q):
-    """Write restart ``restart``'s start into q: near the seed first for ``nearest``."""
+    """
+    Write restart ``restart``'s start into q: near the seed first for ``nearest``.
+
+    Else the first restart starts from the middle of the sampled ranges, unless the seed
+    was there: restarts are the same configurations for every goal (a hash of the
+    restart's number), and a random one can be a poor start for most goals (near a
+    limit or a singularity); from the middle, most goals that a random seed missed
+    converge (a Panda's random seeds: restarts 1.34 a goal before). The later ones are
+    random.
+    """
     if prefer == NEAREST:
         radius = _NEIGHBOURHOOD * 2.0 ** (restart - 1)
         if answers:
@@ -334,5 +343,11 @@ def restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, a
             low[j] = max(sample_low[j], seed[j] - radius)
             high[j] = min(sample_high[j], seed[j] + radius)
         restart_configuration(random_seed, restart, low, high, q)
-    else:
+        return
+    away = False
+    if restart == 1:
+        for j in range(len(seed)):
+            q[j] = 0.5 * (sample_low[j] + sample_high[j])
+            away = away or abs(q[j] - seed[j]) > 1e-9
+    if not away:
         restart_configuration(random_seed, restart, sample_low, sample_high, q)
