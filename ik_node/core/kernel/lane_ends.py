@@ -52,6 +52,13 @@ def write_outcome(goal, code, answer, lane, iterations, restart, position_error,
     nearer[goal, 0] = np.nan
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _copy(source, target):
+    """Copy a vector into another (``a[:] = b`` would need reference counts)."""
+    for i in range(len(source)):
+        target[i] = source[i]
+
+
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _placed(chain, values, lane, one_q, work):
     """Copy a lane's configuration into ``one_q`` and write its frames into ``work``."""
@@ -60,7 +67,7 @@ def _placed(chain, values, lane, one_q, work):
     placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, work[0], work[1], work[2])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limits, kind,
                   checking, collision, world, scratch, lanes, touches, q, jacobian_rows,
                   attempt_q, attempt_errors, progress, one, results):
@@ -106,7 +113,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         if prefer != FIRST:
             nearest_copy(one_q, seed, wrapped, chain_lower, chain_upper)
         if polishing:
-            unpolished[:], unpolished_errors[:] = one_q, one_errors
+            _copy(one_q, unpolished)
+            _copy(one_errors, unpolished_errors)
             for i in range(jacobian_rows.shape[0]):
                 for j in range(dof):
                     work[4][i, j] = jacobian_rows[i, j, lane]
@@ -120,7 +128,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         hit = checking and collision_contact(collision, world, work[0], scratch, found)
         if hit and polishing:
             # The polish moved into a collision: take the answer as it converged.
-            one_q[:], one_errors[:] = unpolished, unpolished_errors
+            _copy(unpolished, one_q)
+            _copy(unpolished_errors, one_errors)
             placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, work[0], work[1],
                           work[2])
             hit = collision_contact(collision, world, work[0], scratch, found)

@@ -68,7 +68,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
     factors = (np.zeros((rows, rows, LANES)), np.zeros((rows, rows, LANES)),
                np.zeros((rows, LANES)), np.empty(LANES))
     refused, stepping = np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.bool_)
-    single = np.zeros(LANES, dtype=np.bool_)
+    released = np.zeros(LANES, dtype=np.bool_)
     damping_squared, delta, costs = np.empty(LANES), np.zeros((dof, LANES)), np.empty(LANES)
     target, rotation = np.zeros((3, LANES)), np.zeros((3, 3, LANES))
     progress = (np.empty(LANES), np.zeros(LANES, dtype=np.int64),
@@ -159,34 +159,32 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
             taken = _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds,
                                timeout, start_by, first_begins, limits, lanes, touches,
                                checking, q, attempt_errors, progress, goal_rotation, results)
-        # ``attempt``'s step: solved, and where a joint on a limit is pushed past it, solved
-        # again without that joint (``release_blocked``), for all lanes at once; a lane
-        # whose Gram matrix Cholesky refuses takes the single-goal step (the SVD).
+        # ``attempt``'s step: solved for all lanes at once, and where a joint on a limit is
+        # pushed past it, solved again without that joint (``release_blocked``) in that
+        # lane alone; a lane whose Gram matrix Cholesky refuses takes the single-goal step
+        # (the SVD). A lane's second solve is the same arithmetic as its lane of a second
+        # ``damped_steps``, which would solve every lane again for the few released.
         damped_steps(jacobian_rows, residual, damping_squared, *factors, refused, delta)
-        again = False
         for lane in range(LANES):
-            single[lane] = refused[lane]
+            released[lane] = False
             if not stepping[lane] or refused[lane]:
                 continue
             for j in range(dof):
                 if pushed_past(q[j, lane], lower[j], upper[j], delta[j, lane]):
-                    again = True
+                    released[lane] = True
                     for i in range(rows):
                         jacobian_rows[i, j, lane] = 0.0
-        if again:
-            # The lanes with nothing released get the same step again.
-            damped_steps(jacobian_rows, residual, damping_squared, *factors, refused, delta)
         for lane in range(LANES):
-            if not stepping[lane] or not (single[lane] or refused[lane]):
+            if not stepping[lane] or not (refused[lane] or released[lane]):
                 continue
-            # Refused at the first solve: the whole step; at the second: the second.
+            # Refused: the whole single-goal step; released: its second solve.
             for i in range(rows):
                 one_residual[i] = residual[i, lane]
                 for j in range(dof):
                     one_rows[i, j] = jacobian_rows[i, j, lane]
             for j in range(dof):
                 one_q[j] = q[j, lane]
-            for _ in range(2 if single[lane] else 1):
+            for _ in range(2 if refused[lane] else 1):
                 newton_step(LM, one_rows, one_residual, costs[lane], damping, cutoff, scratch,
                             one_delta)
                 if not release_blocked(one_q, lower, upper, one_delta, one_rows):
@@ -206,7 +204,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
             iterations[lane] += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeout, start_by,
                first_begins, limits, lanes, touches, checking, q, attempt_errors, progress,
                goal_rotation, results):
@@ -226,7 +224,8 @@ def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeo
                 monotonic_seconds() > start_by:
             status[g], counts[g, 0], counts[g, 1] = NOT_STARTED, 0, 0
             errors[g, 0], errors[g, 1] = 0.0, 0.0
-            positions[g, :] = seed
+            for j in range(len(seed)):
+                positions[g, j] = seed[j]
             contacts[g, 0], contacts[g, 1], contacts[g, 2] = 0, 0, 0
             values[g] = 0.0
             nearer[g, 0] = np.nan
@@ -241,10 +240,13 @@ def _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds, timeo
         goal[lane] = g
         for row in range(len(goal_positions[g])):
             target[row, lane] = goal_positions[g, row]
-        rotation[:, :, lane] = goal_rotation
+        for i in range(3):
+            for j in range(3):
+                rotation[i, j, lane] = goal_rotation[i, j]
         best_errors[0, lane], best_errors[1, lane], best_errors[2, lane] = np.inf, 0.0, 0.0
         fallback_cost[lane] = np.inf
-        fallback[:, lane] = seed
+        for j in range(len(seed)):
+            fallback[j, lane] = seed[j]
         restart[lane], total_iterations[lane] = 0, 0
         pairs, marks, pending_score = touches[0], touches[1], touches[5]
         for k in range(4):

@@ -148,12 +148,16 @@ def workspace(dof, kind):
     Return the working arrays of ``attempt`` for a chain of ``dof`` joints.
 
     (frames, tip, local, scratch (newton_step's), jacobian_rows, residual, delta,
-    shifted, pulling (``_manipulability_gradient``'s, whose last array is the pull z))
+    shifted, pulling (``_manipulability_gradient``'s: its array 5 is the pull z), polish's
+    (saved, direction, projected, best, errors)): allocated once a solve, so that what
+    runs in it allocates nothing.
     """
     rows = GOAL_ROWS[kind]
     scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
                np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
     pulling = (np.empty((6, dof)), np.empty((rows, rows)), np.empty((rows, rows)),
-               np.empty(rows), np.empty((dof, rows)), np.empty(dof))
+               np.empty(rows), np.empty((dof, rows)), np.empty(dof), np.empty(3))
+    polishing = (np.empty(dof), np.empty(dof), np.empty(dof), np.empty(dof), np.empty(3))
     return (np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), scratch,
-            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows), pulling)
+            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows), pulling,
+            polishing)

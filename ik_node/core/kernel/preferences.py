@@ -83,7 +83,7 @@ def _cross_dot(weight, a, b, ak, bk):
             + weight[2] * (a[0, ak] * b[1, bk] - a[1, ak] * b[0, bk]))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling):
     """
     Write the gradient of log(manipulability) into ``pulling[5]`` (zeros at a singularity).
@@ -94,8 +94,9 @@ def _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling):
     (w_c x v_k, 0), where v and w are a column's linear and angular rows (w = 0 for a
     slide). O(n^2) cross products, no finite differences.
     """
-    geometric, gram, factor, column, inverse_rows, gradient = pulling
-    gradient[:] = 0.0
+    geometric, gram, factor, column, inverse_rows, gradient, weight = pulling
+    for k in range(len(gradient)):
+        gradient[k] = 0.0
     if manipulability(axes, prismatic, frames, tip, kind, pulling) == 0.0:
         return
     rows, dof = len(column), len(axes)
@@ -105,11 +106,10 @@ def _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling):
         cholesky_solve(gram, column, factor, inverse_rows[c])
     # Row views: linear rows 0-2 and angular rows 3-5 of J; B's rows likewise.
     linear, angular = geometric[:3], geometric[3:]
-    weight = np.zeros(3)
     for k in range(dof):
         total = 0.0
         for c in range(dof):
-            weight[:] = 0.0
+            weight[0], weight[1], weight[2] = 0.0, 0.0, 0.0
             for a in range(min(rows, 3)):
                 weight[a] = inverse_rows[c, a]
             if k <= c:
@@ -210,7 +210,7 @@ def _line_minimum(q, anchor, scale, direction, longest):
     return 0.5 * (low + high)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, deadline,
            prefer, anchor, scale, q, work, q_errors):
     """
@@ -235,8 +235,7 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
     frames, tip, local, jacobian_rows, pulling = work[0], work[1], work[2], work[4], work[8]
     axes, prismatic = chain[1], chain[2]
     dof = len(q)
-    saved, direction, projected = np.empty(dof), np.empty(dof), np.empty(dof)
-    best, errors = np.empty(dof), np.empty(3)
+    saved, direction, projected, best, errors = work[9]
     upward = prefer == MANIPULABILITY
     if upward:
         current = -manipulability(axes, prismatic, frames, tip, kind, pulling)
@@ -245,7 +244,8 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
     for _ in range(_POLISH_ROUNDS):
         if upward:
             _manipulability_gradient(axes, prismatic, frames, tip, kind, pulling)
-            direction[:] = pulling[5]
+            for j in range(dof):
+                direction[j] = pulling[5][j]
         elif current <= 0.0:
             return
         else:
@@ -264,7 +264,8 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
             step = _MANIPULABILITY_STEP / largest
         else:
             step = _line_minimum(q, anchor, scale, projected, real[5] / largest)
-        saved[:] = q
+        for j in range(dof):
+            saved[j] = q[j]
         improved = False
         # The step was chosen on the tangent; where the self-motion curves away from it,
         # a shorter one may still gain.
@@ -282,11 +283,13 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
                     value = _largest_scaled(q, anchor, scale)
                 if value < current - 1e-9 * max(1.0, abs(current)):
                     current, improved = value, True
-                    q_errors[:] = errors
+                    for k in range(3):
+                        q_errors[k] = errors[k]
                     break
             step *= 0.5
         if not improved:
-            q[:] = saved
+            for j in range(dof):
+                q[j] = saved[j]
             evaluate(chain, q, goal_position, goal_rotation, kind, real[2], frames, tip,
                      local, jacobian_rows, work[5])
             return
