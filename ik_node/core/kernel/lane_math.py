@@ -7,14 +7,14 @@ so that a lane's numbers are a single solve's bit for bit. numba's LLVM unrolls 
 8-long loops rather than emit vector instructions (its SLP vectorizer is off, and a
 loop of unknown length pays alias checks that cost more than 8 lanes save): the gain
 is in amortized overhead and independent work in flight, not SIMD. Calls ``frames``
-(the log map's scalar arithmetic) and ``codes``.
+(cos_sin and the log map's scalar arithmetic) and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.codes import PLANAR, POSE
-from ik_node.core.kernel.frames import rotation_vector
+from ik_node.core.kernel.frames import cos_sin, rotation_vector
 from numba import njit
 
 kernel_cache.register()
@@ -53,7 +53,7 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
             # Rodrigues: R = cos q I + sin q [a]x + (1 - cos q) a a^T.
             x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
             for lane in range(LANES):
-                cosine, sine = math.cos(q[j, lane]), math.sin(q[j, lane])
+                cosine, sine = cos_sin(q[j, lane])
                 versine = 1.0 - cosine
                 xy, xz, yz = versine * x * y, versine * x * z, versine * y * z
                 turn[0, lane] = cosine + versine * x * x

@@ -33,6 +33,9 @@ import numpy as np
 
 kernel_cache.register()
 
+#: Lanes released at once from which their second solves run as one ``damped_steps``.
+RELEASED_TOGETHER = 2
+
 
 @njit(cache=True, nogil=True)
 def lanes_apply(integer):
@@ -68,7 +71,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
     factors = (np.zeros((rows, rows, LANES)), np.zeros((rows, rows, LANES)),
                np.zeros((rows, LANES)), np.empty(LANES))
     refused, stepping = np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.bool_)
-    released = np.zeros(LANES, dtype=np.bool_)
+    single, released = np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.bool_)
     damping_squared, delta, costs = np.empty(LANES), np.zeros((dof, LANES)), np.empty(LANES)
     target, rotation = np.zeros((3, LANES)), np.zeros((3, 3, LANES))
     progress = (np.empty(LANES), np.zeros(LANES, dtype=np.int64),
@@ -160,13 +163,15 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                                timeout, start_by, first_begins, limits, lanes, touches,
                                checking, q, attempt_errors, progress, goal_rotation, results)
         # ``attempt``'s step: solved for all lanes at once, and where a joint on a limit is
-        # pushed past it, solved again without that joint (``release_blocked``) in that
-        # lane alone; a lane whose Gram matrix Cholesky refuses takes the single-goal step
-        # (the SVD). A lane's second solve is the same arithmetic as its lane of a second
-        # ``damped_steps``, which would solve every lane again for the few released.
+        # pushed past it, solved again without that joint (``release_blocked``); a lane
+        # whose Gram matrix Cholesky refuses takes the single-goal step (the SVD). One
+        # lane released solves again alone (``newton_step``, its lane's arithmetic in
+        # ``damped_steps``); several, all lanes at once (the others' steps come out the
+        # same), which costs less than their single solves.
         damped_steps(jacobian_rows, residual, damping_squared, *factors, refused, delta)
+        count = 0
         for lane in range(LANES):
-            released[lane] = False
+            single[lane], released[lane] = refused[lane], False
             if not stepping[lane] or refused[lane]:
                 continue
             for j in range(dof):
@@ -174,17 +179,22 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                     released[lane] = True
                     for i in range(rows):
                         jacobian_rows[i, j, lane] = 0.0
+            count += released[lane]
+        if count >= RELEASED_TOGETHER:
+            damped_steps(jacobian_rows, residual, damping_squared, *factors, refused, delta)
+            for lane in range(LANES):
+                released[lane] = released[lane] and refused[lane]  # the SVD's, alone
         for lane in range(LANES):
-            if not stepping[lane] or not (refused[lane] or released[lane]):
+            if not stepping[lane] or not (single[lane] or released[lane]):
                 continue
-            # Refused: the whole single-goal step; released: its second solve.
+            # Refused at the first solve: the whole single-goal step; released: its second.
             for i in range(rows):
                 one_residual[i] = residual[i, lane]
                 for j in range(dof):
                     one_rows[i, j] = jacobian_rows[i, j, lane]
             for j in range(dof):
                 one_q[j] = q[j, lane]
-            for _ in range(2 if refused[lane] else 1):
+            for _ in range(2 if single[lane] else 1):
                 newton_step(LM, one_rows, one_residual, costs[lane], damping, cutoff, scratch,
                             one_delta)
                 if not release_blocked(one_q, lower, upper, one_delta, one_rows):
