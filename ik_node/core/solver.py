@@ -537,25 +537,33 @@ class Solver:
             kernel.solve_goals(*model, *(a[start:stop] for a in rows[:2]), kind,
                                initial[start:stop], self._real, self._goal_integer, start_by,
                                start == 0, *(a[start:stop] for a in results))
+            # The exact checks of the slice's answers whose spheres touch, in Python, while
+            # the other threads' kernels run without the GIL (after the whole batch they
+            # were a quarter of a 2-core Panda batch's time). Each row's outcome depends on
+            # the row alone, so the order changes nothing.
+            for row in start + np.flatnonzero(status[start:stop] == kernel.CONTACT):
+                outcome = self._decide_contacts(
+                    (status[row], *counts[row], *errors[row], values[row]), goal_positions[row],
+                    quaternions[row], kind, initial[row],
+                    answers[row], contacts[row], nearer[row])
+                status[row], counts[row], errors[row], values[row] = \
+                    outcome[0], outcome[1:3], outcome[3:5], outcome[5]
+            for row in start + np.flatnonzero(np.isfinite(nearer[start:stop, 0]) &
+                                              (status[start:stop] == kernel.CONVERGED)):
+                outcome = self._take_nearer(
+                    (status[row], *counts[row], *errors[row], values[row]), nearer[row],
+                    answers[row], initial[row], kind)
+                errors[row], values[row] = outcome[3:5], outcome[5]
         _run_in_slices(solve_slice, count)
-        for row in np.flatnonzero(status == kernel.CONTACT):
-            outcome = self._decide_contacts(
-                (status[row], *counts[row], *errors[row], values[row]), goal_positions[row],
-                quaternions[row], kind, initial[row],
-                answers[row], contacts[row], nearer[row])
-            status[row], counts[row], errors[row], values[row] = \
-                outcome[0], outcome[1:3], outcome[3:5], outcome[5]
-        for row in np.flatnonzero(np.isfinite(nearer[:, 0]) & (status == kernel.CONVERGED)):
-            outcome = self._take_nearer((status[row], *counts[row], *errors[row], values[row]),
-                                        nearer[row], answers[row], initial[row], kind)
-            errors[row], values[row] = outcome[3:5], outcome[5]
+        # Names only where an answer collides: a loop over every goal cost 0.6 us a goal.
+        collided = [()] * count
+        for row in np.flatnonzero(status == kernel.COLLISION):
+            collided[row] = self.contact_names(contacts[row])
         return BatchResult(answers, status == kernel.CONVERGED,
                            np.array(_STATUS_REASONS, dtype=object)[status],
                            counts[:, 0].copy(), counts[:, 1].copy(), errors[:, 0].copy(),
-                           errors[:, 1].copy(),
-                           tuple(self.contact_names(contact) if code == kernel.COLLISION else ()
-                                 for contact, code in zip(contacts, status)),
-                           contacts[:, 2] == 1, self.settings.prefer, values)
+                           errors[:, 1].copy(), tuple(collided), contacts[:, 2] == 1,
+                           self.settings.prefer, values)
 
     def path_arrays(self, positions, orientations=None, seed=None):
         """
