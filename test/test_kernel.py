@@ -16,7 +16,10 @@ import time
 from conftest import ALL_CHAINS, build_chain, SPATIAL_CHAINS
 from ik_node.core import (chain_from_urdf, forward_kinematics, kernel, matrix_to_quaternion,
                           METHODS, Solver, SolverSettings)
+from ik_node.core.kernel.codes import FIRST, NEAREST
+from ik_node.core.kernel.frames import cos_sin
 from ik_node.core.kernel.lanes import LANES
+from ik_node.core.kernel.preferences import restart_start
 from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
 import numba
 import numpy as np
@@ -178,6 +181,37 @@ def test_restart_configurations_are_uniform_within_range_and_reproducible():
     assert np.array_equal(again, draws[41])
     kernel.restart_configuration(8, 42, low, high, again)
     assert not np.array_equal(again, draws[41])
+
+
+def test_the_first_restart_starts_from_the_middle_unless_the_seed_was_there():
+    low, high = np.array([-1.0, 0.0, -np.pi]), np.array([3.0, 0.04, np.pi])
+    middle, seed = 0.5 * (low + high), np.array([0.5, 0.01, 2.0])
+    scratch_low, scratch_high, q, random = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    restart_start(FIRST, 7, 1, seed, low, high, 0, 0.0, scratch_low, scratch_high, q)
+    assert np.array_equal(q, middle)
+    for restart in (1, 2, 5):  # from the middle already: the seeded random ones
+        seed_at = middle if restart == 1 else seed
+        restart_start(FIRST, 7, restart, seed_at, low, high, 0, 0.0, scratch_low, scratch_high,
+                      q)
+        kernel.restart_configuration(7, restart, low, high, random)
+        assert np.array_equal(q, random)
+    # nearest keeps its restarts about the seed (0.25 rad on every joint first).
+    restart_start(NEAREST, 7, 1, seed, low, high, 0, 0.0, scratch_low, scratch_high, q)
+    assert np.all(np.abs(q - seed) <= 0.25) and not np.array_equal(q, middle)
+
+
+def test_cos_sin_is_libms_within_an_ulp_in_every_quadrant_and_far_out():
+    rng = np.random.default_rng(3)
+    quarter = np.pi / 4
+    angles = np.concatenate([rng.uniform(-20.0, 20.0, 20000), quarter * np.arange(-40, 41),
+                             quarter * np.arange(-40, 41) + 1e-12, [0.0, -0.0, 1e-300],
+                             rng.uniform(-1e6, 1e6, 2000), [1e6, -3e7, 1e12]])
+    for angle in angles:
+        cosine, sine = cos_sin(angle)
+        assert abs(cosine - math.cos(angle)) <= 2.3e-16 + 1e-16 * abs(angle) / 1e6
+        assert abs(sine - math.sin(angle)) <= 2.3e-16 + 1e-16 * abs(angle) / 1e6
+    assert cos_sin(2e6) == (math.cos(2e6), math.sin(2e6))  # far out: libm's own
+    assert all(math.isnan(value) for value in cos_sin(math.nan) + cos_sin(math.inf))
 
 
 def test_the_kernel_clock_is_the_monotonic_clock():
