@@ -478,8 +478,8 @@ def test_a_fifo_mesh_is_refused_without_blocking(tmp_path):
 
 
 def test_a_mesh_over_the_size_limit_is_refused(tmp_path, monkeypatch):
-    import ik_node.core.collision as collision
-    monkeypatch.setattr(collision, 'MAX_MESH_BYTES', 1000)
+    import ik_node.core.meshes as meshes
+    monkeypatch.setattr(meshes, 'MAX_MESH_BYTES', 1000)
     with pytest.raises(CollisionError, match='larger than the limit of 1000 bytes'):
         model_from_urdf(PANDA_URDF.read_text(),
                         chain_from_urdf_file(PANDA_URDF, 'panda_link0', 'panda_hand'),

@@ -188,9 +188,9 @@ def _arm_of_meshes(folder, kinds):
 
 @pytest.mark.parametrize('kind', MESH_FORMATS)
 def test_each_mesh_format_is_read_to_the_same_vertices(tmp_path, kind):
-    from ik_node.core.collision import _load_mesh
+    from ik_node.core.meshes import load_mesh
     mesh = trimesh.creation.box(extents=[0.02, 0.03, 0.04])
-    vertices, faces = _load_mesh(_write_mesh(mesh, tmp_path, kind), 'link', np.ones(3))
+    vertices, faces = load_mesh(_write_mesh(mesh, tmp_path, kind), 'link', np.ones(3))
     # Every format may order or repeat vertices its own way: compare the triangles.
     expected = np.sort(np.round(mesh.vertices[mesh.faces], 6).reshape(-1, 9), axis=0)
     read = np.sort(np.round(vertices[faces], 6).reshape(-1, 9), axis=0)

@@ -19,45 +19,34 @@ Assistant's rule), each with its reason kept for the log.
 from concurrent.futures import ThreadPoolExecutor
 import dataclasses
 from dataclasses import dataclass, field
-import io
 import math
 import os
-from pathlib import Path
 import threading
 
 from ik_node.core import exact as exact_geometry
 from ik_node.core.chain import Chain, Joint, JOINT_TYPES
-from ik_node.core.errors import IKError
+from ik_node.core.errors import CollisionError
 from ik_node.core.kernel.clouds import empty_cloud
 from ik_node.core.kinematics import joint_frames
-from ik_node.core.limits import MAX_GOAL_MAGNITUDE, read_bytes_file, shorten, shorten_text
+from ik_node.core.limits import MAX_GOAL_MAGNITUDE, shorten, shorten_text
+from ik_node.core.meshes import link_geometry, Once
 from ik_node.core.pairs import sampled_rules
 from ik_node.core.rotations import quaternion_to_matrix
-from ik_node.core.spheres import fit_cached
-from ik_node.core.urdf import element_origin, floats, parse_urdf, urdf_joints
+from ik_node.core.urdf import parse_urdf, urdf_joints
 import numpy as np
 
-__all__ = ['CollisionError', 'CollisionModel',
-           'MAX_MESH_BYTES', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS', 'model_from_spheres',
-           'model_from_urdf', 'NoCollisionGeometry', 'Obstacle', 'read_sphere_file',
-           'srdf_disabled_pairs', 'standing_joints', 'World']
+__all__ = ['CollisionError', 'CollisionModel', 'MAX_OBSTACLES', 'MAX_SPHERE_RADIUS',
+           'model_from_spheres', 'model_from_urdf', 'NoCollisionGeometry', 'Obstacle',
+           'read_sphere_file', 'srdf_disabled_pairs', 'standing_joints', 'World']
 
-#: Largest mesh file read, in bytes.
-MAX_MESH_BYTES = 50_000_000
 #: Most obstacles in one world.
 MAX_OBSTACLES = 10_000
 #: Largest sphere radius a sphere file may give, in [m].
 MAX_SPHERE_RADIUS = 10.0
-_MESH_TYPES = {'.stl': 'stl', '.obj': 'obj', '.dae': 'dae', '.ply': 'ply', '.off': 'off',
-               '.glb': 'glb', '.gltf': 'gltf'}
 #: Spheres of a link under one bounding sphere of the kernel's two-level check.
 GROUP_SIZE = 8
 #: Obstacle kinds, as the kernel numbers them.
 OBSTACLE_KINDS = ('box', 'sphere', 'cylinder')
-
-
-class CollisionError(IKError):
-    """A collision model, sphere file, SRDF, mesh or obstacle cannot be used."""
 
 
 class NoCollisionGeometry(CollisionError):
@@ -392,114 +381,6 @@ def srdf_disabled_pairs(text, links, warn):
 
 # --- from a URDF --------------------------------------------------------------------------
 
-def _read_mesh_bytes(path, link):
-    """Read a mesh file of at most ``MAX_MESH_BYTES``, never blocking on a FIFO."""
-    where = f'mesh {shorten(str(path))} of link {shorten(link)}'
-    # The limit read at call time, so that a test can lower it.
-    try:
-        data = read_bytes_file(path, f'mesh of link {shorten(link)},', CollisionError,
-                               MAX_MESH_BYTES)
-    except CollisionError as error:
-        if 'larger than the limit' not in str(error):
-            raise
-        raise CollisionError(
-            f'{where} is larger than the limit of {MAX_MESH_BYTES} bytes (about a million '
-            f'triangles); simplify it for collision (a few thousand to 50,000 triangles '
-            f'serve), give the robot a sphere file (collision_spheres_file), or turn '
-            f'checking off (collision_check: false)') from None
-    if not data:
-        raise CollisionError(f'{where} is empty')
-    return data
-
-
-def _load_mesh(path, link, scale):
-    """Return (vertices, faces) of a mesh file, scaled, or raise naming the file."""
-    import trimesh
-    where = f'mesh {shorten(str(path))} of link {shorten(link)}'
-    file_type = _MESH_TYPES.get(Path(path).suffix.lower())
-    if file_type is None:
-        raise CollisionError(f'{where}: unknown mesh type; types are '
-                             f'{", ".join(sorted(_MESH_TYPES))}')
-    data = _read_mesh_bytes(path, link)
-    try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=file_type, force='mesh',
-                              process=False)
-        vertices = np.asarray(loaded.vertices, dtype=float)
-        faces = np.asarray(loaded.faces, dtype=np.int64)
-    except Exception as error:  # noqa: B902 - trimesh raises many kinds on a corrupt file
-        raise CollisionError(f'{where} cannot be read as {file_type}: '
-                             f'{shorten_text(str(error) or type(error).__name__, 200)}') from None
-    if vertices.ndim != 2 or vertices.shape[1:] != (3,) or faces.ndim != 2 or \
-            faces.shape[1:] != (3,) or not len(faces):
-        raise CollisionError(f'{where} holds no triangles')
-    if not np.all(np.isfinite(vertices)) or np.max(np.abs(vertices)) > MAX_GOAL_MAGNITUDE or \
-            faces.min() < 0 or faces.max() >= len(vertices):
-        raise CollisionError(f'{where} has vertices that are not finite or faces that '
-                             f'name no vertex')
-    return vertices * scale, faces
-
-
-def _primitive_mesh(kind, dimensions):
-    import trimesh
-    if kind == 'box':
-        mesh = trimesh.creation.box(extents=dimensions)
-    else:
-        mesh = trimesh.creation.cylinder(radius=dimensions[0], height=dimensions[1],
-                                         sections=32)
-    return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)
-
-
-def _positive(text, count, what):
-    values = floats(text or '', count, what, MAX_GOAL_MAGNITUDE)
-    if any(value <= 0.0 for value in values):
-        raise CollisionError(f'{what} must be > 0, got {shorten(text)}')
-    return values
-
-
-def _link_geometry(element, resolve, cache):
-    """Return a link's ``<collision>`` elements: (k, 4) spheres in its frame, and shapes."""
-    link = element.get('name')
-    spheres, shapes = [], []
-    for index, collision in enumerate(element.findall('collision')):
-        what = f'collision {index} of link {shorten(link)}'
-        origin = element_origin(collision, what)
-        geometry = collision.find('geometry')
-        shape = None if geometry is None else next(iter(geometry), None)
-        if shape is None:
-            raise CollisionError(f'{what} has no geometry')
-        if shape.tag == 'sphere':
-            radius = _positive(shape.get('radius'), 1, f'sphere radius of {what}')[0]
-            fitted = np.array([[0.0, 0.0, 0.0, radius]])
-            shapes.append(exact_geometry.Shape('sphere', [radius], origin))
-        elif shape.tag in ('box', 'cylinder'):
-            if shape.tag == 'box':
-                dimensions = _positive(shape.get('size'), 3, f'box size of {what}')
-            else:
-                dimensions = [_positive(shape.get('radius'), 1, f'cylinder radius of {what}')[0],
-                              _positive(shape.get('length'), 1, f'cylinder length of {what}')[0]]
-            fitted = fit_cached(*_primitive_mesh(shape.tag, dimensions), cache)
-            shapes.append(exact_geometry.Shape(shape.tag, dimensions, origin))
-        elif shape.tag == 'mesh':
-            filename = shape.get('filename') or ''
-            scale = np.array(_positive(shape.get('scale', '1 1 1'), 3, f'mesh scale of {what}'))
-            try:
-                path = resolve(filename)
-            except IKError as error:  # a package:// path whose package is not installed
-                raise MissingMesh(filename, link, f'cannot be found: {error}') from None
-            if not Path(path).exists():
-                raise MissingMesh(filename, link,
-                                  f'not found (looked at {shorten(str(path))})')
-            mesh = _load_mesh(path, link, scale)
-            fitted = fit_cached(*mesh, cache)
-            shapes.append(exact_geometry.Shape('mesh', mesh, origin))
-        else:
-            raise CollisionError(f'{what} has geometry <{shorten_text(shape.tag)}>; geometries '
-                                 f'are box, cylinder, sphere and mesh')
-        centers = fitted[:, :3] @ origin[:3, :3].T + origin[:3, 3]
-        spheres.append(np.column_stack([centers, fitted[:, 3]]))
-    return (np.vstack(spheres) if spheres else np.zeros((0, 4))), shapes
-
-
 class Progress:
     """
     Say how far a long piece of work is, once a second, from a thread of its own.
@@ -531,17 +412,6 @@ class Progress:
         while not self._stop.wait(1.0):
             if self.state:
                 self.inform(f'new robot: {self.state}')
-
-
-class MissingMesh(CollisionError):
-    """A mesh a URDF names cannot be found."""
-
-    def __init__(self, filename, link, problem):
-        """Name the file, the link, what went wrong and the ways out."""
-        super().__init__(
-            f'collision mesh {shorten(filename)} of link {shorten(link)} {problem}; install '
-            f'the package or put the mesh there, give the robot a sphere file '
-            f'(collision_spheres_file), or turn checking off (collision_check: false)')
 
 
 def _joint_motion(joint, value):
@@ -615,20 +485,32 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
     root = parse_urdf(text)
     elements = [element for element in root.findall('link') if element.find('collision')
                 is not None]
+    # A new robot's pairs are decided on the exact geometry: the FCL objects of each shape
+    # not yet fitted (seconds of work under the GIL for large meshes) are built on a
+    # thread of their own while the fit's loops run without the GIL. Shapes whose fit is
+    # cached build theirs at their first check.
+    meshes, builder = Once(), ThreadPoolExecutor(max_workers=1)
+    build = (lambda shape: builder.submit(shape.fcl_geometry)) \
+        if srdf is None and exact_geometry.available() else None
     with Progress(inform) as progress:
         progress.state = f'fitting collision spheres: 0 of {len(elements)} links'
         done = []
 
         def fit(element):
-            geometry = _link_geometry(element, resolve, cache)
+            geometry = link_geometry(element, resolve, cache, build, meshes)
             done.append(element.get('name'))
             progress.state = (f'fitting collision spheres: {len(done)} of {len(elements)} '
                               f'links (last: {shorten(done[-1])})')
             return geometry
         # Links fit on every core: the fit's loops run without the GIL (kernel.fitting).
         workers = min(len(elements), os.cpu_count() or 1) or 1
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            geometry = list(pool.map(fit, elements))
+        try:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                geometry = list(pool.map(fit, elements))
+        except BaseException:
+            builder.shutdown(wait=False, cancel_futures=True)
+            raise
+        builder.shutdown(wait=False)  # the builds go on; a check waits for its link's
         return _urdf_model(root, chain, elements, geometry, srdf, joint_positions, padding,
                            warn, cache, progress)
 

@@ -5,7 +5,8 @@ Invalid input raises one of these, with the offending value in the message. Fail
 converge is never an exception: it is a result with ``converged=False``.
 """
 
-__all__ = ['ChainError', 'GoalError', 'IKError', 'MapError', 'SettingsError', 'URDFError']
+__all__ = ['ChainError', 'CollisionError', 'GoalError', 'IKError', 'MapError', 'SettingsError',
+           'URDFError']
 
 
 class IKError(ValueError):
@@ -18,6 +19,10 @@ class ChainError(IKError):
 
 class URDFError(ChainError):
     """A URDF is malformed or does not hold the requested chain."""
+
+
+class CollisionError(IKError):
+    """A collision model, sphere file, SRDF, mesh or obstacle cannot be used."""
 
 
 class GoalError(IKError):

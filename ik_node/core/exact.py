@@ -45,11 +45,24 @@ class Shape:
     :param data: (vertices, faces) of a mesh; box sizes (3,); cylinder (radius, length);
         sphere (radius,)
     :param origin: (4, 4) pose in the link's frame
+    :param same_as: a ``Shape`` of the same kind and data (one mesh file that several
+        links use), whose FCL object this one shares
     """
 
-    def __init__(self, kind, data, origin):
+    def __init__(self, kind, data, origin, same_as=None):
         """Keep the geometry; FCL's object is built on first use."""
         self.kind, self.data, self.origin = kind, data, np.asarray(origin, dtype=float)
+        # [lock, FCL object, merged mesh]: one per geometry, shared by the shapes that
+        # place it.
+        self._built = same_as._built if same_as is not None else [threading.Lock(), None, None]
+
+    def __getstate__(self):
+        """Pickle the geometry's description (FCL objects and locks do not pickle)."""
+        return {'kind': self.kind, 'data': self.data, 'origin': self.origin}
+
+    def __setstate__(self, state):
+        """Rebuild from the description."""
+        self.__init__(state['kind'], state['data'], state['origin'])
 
     def digest_bytes(self):
         """Return bytes that identify the geometry (for cache keys)."""
@@ -69,8 +82,10 @@ class Shape:
         sphere has no such finite set: None.
         """
         if self.kind == 'mesh':
-            vertices, faces = self.data
-            points = np.asarray(vertices, dtype=float)[np.unique(np.asarray(faces))]
+            vertices, faces = self.merged()
+            used = np.zeros(len(vertices), dtype=bool)
+            used[np.asarray(faces).ravel()] = True
+            points = vertices[used]
         elif self.kind == 'box':
             half = 0.5 * np.asarray(self.data, dtype=float)
             points = np.array(np.meshgrid(*[[-size, size] for size in half])).reshape(3, -1).T
@@ -79,10 +94,28 @@ class Shape:
         return points @ self.origin[:3, :3].T + self.origin[:3, 3]
 
     def fcl_geometry(self):
-        """Return the FCL geometry of this shape."""
+        """
+        Return the FCL geometry of this shape, built once (any thread; others wait).
+
+        A mesh's bounding-volume tree costs microseconds a triangle, under the GIL: a new
+        robot's are built on a thread of their own while the spheres are fitted
+        (``collision.model_from_urdf``), shared by every model of the same shapes.
+        """
+        with self._built[0]:
+            if self._built[1] is None:
+                self._built[1] = self._new_fcl_geometry()
+            return self._built[1]
+
+    def merged(self):
+        """Return a mesh's (vertices, faces) with each vertex once (``_merged``), made once."""
+        if self._built[2] is None:
+            self._built[2] = _merged(*self.data)
+        return self._built[2]
+
+    def _new_fcl_geometry(self):
         import fcl
         if self.kind == 'mesh':
-            vertices, faces = self.data
+            vertices, faces = self.merged()
             model = fcl.BVHModel()
             model.beginModel(len(vertices), len(faces))
             model.addSubModel(np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int32))
@@ -93,6 +126,30 @@ class Shape:
         if self.kind == 'cylinder':
             return fcl.Cylinder(float(self.data[0]), float(self.data[1]))
         return fcl.Sphere(float(self.data[0]))
+
+
+def _merged(vertices, faces):
+    """
+    Return a mesh with each vertex once (equal bits), the same triangles on them.
+
+    An STL is a triangle soup, three vertices a triangle; python-fcl copies vertices one
+    at a time (about a microsecond each), so a merged mesh builds its tree in half the
+    time. Vertices are keyed by a hash of their bits, checked: a collision keeps the soup.
+    """
+    vertices = np.ascontiguousarray(vertices, dtype=float)
+    bits = vertices.view(np.uint64)
+    _, first, inverse = np.unique(_mixed(_mixed(_mixed(bits[:, 0]) ^ bits[:, 1]) ^ bits[:, 2]),
+                                  return_index=True, return_inverse=True)
+    kept = vertices[first]
+    if len(kept) == len(vertices) or not np.array_equal(kept[inverse], vertices):
+        return vertices, faces
+    return kept, inverse.reshape(-1)[np.asarray(faces)]
+
+
+def _mixed(bits):
+    """Return splitmix64's finalizer of unsigned 64-bit integers (a bijection that mixes)."""
+    bits = (bits ^ (bits >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    return (bits ^ (bits >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
 
 
 def _transform(pose):

@@ -205,7 +205,7 @@ def fit_name(vertices, faces):
     return f'{digest.hexdigest()[:32]}.npy'
 
 
-def fit_cached(vertices, faces, directory=None):
+def fit_cached(vertices, faces, directory=None, on_fit=None):
     """
     Return ``fit_spheres`` of a mesh, from the on-disk cache when it has been fitted before.
 
@@ -217,6 +217,7 @@ def fit_cached(vertices, faces, directory=None):
     :param vertices: (v, 3) vertices in [m]
     :param faces: (f, 3) triangles
     :param directory: cache directory; default ``cache_directory()``
+    :param on_fit: called before a mesh that no cache holds is fitted
     :return: (k, 4) spheres
     """
     vertices = np.ascontiguousarray(vertices, dtype=float)
@@ -232,6 +233,8 @@ def fit_cached(vertices, faces, directory=None):
                 return spheres
         except (OSError, ValueError):
             pass
+    if on_fit is not None:
+        on_fit()
     spheres = fit_spheres(vertices, faces)
     save_atomically(path, spheres)
     return spheres
