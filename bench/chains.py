@@ -8,6 +8,7 @@ pose goals, and every joint within its limits.
 
 from dataclasses import dataclass
 from pathlib import Path
+import time
 import xml.etree.ElementTree as ElementTree
 
 from ik_node.core import (chain_from_urdf, forward_kinematics, matrix_to_quaternion,
@@ -128,3 +129,21 @@ def check(bench_chain, goals, index, answer):
         angle = np.linalg.norm(rotation_error(tool[:3, :3][None], goals.rotations[index][None]))
         return angle < ORIENTATION_LIMIT
     return True
+
+
+def alternating_best(runs, rounds=5):
+    """
+    Return the shortest time of each of ``runs`` (callables), run in turn ``rounds`` times.
+
+    For a ratio of two ways of doing one job (collision checking on and off): the
+    machine is shared, and a single run of each can land in another tenant's burst
+    (the same batch measured 34,000 and 42,000 solves/s in two runs a minute apart).
+    Taken in turn, both meet the same load; the shortest of each is its own cost.
+    """
+    best = [float('inf')] * len(runs)
+    for _ in range(rounds):
+        for index, run in enumerate(runs):
+            began = time.perf_counter()
+            run()
+            best[index] = min(best[index], time.perf_counter() - began)
+    return best

@@ -13,7 +13,7 @@ from pathlib import Path
 import tempfile
 import time
 
-from bench.chains import BenchChain, check, Goals, path_only_urdf
+from bench.chains import alternating_best, BenchChain, check, Goals, path_only_urdf
 from bench.peers import TRAC_IK_TIMEOUT, TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion
 from ik_node.core.pairs import ALWAYS_FRACTION
@@ -262,17 +262,20 @@ def _batches(config, unchecked, goals):
     quaternions = np.tile(goals.quaternions, (repeats, 1))
     seeds = np.tile(goals.seeds['random'], (repeats, 1))
     lines = ['### Batches (Panda alone)', '',
-             '| solve | threads | solves/s | converged |', '| --- | ---: | ---: | ---: |']
+             '| solve | threads | solves/s (best of 5, on and off in turn) | converged |',
+             '| --- | ---: | ---: | ---: |']
     cores = numba.config.NUMBA_NUM_THREADS
-    for name, solver_config in (('collision_check on', config), ('collision_check off',
-                                                                 unchecked)):
-        for threads in sorted({1, cores}):
-            numba.set_num_threads(threads)
-            solver_config.solver.solve_batch(positions[:100], quaternions[:100], seeds[:100])
-            start = time.perf_counter()
-            batch = solver_config.solver.solve_batch(positions, quaternions, seeds)
-            rate = len(positions) / (time.perf_counter() - start)
-            lines.append(f'| {name} | {threads} | {rate:,.0f} | '
-                         f'{100 * batch.converged.mean():.1f} % |')
+    solvers = (('collision_check on', config.solver), ('collision_check off', unchecked.solver))
+    for threads in sorted({1, cores}):
+        numba.set_num_threads(threads)
+        batches = {}
+        for name, solver in solvers:
+            batches[name] = solver.solve_batch(positions, quaternions, seeds)  # untimed
+        # On and off in turn, the shortest of each (``alternating_best``).
+        seconds = alternating_best([lambda solver=solver: solver.solve_batch(
+            positions, quaternions, seeds) for _, solver in solvers])
+        for (name, _), elapsed in zip(solvers, seconds):
+            lines.append(f'| {name} | {threads} | {len(positions) / elapsed:,.0f} | '
+                         f'{100 * batches[name].converged.mean():.1f} % |')
     numba.set_num_threads(cores)
     return '\n'.join(lines)

@@ -27,7 +27,7 @@ import sysconfig
 import tempfile
 import time
 
-from bench.chains import BenchChain, check, Goals, path_only_urdf
+from bench.chains import alternating_best, BenchChain, check, Goals, path_only_urdf
 from bench.collision_bench import _trac_ik_rejection, pinocchio_configuration
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion
@@ -179,7 +179,7 @@ def run(count=200, log=print):
              '| --- | ---: | ---: | ---: | ---: | ---: | ---: |']
     answers = ['| robot | solver | answered | in collision (coal) | mean [us] | p95 [us] |',
                '| --- | --- | ---: | ---: | ---: | ---: |']
-    batches = ['| robot | batch of goals, collision on / off [us a goal] | on/off |',
+    batches = ['| robot | batch, collision on / off [us a goal, best of 5 in turn] | on/off |',
                '| --- | ---: | ---: |']
     with tempfile.TemporaryDirectory() as scratch:
         for name, where, base, tip in ROBOTS:
@@ -247,12 +247,15 @@ def run(count=200, log=print):
             unchecked = build_config({'urdf_file': str(urdf), 'base_link': base,
                                       'tip_link': tip, 'prefer': 'first',
                                       'collision_check': False})
-            costs = []
-            for solver in (config.solver, unchecked.solver):
-                solver.solve_batch(goals.positions, goals.quaternions, seeds)
-                began = time.perf_counter()
-                solver.solve_batch(goals.positions, goals.quaternions, seeds)
-                costs.append((time.perf_counter() - began) / count * 1e6)
+            # The goals ten times over (a batch of 200 takes milliseconds), collision on and
+            # off in turn, the shortest of each (``alternating_best``).
+            batch = [np.tile(array, (10, 1)) for array in (goals.positions, goals.quaternions,
+                                                           seeds)]
+            solvers = (config.solver, unchecked.solver)
+            for solver in solvers:
+                solver.solve_batch(*batch)  # untimed
+            costs = [seconds / len(batch[0]) * 1e6 for seconds in alternating_best(
+                [lambda solver=solver: solver.solve_batch(*batch) for solver in solvers])]
             batches.append(f'| {name} | {costs[0]:.0f} / {costs[1]:.0f} | '
                            f'{costs[1] / costs[0]:.2f} |')
     return '\n\n'.join([
