@@ -188,7 +188,9 @@ PARAMETERS = (
                   'SRDF whose disable_collisions pairs are never checked; empty: the '
                   'robot_description_semantic topic, if one comes. Path or package://.'),
     ParameterSpec('collision_padding', 'double', 0.0, 'm',
-                  'Grows every sphere of the robot by this much.', 0.0, 1.0),
+                  'Grows every sphere of the robot by this much; the exact check of the '
+                  'meshes keeps the same margin (links nearer than twice it, or an obstacle '
+                  'nearer than it, collide).', 0.0, 1.0),
     ParameterSpec('collision_objects_file', 'string', '', '',
                   'Obstacles at start-up: a visualization_msgs/MarkerArray YAML file as ros2 '
                   'topic pub takes it (CUBE, SPHERE, CYLINDER, in the base frame); the '

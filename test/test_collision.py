@@ -297,6 +297,46 @@ def test_padding_grows_every_sphere():
     assert all(p for p, q in zip(padded_hits, plain_hits) if q)
 
 
+def _gaps(config, q):
+    """Return the least mesh gap over the checked pairs, and over movable links and obstacles."""
+    import fcl
+    model, exact = config.collision, config.collision.exact
+    frames, _ = joint_frames(config.chain, q)
+    for link in range(len(model.link_names)):
+        exact.place(link, model.link_pose(frames, link))
+
+    def gap(first, second):
+        return min(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())
+                   for a, _, _ in exact._link(first) for b in
+                   ([obj for obj, _, _ in exact._link(second)] if isinstance(second, int)
+                    else [second]))
+    pair_gap = min(gap(int(a), int(b)) for a, b in model.pairs)
+    world = config.solver.world.obstacles if config.solver.world else ()
+    obstacles = [fcl.CollisionObject(fcl.Box(*item.size), fcl.Transform(
+        np.ascontiguousarray(item.pose[:3, :3]), np.ascontiguousarray(item.pose[:3, 3])))
+        for item in world if item.kind == 'box']
+    world_gap = min([gap(link, item) for item in obstacles
+                     for link in np.flatnonzero(model.link_frames >= 0)], default=np.inf)
+    return pair_gap, world_gap
+
+
+@pytest.mark.parametrize('params', ['panda.yaml', 'ur5_table.yaml'])
+def test_the_exact_check_keeps_the_padding(params, rng):
+    """Each link grown by the padding, as its spheres are: twice it apart, once from the world."""
+    padding = 0.02
+    values = read_parameter_file(EXAMPLES / params)
+    plain = build_config(values, base_dir=EXAMPLES)
+    padded = build_config({**values, 'collision_padding': padding}, base_dir=EXAMPLES)
+    within = 0
+    for q in plain.chain.random_configurations(rng, 150):
+        pair_gap, world_gap = _gaps(plain, q)
+        free = pair_gap >= 2 * padding and world_gap >= padding
+        assert padded.solver.exactly_free(q) == free, (pair_gap, world_gap)
+        # Configurations the meshes find free but the padding does not: the case at issue.
+        within += plain.solver.exactly_free(q) and not free
+    assert within >= 3
+
+
 def test_fingers_stand_where_joint_states_put_them():
     closed = _panda_config()
     opened = build_config(read_parameter_file(EXAMPLES / 'panda.yaml'), base_dir=EXAMPLES,

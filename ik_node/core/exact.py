@@ -172,7 +172,7 @@ class ExactGeometry:
         # A mesh's bounding-volume tree costs microseconds a triangle: built at the first
         # check, a cached robot starts without that cost.
         self._built = [None] * len(self.link_shapes)
-        self._request = fcl.CollisionRequest()
+        self._request, self._distance_request = fcl.CollisionRequest(), fcl.DistanceRequest()
         self._obstacles = {}
         self._outlines = {}
         #: Held while shapes are placed and checked: the FCL objects are shared, and two
@@ -238,14 +238,27 @@ class ExactGeometry:
         for item, origin, _ in self._link(link):
             item.setTransform(_transform(pose @ origin))
 
-    def touch(self, a, b):
-        """Tell whether placed links ``a`` and ``b`` are in contact."""
-        collide = self._fcl.collide
+    def touch(self, a, b, clearance=0.0):
+        """
+        Tell whether placed links ``a`` and ``b`` are in contact, or nearer than ``clearance``.
+
+        :param clearance: the gap that still counts as contact, in [m] (twice the model's
+            padding: each link grown by it, as its spheres are)
+        """
         for first, _, _ in self._link(a):
             for second, _, _ in self._link(b):
-                if collide(first, second, self._request, self._fcl.CollisionResult()):
+                if self._within(first, second, clearance):
                     return True
         return False
+
+    def _within(self, first, second, clearance):
+        """Tell whether two placed FCL objects touch, or lie nearer than ``clearance``."""
+        fcl = self._fcl
+        if clearance <= 0.0:
+            return fcl.collide(first, second, self._request, fcl.CollisionResult()) > 0
+        # FCL's distance: 0 or negative for objects that overlap.
+        return fcl.distance(first, second, self._distance_request,
+                            fcl.DistanceResult()) < clearance
 
     def touch_relative(self, a, b, relative):
         """
@@ -260,8 +273,14 @@ class ExactGeometry:
                 item.setTransform(_transform(relative @ origin))
             return self.touch(a, b)
 
-    def touches_obstacle(self, link, obstacle):
-        """Tell whether placed ``link`` is in contact with an ``collision.Obstacle``."""
+    def touches_obstacle(self, link, obstacle, clearance=0.0):
+        """
+        Tell whether placed ``link`` touches an obstacle, or is nearer it than ``clearance``.
+
+        :param obstacle: a ``collision.Obstacle``
+
+        :param clearance: the gap that still counts as contact, in [m] (the model's padding)
+        """
         fcl = self._fcl
         size = np.asarray(obstacle.size, dtype=float)
         pose = np.asarray(obstacle.pose, dtype=float)
@@ -279,8 +298,7 @@ class ExactGeometry:
             if len(self._obstacles) >= KEPT_OBSTACLES:
                 self._obstacles.clear()
             other = self._obstacles[key] = fcl.CollisionObject(geometry, _transform(pose))
-        collide, request, result = fcl.collide, self._request, fcl.CollisionResult
-        return any(collide(item, other, request, result()) for item, _, _ in self._link(link))
+        return any(self._within(item, other, clearance) for item, _, _ in self._link(link))
 
 
 def outline_arrays(exact, offsets, padding):

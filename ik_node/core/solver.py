@@ -326,8 +326,10 @@ class Solver:
 
         Only where the spheres touch (``kernel.sphere_contacts``): the checked pairs
         whose spheres touch, and each link whose spheres touch an obstacle against that
-        obstacle. Spheres hold their link, so where they are apart the link is too. A
-        cloud has no meshes to check: a point within a sphere is a collision.
+        obstacle. Spheres hold their link, so where they are apart the link is too. With
+        ``collision_padding``, each link is grown by it, as its spheres are: two links
+        nearer than twice the padding touch, a link nearer an obstacle than it. A cloud
+        has no meshes to check: a point within a sphere is a collision.
 
         :param positions: (dof,) configuration
         :raises ValueError: the model has no exact geometry
@@ -348,15 +350,17 @@ class Solver:
                 exact.place(link, model.link_pose(frames, link))
                 placed.add(link)
 
+        # The padding, as the spheres have it: each link grown by it (two links: twice).
+        padding = model.padding
         with exact.lock:
             for a, b in model.pairs[np.flatnonzero(pairs)]:
                 place(a)
                 place(b)
-                if exact.touch(a, b):
+                if exact.touch(a, b, 2.0 * padding):
                     return False
             for link, index in np.argwhere(obstacles[:, :-1]):
                 place(link)
-                if exact.touches_obstacle(link, self.world.obstacles[index]):
+                if exact.touches_obstacle(link, self.world.obstacles[index], padding):
                     return False
         return True
 
