@@ -17,6 +17,26 @@ PANDA_URDF = ROBOTS / 'panda.urdf'
 UR5_URDF = ROBOTS / 'ur5_robot.urdf'
 
 
+def mesh_arm_urdf(folder, mesh_paths, name='arm'):
+    """
+    Write a URDF: a serial arm whose link i has the mesh file ``mesh_paths[i]``.
+
+    Joints alternate about z and y, 0.2 m apart; return its path and its tip link.
+    """
+    links, joints = ['<link name="base"/>'], []
+    for index, path in enumerate(mesh_paths):
+        links.append(f'<link name="link{index}"><collision><geometry><mesh '
+                     f'filename="file://{path}"/></geometry></collision></link>')
+        parent = 'base' if index == 0 else f'link{index - 1}'
+        joints.append(f'<joint name="joint{index}" type="revolute"><parent link="{parent}"/>'
+                      f'<child link="link{index}"/><origin xyz="0 0 {0.2 if index else 0}"/>'
+                      f'<axis xyz="{"0 0 1" if index % 2 == 0 else "0 1 0"}"/>'
+                      f'<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>')
+    urdf = Path(folder) / f'{name}.urdf'
+    urdf.write_text(f'<robot name="{name}">' + ''.join(links + joints) + '</robot>')
+    return urdf, f'link{len(mesh_paths) - 1}'
+
+
 def build_chain(name):
     """Return one of the named test chains."""
     if name == 'planar2':

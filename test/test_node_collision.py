@@ -1,6 +1,7 @@
 """Collision checking in the node as a user runs it: its console script over real DDS."""
 
-from conftest import EXAMPLES, free_configurations, ik_node_executable, spin_until
+from conftest import (EXAMPLES, free_configurations, ik_node_executable, mesh_arm_urdf,
+                      spin_until)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ik_node.conversions import status_values
 from ik_node.core import forward_kinematics, matrix_to_quaternion
@@ -169,21 +170,12 @@ def _write_mesh(mesh, folder, kind):
 
 def _arm_of_meshes(folder, kinds):
     """Write a URDF: a serial arm whose link i has a small box mesh in format kinds[i]."""
-    links, joints = ['<link name="base"/>'], []
+    paths = []
     for index, kind in enumerate(kinds):
         mesh = trimesh.creation.box(extents=[0.02, 0.02, 0.04 + 0.01 * index])
         mesh.apply_translation([0.0, 0.0, 0.1])
-        path = _write_mesh(mesh, folder, kind)
-        links.append(f'<link name="link{index}"><collision><geometry><mesh '
-                     f'filename="file://{path}"/></geometry></collision></link>')
-        parent = 'base' if index == 0 else f'link{index - 1}'
-        joints.append(f'<joint name="joint{index}" type="revolute"><parent link="{parent}"/>'
-                      f'<child link="link{index}"/><origin xyz="0 0 {0.2 if index else 0}"/>'
-                      f'<axis xyz="{"0 0 1" if index % 2 == 0 else "0 1 0"}"/>'
-                      f'<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>')
-    urdf = folder / 'arm.urdf'
-    urdf.write_text('<robot name="formats">' + ''.join(links + joints) + '</robot>')
-    return urdf
+        paths.append(_write_mesh(mesh, folder, kind))
+    return mesh_arm_urdf(folder, paths, 'formats')[0]
 
 
 @pytest.mark.parametrize('kind', MESH_FORMATS)
