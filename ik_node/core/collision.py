@@ -497,7 +497,7 @@ def model_from_urdf(text, chain, resolve, srdf=None, joint_positions=None, paddi
         done = []
 
         def fit(element):
-            geometry = link_geometry(element, resolve, cache, build, meshes)
+            geometry = link_geometry(element, resolve, cache, meshes, build)
             done.append(element.get('name'))
             progress.state = (f'fitting collision spheres: {len(done)} of {len(elements)} '
                               f'links (last: {shorten(done[-1])})')

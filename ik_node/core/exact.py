@@ -278,7 +278,6 @@ class ExactGeometry:
         Tell whether placed ``link`` touches an obstacle, or is nearer it than ``clearance``.
 
         :param obstacle: a ``collision.Obstacle``
-
         :param clearance: the gap that still counts as contact, in [m] (the model's padding)
         """
         fcl = self._fcl

@@ -113,13 +113,13 @@ def _positive(text, count, what):
     return values
 
 
-def link_geometry(element, resolve, cache, on_fit=None, meshes=None):
+def link_geometry(element, resolve, cache, meshes, on_fit=None):
     """
     Return a link's ``<collision>`` elements: (k, 4) spheres in its frame, and shapes.
 
-    ``on_fit(shape)`` is called with each ``Shape`` that no cache holds a fit of, before
-    it is fitted; ``meshes``, a ``Once``, reads each mesh file (at a scale) once for all
-    links.
+    ``meshes``, a ``Once`` shared by a robot's links, reads each mesh file (at a scale)
+    once for all of them; ``on_fit(shape)`` is called with each ``Shape`` that no cache
+    holds a fit of, before it is fitted.
     """
     def fit(vertices, faces, shape):
         return fit_cached(vertices, faces, cache,
@@ -160,8 +160,7 @@ def link_geometry(element, resolve, cache, on_fit=None, meshes=None):
             def read(path=path, scale=scale):
                 first = exact_geometry.Shape('mesh', load_mesh(path, link, scale), origin)
                 return fit(*first.data, first), first
-            fitted, first = read() if meshes is None else \
-                meshes.once((str(path), tuple(scale)), read)
+            fitted, first = meshes.once((str(path), tuple(scale)), read)
             shapes.append(exact_geometry.Shape('mesh', first.data, origin, same_as=first))
         else:
             raise CollisionError(f'{what} has geometry <{shorten_text(shape.tag)}>; geometries '
