@@ -311,7 +311,11 @@ class IKClient:
             pending = self._pending.get(key)
             if pending is None:
                 return  # another client's request, or one that timed out
-            setattr(pending, field, message)
+            # The first copy of each half is kept: when a resend is answered from the
+            # node's memory, its status ('request: repeat') can arrive before the first
+            # answer's solution, and must not stand in for the first answer's status.
+            if getattr(pending, field) is None:
+                setattr(pending, field, message)
             finished = self._finished(pending)
             if finished:
                 del self._pending[key]

@@ -38,6 +38,30 @@ def test_many_requests_in_flight_are_each_matched(start_node, ros_node):
     assert futures[21].result().values['reason'] == 'invalid_goal'
 
 
+def test_a_repeats_status_does_not_stand_in_for_the_first_answers(ros_node):
+    # A resend answered from the node's memory: its status ('request: repeat') can come
+    # in before the first answer's solution, as two topics interleave in the executor
+    # (seen in CI under load). The answer is the first status with its solution.
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from sensor_msgs.msg import JointState
+    client = IKClient(ros_node, namespace='/nobody_here')
+    future = client.solve_async([1.0, 1.0])
+
+    def status(request):
+        return DiagnosticStatus(name='ik_node', values=[
+            KeyValue(key='goal_stamp', value=future.key),
+            KeyValue(key='solution_published', value='true'),
+            KeyValue(key='request', value=request)])
+    solution = JointState(name=['joint1'], position=[0.5])
+    client._on_status(status('new'))
+    client._on_status(status('repeat'))
+    assert not future.done()
+    client._record(future.key, 'solution', solution)
+    assert future.done()
+    assert future.result().values['request'] == 'new'
+    assert list(future.result().solution.position) == [0.5]
+
+
 def test_timeout_is_clear_when_no_node_answers(ros_node):
     client = IKClient(ros_node, namespace='/nobody_here')
     with pytest.raises(IKRequestTimeout, match='no ik_node found'):
