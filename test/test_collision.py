@@ -5,7 +5,7 @@ import math
 import os
 
 from conftest import EXAMPLES, PANDA_URDF, ROBOTS, UR5_URDF
-from ik_node.core import (chain_from_urdf_file, forward_kinematics, joint_frames,
+from ik_node.core import (chain_from_urdf_file, forward_kinematics, joint_frames, kernel,
                           matrix_to_quaternion, planar_chain, Solver)
 from ik_node.core.collision import (CollisionError, model_from_spheres, model_from_urdf,
                                     obstacle, read_sphere_file, srdf_disabled_pairs, World)
@@ -143,11 +143,18 @@ def test_the_panda_model_holds_every_link_with_geometry_and_names_its_pairs():
 
 
 def _reference_contacts(config, positions):
-    """Check configurations by brute force in numpy: every sphere pair, every obstacle."""
+    """
+    Check configurations by brute force in numpy: every sphere pair, every obstacle.
+
+    A pair whose spheres touch counts unless the kernel's GJK finds their hulls apart
+    (``kernel.pair_hulls``; test_hulls.py holds it to FCL's distances).
+    """
     model, world = config.collision, config.solver.world
     frames, _ = joint_frames(config.chain, positions)
+    hulls = np.empty((len(positions), len(model.pairs)), dtype=np.int64)
+    kernel.pair_hulls(config.chain.kernel_arrays, model.kernel_arrays, positions, hulls)
     results = []
-    for q_frames in frames:
+    for q_frames, verdicts in zip(frames, hulls):
         placed = []
         for link, spheres in enumerate(model.link_spheres):
             frame = model.link_frames[link]
@@ -156,9 +163,10 @@ def _reference_contacts(config, positions):
             placed.append((spheres[:, :3] @ pose[:3, :3].T + pose[:3, 3],
                            spheres[:, 3] + model.padding))
         hit = False
-        for a, b in model.pairs:
+        for (a, b), verdict in zip(model.pairs, verdicts):
             gaps = np.linalg.norm(placed[a][0][:, None] - placed[b][0][None], axis=-1)
-            hit |= bool(np.any(gaps < placed[a][1][:, None] + placed[b][1][None]))
+            hit |= bool(np.any(gaps < placed[a][1][:, None] + placed[b][1][None])) and \
+                verdict != kernel.APART
         for link, (centres, radii) in enumerate(placed):
             if model.link_frames[link] < 0 or world is None:
                 continue

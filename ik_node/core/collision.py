@@ -121,7 +121,9 @@ class CollisionModel:
         index = np.concatenate([[len(counts), len(groups), len(pairs)], start,
                                 np.asarray(self.link_frames, dtype=np.int64), pairs.ravel(),
                                 group_start, group_spheres, [len(clusters)], cluster_start,
-                                cluster_points + len(spheres)]).astype(np.int64)
+                                cluster_points + len(spheres),
+                                exact_geometry.convex_flags(self.exact, len(counts))]
+                               ).astype(np.int64)
         arrays = (np.ascontiguousarray(np.vstack([spheres, points])),
                   np.ascontiguousarray(np.vstack([bounds, np.array(groups).reshape(-1, 4),
                                                   clusters])),

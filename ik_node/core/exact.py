@@ -19,13 +19,20 @@ import threading
 
 import numpy as np
 
-__all__ = ['available', 'ExactGeometry', 'outline_arrays', 'OUTLINE_CLUSTER', 'Shape']
+__all__ = ['available', 'CONVEX_TRIANGLES', 'convex_flags', 'ExactGeometry', 'outline_arrays',
+           'OUTLINE_CLUSTER', 'Shape']
 
 #: Obstacles whose FCL objects one geometry keeps; past it the store starts afresh (a
 #: scene streamed as markers brings new obstacles for ever).
 KEPT_OBSTACLES = 1024
 #: Most points of a link's outline under one bounding sphere (``ExactGeometry.outline``).
 OUTLINE_CLUSTER = 16
+#: Most triangles of a mesh tested for convexity (``Shape.is_convex``): the test weighs
+#: every vertex against every triangle's plane.
+CONVEX_TRIANGLES = 5000
+#: How far past a triangle's plane a vertex of a convex mesh may lie, as a share of the
+#: mesh's size: an STL's float32 corners put a flat face's vertices that far off it.
+CONVEX_SLACK = 1e-6
 
 
 def available():
@@ -105,6 +112,21 @@ class Shape:
             if self._built[1] is None:
                 self._built[1] = self._new_fcl_geometry()
             return self._built[1]
+
+    def is_convex(self):
+        """
+        Tell whether the shape is its own convex hull: a box, or a closed convex mesh.
+
+        A mesh is when every edge lies on two triangles and every triangle's plane has all
+        the vertices on one side (to ``CONVEX_SLACK`` of its size); one of more than
+        ``CONVEX_TRIANGLES`` triangles is not tested, and taken as not convex.
+        """
+        if self.kind == 'box':
+            return True
+        if self.kind != 'mesh':
+            return False
+        vertices, faces = self.merged()
+        return _closed_convex(np.asarray(vertices, dtype=float), np.asarray(faces))
 
     def merged(self):
         """Return a mesh's (vertices, faces) with each vertex once (``_merged``), made once."""
@@ -298,6 +320,44 @@ class ExactGeometry:
                 self._obstacles.clear()
             other = self._obstacles[key] = fcl.CollisionObject(geometry, _transform(pose))
         return any(self._within(item, other, clearance) for item, _, _ in self._link(link))
+
+
+def convex_flags(exact, links):
+    """
+    Return 1 for each link that is one convex shape (``Shape.is_convex``), else 0 (links,).
+
+    For the kernel (``kernel.collision.sure_contact``): two such links whose hulls meet
+    collide. None for ``exact``: no link is.
+    """
+    if exact is None:
+        return np.zeros(links, dtype=np.int64)
+    return np.array([len(shapes) == 1 and shapes[0].is_convex() for shapes in exact.link_shapes],
+                    dtype=np.int64)
+
+
+def _closed_convex(vertices, faces):
+    """Tell whether a mesh is closed and lies behind each of its triangles' planes."""
+    if not 4 <= len(faces) <= CONVEX_TRIANGLES:
+        return False
+    edges = np.sort(np.concatenate([faces[:, :2], faces[:, 1:], faces[:, ::2]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    if np.any(counts != 2):
+        return False
+    corners = vertices[faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    lengths = np.linalg.norm(normals, axis=1)
+    keep = lengths > 0.0
+    if not np.any(keep):
+        return False
+    normals = normals[keep] / lengths[keep, None]
+    offsets = np.einsum('ij,ij->i', normals, corners[keep, 0])
+    slack = CONVEX_SLACK * float(np.max(np.ptp(vertices, axis=0)))
+    # A few hundred planes at a time: vertices x planes stays small.
+    for first in range(0, len(normals), 256):
+        heights = vertices @ normals[first:first + 256].T - offsets[first:first + 256]
+        if not np.all((heights.max(axis=0) <= slack) | (heights.min(axis=0) >= -slack)):
+            return False
+    return True
 
 
 def outline_arrays(exact, offsets, padding):

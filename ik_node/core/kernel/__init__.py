@@ -22,8 +22,10 @@ The rooms, each calling only those below it (a test checks it):
 ``steps``       what J^-1 means: the steps of lm, dls, pinv, svd and transpose
 ``linalg``      Cholesky, the Jacobi SVD, the Gram matrix
 ``collision``   the spheres against each other and the world's primitives and cloud
+``hulls``       two links' convex hulls (GJK): apart, or meeting
 ``obstacles``   the world's primitives: a point's gap, a link's outline beside a box
 ``clouds``      point clouds: downsampled, the robot filtered out, gridded, queried
+``packing``     the packed collision model and world, and their views
 ``goals``       a goal's checks before any iteration, a quaternion's rotation
 ``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map
 ``joints``      limits, full turns, restart configurations, blocked joints
@@ -57,11 +59,12 @@ from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOA
                                        INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
                                        REAL_SETTINGS, STALLED, TIME_BUDGET, ZERO_QUATERNION)
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch,
-                                           configuration_contacts, pair_contacts, placed_spheres,
-                                           sphere_contacts)
+                                           configuration_contacts, pair_contacts, pair_hulls,
+                                           placed_spheres, sphere_contacts)
 from ik_node.core.kernel.frames import (chain_frames, chain_kinematics, forward_kinematics,
                                         jacobian, log_map)
 from ik_node.core.kernel.goals import check_goal, first_invalid_goal, quaternion_rotation
+from ik_node.core.kernel.hulls import APART, MEET, UNDECIDED
 from ik_node.core.kernel.joints import (nearest_copy, project, release_blocked,
                                         restart_configuration)
 from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposition
@@ -72,15 +75,15 @@ from ik_node.core.kernel.solve import solve_goal
 from ik_node.core.kernel.steps import newton_step
 from ik_node.core.kernel.timing import time_path
 
-__all__ = ['answer_place', 'build_cloud', 'chain_frames', 'chain_kinematics', 'check_goal',
-           'cholesky_solve', 'COLLISION', 'collision_contact', 'collision_scratch',
+__all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinematics',
+           'check_goal', 'cholesky_solve', 'COLLISION', 'collision_contact', 'collision_scratch',
            'configuration_contacts', 'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST',
            'first_invalid_goal', 'forward_kinematics', 'gather_points', 'GOAL_KINDS',
            'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
            'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'log_map', 'manipulability',
-           'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED', 'pair_contacts',
-           'placed_spheres', 'POSITION', 'preference', 'preference_values', 'project',
-           'quaternion_rotation', 'REAL_SETTINGS', 'release_blocked', 'restart_configuration',
-           'singular_value_decomposition', 'solve_all_goal', 'solve_goal', 'solve_goals',
-           'solve_path_points', 'sphere_contacts', 'STALLED', 'TIME_BUDGET', 'time_path',
-           'ZERO_QUATERNION']
+           'MEET', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
+           'pair_contacts', 'pair_hulls', 'placed_spheres', 'POSITION', 'preference',
+           'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
+           'release_blocked', 'restart_configuration', 'singular_value_decomposition',
+           'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',
+           'STALLED', 'TIME_BUDGET', 'time_path', 'UNDECIDED', 'ZERO_QUATERNION']

@@ -2,84 +2,26 @@
 The collision check of the spheres: links against links and against the world.
 
 Each level (link, group, sphere) is tested only where the one above it touches; the
-world is boxes, spheres and cylinders.
+world is boxes, spheres and cylinders. Where two links' spheres touch, their convex
+hulls (``hulls``) decide what they can: apart, the links are; meeting, two convex links
+collide.
 
-Packed, a model is three arrays and a world one, so that a call's dispatch unboxes four
-arrays rather than thirteen: spheres (S, 4) (centre in its carrying frame, radius),
-boxes (L + G, 4) (the links' bounding spheres, then the groups'), and one int64 index
-[L, G, P, first sphere of each link (L + 1), carrying frame of each link (L), the pairs
-(2 P), first group of each link (L + 1), first sphere of each group (G + 1), C, first
-cluster of each link (L + 1), first row of each cluster (C + 1)]; the links' outlines
-(points whose hull holds the link's real geometry, ``exact.outline_arrays``) follow the
-spheres (their rows) and the groups (their C clusters' bounding spheres); a world
-is (O, 5, 4): rows 0-2 the obstacle's rotation and centre, row 3 (kind, half sizes),
-row 4 (bounding radius, 0, 0, 0). ``model_views`` and ``world_views`` unpack them into the
-tuples below.
-A model is (centres (S, 3) in their carrying frame, radii (S,), each link's first
-sphere (L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base),
-each link's bounding sphere (L, 4) in that frame, link pairs (P, 2), each link's
-first group (L + 1,), the groups' bounding spheres (G, 4), each group's first sphere
-(G + 1,)): links, then groups of a few neighbouring spheres, then spheres, each level
-tested only where the one above it touches. A world is
-(kinds (O,): 0 box, 1 sphere, 2 cylinder; frames (O, 3, 4): rotation and centre;
-half sizes (O, 3): box half extents, sphere radius, cylinder radius and half height;
-bounding radii (O,)). ``ik_node/core/collision.py`` packs them.
+The model and the world arrive packed (``packing``).
 
-Calls ``clouds``, ``frames`` and ``obstacles``.
+Calls ``packing``, ``clouds``, ``frames``, ``hulls`` and ``obstacles``.
 """
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clouds import cloud_touches, near_cloud_box
 from ik_node.core.kernel.frames import placed_frames
+from ik_node.core.kernel.hulls import APART, hull_scratch, hulls_meet, MEET
 from ik_node.core.kernel.obstacles import (beside_box, inside_box, link_meets_obstacle,
                                            obstacle_gap_squared)
+from ik_node.core.kernel.packing import model_views, world_views
 from numba import njit
 import numpy as np
 
 kernel_cache.register()
-
-
-@njit(cache=True, nogil=True)
-def model_views(collision):
-    """
-    Return the unpacked model: (centres, radii, link starts, frames, bounds, pairs, ...).
-
-    Then the outlines: rows of ``spheres`` (x, y, z, padding), the clusters' bounding
-    spheres, each link's first cluster, each cluster's first row (``obstacles.beside_box``).
-    """
-    spheres, boxes, index = collision
-    links, groups, pairs = index[0], index[1], index[2]
-    offset = 3
-    start = index[offset:offset + links + 1]
-    offset += links + 1
-    link_frames = index[offset:offset + links]
-    offset += links
-    pair_links = index[offset:offset + 2 * pairs]
-    offset += 2 * pairs
-    group_start = index[offset:offset + links + 1]
-    offset += links + 1
-    group_spheres = index[offset:offset + groups + 1]
-    offset += groups + 1
-    clusters = index[offset]
-    cluster_start = index[offset + 1:offset + links + 2]
-    cluster_points = index[offset + links + 2:offset + links + clusters + 3]
-    count = start[links]
-    return (spheres[:count, :3], spheres[:count, 3], start, link_frames, boxes[:links],
-            pair_links, group_start, boxes[links:links + groups], group_spheres, spheres,
-            boxes[links + groups:], cluster_start, cluster_points)
-
-
-@njit(cache=True, nogil=True)
-def world_views(world):
-    """
-    Return the unpacked world: its obstacles' arrays, then its cloud's.
-
-    (kinds, frames (O, 3, 4), half sizes, bounding radii, cloud centres, cloud cell
-    starts, cloud header): see ``clouds`` for the cloud's.
-    """
-    primitives, centres, starts, header = world
-    return (primitives[:, 3, 0], primitives[:, :3, :], primitives[:, 3, 1:],
-            primitives[:, 4, 0], centres, starts, header)
 
 
 # The checks allocate nothing and run without reference counts (``kernel_cache.UNCOUNTED``,
@@ -107,7 +49,7 @@ def collision_scratch(collision):
     points = np.empty((spheres + links + groups, 3))
     flags = np.zeros(links + groups, np.bool_)
     return (points[:spheres], points[spheres:spheres + links], flags[:links],
-            points[spheres + links:], flags[links:])
+            points[spheres + links:], flags[links:], hull_scratch())
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -236,7 +178,8 @@ def collision_contact(collision, world, frames, scratch, contact):
         a, b = pairs[2 * pair], pairs[2 * pair + 1]
         if _apart(placed_bounds, a, placed_bounds, b, bounds[a, 3] + bounds[b, 3]):
             continue
-        if _links_touch(collision, frames, a, b, scratch):
+        if _links_touch(collision, frames, a, b, scratch) and \
+                hulls_meet(collision, frames, a, b, scratch[5]) != APART:
             contact[0], contact[1] = a, b
             return True
     for link in range(links):
@@ -254,14 +197,21 @@ def collision_contact(collision, world, frames, scratch, contact):
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
-def sure_contact(collision, world, frames, contact):
+def sure_contact(collision, world, frames, scratch, contact):
     """
     Tell whether a contact ``collision_contact`` found is a collision of the real geometry.
 
-    A link in a box by a point of its outline (``obstacles.inside_box``): the exact check
-    would say so too, so the answer is refused at once, as the spheres alone refuse one.
-    Contacts of two links, with other primitives or with the cloud stay the exact check's.
+    A link in a box by a point of its outline (``obstacles.inside_box``), or two convex
+    links whose hulls meet (``hulls``; the hulls are the links): the exact check would say
+    so too, so the answer is refused at once, as the spheres alone refuse one. (Where one
+    convex link holds the other whole, python-fcl, which meets triangles, would not; this
+    refuses that too.) Other contacts of two links, with other primitives or with the
+    cloud stay the exact check's.
     """
+    if contact[1] >= 0:
+        convex = collision[13]
+        return convex[contact[0]] != 0 and convex[contact[1]] != 0 and \
+            hulls_meet(collision, frames, contact[0], contact[1], scratch[5]) == MEET
     index = -1 - contact[1]
     return 0 <= index < len(world[0]) and inside_box(collision, world, frames, contact[0], index)
 
@@ -315,15 +265,31 @@ def pair_contacts(chain, packed, positions, touching):
 
 
 @njit(cache=True, nogil=True)
+def pair_hulls(chain, packed, positions, verdicts):
+    """Write ``hulls.hulls_meet`` of every pair at every row of ``positions`` (count, P)."""
+    collision = model_views(packed)
+    origins, axes, prismatic, tool = chain
+    dof = positions.shape[1]
+    frames, tip, local = np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    simplex, pairs = hull_scratch(), collision[5]
+    for row in range(len(positions)):
+        placed_frames(origins, axes, prismatic, tool, positions[row], frames, tip, local)
+        for pair in range(len(pairs) // 2):
+            verdicts[row, pair] = hulls_meet(collision, frames, pairs[2 * pair],
+                                             pairs[2 * pair + 1], simplex)
+
+
+@njit(cache=True, nogil=True)
 def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obstacles_touching):
     """
     Write where the spheres touch at q: which checked pairs, which links and obstacles.
 
     What the exact check of an answer needs to look at and no more: spheres hold their
-    link, so where they are apart the link is too.
+    link, so where they are apart the link is too, and so do hulls (``hulls``).
 
     :param frames: (dof, 4, 4) result: q's joint frames (``placed_frames``)
-    :param pairs_touching: (P,) result, True where pair p's spheres touch
+    :param pairs_touching: (P,) result, True where pair p's spheres touch and their
+        hulls are not apart
     :param obstacles_touching: (L, O + 1) result, True where link l's spheres touch
         obstacle o; column O: the world's point cloud
     """
@@ -335,8 +301,9 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
     _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
-        pairs_touching[pair] = _links_touch(collision, frames, pairs[2 * pair],
-                                            pairs[2 * pair + 1], scratch)
+        a, b = pairs[2 * pair], pairs[2 * pair + 1]
+        pairs_touching[pair] = _links_touch(collision, frames, a, b, scratch) and \
+            hulls_meet(collision, frames, a, b, scratch[5]) != APART
     for link in range(len(link_frames)):
         for index in range(len(world[0])):
             obstacles_touching[link, index] = _link_touches_obstacle(

@@ -134,7 +134,7 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
                           work[2])
             hit = collision_contact(collision, world, work[0], scratch, found)
         if hit and stop_at_contact and (answers[lane] == 0 or prefer == NEAREST) and \
-                not sure_contact(collision, world, work[0], found):
+                not sure_contact(collision, world, work[0], scratch, found):
             _, score = preference(prefer, one_q, seed, chain_lower, chain_upper, axes,
                                   prismatic, work[0], work[1], kind, work[8])
             if marks[1, lane] == 0 or (prefer == NEAREST and score > pending_score[lane]):

@@ -11,8 +11,8 @@ time (``lane_ends``). The arithmetic is ``attempt``'s and ``solve_goal``'s, oper
 for operation and in the same order, so the answers equal a single solve's bit for bit
 (the batch tests hold it). Lane by lane: the checks that end an attempt, the limits,
 and the step of a lane whose Gram matrix Cholesky refuses (``newton_step``'s SVD).
-Calls ``lane_ends``, ``lane_math``, ``newton``, ``steps``, ``collision``, ``goals``,
-``joints``, ``clock`` and ``codes``.
+Calls ``lane_ends``, ``lane_math``, ``newton``, ``steps``, ``collision``, ``packing``,
+``goals``, ``joints``, ``clock`` and ``codes``.
 """
 
 import math
@@ -21,12 +21,13 @@ from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM,
                                        NOT_STARTED, POSE, STALLED, TIME_BUDGET)
-from ik_node.core.kernel.collision import collision_scratch, model_views, world_views
+from ik_node.core.kernel.collision import collision_scratch
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import projected, pushed_past, release_blocked
 from ik_node.core.kernel.lane_ends import attempt_ended, begin_attempt
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
 from ik_node.core.kernel.newton import PROGRESS_FRACTION, STALL_ITERATIONS, workspace
+from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
 from numba import njit
 import numpy as np

@@ -1,7 +1,7 @@
 """
 The world's primitives, one at a time: a point's gap to one, a link's outline and a box.
 
-Boxes, spheres and cylinders as ``collision.world_views`` unpacks them: kinds (0 box,
+Boxes, spheres and cylinders as ``packing.world_views`` unpacks them: kinds (0 box,
 1 sphere, 2 cylinder), frames (O, 3, 4) of rotation and centre, half sizes (O, 3),
 bounding radii (O,). ``collision`` asks these questions for its spheres; where they
 touch a box, ``beside_box`` and ``inside_box`` answer with the link's real geometry (its

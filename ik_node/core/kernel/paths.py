@@ -1,17 +1,17 @@
 """
 The points of a Cartesian path, solved in order and never jumping: ``solve_path_points``.
 
-Calls ``newton``, ``collision``, ``goals``, ``joints``, ``clock`` and ``codes``.
+Calls ``newton``, ``collision``, ``packing``, ``goals``, ``joints``, ``clock`` and ``codes``.
 """
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import COLLISION, CONVERGED, GOAL_ROWS, JUMP, POSE, TIME_BUDGET
-from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           world_views)
+from ik_node.core.kernel.collision import collision_contact, collision_scratch
 from ik_node.core.kernel.goals import quaternion_rotation
 from ik_node.core.kernel.joints import restart_configuration
 from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.packing import model_views, world_views
 from numba import njit
 import numpy as np
 

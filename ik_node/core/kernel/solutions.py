@@ -1,7 +1,7 @@
 """
 All the distinct answers of one goal, each converged and free: ``solve_all_goal``.
 
-Calls ``newton``, ``collision``, ``goals``, ``joints``, ``clock`` and ``codes``.
+Calls ``newton``, ``collision``, ``packing``, ``goals``, ``joints``, ``clock`` and ``codes``.
 """
 
 import math
@@ -9,11 +9,11 @@ import math
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import CONVERGED, TIME_BUDGET
-from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           sure_contact, world_views)
+from ik_node.core.kernel.collision import collision_contact, collision_scratch, sure_contact
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy, restart_configuration, TWO_PI
 from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.packing import model_views, world_views
 from numba import njit
 import numpy as np
 
@@ -153,7 +153,7 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
             if not hit:
                 count, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct, answers,
                                            errors, count)
-            elif sure_contact(collision, world, work[0], found):
+            elif sure_contact(collision, world, work[0], scratch, found):
                 fresh = False  # a link in a box: no exact check would find it free
             else:
                 touched, fresh = keep_answer(q, attempt_errors, seed, wrapped, distinct,

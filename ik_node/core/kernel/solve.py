@@ -4,19 +4,19 @@ One goal's whole solve in one compiled call: ``solve_goal``.
 The first attempt from the seed, then restarts; the collision check of every answer
 met; the preference among them. Newton's method ``theta <- theta + J^-1 (g - e)`` with
 a choice of what J^-1 means. Calls ``preferences``, ``newton``, ``collision``,
-``goals``, ``joints``, ``frames``, ``clock`` and ``codes``.
+``packing``, ``goals``, ``joints``, ``frames``, ``clock`` and ``codes``.
 """
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
                                        TIME_BUDGET)
-from ik_node.core.kernel.collision import (collision_contact, collision_scratch, model_views,
-                                           sure_contact, world_views)
+from ik_node.core.kernel.collision import collision_contact, collision_scratch, sure_contact
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy
 from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
                                              restart_start)
 from numba import njit
@@ -161,7 +161,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                 _chain_frames(chain, q, work)
                 hit = collision_contact(collision, world, frames, scratch, found)
             if hit and stop_at_contact and (answers == 0 or prefer == NEAREST) and \
-                    not sure_contact(collision, world, frames, found):
+                    not sure_contact(collision, world, frames, scratch, found):
                 # Spheres hold their links with some excess: the real geometry decides.
                 # First ``contact_patience`` more restarts: an answer the spheres find free
                 # needs no exact check, which costs more than an attempt. ``nearest``
