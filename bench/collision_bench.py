@@ -242,13 +242,14 @@ def _check_costs(config, exact):
              '| check | us per configuration | in collision (2000 random configurations) |',
              '| --- | ---: | ---: |',
              f'| ik_node spheres ({config.collision.sphere_count} spheres, '
-             f'{len(config.collision.pairs)} link pairs; FK included) | {sphere_us:.2f} | '
+             f'{len(config.collision.pairs)} link pairs; the hulls where they touch; FK '
+             f'included) | {sphere_us:.2f} | '
              f'{100 * sphere_hits.mean():.1f} % |',
              f'| pinocchio + coal on the meshes | {exact_us:.1f} | '
              f'{100 * exact_hits.mean():.1f} % |', '',
-             f"Exact-free configurations the spheres call colliding (the model's "
-             f'conservatism): {100 * np.mean(sphere_hits & ~exact_hits):.1f} %; exact '
-             f'collisions the spheres miss: {int(np.sum(exact_hits & ~sphere_hits))}.', '',
+             f"Exact-free configurations the spheres and hulls call colliding (the "
+             f"model's conservatism): {100 * np.mean(sphere_hits & ~exact_hits):.1f} %; "
+             f'exact collisions they miss: {int(np.sum(exact_hits & ~sphere_hits))}.', '',
              'Spheres per link: ' + ', '.join(f'{name} {count}'
                                               for name, count in counts.items()) + '.']
     return '\n'.join(lines)
