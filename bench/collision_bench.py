@@ -247,7 +247,7 @@ def _check_costs(config, exact):
              f'{100 * sphere_hits.mean():.1f} % |',
              f'| pinocchio + coal on the meshes | {exact_us:.1f} | '
              f'{100 * exact_hits.mean():.1f} % |', '',
-             f"Exact-free configurations the spheres and hulls call colliding (the "
+             f'Exact-free configurations the spheres and hulls call colliding (the '
              f"model's conservatism): {100 * np.mean(sphere_hits & ~exact_hits):.1f} %; "
              f'exact collisions they miss: {int(np.sum(exact_hits & ~sphere_hits))}.', '',
              'Spheres per link: ' + ', '.join(f'{name} {count}'
