@@ -22,11 +22,13 @@ kernel_cache.register()
 
 # An attempt has stalled once its cost has not fallen by this fraction for this many
 # iterations: the Newton step then circles a local minimum or presses against a limit.
-# 3 iterations without 1 % progress gives up early with no solve lost in the benchmark;
-# the transpose method is gradient descent, whose slow, steady progress needs a longer
-# and more lenient look.
-STALL_ITERATIONS = 3
-PROGRESS_FRACTION = 1e-2
+# Converging, lm's cost falls by far more than a tenth an iteration, so 2 iterations
+# without 10 % progress give up on the rest sooner than 3 without 1 % did: Panda, random
+# seeds, 17.9 -> 15.6 iterations a goal for 0.91 -> 1.03 restarts, batch 1.1x as fast
+# (UR5 11.5 -> 11.2 for 0.28 -> 0.40: the same speed), no goal lost. The transpose method
+# is gradient descent, whose slow, steady progress needs a longer and more lenient look.
+STALL_ITERATIONS = 2
+PROGRESS_FRACTION = 1e-1
 _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
