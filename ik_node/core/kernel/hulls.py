@@ -72,22 +72,20 @@ def _support(collision, frames, link, dx, dy, dz):
             along = outline[row, 0] * lx + outline[row, 1] * ly + outline[row, 2] * lz
             if along > best:
                 best, pick = along, row
-    x, y, z = outline[pick, 0], outline[pick, 1], outline[pick, 2]
-    if carrier < 0:
-        return x, y, z
-    return (frames[carrier, 0, 0] * x + frames[carrier, 0, 1] * y + frames[carrier, 0, 2] * z
-            + frames[carrier, 0, 3],
-            frames[carrier, 1, 0] * x + frames[carrier, 1, 1] * y + frames[carrier, 1, 2] * z
-            + frames[carrier, 1, 3],
-            frames[carrier, 2, 0] * x + frames[carrier, 2, 1] * y + frames[carrier, 2, 2] * z
-            + frames[carrier, 2, 3])
+    return _in_base(frames, carrier, outline[pick, 0], outline[pick, 1], outline[pick, 2])
 
 
 @njit(cache=True, nogil=True, inline='always')
 def _placed_centre(collision, frames, link):
     """Return the centre of a link's bounding sphere in the base frame."""
-    bounds, carrier = collision[4], collision[3][link]
-    x, y, z = bounds[link, 0], bounds[link, 1], bounds[link, 2]
+    bounds = collision[4]
+    return _in_base(frames, collision[3][link], bounds[link, 0], bounds[link, 1],
+                    bounds[link, 2])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _in_base(frames, carrier, x, y, z):
+    """Return a point of a carrying frame (-1: the base) in the base frame."""
     if carrier < 0:
         return x, y, z
     return (frames[carrier, 0, 0] * x + frames[carrier, 0, 1] * y + frames[carrier, 0, 2] * z
