@@ -59,9 +59,10 @@ class Shape:
     def __init__(self, kind, data, origin, same_as=None):
         """Keep the geometry; FCL's object is built on first use."""
         self.kind, self.data, self.origin = kind, data, np.asarray(origin, dtype=float)
-        # [lock, FCL object, merged mesh]: one per geometry, shared by the shapes that
-        # place it.
-        self._built = same_as._built if same_as is not None else [threading.Lock(), None, None]
+        # [lock, FCL object, merged mesh, convex]: one per geometry, shared by the shapes
+        # that place it.
+        self._built = same_as._built if same_as is not None else \
+            [threading.Lock(), None, None, None]
 
     def __getstate__(self):
         """Pickle the geometry's description (FCL objects and locks do not pickle)."""
@@ -119,14 +120,17 @@ class Shape:
 
         A mesh is when every edge lies on two triangles and every triangle's plane has all
         the vertices on one side (to ``CONVEX_SLACK`` of its size); one of more than
-        ``CONVEX_TRIANGLES`` triangles is not tested, and taken as not convex.
+        ``CONVEX_TRIANGLES`` triangles is not tested, and taken as not convex. Decided once
+        a geometry: every model of the robot (a new padding, a finger moved) asks again.
         """
-        if self.kind == 'box':
-            return True
-        if self.kind != 'mesh':
-            return False
-        vertices, faces = self.merged()
-        return _closed_convex(np.asarray(vertices, dtype=float), np.asarray(faces))
+        if self._built[3] is None:
+            if self.kind == 'mesh':
+                vertices, faces = self.merged()
+                self._built[3] = _closed_convex(np.asarray(vertices, dtype=float),
+                                                np.asarray(faces))
+            else:
+                self._built[3] = self.kind == 'box'
+        return self._built[3]
 
     def merged(self):
         """Return a mesh's (vertices, faces) with each vertex once (``_merged``), made once."""
