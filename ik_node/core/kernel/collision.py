@@ -128,6 +128,13 @@ def _links_touch(collision, frames, a, b, scratch):
 
 
 @njit(cache=True, nogil=True, inline='always', **kernel_cache.UNCOUNTED)
+def _pair_touches(collision, frames, a, b, scratch):
+    """Tell whether links a and b may touch: their spheres do, and their hulls are not apart."""
+    return _links_touch(collision, frames, a, b, scratch) and \
+        hulls_meet(collision, frames, a, b, scratch[5]) != APART
+
+
+@njit(cache=True, nogil=True, inline='always', **kernel_cache.UNCOUNTED)
 def _link_touches_obstacle(collision, world, frames, scratch, link, index):
     """
     Tell whether a moving link's spheres touch obstacle ``index`` where the link may.
@@ -178,8 +185,7 @@ def collision_contact(collision, world, frames, scratch, contact):
         a, b = pairs[2 * pair], pairs[2 * pair + 1]
         if _apart(placed_bounds, a, placed_bounds, b, bounds[a, 3] + bounds[b, 3]):
             continue
-        if _links_touch(collision, frames, a, b, scratch) and \
-                hulls_meet(collision, frames, a, b, scratch[5]) != APART:
+        if _pair_touches(collision, frames, a, b, scratch):
             contact[0], contact[1] = a, b
             return True
     for link in range(links):
@@ -301,9 +307,8 @@ def sphere_contacts(chain, packed, packed_world, q, frames, pairs_touching, obst
     placed_frames(origins, axes, prismatic, tool, q, frames, tip, local)
     _place_link_bounds(collision, frames, scratch)
     for pair in range(len(pairs) // 2):
-        a, b = pairs[2 * pair], pairs[2 * pair + 1]
-        pairs_touching[pair] = _links_touch(collision, frames, a, b, scratch) and \
-            hulls_meet(collision, frames, a, b, scratch[5]) != APART
+        pairs_touching[pair] = _pair_touches(collision, frames, pairs[2 * pair],
+                                             pairs[2 * pair + 1], scratch)
     for link in range(len(link_frames)):
         for index in range(len(world[0])):
             obstacles_touching[link, index] = _link_touches_obstacle(
