@@ -162,6 +162,90 @@ def test_a_cloud_keeps_one_point_a_voxel_within_reach_and_drops_the_robot(rng):
     assert np.all(gaps.min(axis=1) < 0.02)
 
 
+def test_the_exact_points_are_the_cloud_s_own_in_the_voxels_kept(rng):
+    config = _ur5()
+    table = _table_top(0.007) + rng.uniform(-2e-3, 2e-3, (len(_table_top(0.007)), 3))
+    cloud = Cloud.build(table, config.solver, config.initial_positions)
+    points, starts = cloud.exact_arrays
+    centres, _, header = cloud.kernel_arrays
+    # Each exact point is one of the cloud's, within half a voxel's diagonal of a centre
+    # kept; a voxel the robot's filter removed keeps none of its points.
+    assert len(points) <= len(table) and starts[-1] == len(points)
+    assert np.isin(points.view([('', float)] * 3), table.view([('', float)] * 3)).all()
+    nearest = np.min(np.linalg.norm(points[::37, None] - centres[None], axis=2), axis=1)
+    assert np.all(nearest <= header[7] + 1e-12)
+    assert len(points) > len(centres)  # 0.7 cm apart: some voxels hold two or more
+    for _ in range(300):
+        spheres = np.column_stack([rng.uniform(-0.9, 0.9, (3, 3)) * [1, 1, 0.05],
+                                   rng.uniform(0.0, 0.1, 3)])
+        out = np.empty((len(points), 3))
+        count = clouds.cloud_points_within(points, starts, header, spheres, 0.004, out)
+        inside = np.any(np.linalg.norm(points[:, None] - spheres[None, :, :3], axis=2)
+                        < spheres[None, :, 3] + 0.004, axis=1)
+        assert count == inside.sum()
+        assert sorted(map(tuple, out[:count])) == sorted(map(tuple, points[inside]))
+
+
+@pytest.mark.parametrize('clearance', [0.0, 0.01, 0.03])
+def test_a_point_touches_a_mesh_or_a_primitive_exactly_where_the_geometry_says(rng,
+                                                                               clearance):
+    from ik_node.core.kernel import points_touch_mesh, points_touch_primitive
+    points = rng.uniform(-0.2, 0.2, (3000, 3))
+    size = np.array([0.1, 0.2, 0.3])
+    box = trimesh.creation.box(size)
+    vertices = np.ascontiguousarray(box.vertices, dtype=float)
+    faces = np.ascontiguousarray(box.faces, dtype=np.int64)
+    # The truths by hand: a box's gap; a cylinder's radial and axial gaps; a sphere's.
+    box_gap = np.linalg.norm(np.maximum(np.abs(points) - size / 2, 0.0), axis=1)
+    radial = np.maximum(np.linalg.norm(points[:, :2], axis=1) - 0.05, 0.0)
+    cylinder_gap = np.hypot(radial, np.maximum(np.abs(points[:, 2]) - 0.1, 0.0))
+    sphere_gap = np.maximum(np.linalg.norm(points, axis=1) - 0.12, 0.0)
+    for row, point in enumerate(points):
+        one = point[None]
+        expected = box_gap[row] <= 0.0 or box_gap[row] < clearance
+        # The mesh answers by its nearest triangle and its winding number: the same.
+        assert points_touch_mesh(vertices, faces, one, 1, clearance) == expected
+        assert points_touch_primitive(0, size, one, 1, clearance) == expected
+        assert points_touch_primitive(1, np.array([0.05, 0.2]), one, 1, clearance) == \
+            (cylinder_gap[row] <= 0.0 or cylinder_gap[row] < clearance)
+        assert points_touch_primitive(2, np.array([0.12]), one, 1, clearance) == \
+            (sphere_gap[row] <= 0.0 or sphere_gap[row] < clearance)
+    # Only the first ``count`` points are asked.
+    inside = np.zeros((2, 3))
+    assert not points_touch_mesh(vertices, faces, inside + 1.0, 2, clearance)
+    assert points_touch_mesh(vertices, faces, inside, 1, clearance)
+    assert not points_touch_mesh(vertices, faces, np.vstack([[1.0, 1.0, 1.0], [0, 0, 0]]), 1,
+                                 clearance)
+
+
+def test_a_shelf_seen_only_as_a_cloud_is_decided_by_the_links_own_meshes():
+    from ik_node.core.collision import obstacle
+    boxed = build_config(read_parameter_file(EXAMPLES / 'panda_shelf.yaml'),
+                         base_dir=EXAMPLES)
+    obstacles = boxed.solver.world.obstacles
+    plain = boxed.with_world({})
+    clouded = plain.with_cloud(Cloud.build(np.vstack([_box_faces(item) for item in obstacles]),
+                                           plain.solver)).solver
+    # The same boxes 2 mm smaller on every side: a configuration in them is one whose links
+    # go more than 2 mm into the shelf, deeper than a 1 cm sampling can hide.
+    shrunk = Solver(boxed.chain, boxed.solver.settings, boxed.solver.collision, World([
+        obstacle(item.name, 'box', item.pose[:3, 3], matrix_to_quaternion(item.pose[:3, :3]),
+                 np.asarray(item.size) - 0.004) for item in obstacles]))
+    rng = np.random.default_rng(3)
+    draws = boxed.chain.random_configurations(rng, 12_000)
+    tool = forward_kinematics(boxed.chain, draws)[:, :3, 3]
+    near = draws[np.all((tool >= [0.52, -0.43, 0.17]) & (tool <= [0.98, 0.43, 0.63]),
+                        axis=1)][:250]
+    assert len(near) >= 200
+    free = np.array([boxed.solver.exactly_free(q) for q in near])
+    deep = np.array([not shrunk.exactly_free(q) for q in near])
+    by_cloud = np.array([clouded.exactly_free(q) for q in near])
+    assert free.sum() >= 40 and deep.sum() >= 100
+    # Every configuration free of the boxes is free of their cloud (the spheres alone
+    # refused a sixth of them), and every one deep in the boxes collides with it.
+    assert np.all(by_cloud[free]) and not np.any(by_cloud[deep])
+
+
 def test_a_too_fine_resolution_and_a_bad_shape_are_refused():
     solver = _ur5().solver
     with pytest.raises(CollisionError, match='too fine'):
@@ -259,3 +343,19 @@ def test_the_offline_command_avoids_a_cloud_file_and_refuses_a_bad_one(tmp_path)
     done = solve(params)
     assert done.returncode == 2 and 'collision cloud file' in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def _box_faces(item, spacing=0.01):
+    """Return points on every face of a box obstacle, ``spacing`` apart, in the base frame."""
+    half = 0.5 * np.asarray(item.size, dtype=float)
+    faces = []
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        u, v = np.meshgrid(*[np.arange(-half[k], half[k] + 1e-9, spacing) for k in others])
+        for side in (-1.0, 1.0):
+            face = np.zeros((u.size, 3))
+            face[:, others[0]], face[:, others[1]] = u.ravel(), v.ravel()
+            face[:, axis] = side * half[axis]
+            faces.append(face)
+    local = np.vstack(faces)
+    return local @ item.pose[:3, :3].T + item.pose[:3, 3]

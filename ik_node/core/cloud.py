@@ -5,8 +5,8 @@ Point-cloud obstacles: what a depth camera sees, made ready for the collision ch
 ``resolution``, removes those within the robot's own spheres (plus ``self_padding``)
 where the robot stands (those of the links no joint moves always), and grids them
 (``kernel.build_cloud``); a ``World`` holds at most one cloud beside its obstacles.
-The spheres decide a cloud contact: the exact check of meshes covers obstacles and link
-pairs, not clouds, so a sphere that touches a point refuses the answer.
+Where a link's spheres catch points, the link's own shapes decide (``Solver.exactly_free``,
+``kernel.points``), as they decide link pairs and obstacles.
 """
 
 from dataclasses import dataclass, field
@@ -39,6 +39,8 @@ class Cloud:
 
     :param points: (M, 3) the voxel centres kept, in the base frame [m]
     :param kernel_arrays: (centres, cell starts, header) for the kernel
+    :param exact_arrays: (points (K, 3), cell starts): the points themselves in the voxels
+        kept, in the same cells, for the exact check of a link the spheres found near them
     :param stamp: the cloud's stamp [s] (its header's, or when it was read)
     :param received: ``time.monotonic()`` when it was received
     :param source_points: points the message or file held
@@ -49,6 +51,7 @@ class Cloud:
 
     points: np.ndarray
     kernel_arrays: tuple = field(repr=False)
+    exact_arrays: tuple = field(repr=False)
     stamp: float = 0.0
     received: float = 0.0
     source_points: int = 0
@@ -105,13 +108,14 @@ class Cloud:
         occupied = getattr(_BUFFERS, 'occupied', None)
         if occupied is None or len(occupied) < voxels:
             occupied = _BUFFERS.occupied = np.zeros(voxels, dtype=np.uint8)
-        centres, starts, header, within = kernel.build_cloud(
+        centres, starts, header, within, exact, exact_starts = kernel.build_cloud(
             rows, np.ascontiguousarray(centre, dtype=float), float(reach), float(resolution),
             max(_SMALLEST_CELL, _CELL_VOXELS * resolution), np.ascontiguousarray(spheres),
             float(self_padding), occupied)
         if within == 0 and len(rows) and not np.any(np.isfinite(rows).all(axis=1)):
             raise CollisionError(f'a cloud of {len(rows)} points has no finite point')
-        return cls(centres, (centres, starts, header), float(stamp), time.monotonic(),
+        return cls(centres, (centres, starts, header), (exact, exact_starts), float(stamp),
+                   time.monotonic(),
                    len(rows), int(within), float(resolution), time.perf_counter() - started)
 
     def describe(self):

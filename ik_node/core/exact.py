@@ -17,11 +17,14 @@ is built; without it, ``available()`` says so and the spheres alone decide, as b
 
 import threading
 
+from ik_node.core import kernel
 import numpy as np
 
 __all__ = ['available', 'CONVEX_TRIANGLES', 'convex_flags', 'ExactGeometry', 'outline_arrays',
            'OUTLINE_CLUSTER', 'Shape']
 
+#: The kernel's codes of the primitives (``kernel.points_touch_primitive``).
+_PRIMITIVE_CODES = {'box': 0, 'cylinder': 1, 'sphere': 2}
 #: Obstacles whose FCL objects one geometry keeps; past it the store starts afresh (a
 #: scene streamed as markers brings new obstacles for ever).
 KEPT_OBSTACLES = 1024
@@ -59,10 +62,11 @@ class Shape:
     def __init__(self, kind, data, origin, same_as=None):
         """Keep the geometry; FCL's object is built on first use."""
         self.kind, self.data, self.origin = kind, data, np.asarray(origin, dtype=float)
-        # [lock, FCL object, merged mesh, convex]: one per geometry, shared by the shapes
+        # [lock, FCL object, merged mesh, convex, bounds]: one per geometry, shared by the
+        # shapes
         # that place it.
         self._built = same_as._built if same_as is not None else \
-            [threading.Lock(), None, None, None]
+            [threading.Lock(), None, None, None, None]
 
     def __getstate__(self):
         """Pickle the geometry's description (FCL objects and locks do not pickle)."""
@@ -131,6 +135,23 @@ class Shape:
             else:
                 self._built[3] = self.kind == 'box'
         return self._built[3]
+
+    def bounds(self):
+        """Return the shape's box in its own frame: (low (3,), high (3,)) [m], made once."""
+        if self._built[4] is None:
+            if self.kind == 'mesh':
+                vertices = np.asarray(self.merged()[0], dtype=float)
+                half = None
+                low, high = vertices.min(axis=0), vertices.max(axis=0)
+            elif self.kind == 'box':
+                half = 0.5 * np.asarray(self.data, dtype=float)
+            elif self.kind == 'cylinder':
+                radius, length = map(float, self.data)
+                half = np.array([radius, radius, 0.5 * length])
+            else:
+                half = np.full(3, float(self.data[0]))
+            self._built[4] = (low, high) if half is None else (-half, half)
+        return self._built[4]
 
     def merged(self):
         """Return a mesh's (vertices, faces) with each vertex once (``_merged``), made once."""
@@ -324,6 +345,45 @@ class ExactGeometry:
                 self._obstacles.clear()
             other = self._obstacles[key] = fcl.CollisionObject(geometry, _transform(pose))
         return any(self._within(item, other, clearance) for item, _, _ in self._link(link))
+
+    def touches_points(self, link, pose, points, clearance):
+        """
+        Tell whether a link is within ``clearance`` of any of ``points``, or holds one.
+
+        The real shapes decide a cloud contact (``kernel.points``): each point is taken
+        into each shape's frame, and a mesh answers by its nearest triangle and its
+        winding number, a primitive by its surface. A link without shapes has nothing
+        to decide with: its spheres' contact stands.
+
+        :param link: the link, in the collision model's order
+        :param pose: (4, 4) the link's pose in the base frame
+        :param points: (m, 3) points in the base frame (those the link's spheres caught)
+        :param clearance: the gap that still counts as contact, in [m]
+        """
+        shapes = self.link_shapes[link]
+        if not shapes:
+            return True
+        for shape in shapes:
+            placed = pose @ shape.origin
+            local = (points - placed[:3, 3]) @ placed[:3, :3]
+            # Beyond the shape's box by more than the clearance: beyond the shape.
+            low, high = shape.bounds()
+            local = np.ascontiguousarray(local[np.all((local > low - clearance) &
+                                                      (local < high + clearance), axis=1)])
+            if not len(local):
+                continue
+            if shape.kind == 'mesh':
+                vertices, faces = shape.merged()
+                touched = kernel.points_touch_mesh(
+                    np.ascontiguousarray(vertices, dtype=float),
+                    np.ascontiguousarray(faces, dtype=np.int64), local, len(local), clearance)
+            else:
+                touched = kernel.points_touch_primitive(
+                    _PRIMITIVE_CODES[shape.kind], np.asarray(shape.data, dtype=float).ravel(),
+                    local, len(local), clearance)
+            if touched:
+                return True
+        return False
 
 
 def convex_flags(exact, links):

@@ -328,8 +328,8 @@ class Solver:
         whose spheres touch, and each link whose spheres touch an obstacle against that
         obstacle. Spheres hold their link, so where they are apart the link is too. With
         ``collision_padding``, each link is grown by it, as its spheres are: two links
-        nearer than twice the padding touch, a link nearer an obstacle than it. A cloud
-        has no meshes to check: a point within a sphere is a collision.
+        nearer than twice the padding touch, a link nearer an obstacle than it. A link
+        whose spheres caught cloud points is asked by its own shapes (``_touches_cloud``).
 
         :param positions: (dof,) configuration
         :raises ValueError: the model has no exact geometry
@@ -338,8 +338,6 @@ class Solver:
         if model is None or model.exact is None:
             raise ValueError('the collision model has no exact geometry')
         frames, pairs, obstacles = self.touching(positions)
-        if np.any(obstacles[:, -1]):
-            return False  # a point of the cloud within a sphere: the spheres decide clouds
         exact = model.exact
         placed = set()
 
@@ -362,7 +360,33 @@ class Solver:
                 place(link)
                 if exact.touches_obstacle(link, self.world.obstacles[index], padding):
                     return False
+            clouded = np.flatnonzero(obstacles[:, -1])
+            if len(clouded) and self._touches_cloud(positions, frames, clouded):
+                return False
         return True
+
+    def _touches_cloud(self, positions, frames, links):
+        """
+        Tell whether any of ``links`` really touches the cloud where its spheres caught points.
+
+        The cloud's own points (not the voxel centres the spheres ask, which stand
+        for them within half a voxel's diagonal) that each link's spheres hold go to the
+        link's own geometry (``ExactGeometry.touches_points``): a point nearer it than
+        the padding, or inside it, is a contact, as a box is.
+        """
+        model = self.collision
+        header = self.world.cloud.kernel_arrays[2]
+        points, starts = self.world.cloud.exact_arrays
+        spheres = self.placed_spheres(positions)
+        caught = np.empty((len(points), 3))
+        for link in links:
+            own = np.ascontiguousarray(spheres[model.sphere_start[link]:
+                                               model.sphere_start[link + 1]])
+            count = kernel.cloud_points_within(points, starts, header, own, 0.0, caught)
+            if count and model.exact.touches_points(link, model.link_pose(frames, link),
+                                                    caught[:count], model.padding):
+                return True
+        return False
 
     def solve_all(self, position, orientation=None, seed=None, budget=0.02, distinct=1e-2,
                   limit=64):

@@ -92,6 +92,10 @@ def warm_up():
     kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, np.zeros((1, 2)),
                          np.zeros((1, len(model.pairs)), dtype=np.bool_))
     checked.placed_spheres(np.zeros(2))
+    # A box mesh: the exact cloud check below, and the sphere fit at the end.
+    corners = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.05) for z in (0.0, 0.02)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     # A point cloud: its reading (float32 and float64 coordinates), its build, and the
     # solves and checks that query it.
     for kind in (np.float32, np.float64):
@@ -102,8 +106,12 @@ def warm_up():
     cloud = Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
     clouded = Solver(chain, collision=model, world=World([box], cloud))
     clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    # The exact check of a link against the cloud's own points: the points its spheres
+    # caught, then a mesh's triangles or a primitive's surface.
+    points, starts = cloud.exact_arrays
+    kernel.cloud_points_within(points, starts, cloud.kernel_arrays[2], np.zeros((1, 4)), 0.0,
+                               np.empty((len(points), 3)))
+    kernel.points_touch_mesh(corners, faces, np.zeros((1, 3)), 1, 0.0)
+    kernel.points_touch_primitive(0, np.ones(3), np.zeros((1, 3)), 1, 0.0)
     # The sphere fit of a new robot's meshes: a box, in one corner of its own.
-    corners = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.05) for z in (0.0, 0.02)])
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     fit_spheres(corners, faces)

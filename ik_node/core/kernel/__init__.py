@@ -25,6 +25,7 @@ The rooms, each calling only those below it (a test checks it):
 ``hulls``       two links' convex hulls (GJK): apart, or meeting
 ``obstacles``   the world's primitives: a point's gap, a link's outline beside a box
 ``clouds``      point clouds: downsampled, the robot filtered out, gridded, queried
+``points``      a cloud's points against a link's own mesh or primitive
 ``packing``     the packed collision model and world, and their views
 ``goals``       a goal's checks before any iteration, a quaternion's rotation
 ``frames``      forward kinematics (eq. 2-4), the Jacobian (eq. 17-25), the log map
@@ -53,7 +54,7 @@ edit to any room recompiles every kernel that calls it.
 
 from ik_node.core.kernel.batch import preference_values, solve_goals
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.clouds import build_cloud, empty_cloud, gather_points
+from ik_node.core.kernel.clouds import build_cloud, cloud_points_within, empty_cloud, gather_points
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_KINDS,
                                        INTEGER_SETTINGS, INVALID_ORIENTATION, INVALID_POSITION,
                                        INVALID_SEED, ITERATION_LIMIT, JUMP, NOT_STARTED, POSITION,
@@ -69,6 +70,7 @@ from ik_node.core.kernel.joints import (nearest_copy, project, release_blocked,
                                         restart_configuration)
 from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposition
 from ik_node.core.kernel.paths import solve_path_points
+from ik_node.core.kernel.points import points_touch_mesh, points_touch_primitive
 from ik_node.core.kernel.preferences import manipulability, preference
 from ik_node.core.kernel.solutions import answer_place, keep_answer, solve_all_goal
 from ik_node.core.kernel.solve import solve_goal
@@ -76,13 +78,15 @@ from ik_node.core.kernel.steps import newton_step
 from ik_node.core.kernel.timing import time_path
 
 __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinematics',
-           'check_goal', 'cholesky_solve', 'COLLISION', 'collision_contact', 'collision_scratch',
-           'configuration_contacts', 'CONTACT', 'CONVERGED', 'empty_cloud', 'FIRST',
+           'check_goal', 'cholesky_solve', 'cloud_points_within', 'COLLISION', 'collision_contact',
+           'collision_scratch', 'configuration_contacts', 'CONTACT', 'CONVERGED', 'empty_cloud',
+           'FIRST',
            'first_invalid_goal', 'forward_kinematics', 'gather_points', 'GOAL_KINDS',
            'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
            'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'log_map', 'manipulability',
            'MEET', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
-           'pair_contacts', 'pair_hulls', 'placed_spheres', 'POSITION', 'preference',
+           'pair_contacts', 'pair_hulls', 'placed_spheres', 'points_touch_mesh',
+           'points_touch_primitive', 'POSITION', 'preference',
            'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
            'release_blocked', 'restart_configuration', 'singular_value_decomposition',
            'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',

@@ -50,7 +50,8 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding,
     :param robot_spheres: (S, 4) the robot's spheres (centre, radius) where it stands
     :param padding: points within a sphere's radius plus this are the robot's own
     :param occupied: (at least voxels^3,) uint8 zeros, voxels = ceil(2 reach / resolution)
-    :return: (centres, starts, header, points in reach)
+    :return: (centres, starts, header, points in reach, the points of the voxels kept
+        (K, 3) sorted into the same cells, their cells' first rows)
     """
     voxels = max(1, int(math.ceil(2.0 * reach / resolution)))
     low = np.empty(3)
@@ -64,16 +65,10 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding,
     box_high = np.full(3, -1, dtype=np.int64)
     reach_squared = reach * reach
     for row in range(points.shape[0]):
-        x, y, z = points[row, 0], points[row, 1], points[row, 2]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        voxel = _voxel(points, row, centre, reach_squared, low, resolution, voxels)
+        if voxel < 0:
             continue
-        dx, dy, dz = x - centre[0], y - centre[1], z - centre[2]
-        if dx * dx + dy * dy + dz * dz > reach_squared:
-            continue
-        i = min(int((x - low[0]) / resolution), voxels - 1)
-        j = min(int((y - low[1]) / resolution), voxels - 1)
-        k = min(int((z - low[2]) / resolution), voxels - 1)
-        voxel = (k * voxels + j) * voxels + i
+        i, j, k = voxel % voxels, (voxel // voxels) % voxels, voxel // (voxels * voxels)
         if not occupied[voxel]:
             occupied[voxel] = 1
             firsts[seen] = voxel
@@ -99,6 +94,14 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding,
                     dx = low[0] + (i + 0.5) * resolution - robot_spheres[sphere, 0]
                     if dx * dx + dy * dy + dz * dz <= radius * radius:
                         occupied[(k * voxels + j) * voxels + i] = 0
+    # The points themselves in the voxels kept, for the exact check of a link (``points``).
+    exact_rows = np.empty(within, dtype=np.int64)
+    exact_count = 0
+    for row in range(points.shape[0]):
+        voxel = _voxel(points, row, centre, reach_squared, low, resolution, voxels)
+        if voxel >= 0 and occupied[voxel]:
+            exact_rows[exact_count] = row
+            exact_count += 1
     count = 0
     for index in range(seen):
         count += occupied[firsts[index]]
@@ -121,24 +124,53 @@ def build_cloud(points, centre, reach, resolution, cell, robot_spheres, padding,
     header[7] = 0.5 * math.sqrt(3.0) * resolution
     header[8:11] = np.inf
     header[11:14] = -np.inf
-    counts = np.zeros(cells * cells * cells + 1, dtype=np.int64)
-    slots = np.empty(count, dtype=np.int64)
     for row in range(count):
-        index = 0
-        for axis in (2, 1, 0):
-            index = index * cells + min(int((centres[row, axis] - low[axis]) / cell), cells - 1)
+        for axis in range(3):
             header[8 + axis] = min(header[8 + axis], centres[row, axis])
             header[11 + axis] = max(header[11 + axis], centres[row, axis])
+    exact = np.empty((exact_count, 3))
+    for row in range(exact_count):
+        exact[row] = points[exact_rows[row]]
+    ordered, starts = _into_cells(centres, low, cell, cells)
+    exact_ordered, exact_starts = _into_cells(exact, low, cell, cells)
+    return ordered, starts, header, within, exact_ordered, exact_starts
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _voxel(points, row, centre, reach_squared, low, resolution, voxels):
+    """Return the voxel of ``points[row]``, or -1 for a point not finite or out of reach."""
+    x, y, z = points[row, 0], points[row, 1], points[row, 2]
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return -1
+    dx, dy, dz = x - centre[0], y - centre[1], z - centre[2]
+    if dx * dx + dy * dy + dz * dz > reach_squared:
+        return -1
+    i = min(int((x - low[0]) / resolution), voxels - 1)
+    j = min(int((y - low[1]) / resolution), voxels - 1)
+    k = min(int((z - low[2]) / resolution), voxels - 1)
+    return (k * voxels + j) * voxels + i
+
+
+@njit(cache=True, nogil=True)
+def _into_cells(rows, low, cell, cells):
+    """Return ``rows`` sorted into the grid's cells (x fastest), and each cell's first row."""
+    counts = np.zeros(cells * cells * cells + 1, dtype=np.int64)
+    slots = np.empty(len(rows), dtype=np.int64)
+    for row in range(len(rows)):
+        index = 0
+        for axis in (2, 1, 0):
+            index = index * cells + max(0, min(int((rows[row, axis] - low[axis]) / cell),
+                                               cells - 1))
         slots[row] = index
         counts[index + 1] += 1
     for index in range(1, len(counts)):
         counts[index] += counts[index - 1]
     starts = counts.copy()
-    ordered = np.empty((count, 3))
-    for row in range(count):
-        ordered[counts[slots[row]]] = centres[row]
+    ordered = np.empty((len(rows), 3))
+    for row in range(len(rows)):
+        ordered[counts[slots[row]]] = rows[row]
         counts[slots[row]] += 1
-    return ordered, starts, header, within
+    return ordered, starts
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -181,6 +213,63 @@ def cloud_touches(centres, starts, header, points, row, radius):
                 dz = centres[index, 2] - z
                 if dx * dx + dy * dy + dz * dz < squared:
                     return True
+    return False
+
+
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
+def cloud_points_within(centres, starts, header, spheres, inflation, out):
+    """
+    Write the points within any sphere grown by ``inflation`` into ``out``; return how many.
+
+    The points a link's spheres caught, for the exact check of the link itself
+    (``points``); each point is written once, by the first sphere that holds it.
+
+    :param centres: (M, 3) points sorted into the grid's cells, ``starts`` their cells'
+        first rows: a cloud's centres, or the points of its voxels
+    :param spheres: (k, 4) centre and radius [m]
+    :param out: (at least M, 3)
+    """
+    cell = header[3]
+    cells = int(header[4])
+    found = 0
+    for sphere in range(spheres.shape[0]):
+        x, y, z = spheres[sphere, 0], spheres[sphere, 1], spheres[sphere, 2]
+        reach = spheres[sphere, 3] + inflation
+        first_x = max(0, int(math.floor((x - reach - header[0]) / cell)))
+        last_x = min(cells - 1, int(math.floor((x + reach - header[0]) / cell)))
+        first_y = max(0, int(math.floor((y - reach - header[1]) / cell)))
+        last_y = min(cells - 1, int(math.floor((y + reach - header[1]) / cell)))
+        first_z = max(0, int(math.floor((z - reach - header[2]) / cell)))
+        last_z = min(cells - 1, int(math.floor((z + reach - header[2]) / cell)))
+        for k in range(first_z, last_z + 1):
+            for j in range(first_y, last_y + 1):
+                row_start = (k * cells + j) * cells
+                if first_x > last_x:
+                    continue
+                for index in range(starts[row_start + first_x], starts[row_start + last_x + 1]):
+                    if _within_sphere(centres, index, spheres, sphere, inflation) and \
+                            not _within_earlier(centres, index, spheres, sphere, inflation):
+                        out[found, 0] = centres[index, 0]
+                        out[found, 1] = centres[index, 1]
+                        out[found, 2] = centres[index, 2]
+                        found += 1
+    return found
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _within_sphere(centres, index, spheres, sphere, inflation):
+    dx = centres[index, 0] - spheres[sphere, 0]
+    dy = centres[index, 1] - spheres[sphere, 1]
+    dz = centres[index, 2] - spheres[sphere, 2]
+    reach = spheres[sphere, 3] + inflation
+    return dx * dx + dy * dy + dz * dz < reach * reach
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _within_earlier(centres, index, spheres, sphere, inflation):
+    for earlier in range(sphere):
+        if _within_sphere(centres, index, spheres, earlier, inflation):
+            return True
     return False
 
 
