@@ -60,6 +60,8 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml', 'README.md']),
         (f'share/{PACKAGE}/msg_examples', sorted(glob('msg_examples/*'))),
+        # The Fast DDS profile for large clouds (dds/large_data.xml says why).
+        (f'share/{PACKAGE}/dds', ['dds/large_data.xml']),
         (f'share/{PACKAGE}/robots', sorted(glob('robots/*.*'))),
         (f'share/{PACKAGE}/robots/meshes/panda', sorted(glob('robots/meshes/panda/*'))),
         (f'share/{PACKAGE}/robots/meshes/ur5', sorted(glob('robots/meshes/ur5/*'))),

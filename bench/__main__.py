@@ -53,6 +53,8 @@ def main():
                         help='goals per scene (collision)')
     parser.add_argument('--goals', type=int, default=1000, help='goals per chain (ik)')
     parser.add_argument('--cloud-goals', type=int, default=300, help='goals per scene (cloud)')
+    parser.add_argument('--cloud-dds-goals', type=int, default=100,
+                        help='goals per scene (cloud_dds)')
     parser.add_argument('--robot-goals', type=int, default=200, help='goals per robot (robot)')
     parser.add_argument('--prefer-goals', type=int, default=500,
                         help='offset goals per arm (prefer)')
@@ -81,6 +83,8 @@ _BENCHMARKS = (
      lambda a: ''),
     ('cloud', 'Point-cloud obstacles', lambda module, a: module.run(a.cloud_goals),
      lambda a: f'; {a.cloud_goals} goals per scene'),
+    ('cloud_dds', 'Point clouds over DDS', lambda module, a: module.run(a.cloud_dds_goals),
+     lambda a: f'; {a.cloud_dds_goals} goals per scene'),
     ('robot', 'Your robot', lambda module, a: module.run(a.robot_goals),
      lambda a: f'; {a.robot_goals} goals per robot, no SRDF'),
     ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),

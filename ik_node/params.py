@@ -208,6 +208,10 @@ PARAMETERS = (
     ParameterSpec('collision_cloud_timeout', 'double', 0.0, 's',
                   'A cloud from collision_cloud older than this is dropped; 0: kept until '
                   'the next.', 0.0, 3600.0, node_only=True),
+    ParameterSpec('collision_cloud_required', 'bool', False, '',
+                  'Refuse goals and paths (reason no_cloud) while no cloud from '
+                  'collision_cloud fresher than collision_cloud_timeout (2 s when it is 0) is '
+                  'in force: a robot that relies on its camera fails closed.', node_only=True),
     ParameterSpec('collision_cloud_max_rate', 'double', 0.0, 'Hz',
                   'Build clouds from collision_cloud at most this often, each time the '
                   'newest; 0: every cloud the build keeps up with.', 0.0, 1000.0,

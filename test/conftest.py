@@ -121,6 +121,11 @@ def empty_domain():
 
 
 os.environ.setdefault('PYTHONUNBUFFERED', '1')
+# The suite's processes are cameras and the node that reads them: both sides take the
+# package's large-data DDS profile, as a robot's should (dds/large_data.xml says why; a
+# 640 KB cloud is mostly lost under best effort without it).
+LARGE_DATA_PROFILE = ROBOTS.parent / 'dds' / 'large_data.xml'
+os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(LARGE_DATA_PROFILE))
 
 EXAMPLES = Path(__file__).resolve().parent.parent / 'msg_examples'
 

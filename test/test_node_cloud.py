@@ -130,8 +130,10 @@ def test_bad_clouds_are_refused_the_last_good_stays_and_an_old_one_expires(
         # A parameter change keeps the cloud; then none newer within the timeout drops it.
         assert all(result.successful for result in set_parameters(
             ros_node, [Parameter('collision_cloud_timeout', value=1.0)]))
+        # (the publisher is still matched: the status says the node answers without its cloud)
         assert spin_until(ros_node, lambda: client.solve(*_BELOW_THE_TABLE, timeout=5.0)
-                          .values.get('collision_cloud') == 'none', 20.0)
+                          .values.get('collision_cloud', '').startswith(
+                              'none (publisher matched, no cloud for'), 20.0)
         assert client.solve(*_BELOW_THE_TABLE, timeout=5.0).values['reason'] != 'collision'
         assert process.alive()
     finally:
@@ -180,3 +182,124 @@ def test_the_serialized_reader_reads_what_rclpy_deserializes(rng):
         assert (read_frame, stamp) == (frame, (12, 345))
         assert np.array_equal(cloud_points(fields_read), cloud_points(message))
         assert np.allclose(cloud_points(fields_read), points, rtol=1e-6)
+
+
+# A camera in a process of its own: ``count`` clouds of ``points`` points (16 bytes each,
+# as a depth camera's x, y, z and padding), stamps 100, 101, ... at 5 Hz, once the node's
+# cloud reader is matched.
+_CAMERA = """
+import sys, time
+import numpy as np
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2, PointField
+points, count, reliability = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+rclpy.init()
+node = rclpy.create_node('camera')
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                 else ReliabilityPolicy.BEST_EFFORT)
+publisher = node.create_publisher(PointCloud2, 'collision_cloud', qos)
+side = int(np.ceil(np.sqrt(points)))
+x, y = np.meshgrid(np.linspace(-1.0, 1.0, side), np.linspace(-1.0, 1.0, side))
+record = np.zeros((side * side, 4), dtype=np.float32)
+record[:, 0], record[:, 1] = x.ravel(), y.ravel()
+message = PointCloud2(height=1, width=points, point_step=16, row_step=16 * points)
+message.header.frame_id = 'base_link'
+message.fields = [PointField(name=n, offset=4 * i, datatype=7, count=1)
+                  for i, n in enumerate('xyz')]
+message.data = record[:points].tobytes()
+deadline = time.monotonic() + 30.0
+while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+    time.sleep(0.05)
+time.sleep(0.5)  # the matched reader's side of discovery settles
+for index in range(count):
+    message.header.stamp.sec = 100 + index
+    publisher.publish(message)
+    time.sleep(0.2)
+print('sent', count, flush=True)
+time.sleep(1.0)  # the last cloud's fragments leave before the participant does
+"""
+
+
+def _node_diagnostics(ros_node, seen, predicate, timeout):
+    """Spin until a /diagnostics report of the node holds ``predicate``; return it or None."""
+    found = []
+
+    def on_diagnostics(array):
+        found.extend(status_values(status) for status in array.status
+                     if status.name == '/ik_node')
+    subscription = ros_node.create_subscription(DiagnosticArray, '/diagnostics',
+                                                on_diagnostics, 10)
+    try:
+        spin_until(ros_node, lambda: any(predicate(values) for values in found), timeout)
+    finally:
+        ros_node.destroy_subscription(subscription)
+    return next((values for values in found if predicate(values)), None)
+
+
+def test_large_clouds_from_another_process_are_all_delivered_and_used(start_node, ros_node):
+    import subprocess
+    import sys
+    process, client = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'))
+    received = 0
+    for points, reliability in ((300_000, 'best_effort'), (300_000, 'reliable'),
+                                (1_000_000, 'best_effort'), (1_000_000, 'reliable')):
+        camera = subprocess.run([sys.executable, '-c', _CAMERA, str(points), '8', reliability],
+                                capture_output=True, text=True, timeout=120)
+        assert 'sent 8' in camera.stdout, camera.stderr
+        received += 8
+        report = _node_diagnostics(
+            ros_node, [], lambda values: int(values['clouds_received_total']) >= received,
+            10.0)
+        assert report is not None, (points, reliability)
+        # Every cloud DDS was given arrived whole: none lost, none left over.
+        assert int(report['clouds_received_total']) == received, report
+        assert report['clouds_lost_total'] == '0', report
+        words = client.solve(*_BELOW_THE_TABLE, timeout=10.0).values['collision_cloud']
+        assert words.startswith('stamp 107.000, ') and f' kept of {points} ' in words, words
+    assert process.alive()
+
+
+def test_a_camera_that_sends_nothing_is_said_and_a_required_cloud_fails_closed(
+        start_node, ros_node):
+    process, client = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'),
+                                 '-p', 'collision_cloud_required:=true',
+                                 '-p', 'collision_cloud_timeout:=1.0')
+    # No camera: nothing to wait for, and goals are refused all the same.
+    refused = client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+    assert refused.values['reason'] == 'no_cloud' and refused.solution is None
+    assert 'no publisher on collision_cloud' in refused.status.message
+    publisher = _publisher(ros_node, ReliabilityPolicy.BEST_EFFORT)
+    assert spin_until(ros_node, lambda: publisher.get_subscription_count() > 0, 10.0)
+    blind = 'none (publisher matched, no cloud arrived: none received'
+    assert spin_until(ros_node, lambda: client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+                      .values['collision_cloud'].startswith(blind), 10.0)
+    answer = client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+    assert answer.values['reason'] == 'no_cloud' and answer.solution is None
+    assert answer.status.level == answer.status.ERROR
+    path = client.solve_path([_BELOW_THE_TABLE[0], [0.4, 0.2, 0.3]], timeout=10.0)
+    assert path.values['reason'] == 'no_cloud' and path.values['solution_published'] == 'false'
+    report = _node_diagnostics(ros_node, [], lambda values: 'collision_cloud' in values, 5.0)
+    assert report is not None and report['collision_cloud'].startswith('publisher matched')
+    # The camera speaks: goals are solved against its cloud.
+    message = _cloud(_table_top(), stamp=(9, 0))
+    timer = ros_node.create_timer(0.2, lambda: publisher.publish(message))
+    assert spin_until(ros_node, lambda: _cloud_in_force(client, 'stamp 9.000'), 20.0)
+    below = client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+    assert below.values['reason'] == 'collision', below.values
+    # The camera stops: within the timeout (and a watch period), goals are refused again.
+    ros_node.destroy_timer(timer)
+    assert spin_until(ros_node, lambda: client.solve(*_BELOW_THE_TABLE, timeout=5.0)
+                      .values['reason'] == 'no_cloud', 5.0)
+    # Not required: answered, and every status and /diagnostics say without what.
+    assert all(result.successful for result in set_parameters(
+        ros_node, [Parameter('collision_cloud_required', value=False)]))
+    answer = client.solve([0.4, 0.2, 0.3], timeout=5.0)
+    assert answer.values['reason'] != 'no_cloud'
+    assert answer.values['collision_cloud'].startswith('none (publisher matched, no cloud for')
+    report = _node_diagnostics(ros_node, [], lambda values: 'collision_cloud' in values, 5.0)
+    assert report is not None
+    ros_node.destroy_publisher(publisher)
+    assert process.alive()
+    code, output = process.stop()
+    assert 'answering without collision_cloud: publisher matched' in output

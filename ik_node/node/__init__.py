@@ -65,9 +65,9 @@ class IKNode(Node):
         self.get_logger().info(f'solver kernels ready in {time.perf_counter() - start:.2f} s')
         self.diagnostics = Diagnostics(self, self.robot)
         self.robot.start(self.diagnostics)
-        self.goals = GoalServer(self, self.robot, self.diagnostics)
-        self.paths = PathServer(self, self.robot, self.diagnostics)
         self.cloud = CloudListener(self, self.robot, self.diagnostics)
+        self.goals = GoalServer(self, self.robot, self.diagnostics, self.cloud)
+        self.paths = PathServer(self, self.robot, self.diagnostics, self.cloud)
         self.robot.world_changed = self.goals.show_world
         self.get_logger().info(f'serving {self.robot.describe(self.robot.config)}')
 

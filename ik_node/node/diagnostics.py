@@ -36,6 +36,8 @@ class Report:
         self._in_flight = 0
         self._chain_refusal = None
         self._clouds_taken, self._clouds_refused, self._cloud_refusal = 0, 0, None
+        self._cloud_blind = None
+        self._clouds_received, self._clouds_lost = 0, 0
 
     def answered(self, converged, solve_time_ms):
         """Count one goal or path answered."""
@@ -74,6 +76,17 @@ class Report:
                 self._clouds_refused += 1
                 self._cloud_refusal = refusal
 
+    def cloud_watch(self, received, lost, blind):
+        """
+        Keep what DDS delivered of collision_cloud, and whether the node answers blind.
+
+        :param received: clouds DDS delivered since the start
+        :param lost: clouds DDS lost since the start (a best-effort cloud missing fragments)
+        :param blind: words: a publisher is matched and no usable cloud arrived; or None
+        """
+        with self._lock:
+            self._clouds_received, self._clouds_lost, self._cloud_blind = received, lost, blind
+
     def chain_refused(self, reason):
         """Remember the last refused chain change (None: the last change was taken)."""
         with self._lock:
@@ -88,10 +101,13 @@ class Report:
             self._dropped, self._repeated, self._in_flight = 0, 0, 0
             total, dropped_total = self._total, self._dropped_total
             chain_refusal = self._chain_refusal
-            clouds = {'clouds_taken_total': self._clouds_taken,
+            clouds = {'clouds_received_total': self._clouds_received,
+                      'clouds_lost_total': self._clouds_lost,
+                      'clouds_taken_total': self._clouds_taken,
                       'clouds_refused_total': self._clouds_refused}
             if self._cloud_refusal:
                 clouds['last_cloud_refusal'] = shorten_text(self._cloud_refusal, 300)
+            blind = self._cloud_blind
         served = len(times)
         share = converged / served if served else 1.0
         values = {'goals_served': served, 'goals_converged_share': share,
@@ -104,6 +120,10 @@ class Report:
         if chain_refusal:
             values['last_refusal'] = shorten_text(chain_refusal, 300)
             return 'error', 'last chain change refused; the previous chain serves', values
+        if blind:
+            values['collision_cloud'] = shorten_text(blind, 300)
+            return 'warn', 'answering without collision_cloud: ' + shorten_text(blind, 200), \
+                values
         if served and share < 0.5:
             return 'warn', f'{served - converged} of {served} recent goals not met', values
         return 'ok', f'{served} goals served, {converged} met', values
@@ -163,8 +183,12 @@ class Diagnostics:
             publisher.publish(message)
         status_publisher.publish(status)
 
-    def refuse(self, config, request, words, reason, path=False, remember=True):
-        """Answer a goal or path that is not solved: an ERROR status, nothing published."""
+    def refuse(self, config, request, words, reason, path=False, remember=True, extra=None):
+        """
+        Answer a goal or path that is not solved: an ERROR status, nothing published.
+
+        :param extra: more status values ({key: value}), or None
+        """
         self.report.refused()
         self._node.get_logger().warn(f'{"path" if path else "goal"} refused: {words}',
                                      throttle_duration_sec=1.0)
@@ -174,7 +198,7 @@ class Diagnostics:
             'iterations': 0, 'restarts': 0,
             'position_error': float('nan'), 'orientation_error': float('nan'),
             'method': config.settings.method, 'prefer': config.settings.prefer,
-            'solve_time_ms': 0.0, 'collision_check': config.collision_check},
+            'solve_time_ms': 0.0, 'collision_check': config.collision_check, **(extra or {})},
             remember=remember)
 
     def report_failure(self, where):

@@ -58,17 +58,20 @@ def _drain(subscription, first):
 class GoalServer:
     """Queue, batch and answer single goals."""
 
-    def __init__(self, node, robot, diagnostics):
+    def __init__(self, node, robot, diagnostics, clouds):
         """
         Open the goal and answer topics on ``node``.
 
         :param node: the rclpy node
         :param robot: the ``RobotModel`` whose configuration solves each goal
         :param diagnostics: the ``Diagnostics`` that answers statuses
+        :param clouds: the ``CloudListener``: what statuses say of the cloud, and whether
+            goals wait for one (``collision_cloud_required``)
         """
         self._node = node
         self._robot = robot
         self._diagnostics = diagnostics
+        self._clouds = clouds
         goal_qos = topic_qos()
         self._solution_publisher = node.create_publisher(JointState, 'solution', goal_qos)
         self._marker_publisher = node.create_publisher(MarkerArray, 'markers', 10)
@@ -121,6 +124,13 @@ class GoalServer:
                 except GoalError as error:
                     self._diagnostics.refuse(config, request, f'invalid goal: {error}',
                                              'invalid_goal')
+                    continue
+                blind = self._clouds.refusal(config)
+                if blind is not None:
+                    # Not remembered: a resend once the cloud is back is solved.
+                    self._diagnostics.refuse(
+                        config, request, blind, 'no_cloud', remember=False,
+                        extra={'collision_cloud': self._clouds.words(config)})
                     continue
                 goals.append((config, request, position, orientation))
         except Exception:  # noqa: B902 - the boundary: a bug answers ERROR, the node serves on
@@ -270,6 +280,6 @@ class GoalServer:
             result.preference_measure: result.preference_value, 'solve_time_ms': solve_time_ms,
             'batch_size': batch_size, 'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
-            'collision_cloud': 'none' if config.cloud is None else config.cloud.describe(),
+            'collision_cloud': self._clouds.words(config),
             **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
             messages)

@@ -22,17 +22,20 @@ __all__ = ['PathServer']
 class PathServer:
     """Queue and answer Cartesian paths on a thread of their own."""
 
-    def __init__(self, node, robot, diagnostics):
+    def __init__(self, node, robot, diagnostics, clouds):
         """
         Open the path topics on ``node`` and start the path thread.
 
         :param node: the rclpy node
         :param robot: the ``RobotModel`` whose configuration solves each path
         :param diagnostics: the ``Diagnostics`` that answers statuses
+        :param clouds: the ``CloudListener``: what statuses say of the cloud, and whether
+            goals wait for one (``collision_cloud_required``)
         """
         self._node = node
         self._robot = robot
         self._diagnostics = diagnostics
+        self._clouds = clouds
         goal_qos = topic_qos()
         self._trajectory_publisher = node.create_publisher(JointTrajectory, 'trajectory',
                                                            goal_qos)
@@ -71,6 +74,11 @@ class PathServer:
             except GoalError as error:
                 diagnostics.refuse(config, request, f'invalid path: {error}', 'invalid_path',
                                    path=True)
+                return
+            blind = self._clouds.refusal(config)
+            if blind is not None:
+                diagnostics.refuse(config, request, blind, 'no_cloud', path=True, remember=False,
+                                   extra={'collision_cloud': self._clouds.words(config)})
                 return
             with self._paths_ready:
                 self._paths.append((config, request, positions, orientations))
@@ -140,6 +148,6 @@ class PathServer:
             'method': config.settings.method, 'solve_time_ms': result.solve_time * 1e3,
             'chain_source': config.source, 'seed': seed_words,
             'collision_check': config.collision_check,
-            'collision_cloud': 'none' if config.cloud is None else config.cloud.describe(),
+            'collision_cloud': self._clouds.words(config),
             **({'collision_pair': ' / '.join(result.contact)} if result.contact else {})},
             messages)
