@@ -24,6 +24,7 @@ from bench.cloud_bench import box_surface
 from bench.collision_bench import _COMPARTMENT, _goals, _judge, ExactCheck, EXAMPLES, ROOT
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
+import yaml
 
 SCENES = (('UR5 on a table', 'ur5_table.yaml'), ('Panda before a shelf', 'panda_shelf.yaml'))
 SIZES = (20_000, 100_000, 300_000, 1_000_000)
@@ -74,7 +75,7 @@ def _surface(obstacles, size):
 class _Node:
     """The node in a process of its own, its /diagnostics and a client."""
 
-    def __init__(self, ros_node, file, profile):
+    def __init__(self, ros_node, file, profile, folder):
         from ik_node.client import IKClient
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -84,10 +85,15 @@ class _Node:
         if profile:
             env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)
         self.env = env
+        # The scene without its boxes: the node knows them only as the camera's clouds.
+        values = {key: value for key, value in read_parameter_file(EXAMPLES / file).items()
+                  if key != 'collision_objects_file'}
+        params = Path(folder) / 'scene.yaml'
+        params.write_text(yaml.safe_dump({'ik_node': {'ros__parameters': {
+            **values, 'prefer': 'first'}}}))
         self.process = subprocess.Popen(
             [str(Path(sys.executable).with_name('ik_node')), '--ros-args', '--params-file',
-             str(EXAMPLES / file), '-p', 'collision_objects_file:=', '-p', 'prefer:=first'],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             str(params)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self._ros_node, self.reports = ros_node, []
         self._subscription = ros_node.create_subscription(
             DiagnosticArray, '/diagnostics', lambda array: self.reports.extend(
@@ -97,6 +103,9 @@ class _Node:
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and not self.client.connected():
             rclpy.spin_once(ros_node, timeout_sec=0.1)
+        if not self.client.connected():
+            self.stop()
+            raise RuntimeError(f'ik_node did not come up on {file}')
 
     def counts(self, settle=2.5):
         """Return (received, lost, taken) from the newest report after ``settle`` seconds."""
@@ -104,6 +113,8 @@ class _Node:
         deadline = time.monotonic() + settle
         self.reports.clear()
         while time.monotonic() < deadline or not self.reports:
+            if time.monotonic() > deadline + 10.0:
+                raise RuntimeError('no /diagnostics report from the node for 10 s')
             rclpy.spin_once(self._ros_node, timeout_sec=0.1)
         last = self.reports[-1]
         return (int(last['clouds_received_total']), int(last['clouds_lost_total']),
@@ -133,7 +144,7 @@ def _scene(ros_node, title, file, goal_count, log):
     stamp = 100
     with tempfile.TemporaryDirectory() as folder:
         for profile in (False, True):
-            node = _Node(ros_node, file, profile)
+            node = _Node(ros_node, file, profile, folder)
             try:
                 for size in SIZES:
                     points, spacing = _surface(boxed.solver.world.obstacles, size)

@@ -66,6 +66,8 @@ class ParameterSpec:
 _METHOD_WORDS = ', '.join(METHODS)
 #: Where the node starts each goal from; see the ``seed`` parameter.
 SEED_POLICIES = ('previous', 'joint_states', 'initial')
+#: What the servo publishes besides servo_state; see the ``servo_output`` parameter.
+SERVO_OUTPUTS = ('command', 'trajectory', 'both')
 
 PARAMETERS = (
     ParameterSpec('link_lengths', 'double_array', [1.0, 1.0, 1.0], 'm',
@@ -219,6 +221,40 @@ PARAMETERS = (
     ParameterSpec('publish_collision_cloud', 'bool', False, '',
                   'Show the cloud answers avoid (downsampled, the robot removed) on markers.',
                   node_only=True),
+    ParameterSpec('servo_rate', 'double', 250.0, 'Hz',
+                  'Servo ticks a second: servo_command and servo_state are published at this '
+                  'rate once a servo command has come.', 1.0, 2000.0, node_only=True),
+    ParameterSpec('servo_output', 'string', 'command', '',
+                  'What the servo publishes besides servo_state: command (servo_command, '
+                  'for a forward_position_controller), trajectory (servo_trajectory, for a '
+                  'joint_trajectory_controller) or both.', node_only=True,
+                  choices=SERVO_OUTPUTS),
+    ParameterSpec('servo_velocity_scaling', 'double', 1.0, '',
+                  "Servo joint speeds at most the URDF's velocity limits times this (joints "
+                  'without one: path_max_velocity).', 0.01, 1.0, node_only=True),
+    ParameterSpec('servo_max_acceleration', 'double', 5.0, 'rad/s^2 or m/s^2',
+                  'No servo joint velocity changes faster than this.', 0.01, 1000.0,
+                  node_only=True),
+    ParameterSpec('servo_max_linear_speed', 'double', 0.5, 'm/s',
+                  "The servoed tool's largest speed.", 0.001, 10.0, node_only=True),
+    ParameterSpec('servo_max_angular_speed', 'double', 1.0, 'rad/s',
+                  "The servoed tool's largest angular speed.", 0.001, 20.0, node_only=True),
+    ParameterSpec('servo_joint_limit_margin', 'double', 0.05, 'rad or m',
+                  'Servo positions stay this far inside the joint limits.', 0.0, 1.0,
+                  node_only=True),
+    ParameterSpec('servo_command_timeout', 'double', 0.1, 's',
+                  'No servo command for this long: decelerate to rest and hold '
+                  '(stale_command).', 0.001, 60.0, node_only=True),
+    ParameterSpec('servo_collision_slowdown_distance', 'double', 0.1, 'm',
+                  'Within this much tool travel of a contact, servo motion towards it slows '
+                  'to zero at contact; motion away is not slowed. 0: no slowdown, only the '
+                  'check of each next state.', 0.0, 2.0, node_only=True),
+    ParameterSpec('servo_singularity_slowdown', 'double', 40.0, '',
+                  'Above this condition number of the Jacobian, servo motion that raises it '
+                  'slows down.', 1.0, 1e6, node_only=True),
+    ParameterSpec('servo_singularity_halt', 'double', 80.0, '',
+                  'At this condition number, servo motion that raises it stops; it must be '
+                  'above servo_singularity_slowdown.', 1.0, 1e6, node_only=True),
     ParameterSpec('publish_collision_spheres', 'bool', False, '',
                   "Show the robot's collision spheres on markers with each answer.",
                   node_only=True),
@@ -398,6 +434,13 @@ def build_config(values, base_dir=None, semantic=None, joint_positions=None, war
     if merged['seed'] not in SEED_POLICIES:
         raise ParameterError(f'parameter \'seed\' must be one of {", ".join(SEED_POLICIES)}, '
                              f'got {shorten(merged["seed"])}')
+    if merged['servo_output'] not in SERVO_OUTPUTS:
+        raise ParameterError("parameter 'servo_output' must be one of "
+                             f'{", ".join(SERVO_OUTPUTS)}, got {shorten(merged["servo_output"])}')
+    if merged['servo_singularity_halt'] <= merged['servo_singularity_slowdown']:
+        raise ParameterError(f'servo_singularity_halt ({merged["servo_singularity_halt"]:g}) '
+                             f'must be above servo_singularity_slowdown '
+                             f'({merged["servo_singularity_slowdown"]:g})')
     path_settings = PathSettings(**{name: merged[f'path_{name}']
                                     for name in PathSettings.field_names()})
     accelerations = path_settings.max_accelerations

@@ -1,7 +1,7 @@
 """
 The ROS 2 node ``ik_node``: goals and paths in, joint states and trajectories out.
 
-Five rooms, each a module of this package:
+Six rooms, each a module of this package:
 
 - ``robot.RobotModel`` owns the robot model (the chain and solver of a ``Config``) and
   swaps it whole, fed by parameters, ``robot_description`` and ``joint_states``;
@@ -10,6 +10,9 @@ Five rooms, each a module of this package:
 - ``paths.PathServer`` serves ``goal_path`` on ``trajectory``;
 - ``cloud.CloudListener`` takes ``collision_cloud`` (PointCloud2), builds each cloud
   off the executor and swaps it into the robot model;
+- ``servo.ServoRoom`` turns a stream of ``servo_pose``, ``servo_twist`` and
+  ``servo_joint_jog`` commands into a joint command every tick (``servo_command``,
+  ``servo_state``), within every limit;
 - ``diagnostics.Diagnostics`` answers every goal and path on ``status`` with its stamp
   and reports on /diagnostics; ``answers.AnswerMemory`` keeps the recent answers, so a
   resent request is answered again, not solved again.
@@ -27,6 +30,7 @@ from ik_node.node.diagnostics import Diagnostics, Report
 from ik_node.node.goals import GoalServer
 from ik_node.node.paths import PathServer
 from ik_node.node.robot import RobotModel
+from ik_node.node.servo import ServoRoom
 from ik_node.node.topics import (DIAGNOSTICS_PERIOD, INLINE_SECONDS, JOINT_STATE_MAX_AGE,
                                  PATH_QUEUE_DEPTH, QUEUE_DEPTH, topic_qos)
 import rclpy
@@ -68,6 +72,7 @@ class IKNode(Node):
         self.cloud = CloudListener(self, self.robot, self.diagnostics)
         self.goals = GoalServer(self, self.robot, self.diagnostics, self.cloud)
         self.paths = PathServer(self, self.robot, self.diagnostics, self.cloud)
+        self.servo = ServoRoom(self, self.robot)
         self.robot.world_changed = self.goals.show_world
         self.get_logger().info(f'serving {self.robot.describe(self.robot.config)}')
 
@@ -75,6 +80,7 @@ class IKNode(Node):
         """Stop the solver and path threads, then destroy the node."""
         self.goals.stop()
         self.paths.stop()
+        self.servo.stop()
         self.cloud.stop()
         return super().destroy_node()
 

@@ -265,8 +265,8 @@ class CloudListener:
         else:
             why = f'publisher matched, no cloud for {now - self._usable_at:.1f} s'
         if self.lost:
-            why += (f': {self.lost} of {self.lost + self.received} clouds lost in DDS; '
-                    f'{LARGE_DATA_ADVICE}')
+            why += (f': DDS reported {self.lost} samples lost, {self.received} clouds '
+                    f'delivered; {LARGE_DATA_ADVICE}')
         elif self._refusal:
             why += f': the last refused ({shorten_text(self._refusal, 200)})'
         elif self.received:

@@ -1,0 +1,139 @@
+"""The servo over real DDS: a stream of targets to the node, its commands judged as they come."""
+
+from conftest import EXAMPLES, spin_until
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from ik_node.conversions import status_values
+from ik_node.core import forward_kinematics, matrix_to_quaternion
+from ik_node.params import build_config, read_parameter_file
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+
+RATE = 250.0
+
+
+class _Servo:
+    """The test's side of the servo: commands out, states, commands and statuses in."""
+
+    def __init__(self, ros_node):
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.node = ros_node
+        self.states, self.commands, self.statuses = [], [], []
+        self.pose = ros_node.create_publisher(PoseStamped, 'servo_pose', 10)
+        self.twist = ros_node.create_publisher(TwistStamped, 'servo_twist', 10)
+        self.jog = ros_node.create_publisher(JointState, 'servo_joint_jog', 10)
+        ros_node.create_subscription(JointState, 'servo_state', self.states.append, qos)
+        ros_node.create_subscription(Float64MultiArray, 'servo_command', self.commands.append,
+                                     qos)
+        ros_node.create_subscription(DiagnosticStatus, 'servo_status',
+                                     lambda status: self.statuses.append(status_values(status)),
+                                     qos)
+        self.pause = ros_node.create_client(SetBool, 'servo_pause')
+        assert spin_until(ros_node, lambda: self.pose.get_subscription_count() > 0 and
+                          self.pause.service_is_ready(), 20.0)
+
+    def send_pose(self, position, quaternion, frame='base_link'):
+        message = PoseStamped()
+        message.header.frame_id = frame
+        message.pose.position.x, message.pose.position.y, message.pose.position.z = position
+        (message.pose.orientation.x, message.pose.orientation.y, message.pose.orientation.z,
+         message.pose.orientation.w) = quaternion
+        self.pose.publish(message)
+
+    def stream(self, seconds, send):
+        """Call ``send`` at 100 Hz for ``seconds`` while spinning."""
+        import time
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            send()
+            spin_until(self.node, lambda: False, 0.01)
+
+    def set_paused(self, paused):
+        future = self.pause.call_async(SetBool.Request(data=paused))
+        assert spin_until(self.node, future.done, 10.0)
+        return future.result()
+
+
+def _within_limits(states, config):
+    """Assert the commanded stream keeps the velocity and acceleration limits."""
+    chain = config.chain
+    velocity_limits = chain.velocity_limits * config.values['servo_velocity_scaling']
+    step = config.values['servo_max_acceleration'] / RATE
+    velocities = np.array([state.velocity for state in states])
+    positions = np.array([state.position for state in states])
+    stamps = np.array([state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
+                       for state in states])
+    assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
+    # Between two states received in a row, as many ticks as their stamps are apart (a
+    # message the test's executor missed spans two): never more change than they allow.
+    ticks = np.maximum(1, np.round(np.diff(stamps) * RATE))
+    assert np.all(np.abs(np.diff(velocities, axis=0)) <= step * ticks[:, None] + 1e-9)
+    # Positions integrate the commanded velocities (no jump hides between them).
+    assert np.all(np.abs(np.diff(positions, axis=0)) <=
+                  velocity_limits * ticks[:, None] / RATE * (1 + 1e-9) + 1e-9)
+
+
+def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, ros_node):
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5_table.yaml'))
+    servo = _Servo(ros_node)
+    start = np.array(config.initial_positions)
+    tool = forward_kinematics(config.chain, start)
+    here, turn = tool[:3, 3], matrix_to_quaternion(tool[:3, :3])
+    # A 30 cm jump: approached within every limit, never jumped to.
+    jump = here + [0.0, 0.3, 0.0]
+    servo.stream(2.5, lambda: servo.send_pose(jump, turn))
+    assert len(servo.states) > 200 and len(servo.commands) > 200
+    _within_limits(servo.states, config)
+    reached = forward_kinematics(config.chain, np.array(servo.states[-1].position))
+    assert np.linalg.norm(reached[:3, 3] - jump) < 2e-3
+    assert servo.commands[-1].data.tolist() == list(servo.states[-1].position)
+    # Silence: at rest within the acceleration limit, and stale_command said.
+    count = len(servo.states)
+    assert spin_until(ros_node, lambda: len(servo.states) > count + 100, 10.0)
+    assert np.allclose(servo.states[-1].velocity, 0.0)
+    assert any(status['status'] == 'stale_command' for status in servo.statuses)
+    # Garbage is refused with a warning; the last good command stays in force.
+    for frame, position, quaternion in (('camera', jump, turn), ('base_link', [np.nan] * 3, turn),
+                                        ('base_link', jump, [0.0, 0.0, 0.0, 0.0])):
+        servo.send_pose(position, quaternion, frame)
+    bad_jog = JointState(name=['no_such_joint'], velocity=[1.0])
+    servo.jog.publish(bad_jog)
+    # A target below the table top: approached as far as it is free, never into it.
+    below = here.copy()
+    below[2] = -0.05
+    first = len(servo.states)
+    servo.stream(3.0, lambda: servo.send_pose(below, turn))
+    streamed = servo.states[first:]
+    _within_limits(servo.states[first - 1:], config)
+    truth = config.solver
+    assert all(truth.exactly_free(np.array(state.position)) for state in streamed[::5])
+    assert all(truth.exactly_free(np.array(state.position)) for state in streamed[-20:])
+    said = {status['status'] for status in servo.statuses}
+    assert said & {'decelerating_for_collision', 'halted_for_collision'}, said
+    # Pause: at rest and paused; resume, and a new target moves again.
+    assert servo.set_paused(True).success
+    servo.stream(1.0, lambda: servo.send_pose(jump, turn))
+    assert np.allclose(servo.states[-1].velocity, 0.0)
+    assert servo.statuses[-1]['status'] == 'paused'
+    assert servo.set_paused(False).success
+    moved = len(servo.states)
+    servo.stream(1.0, lambda: servo.send_pose(jump, turn))
+    assert np.any(np.abs(np.array([state.velocity for state in servo.states[moved:]])) > 0.01)
+    # A twist about the tool, in the tip's frame, turns about the tool.
+    twist = TwistStamped()
+    twist.header.frame_id = 'tool0'
+    twist.twist.angular.z = 0.5
+    rested = len(servo.states)  # first at rest: the stream before has stopped
+    assert spin_until(ros_node, lambda: len(servo.states) > rested + 150, 10.0)
+    at = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
+    servo.stream(1.0, lambda: servo.twist.publish(twist))
+    after = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
+    assert np.linalg.norm(after - at) < 5e-3
+    _within_limits(servo.states, config)
+    code, output = process.stop()
+    for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint'):
+        assert words in output, output[-2000:]
