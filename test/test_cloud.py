@@ -242,8 +242,10 @@ def test_a_shelf_seen_only_as_a_cloud_is_decided_by_the_links_own_meshes():
     by_cloud = np.array([clouded.exactly_free(q) for q in near])
     assert free.sum() >= 40 and deep.sum() >= 100
     # Every configuration free of the boxes is free of their cloud (the spheres alone
-    # refused a sixth of them), and every one deep in the boxes collides with it.
+    # refused a sixth of them), and every one in them collides with it: deep in them, and
+    # grazing them (the cloud's margin, CLOUD_MARGIN).
     assert np.all(by_cloud[free]) and not np.any(by_cloud[deep])
+    assert not np.any(by_cloud[~free])
 
 
 def test_a_too_fine_resolution_and_a_bad_shape_are_refused():

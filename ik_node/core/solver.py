@@ -54,6 +54,11 @@ _SOLVE_ALL_LOADED = False
 _SINGLE_GOAL_LOCK = threading.Lock()
 #: The arrays of a collision model with no sphere and of an empty world: nothing checked.
 NO_COLLISION = (np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(9, dtype=np.int64))
+#: A cloud point this share of the cloud's resolution from a link's surface touches it:
+#: a surface sampled every centimetre hides a link that grazes it between two samples
+#: (seen: a Panda forearm 0.5 mm into a shelf board between samples 3 mm apart). At a
+#: tenth, 400 Panda configurations near its shelf are judged as the boxes judge them.
+CLOUD_MARGIN = 0.1
 NO_WORLD = (np.zeros((0, 5, 4)), *kernel.empty_cloud())
 
 # A batch runs in slices of at least _SLICE_GOALS goals on numba.get_num_threads()
@@ -372,19 +377,21 @@ class Solver:
         The cloud's own points (not the voxel centres the spheres ask, which stand
         for them within half a voxel's diagonal) that each link's spheres hold go to the
         link's own geometry (``ExactGeometry.touches_points``): a point nearer it than
-        the padding, or inside it, is a contact, as a box is.
+        the padding plus ``CLOUD_MARGIN`` of the cloud's resolution, or inside it, is a
+        contact.
         """
         model = self.collision
         header = self.world.cloud.kernel_arrays[2]
         points, starts = self.world.cloud.exact_arrays
         spheres = self.placed_spheres(positions)
         caught = np.empty((len(points), 3))
+        margin = CLOUD_MARGIN * self.world.cloud.resolution
         for link in links:
             own = np.ascontiguousarray(spheres[model.sphere_start[link]:
                                                model.sphere_start[link + 1]])
             count = kernel.cloud_points_within(points, starts, header, own, 0.0, caught)
             if count and model.exact.touches_points(link, model.link_pose(frames, link),
-                                                    caught[:count], model.padding):
+                                                    caught[:count], model.padding + margin):
                 return True
         return False
 

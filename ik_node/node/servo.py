@@ -256,8 +256,12 @@ class ServoRoom:
             level = 'ok' if words in _AT_EASE else 'warn'
             values = {'status': words, 'positions': str([round(p, 6) for p in positions])}
             if self.tick_work:
-                values['p99_tick_work_ms'] = float(np.percentile(self.tick_work[-1000:], 99)
-                                                   * 1e3)
+                work = np.array(self.tick_work[-1000:])
+                late = np.array(self.tick_lateness[-len(work):])
+                # On time: begun and done within the tick's own period.
+                values.update(p99_tick_work_ms=float(np.percentile(work, 99) * 1e3),
+                              on_time_share=float(np.mean(late + work <= period)),
+                              late_ticks=int(np.sum(late + work > period)))
             self._status_publisher.publish(diagnostic_status(self._name, level, words, stamp,
                                                              values))
 

@@ -1,0 +1,256 @@
+"""
+The servo, RelaxedIK-style: target streams in, the commanded joint stream judged.
+
+Streams on the UR5 on its table and the Panda before its shelf, a target every tick at
+250 Hz: figure-eights and a circle at two speeds, a random-walk teleoperation, a pass
+through a wrist singularity, a target driven into the obstacle, and a 30 cm jump. The
+commanded stream is judged by what a controller sees: position and orientation error on
+the feasible ticks (the target has a collision-free answer and moves no faster than the
+tool may), jerk, steps beyond a joint's velocity limit (discontinuities), velocity changes
+beyond the acceleration limit, states in collision by pinocchio + coal (self and world).
+Peer on the same streams: TRAC-IK solving every tick from its last answer (what a user
+gets from an IK solver called at the controller's rate, RelaxedIK's baseline). Then the
+node at 250 and 1000 Hz over DDS: its ticks' work and lateness, collision checking on.
+"""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from bench.chains import BenchChain, path_only_urdf
+from bench.collision_bench import ExactCheck, EXAMPLES, ROOT
+from bench.peers import TracIK
+from ik_node.core import forward_kinematics, matrix_to_quaternion, quaternion_to_matrix
+from ik_node.core.rotations import rotation_error
+from ik_node.core.servo import PoseTarget, servo_tick, ServoLimits, ServoState, STATUS_WORDS
+from ik_node.params import build_config, read_parameter_file
+import numpy as np
+
+RATE = 250.0
+SCENES = (('UR5 on a table', 'ur5_table.yaml', 4), ('Panda before a shelf', 'panda_shelf.yaml', 5))
+
+
+def _axis_turn(angle):
+    return quaternion_to_matrix([0.0, 0.0, np.sin(angle / 2), np.cos(angle / 2)])
+
+
+def _streams(config, wrist, rng):
+    """Return {name: (T, 3) positions, (T, 3, 3) rotations} of target streams at RATE."""
+    chain = config.chain
+    start = np.array(config.initial_positions)
+    home = forward_kinematics(chain, start)
+    centre, rotation = home[:3, 3], home[:3, :3]
+    streams = {}
+    for name, size, period in (('figure-eight 10 cm, 8 s', 0.10, 8.0),
+                               ('figure-eight 10 cm, 3 s', 0.10, 3.0),
+                               ('circle 8 cm, 4 s', 0.08, 4.0)):
+        t = np.arange(int(period * RATE)) / RATE
+        phase = 2 * np.pi * t / period
+        if name.startswith('circle'):
+            offsets = np.column_stack([size * np.sin(phase), size * (1 - np.cos(phase)),
+                                       np.zeros_like(t)])
+        else:
+            offsets = np.column_stack([np.zeros_like(t), size * np.sin(phase),
+                                       0.5 * size * np.sin(2 * phase)])
+        turns = np.array([rotation @ _axis_turn(0.2 * np.sin(p)) for p in phase])
+        streams[name] = (centre + offsets, turns)
+    # A teleoperator's hand: a velocity that wanders, bounded at 0.2 m/s.
+    velocity, position, positions = np.zeros(3), centre.copy(), []
+    for _ in range(int(8 * RATE)):
+        velocity = np.clip(velocity + rng.normal(0, 0.02, 3), -0.2, 0.2)
+        velocity -= 0.5 * (position - centre) / RATE  # drawn back towards the middle
+        position = position + velocity / RATE
+        positions.append(position.copy())
+    streams['random-walk teleop, 8 s'] = (np.array(positions),
+                                          np.repeat(rotation[None], len(positions), axis=0))
+    # Through a wrist singularity: the pose of the start with the wrist straightened.
+    singular = start.copy()
+    singular[wrist] = 0.0
+    through = forward_kinematics(chain, singular)
+    line = np.linspace(0.0, 1.0, int(3 * RATE))[:, None]
+    streams['through a wrist singularity, 3 s'] = (
+        centre + line * (through[:3, 3] - centre),
+        np.array([through[:3, :3] if s > 0.5 else rotation for s in line[:, 0]]))
+    # Into the obstacle: 15 cm down from the start, held there.
+    down = centre + line * [0.0, 0.0, -0.6]
+    streams['into the obstacle, 3 s'] = (down, np.repeat(rotation[None], len(down), axis=0))
+    # A 30 cm jump after half a second, then held for 2.5 s.
+    jump = np.repeat(centre[None], int(3 * RATE), axis=0)
+    jump[int(0.5 * RATE):] += [0.0, 0.3, 0.0]
+    streams['30 cm jump'] = (jump, np.repeat(rotation[None], len(jump), axis=0))
+    return start, streams
+
+
+def _feasible(config, positions, rotations, limits):
+    """Tell, per tick, whether the target can be followed: free answer, trackable speed."""
+    solver = config.solver
+    speed = np.linalg.norm(np.diff(positions, axis=0, prepend=positions[:1]), axis=1) * RATE
+    # The tool catches up after a move faster than it may go: not feasible for 2 s.
+    fast = np.convolve(speed > limits.linear_speed * 1.01, np.ones(int(2 * RATE)),
+                       mode='full')[:len(speed)] > 0
+    feasible = np.zeros(len(positions), dtype=bool)
+    seed = np.array(config.initial_positions)
+    for index in range(0, len(positions), 10):
+        result = solver.solve(positions[index], matrix_to_quaternion(rotations[index]), seed)
+        ok = result.converged
+        if ok:
+            seed = result.positions
+        feasible[index:index + 10] = ok
+    return feasible & ~fast
+
+
+def _judge(config, exact, joint_stream, positions, rotations, feasible, limits):
+    chain = config.chain
+    tool = forward_kinematics(chain, joint_stream)
+    position_error = np.linalg.norm(tool[:, :3, 3] - positions, axis=1)
+    orientation_error = np.linalg.norm(rotation_error(tool[:, :3, :3], rotations), axis=1)
+    step = np.diff(joint_stream, axis=0, prepend=joint_stream[:1])
+    velocity = step * RATE
+    acceleration = np.diff(velocity, axis=0) * RATE
+    jerk = np.diff(acceleration, axis=0) * RATE
+    discontinuities = int(np.sum(np.any(np.abs(velocity) > limits.velocity * (1 + 1e-6) + 1e-9,
+                                        axis=1)))
+    acceleration_violations = int(np.sum(np.any(
+        np.abs(acceleration) > limits.acceleration * (1 + 1e-6) + 1e-6, axis=1)))
+    collisions = int(sum(exact.collides(q) for q in joint_stream))
+    chosen = feasible if np.any(feasible) else np.zeros(len(feasible), dtype=bool)
+    return {
+        'mean position error [mm]': 1e3 * position_error[chosen].mean() if chosen.any()
+        else np.nan,
+        'p95 position error [mm]': 1e3 * np.percentile(position_error[chosen], 95)
+        if chosen.any() else np.nan,
+        'mean orientation error [deg]': np.degrees(orientation_error[chosen].mean())
+        if chosen.any() else np.nan,
+        'mean jerk [rad/s^3]': float(np.mean(np.linalg.norm(jerk, axis=1))),
+        'discontinuities': discontinuities,
+        'acceleration violations': acceleration_violations,
+        'collisions': collisions,
+    }
+
+
+def _servo_stream(config, start, positions, rotations, limits):
+    state = ServoState(start.copy(), np.zeros(config.chain.dof))
+    states, works, statuses = [], [], set()
+    for position, rotation in zip(positions, rotations):
+        began = time.perf_counter()
+        state, status = servo_tick(config.solver, state, PoseTarget(position, rotation), limits)
+        works.append(time.perf_counter() - began)
+        states.append(state.positions)
+        statuses.add(STATUS_WORDS[status])
+    return np.array(states), np.array(works), statuses
+
+
+def _trac_ik_stream(peer, start, positions, rotations):
+    answer, states, works = start.copy(), [], []
+    for position, rotation in zip(positions, rotations):
+        began = time.perf_counter()
+        solved = peer.solve(position, matrix_to_quaternion(rotation), answer)
+        works.append(time.perf_counter() - began)
+        if solved is not None:
+            answer = np.asarray(solved, dtype=float)
+        states.append(answer.copy())
+    return np.array(states), np.array(works)
+
+
+def _scene(title, file, wrist, log):
+    values = read_parameter_file(EXAMPLES / file)
+    config = build_config({**values, 'prefer': 'nearest'}, base_dir=EXAMPLES)
+    chain = config.chain
+    exact = ExactCheck(config, ROOT / values['srdf_file'].replace('package://ik_node/', ''))
+    limits = ServoLimits.for_chain(chain, RATE)
+    peer = TracIK(BenchChain(title, chain, path_only_urdf(config.urdf_text, chain.base_frame,
+                                                          chain.tip_frame),
+                             chain.base_frame, chain.tip_frame))
+    rng = np.random.default_rng(40)
+    start, streams = _streams(config, wrist, rng)
+    lines = [f'### {title}', '',
+             '| stream | who | mean / p95 position error [mm] | mean orientation error [deg] '
+             '| mean jerk [rad/s^3] | discontinuities | acceleration violations | '
+             'collisions (coal) | work per tick, mean / p99 [us] |',
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
+    for name, (positions, rotations) in streams.items():
+        log(f'{title}: {name}')
+        feasible = _feasible(config, positions, rotations, limits)
+        ours, works, said = _servo_stream(config, start, positions, rotations, limits)
+        theirs, their_works = _trac_ik_stream(peer, start, positions, rotations)
+        for who, stream, spent in ((f'ik_node servo ({", ".join(sorted(said))})', ours, works),
+                                   ('TRAC-IK every tick', theirs, their_works)):
+            judged = _judge(config, exact, stream, positions, rotations, feasible, limits)
+            lines.append(
+                f'| {name} ({100 * feasible.mean():.0f} % feasible) | {who} | '
+                f'{judged["mean position error [mm]"]:.2f} / '
+                f'{judged["p95 position error [mm]"]:.2f} | '
+                f'{judged["mean orientation error [deg]"]:.2f} | '
+                f'{judged["mean jerk [rad/s^3]"]:.3g} | {judged["discontinuities"]} | '
+                f'{judged["acceleration violations"]} | {judged["collisions"]} | '
+                f'{1e6 * spent.mean():.0f} / {1e6 * np.percentile(spent, 99):.0f} |')
+    return '\n'.join(lines)
+
+
+def _node_ticks(rate, seconds=6.0):
+    """Return the node's servo_status values after a figure-eight streamed at 100 Hz."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PoseStamped
+    from ik_node.conversions import status_values
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    process = subprocess.Popen([str(Path(sys.executable).with_name('ik_node')), '--ros-args',
+                                '--params-file', str(EXAMPLES / 'ur5_table.yaml'), '-p',
+                                f'servo_rate:={rate:.1f}'], env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = rclpy.create_node(f'servo_bench_{os.getpid()}_{int(rate)}')
+    statuses = []
+    node.create_subscription(DiagnosticStatus, 'servo_status',
+                             lambda status: statuses.append(status_values(status)), 10)
+    publisher = node.create_publisher(PoseStamped, 'servo_pose', 10)
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    home = forward_kinematics(config.chain, np.array(config.initial_positions))
+    quaternion = matrix_to_quaternion(home[:3, :3])
+    try:
+        deadline = time.monotonic() + 60.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        began = time.monotonic()
+        while time.monotonic() - began < seconds:
+            phase = 2 * np.pi * (time.monotonic() - began) / 3.0
+            message = PoseStamped()
+            message.header.frame_id = 'base_link'
+            point = home[:3, 3] + [0.0, 0.1 * np.sin(phase), 0.05 * np.sin(2 * phase)]
+            message.pose.position.x, message.pose.position.y, message.pose.position.z = point
+            (message.pose.orientation.x, message.pose.orientation.y,
+             message.pose.orientation.z, message.pose.orientation.w) = quaternion
+            publisher.publish(message)
+            rclpy.spin_once(node, timeout_sec=0.01)
+        return statuses[-1] if statuses else {}
+    finally:
+        node.destroy_node()
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+def run(log=print):
+    """Run the servo benchmark; return its Markdown section."""
+    import rclpy
+    sections = [_scene(title, file, wrist, log) for title, file, wrist in SCENES]
+    rclpy.init()
+    try:
+        lines = ['### The node (UR5 on its table, collision checking on, a figure-eight '
+                 'streamed at 100 Hz over DDS for 6 s)', '',
+                 '| servo_rate | ticks on time | p99 tick work [ms] | late ticks |',
+                 '| ---: | ---: | ---: | ---: |']
+        for rate in (250.0, 1000.0):
+            log(f'the node at {rate:g} Hz')
+            values = _node_ticks(rate)
+            lines.append(f'| {rate:g} Hz | {values.get("on_time_share", "-")} | '
+                         f'{values.get("p99_tick_work_ms", "-")} | '
+                         f'{values.get("late_ticks", "-")} |')
+        sections.append('\n'.join(lines))
+    finally:
+        rclpy.try_shutdown()
+    return '\n\n'.join(sections)
