@@ -25,12 +25,26 @@ from bench.collision_bench import ExactCheck, EXAMPLES, ROOT
 from bench.peers import TracIK
 from ik_node.core import forward_kinematics, matrix_to_quaternion, quaternion_to_matrix
 from ik_node.core.rotations import rotation_error
-from ik_node.core.servo import PoseTarget, servo_tick, ServoLimits, ServoState, STATUS_WORDS
+from ik_node.core.servo import (moving_target, PoseTarget, servo_tick, ServoLimits, ServoState,
+                                STATUS_WORDS)
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
 
 RATE = 250.0
 SCENES = (('UR5 on a table', 'ur5_table.yaml', 4), ('Panda before a shelf', 'panda_shelf.yaml', 5))
+#: Where a stream starts: the UR5 at its initial_positions, the Panda at its ready pose
+#: (franka's), free of the shelf in front of it.
+READY = {'panda_hand': [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]}
+
+
+def _turned(rotation, vector):
+    """Return ``rotation`` turned by a rotation vector given in the base frame."""
+    angle = np.linalg.norm(vector)
+    if angle == 0.0:
+        return rotation
+    axis = vector / angle
+    quaternion = [*(np.sin(angle / 2) * axis), np.cos(angle / 2)]
+    return quaternion_to_matrix(quaternion) @ rotation
 
 
 def _axis_turn(angle):
@@ -40,7 +54,7 @@ def _axis_turn(angle):
 def _streams(config, wrist, rng):
     """Return {name: (T, 3) positions, (T, 3, 3) rotations} of target streams at RATE."""
     chain = config.chain
-    start = np.array(config.initial_positions)
+    start = np.array(READY.get(chain.tip_frame, config.initial_positions), dtype=float)
     home = forward_kinematics(chain, start)
     centre, rotation = home[:3, 3], home[:3, :3]
     streams = {}
@@ -71,9 +85,10 @@ def _streams(config, wrist, rng):
     singular[wrist] = 0.0
     through = forward_kinematics(chain, singular)
     line = np.linspace(0.0, 1.0, int(3 * RATE))[:, None]
+    turn = rotation_error(rotation, through[:3, :3])  # the turn between, in the base frame
     streams['through a wrist singularity, 3 s'] = (
         centre + line * (through[:3, 3] - centre),
-        np.array([through[:3, :3] if s > 0.5 else rotation for s in line[:, 0]]))
+        np.array([_turned(rotation, share * turn) for share in line[:, 0]]))
     # Into the obstacle: 15 cm down from the start, held there.
     down = centre + line * [0.0, 0.0, -0.6]
     streams['into the obstacle, 3 s'] = (down, np.repeat(rotation[None], len(down), axis=0))
@@ -92,7 +107,7 @@ def _feasible(config, positions, rotations, limits):
     fast = np.convolve(speed > limits.linear_speed * 1.01, np.ones(int(2 * RATE)),
                        mode='full')[:len(speed)] > 0
     feasible = np.zeros(len(positions), dtype=bool)
-    seed = np.array(config.initial_positions)
+    seed = np.array(READY.get(config.chain.tip_frame, config.initial_positions), dtype=float)
     for index in range(0, len(positions), 10):
         result = solver.solve(positions[index], matrix_to_quaternion(rotations[index]), seed)
         ok = result.converged
@@ -103,19 +118,20 @@ def _feasible(config, positions, rotations, limits):
 
 
 def _judge(config, exact, joint_stream, positions, rotations, feasible, limits):
+    """Judge a stream of the start then one state a tick against the targets."""
     chain = config.chain
-    tool = forward_kinematics(chain, joint_stream)
+    tool = forward_kinematics(chain, joint_stream[1:])
     position_error = np.linalg.norm(tool[:, :3, 3] - positions, axis=1)
     orientation_error = np.linalg.norm(rotation_error(tool[:, :3, :3], rotations), axis=1)
-    step = np.diff(joint_stream, axis=0, prepend=joint_stream[:1])
-    velocity = step * RATE
+    # From rest at the start: velocities a tick, then their changes.
+    velocity = np.vstack([np.zeros(chain.dof), np.diff(joint_stream, axis=0) * RATE])
     acceleration = np.diff(velocity, axis=0) * RATE
     jerk = np.diff(acceleration, axis=0) * RATE
     discontinuities = int(np.sum(np.any(np.abs(velocity) > limits.velocity * (1 + 1e-6) + 1e-9,
                                         axis=1)))
     acceleration_violations = int(np.sum(np.any(
         np.abs(acceleration) > limits.acceleration * (1 + 1e-6) + 1e-6, axis=1)))
-    collisions = int(sum(exact.collides(q) for q in joint_stream))
+    collisions = int(sum(exact.collides(q) for q in joint_stream[1:]))
     chosen = feasible if np.any(feasible) else np.zeros(len(feasible), dtype=bool)
     return {
         'mean position error [mm]': 1e3 * position_error[chosen].mean() if chosen.any()
@@ -134,13 +150,18 @@ def _judge(config, exact, joint_stream, positions, rotations, feasible, limits):
 def _servo_stream(config, start, positions, rotations, limits):
     state = ServoState(start.copy(), np.zeros(config.chain.dof))
     states, works, statuses = [], [], set()
+    previous = None
     for position, rotation in zip(positions, rotations):
         began = time.perf_counter()
-        state, status = servo_tick(config.solver, state, PoseTarget(position, rotation), limits)
+        # As the node does: the stream's velocity from the last target, fed forward.
+        target = moving_target(previous, PoseTarget(position, rotation), 1.0 / RATE, limits)
+        previous = target
+        state, status = servo_tick(config.solver, state, target, limits)
         works.append(time.perf_counter() - began)
         states.append(state.positions)
         statuses.add(STATUS_WORDS[status])
-    return np.array(states), np.array(works), statuses
+    # The start first: the first tick's step is judged as every other.
+    return np.vstack([start, states]), np.array(works), statuses
 
 
 def _trac_ik_stream(peer, start, positions, rotations):
@@ -152,7 +173,7 @@ def _trac_ik_stream(peer, start, positions, rotations):
         if solved is not None:
             answer = np.asarray(solved, dtype=float)
         states.append(answer.copy())
-    return np.array(states), np.array(works)
+    return np.vstack([start, states]), np.array(works)
 
 
 def _scene(title, file, wrist, log):

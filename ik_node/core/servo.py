@@ -32,7 +32,7 @@ from ik_node.core.kinematics import kinematics
 from ik_node.core.rotations import rotation_error
 import numpy as np
 
-__all__ = ['JointJog', 'PoseTarget', 'servo_tick', 'ServoLimits', 'ServoState', 'STATUS_WORDS',
+__all__ = ['JointJog', 'moving_target', 'PoseTarget', 'servo_tick', 'ServoLimits', 'ServoState', 'STATUS_WORDS',
            'Twist']
 
 OK, DECELERATING_FOR_SINGULARITY, HALTED_FOR_SINGULARITY = 0, 1, 2
@@ -52,9 +52,10 @@ _DAMPING_ZONE = 0.04
 _MAX_DAMPING = 0.04
 #: Bisections of the collision look-ahead for its free share.
 _LOOKAHEAD_STEPS = 5
-#: Below this tool speed along a pose target's error [m/s or rad/s] the target is
-#: approached no further: ``unreachable``.
-_STUCK_SPEED = 1e-4
+#: A pose target farther than this [m, or rad] with the arm at rest below this joint
+#: speed [rad/s or m/s] is approached no further: ``unreachable``.
+_FAR = 1e-3
+_STUCK_SPEED = 1e-3
 
 
 @dataclass(frozen=True)
@@ -67,10 +68,18 @@ class ServoState:
 
 @dataclass(frozen=True)
 class PoseTarget:
-    """The tool's target: (3,) position [m] and (3, 3) rotation, in the base frame."""
+    """
+    The tool's target, in the base frame.
+
+    :param position: (3,) [m]
+    :param rotation: (3, 3)
+    :param velocity: (6,) how the target moves (linear [m/s], angular [rad/s]), fed forward
+        so that a moving target is followed, not trailed; None: it stands still
+    """
 
     position: np.ndarray
     rotation: np.ndarray
+    velocity: np.ndarray = None
 
 
 @dataclass(frozen=True)
@@ -142,6 +151,26 @@ class ServoLimits:
                    position_tolerance, orientation_tolerance)
 
 
+def moving_target(previous, target, seconds, limits):
+    """
+    Return ``target`` with the velocity its change from ``previous`` shows (fed forward).
+
+    A change faster than twice the tool's speed limits is a jump, not a motion: the target
+    is taken as standing still (approached, not chased).
+
+    :param previous: the ``PoseTarget`` before, or None
+    :param seconds: the time between the two [s]
+    """
+    if previous is None or not seconds > 0.0:
+        return target
+    linear = (target.position - previous.position) / seconds
+    angular = rotation_error(previous.rotation, target.rotation) / seconds
+    if np.linalg.norm(linear) > 2.0 * limits.linear_speed or \
+            np.linalg.norm(angular) > 2.0 * limits.angular_speed:
+        return target
+    return PoseTarget(target.position, target.rotation, np.concatenate([linear, angular]))
+
+
 def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     """
     Return the next commanded state and its status code.
@@ -165,29 +194,35 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     elif isinstance(command, JointJog):
         desired = np.nan_to_num(np.asarray(command.velocities, dtype=float))
     else:
+        inverse, condition = _damped_inverse(jacobian)
         if isinstance(command, PoseTarget):
-            twist = _pose_twist(tool, command, limits)
-            reached_for = twist
+            closing = _pose_twist(tool, command, limits)
+            reached_for = closing
+            moving = np.zeros(6) if command.velocity is None else command.velocity
+            desired = inverse @ _capped_twist(moving + closing, limits)[rows]
+            # No faster than each joint can brake from before the Newton step's end (plus
+            # what the target's own motion asks): a far target is approached at full
+            # speed and reached without overshoot, a moving one followed.
+            to_go = np.abs(inverse @ (closing[rows] / POSE_GAIN))
+            desired = _capped(desired, np.maximum(_braking_speed(to_go, limits) +
+                                                  np.abs(inverse @ moving[rows]), 1e-12))
         else:
-            twist = np.concatenate([command.linear, command.angular])
-        inverse = _damped_inverse(jacobian)
-        desired = inverse @ _capped_twist(twist, limits)[rows]
-        if reached_for is not None:
-            # No faster than each joint can brake from before the Newton step's end: a
-            # far target is approached at full speed and reached without overshoot.
-            to_go = np.abs(inverse @ (twist[rows] / POSE_GAIN))
-            desired = _capped(desired, np.maximum(_braking_speed(to_go, limits), 1e-12))
-        scale, singular = _singularity_scale(chain, rows, q, jacobian, desired, limits)
+            desired = inverse @ _capped_twist(np.concatenate([command.linear,
+                                                              command.angular]), limits)[rows]
+        scale, singular = _singularity_scale(chain, rows, q, condition, desired, limits)
         desired *= scale
         status = singular or status
     desired = _capped(desired, limits.velocity)
-    desired, bound = _within_bounds(q, desired, limits)
-    if bound and status == OK:
+    # How fast each joint may move towards each bound and still stop before it.
+    up = _braking_speed(np.maximum(limits.upper - q, 0.0), limits)
+    down = _braking_speed(np.maximum(q - limits.lower, 0.0), limits)
+    cut = np.clip(desired, -down, up)
+    if np.any(np.abs(cut - desired) > 1e-12) and status == OK:
         status = JOINT_BOUND
     change = limits.acceleration * limits.period
-    velocity = _accelerated(v, desired, change)
+    velocity = _accelerated(v, cut, change)
     velocity, blocked = _collision_scale(solver, q, velocity, limits)
-    velocity = _braked(q, v, _accelerated(v, velocity, change), limits)
+    velocity = _braked(v, _accelerated(v, velocity, change), up, down, change)
     if blocked is not None:
         status = blocked
     # A state that starts beyond a bound (a measured seed) moves back, never jumps in.
@@ -196,9 +231,10 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     if not _free(solver, positions):
         return ServoState(q.copy(), np.zeros(chain.dof)), HALTED_FOR_COLLISION
     velocity = (positions - q) / limits.period
-    if reached_for is not None and status == OK and np.any(reached_for) and \
-            np.dot(jacobian @ velocity, reached_for[rows]) < _STUCK_SPEED * \
-            np.linalg.norm(reached_for[rows]):
+    # Stopped short of a pose target it is still far from: as near as it can be.
+    if reached_for is not None and status == OK and \
+            np.linalg.norm(reached_for[rows]) > POSE_GAIN * _FAR and \
+            np.linalg.norm(velocity) < _STUCK_SPEED:
         status = UNREACHABLE
     return ServoState(positions, velocity), status
 
@@ -229,12 +265,18 @@ def _capped_twist(twist, limits):
 
 
 def _damped_inverse(jacobian):
-    """Return J^T (J J^T + lambda^2 I)^-1, lambda rising as the smallest singular value falls."""
-    smallest = np.linalg.svd(jacobian, compute_uv=False)[-1]
+    """
+    Return J^T (J J^T + lambda^2 I)^-1 and J's condition number.
+
+    lambda rises from zero as the smallest singular value falls below ``_DAMPING_ZONE``.
+    """
+    values = np.linalg.svd(jacobian, compute_uv=False)
+    smallest = values[-1]
     damping = 0.0 if smallest >= _DAMPING_ZONE else \
         (1.0 - (smallest / _DAMPING_ZONE) ** 2) * _MAX_DAMPING ** 2
     gram = jacobian @ jacobian.T + damping * np.eye(len(jacobian))
-    return jacobian.T @ np.linalg.inv(gram)
+    condition = np.inf if smallest <= 0.0 else values[0] / smallest
+    return jacobian.T @ np.linalg.inv(gram), condition
 
 
 def _condition(jacobian):
@@ -242,14 +284,13 @@ def _condition(jacobian):
     return np.inf if values[-1] <= 0.0 else values[0] / values[-1]
 
 
-def _singularity_scale(chain, rows, q, jacobian, desired, limits):
+def _singularity_scale(chain, rows, q, now, desired, limits):
     """
     Return (speed scale, status or None) for a step towards or away from a singularity.
 
-    Only a step that raises the condition number is slowed: from ``singularity_slowdown``
-    down to zero at ``singularity_halt``.
+    Only a step that raises the condition number (``now``: the present one) is slowed:
+    from ``singularity_slowdown`` down to zero at ``singularity_halt``.
     """
-    now = _condition(jacobian)
     if now <= limits.singularity_slowdown or not np.any(desired):
         return 1.0, None
     ahead = _condition(kinematics(chain, q + desired * limits.period)[1][rows])
@@ -268,34 +309,19 @@ def _capped(velocity, limits):
     return velocity / ratio if ratio > 1.0 else velocity
 
 
-def _within_bounds(q, velocity, limits):
-    """
-    Cut each joint's outward speed to what it can brake from before its bound.
-
-    A joint may move outward no faster than it can stop from before its bound, at the
-    acceleration limit (``_braking_speed``). :return: (velocity, True when a joint was cut)
-    """
-    room_up = np.maximum(limits.upper - q, 0.0)
-    room_down = np.maximum(q - limits.lower, 0.0)
-    cut = np.clip(velocity, -_braking_speed(room_down, limits), _braking_speed(room_up, limits))
-    return cut, bool(np.any(np.abs(cut - velocity) > 1e-12))
-
-
-def _braked(q, previous, velocity, limits):
+def _braked(previous, velocity, up, down, change):
     """
     Keep each joint on its braking curve after the whole velocity's acceleration limit.
 
-    Scaling the whole change keeps its direction, and so can leave one joint decelerating
-    less than its bound asks; that joint alone then brakes as hard as the limit allows,
-    which always suffices from a state on the curve (each tick's curve speed is at least
-    the last one's less a tick's deceleration).
+    A joint may move towards a bound no faster than it can stop from before it, at the
+    acceleration limit (``up``, ``down``: ``_braking_speed``). Scaling the whole change
+    keeps its direction, and so can leave one joint decelerating less than its bound asks;
+    that joint alone then brakes as hard as the limit allows (``change`` a tick), which
+    always suffices from a state on the curve (each tick's curve speed is at least the
+    last one's less a tick's deceleration).
     """
-    change = limits.acceleration * limits.period
-    up = np.maximum(_braking_speed(np.maximum(limits.upper - q, 0.0), limits),
-                    previous - change)
-    down = np.maximum(_braking_speed(np.maximum(q - limits.lower, 0.0), limits),
-                      -previous - change)
-    return np.clip(velocity, -down, up)
+    return np.clip(velocity, -np.maximum(down, -previous - change),
+                   np.maximum(up, previous - change))
 
 
 def _braking_speed(room, limits):

@@ -21,8 +21,8 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from ik_node.conversions import diagnostic_status
 from ik_node.core import forward_kinematics, quaternion_to_matrix
 from ik_node.core.limits import shorten_text
-from ik_node.core.servo import (JointJog, PAUSED, PoseTarget, servo_tick, ServoLimits,
-                                ServoState, STALE_COMMAND, STATUS_WORDS, Twist)
+from ik_node.core.servo import (JointJog, moving_target, PAUSED, PoseTarget, servo_tick,
+                                ServoLimits, ServoState, STALE_COMMAND, STATUS_WORDS, Twist)
 import numpy as np
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -119,7 +119,15 @@ class ServoRoom:
         if not np.any(quaternion):
             self._refuse('quaternion', 'servo_pose has a zero quaternion')
             return
-        self._take('pose', PoseTarget(point, quaternion_to_matrix(quaternion)))
+        target = PoseTarget(point, quaternion_to_matrix(quaternion))
+        # A stream of poses moves: its velocity, from the last pose, is fed forward.
+        with self._lock:
+            before = self._command
+        if before is not None and before[0] == 'pose' and self._limits is not None and \
+                time.monotonic() - before[2] <= config.values['servo_command_timeout']:
+            target = moving_target(before[1], target, time.monotonic() - before[2],
+                                   self._limits)
+        self._take('pose', target)
 
     def _on_twist(self, message):
         config = self._robot.config
