@@ -32,8 +32,8 @@ from ik_node.core.kinematics import kinematics
 from ik_node.core.rotations import rotation_error
 import numpy as np
 
-__all__ = ['JointJog', 'moving_target', 'PoseTarget', 'servo_tick', 'ServoLimits', 'ServoState', 'STATUS_WORDS',
-           'Twist']
+__all__ = ['JointJog', 'moving_target', 'PoseTarget', 'servo_tick', 'ServoLimits', 'ServoState',
+           'STATUS_WORDS', 'Twist']
 
 OK, DECELERATING_FOR_SINGULARITY, HALTED_FOR_SINGULARITY = 0, 1, 2
 DECELERATING_FOR_COLLISION, HALTED_FOR_COLLISION, JOINT_BOUND = 3, 4, 5
