@@ -52,16 +52,17 @@ class DevelopAndCompile(develop):
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test', 'bench', 'bench.*']),
     # The sphere fits of the shipped robots (ik_node/core/spheres.py, SHIPPED_FITS).
     package_data={'ik_node.core': ['fits/*.npy']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
-        (f'share/{PACKAGE}', ['package.xml', 'README.md']),
+        (f'share/{PACKAGE}', ['package.xml', 'README.md', 'CHANGELOG.rst']),
         (f'share/{PACKAGE}/msg_examples', sorted(glob('msg_examples/*'))),
         # The Fast DDS profile for large clouds (dds/large_data.xml says why).
         (f'share/{PACKAGE}/dds', ['dds/large_data.xml']),
+        (f'share/{PACKAGE}/docs', sorted(glob('docs/*.md'))),
         (f'share/{PACKAGE}/robots', sorted(glob('robots/*.*'))),
         (f'share/{PACKAGE}/robots/meshes/panda', sorted(glob('robots/meshes/panda/*'))),
         (f'share/{PACKAGE}/robots/meshes/ur5', sorted(glob('robots/meshes/ur5/*'))),

@@ -89,9 +89,12 @@ def _streams(config, wrist, rng):
     streams['through a wrist singularity, 3 s'] = (
         centre + line * (through[:3, 3] - centre),
         np.array([_turned(rotation, share * turn) for share in line[:, 0]]))
-    # Into the obstacle: 15 cm down from the start, held there.
-    down = centre + line * [0.0, 0.0, -0.6]
-    streams['into the obstacle, 3 s'] = (down, np.repeat(rotation[None], len(down), axis=0))
+    # Into the obstacle: 60 cm towards the nearest one's centre.
+    nearest = min(config.solver.world.obstacles,
+                  key=lambda item: np.linalg.norm(item.pose[:3, 3] - centre))
+    heading = nearest.pose[:3, 3] - centre
+    into = centre + line * 0.6 * heading / np.linalg.norm(heading)
+    streams['into the obstacle, 3 s'] = (into, np.repeat(rotation[None], len(into), axis=0))
     # A 30 cm jump after half a second, then held for 2.5 s.
     jump = np.repeat(centre[None], int(3 * RATE), axis=0)
     jump[int(0.5 * RATE):] += [0.0, 0.3, 0.0]

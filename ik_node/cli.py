@@ -47,7 +47,9 @@ def _blocks_at_once():
 def _parser():
     parser = argparse.ArgumentParser(
         prog='python -m ik_node',
-        description='Newton IK for serial chains: solve goals offline, without ROS.')
+        description='Newton IK for serial chains: solve goals offline, without ROS.',
+        epilog="Each command takes the node's parameter file (--params). Documentation: "
+               'docs/library.md; every parameter: docs/parameters.md.')
     commands = parser.add_subparsers(dest='command', required=True)
     solve = commands.add_parser('solve', help='solve a CSV file of goals')
     solve.add_argument('--params', required=True, type=Path,

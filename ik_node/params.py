@@ -28,6 +28,7 @@ from ik_node.obstacles import read_obstacle_file
 import numpy as np
 
 __all__ = ['build_config', 'Config', 'coupled_parameters', 'defaults', 'markdown_table',
+           'PARAMETER_SECTIONS', 'parameters_page',
            'ParameterError', 'PARAMETERS', 'ParameterSpec', 'read_parameter_file',
            'resolve_path', 'SEED_POLICIES']
 
@@ -628,14 +629,41 @@ def read_parameter_file(path, node_name='ik_node'):
     return values
 
 
-def markdown_table():
-    """Return the parameter table as Markdown, as the README shows it."""
+#: The sections of docs/parameters.md in order: a title, and the first parameter of each
+#: (the table runs in topic order: each section holds the parameters up to the next).
+PARAMETER_SECTIONS = (('The chain', 'link_lengths'), ('The solver', 'method'),
+                      ('Seeds and answers', 'prefer'), ('Cartesian paths', 'path_max_step'),
+                      ('Collision checking', 'collision_check'),
+                      ('Point clouds', 'collision_cloud_file'), ('Servo', 'servo_rate'),
+                      ('Markers', 'publish_collision_spheres'))
+
+
+def parameters_page():
+    """Return docs/parameters.md: every parameter of ``PARAMETERS``, in sections by topic."""
+    names = [spec.name for spec in PARAMETERS]
+    starts = [names.index(first) for _, first in PARAMETER_SECTIONS] + [len(names)]
+    parts = ['# Parameters', '',
+             'Rendered from `ik_node.params.PARAMETERS` (`parameters_page()`); a '
+             'test keeps this page equal to it. Every parameter can be set at start-up (`-p`, '
+             '`--params-file`) and changed at runtime (`ros2 param set`); a change is built '
+             'and checked whole, and refused with a reason when it does not make a usable '
+             'robot model. Double parameters take doubles (`1.0`, not `1`). The offline '
+             'commands read the same names from the same file; those marked *node* only the '
+             'node reads.']
+    for (title, _), start, stop in zip(PARAMETER_SECTIONS, starts, starts[1:]):
+        parts += ['', f'## {title}', '', markdown_table(PARAMETERS[start:stop])]
+    return '\n'.join(parts) + '\n'
+
+
+def markdown_table(specs=PARAMETERS):
+    """Return a Markdown table of parameters (name, type, default, unit, range, meaning)."""
     lines = ['| parameter | type | default | unit | range | meaning |',
              '| --- | --- | --- | --- | --- | --- |']
-    for spec in PARAMETERS:
+    for spec in specs:
         default = 'true' if spec.default is True else 'false' if spec.default is False else (
             f'`{spec.default!r}`' if spec.default not in ('', []) else '(empty)')
         span = '' if spec.minimum is None else f'{spec.minimum:g} .. {spec.maximum:g}'
         lines.append(f'| `{spec.name}` | {spec.kind.replace("_", " ")} | {default} | '
-                     f'{spec.unit} | {span} | {spec.description} |')
+                     f'{spec.unit} | {span} | {spec.description}'
+                     f'{" *node*" if spec.node_only else ""} |')
     return '\n'.join(lines)

@@ -1,14 +1,12 @@
-"""The parameter table and the config builder: defaults, types, files, the README."""
+"""The parameter table and the config builder: defaults, types, files."""
 
 from pathlib import Path
 
 from conftest import EXAMPLES, PANDA_URDF
 from ik_node.core import ChainError, SettingsError, URDFError
-from ik_node.params import (build_config, defaults, markdown_table, ParameterError,
-                            PARAMETERS, read_parameter_file, resolve_path)
+from ik_node.params import (build_config, defaults, ParameterError, PARAMETERS,
+                            read_parameter_file, resolve_path)
 import pytest
-
-README = Path(__file__).resolve().parent.parent / 'README.md'
 
 
 def test_defaults_build_the_lectures_planar_three_link_chain():
@@ -27,10 +25,6 @@ def test_every_parameter_is_documented_with_a_description_and_typed_default():
             assert isinstance(spec.default, float), spec.name
         if spec.minimum is not None:
             assert spec.minimum <= spec.default <= spec.maximum, spec.name
-
-
-def test_readme_table_is_the_table_of_the_code():
-    assert markdown_table() in README.read_text()
 
 
 @pytest.mark.parametrize('name', sorted(

@@ -38,10 +38,25 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-__all__ = ['COMPILE_SECONDS', 'DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS',
+__all__ = ['COMPILE_SECONDS', 'DIAGNOSTICS_PERIOD', 'IKNode', 'INLINE_SECONDS', 'USAGE',
            'JOINT_STATE_MAX_AGE', 'main', 'PATH_QUEUE_DEPTH', 'QUEUE_DEPTH',
            'spin_until_shutdown', 'topic_qos']
 
+#: What ``ik_node --help`` prints.
+USAGE = """usage: ros2 run ik_node ik_node [--ros-args -p NAME:=VALUE ... --params-file FILE]
+
+Serve Newton IK for one serial arm over ROS 2: goals (goal, goal_pose), Cartesian paths
+(goal_path), servo streams (servo_pose, servo_twist, servo_joint_jog), obstacles
+(collision_objects) and camera clouds (collision_cloud) in; solution, trajectory,
+servo_command, status and /diagnostics out. With no arguments: a planar chain of three
+1 m links.
+
+  --ros-args -p urdf_file:=arm.urdf -p base_link:=base -p tip_link:=tool0
+  --ros-args --params-file share/ik_node/msg_examples/panda.yaml
+
+Every parameter, with its unit and range: docs/parameters.md (or ros2 param describe).
+Large camera clouds: FASTRTPS_DEFAULT_PROFILES_FILE=share/ik_node/dds/large_data.xml.
+Documentation: README.md and docs/ in the package's share folder."""
 #: What a first compile of the kernels takes on a 2-core machine, in [s], for the log.
 COMPILE_SECONDS = 40
 
@@ -92,6 +107,12 @@ def main(args=None):
     :param args: command-line arguments for rclpy; default ``sys.argv``
     :return: 0 after a clean shutdown, 1 when the parameters describe no usable chain
     """
+    import sys
+    arguments = sys.argv[1:] if args is None else list(args)
+    own = arguments[:arguments.index('--ros-args')] if '--ros-args' in arguments else arguments
+    if '-h' in own or '--help' in own:
+        print(USAGE)
+        return 0
     rclpy.init(args=args)
     try:
         node = IKNode()
