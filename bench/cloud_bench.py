@@ -229,6 +229,9 @@ def _stream(rounds=2, goals_per_round=200):
     """Return the node's goal latency with and without a 30 Hz stream of big clouds."""
     import rclpy
     from ik_node.client import IKClient
+    # Every process of the stream takes the large-data DDS profile, as docs/clouds.md
+    # tells a robot to: without it, few 4.8 MB clouds arrive at all.
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(ROOT / 'dds' / 'large_data.xml')
     rclpy.init()
     node = rclpy.create_node(f'cloud_bench_{os.getpid()}')
     env = dict(os.environ, PYTHONPATH=str(ROOT))

@@ -4,7 +4,7 @@ from conftest import EXAMPLES, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from ik_node.conversions import status_values
-from ik_node.core import forward_kinematics, matrix_to_quaternion
+from ik_node.core import forward_kinematics, kinematics, matrix_to_quaternion
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -137,3 +137,35 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     code, output = process.stop()
     for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint'):
         assert words in output, output[-2000:]
+
+
+def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
+    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5_table.yaml'))
+    servo = _Servo(ros_node)
+
+    def twist(z):
+        message = TwistStamped()
+        message.header.frame_id = 'base_link'
+        message.twist.linear.z = z
+        return lambda: servo.twist.publish(message)
+    # Down into the table: slowed to rest before it, never into it.
+    servo.stream(4.0, twist(-0.2))
+    down = list(servo.states)
+    truth = config.solver
+    assert all(truth.exactly_free(np.array(state.position)) for state in down[::5] + down[-5:])
+    assert np.linalg.norm(down[-1].velocity) < 1e-3
+    said = {status['status'] for status in servo.statuses}
+    assert said & {'decelerating_for_collision', 'halted_for_collision'}, said
+    # Up and away: from rest at the acceleration limit, no collision slowdown on the way.
+    first, statuses = len(servo.states), len(servo.statuses)
+    servo.stream(1.0, twist(0.2))
+    up = servo.states[first:]
+    assert not {status['status'] for status in servo.statuses[statuses:]} & {
+        'decelerating_for_collision', 'halted_for_collision'}
+    # The tool's commanded speed (the Jacobian times the commanded joint velocities).
+    tool_speeds = [np.linalg.norm(kinematics(config.chain, np.array(state.position))[1][:3] @
+                                  np.array(state.velocity)) for state in up]
+    assert max(tool_speeds) > 0.19  # the commanded 0.2 m/s reached, not cut near the table
+    _within_limits(servo.states, config)
+    assert process.alive()
