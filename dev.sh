@@ -8,6 +8,7 @@
 #   bash dev.sh solve --params P --goals G   offline solve, no ROS
 #   bash dev.sh path --params P --waypoints W   offline Cartesian path, no ROS
 #   bash dev.sh reach --params P --out MAP.h5   reachability map, no ROS (HDF5, --plot PNG)
+#   bash dev.sh place --params P --targets T.csv --out PLACES.csv   where to stand the robot
 #   bash dev.sh test [pytest args]      run every test: core, node over DDS, lint, colcon
 #   bash dev.sh bench                   run the benchmarks, rewrite bench/RESULTS.md
 #   bash dev.sh fits                    refit the shipped robots' spheres (after the fit changes)
@@ -63,7 +64,7 @@ case "$command" in
         setup run
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-0}"
         exec "$VENV/bin/ik_request" "$@" ;;
-    solve|path|reach)
+    solve|path|reach|place)
         setup run
         exec "$VENV/bin/python" -m ik_node "$command" "$@" ;;
     test)
@@ -91,5 +92,5 @@ PYTHON
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
         exec "$VENV/bin/python" -m bench "$@" ;;
     *)
-        echo "usage: bash dev.sh {node|request|solve|path|reach|test|bench|fits} [args]" >&2; exit 2 ;;
+        echo "usage: bash dev.sh {node|request|solve|path|reach|place|test|bench|fits} [args]" >&2; exit 2 ;;
 esac

@@ -89,6 +89,7 @@ _BENCHMARKS = (
      lambda a: f'; {a.robot_goals} goals per robot, no SRDF'),
     ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),
     ('servo', 'Servo', lambda module, a: module.run(), lambda a: ''),
+    ('place', 'Base placement', lambda module, a: module.run(), lambda a: ''),
     ('startup', 'Start-up', lambda module, a: module.run(), lambda a: ''),
     ('node', 'Node', lambda module, a: module.run(a.seconds), lambda a: ''),
     ('reach', 'Reachability maps', lambda module, a: module.run(), lambda a: ''),

@@ -27,6 +27,7 @@ from ik_node.files import (CommandError, decimal_column, format_rows, number_blo
                            POSE_HEADER as _POSE_HEADER, POSITION_HEADERS as _POSITION_HEADERS,
                            read_waypoints)
 from ik_node.params import build_config, read_parameter_file
+from ik_node.placing import add_place_parser, run_place
 import numba
 import numpy as np
 
@@ -51,6 +52,7 @@ def _parser():
         epilog="Each command takes the node's parameter file (--params). Documentation: "
                'docs/library.md; every parameter: docs/parameters.md.')
     commands = parser.add_subparsers(dest='command', required=True)
+    add_place_parser(commands)
     solve = commands.add_parser('solve', help='solve a CSV file of goals')
     solve.add_argument('--params', required=True, type=Path,
                        help='ROS 2 parameter file (ik_node: ros__parameters: ...)')
@@ -184,6 +186,8 @@ def main(argv=None):
             return _reach(arguments)
         if arguments.command == 'srdf':
             return _srdf(arguments)
+        if arguments.command == 'place':
+            return run_place(arguments)
         if arguments.command == 'markers':
             from ik_node.reach_markers import main as markers_main
             return markers_main([str(arguments.map)])
