@@ -10,6 +10,7 @@ RViz arrows in a MarkerArray YAML file that ``ros2 topic pub`` takes.
 
 import csv
 import math
+import os
 from pathlib import Path
 import sys
 
@@ -49,6 +50,9 @@ def add_place_parser(commands):
     place.add_argument('--yaw-steps', type=int, default=36, help='yaws tried (default 36)')
     place.add_argument('--height', type=float, nargs=2, metavar=('ZMIN', 'ZMAX'),
                        default=(0.0, 0.0), help='base heights [m], for a lift or a torso')
+    place.add_argument('--scheduler', default=os.environ.get('DASK_SCHEDULER_ADDRESS'),
+                       help='Dask scheduler address (default $DASK_SCHEDULER_ADDRESS): build '
+                            "the robot's map on the cluster's workers (the same map)")
 
 
 def run_place(arguments):
@@ -59,7 +63,8 @@ def run_place(arguments):
         raise CommandError('place is for spatial chains; this chain is planar')
     targets = read_targets(arguments.targets)
     result = place_base(config.solver, targets, arguments.region, arguments.resolution,
-                        arguments.yaw_steps, arguments.height)
+                        arguments.yaw_steps, arguments.height,
+                        chunks=_cluster_chunks(arguments.scheduler))
     if not result.places:
         raise CommandError('no candidate place was free of the obstacles: widen --region')
     _write_places(arguments.out, result.places)
@@ -77,6 +82,25 @@ def run_place(arguments):
           f'ranked in {result.seconds[1]:.1f} s, verified in {result.seconds[2]:.1f} s',
           file=sys.stderr)
     return 0 if best.share == 1.0 else 1
+
+
+def _cluster_chunks(scheduler):
+    """Return how the map's chunks are solved: on the named Dask cluster, or None (here)."""
+    if not scheduler:
+        return None
+
+    def on_the_cluster(solver, plan):
+        from ik_node.cluster import Cluster, connect
+        client = connect(scheduler)
+        try:
+            cluster = Cluster(client, solver)
+            futures = [(index, cluster.solve_chunk(plan, index))
+                       for index in range(plan.chunk_count)]
+            for index, future in futures:
+                yield index, future.result()
+        finally:
+            client.close()
+    return on_the_cluster
 
 
 def read_targets(path):

@@ -146,3 +146,16 @@ def test_a_worker_without_ik_node_is_a_clear_error_not_a_hang(tmp_path):
     assert len(lines) == 1 and 'cannot import ik_node' in lines[0], done.stderr
     assert 'install ik_node on every worker' in lines[0]
     assert not (tmp_path / 'm.h5').exists()
+
+
+def test_a_placement_map_on_the_cluster_equals_the_local_one(cluster, tmp_path):
+    from ik_node.core.place import reach_table
+    from ik_node.params import build_config, read_parameter_file
+    from ik_node.placing import _cluster_chunks
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5.yaml'), base_dir=EXAMPLES)
+    _, local, _ = reach_table(config.solver, tmp_path / 'local', resolution=0.25,
+                              orientations=6)
+    _, remote, cached = reach_table(config.solver, tmp_path / 'remote', resolution=0.25,
+                                    orientations=6,
+                                    chunks=_cluster_chunks(cluster.scheduler_address))
+    assert not cached and local.any() and np.array_equal(local, remote)

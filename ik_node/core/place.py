@@ -83,12 +83,17 @@ class PlaceResult:
 
 
 def reach_table(solver, cache_dir=None, resolution=MAP_RESOLUTION,
-                orientations=MAP_ORIENTATIONS):
+                orientations=MAP_ORIENTATIONS, chunks=None):
     """
     Return the robot's map as (plan, (X, Y, Z, N) bool reached), built once and cached.
 
     The map is solved without obstacles (they move with every place): the arm's own
-    reach and self-collisions only. :return: (plan, reached, True when read from cache)
+    reach and self-collisions only.
+
+    :param chunks: a function (map solver, plan) -> an iterable of (chunk index, reached)
+        that solves the map's chunks elsewhere (this machine's threads, a Dask cluster:
+        the same answers, ``reach.solve_chunk``'s); None: here, one after another
+    :return: (plan, reached, True when read from cache)
     """
     unworldly = type(solver)(solver.chain, solver.settings, solver.collision, None)
     plan = plan_map(solver.chain, resolution, orientations)
@@ -108,8 +113,10 @@ def reach_table(solver, cache_dir=None, resolution=MAP_RESOLUTION,
             pass
     mapper = map_solver(unworldly, MAP_RESTARTS)
     dense = np.zeros((*plan.shape, len(plan.orientations)), dtype=bool)
-    for index in range(plan.chunk_count):
-        reached = solve_chunk(mapper, plan, index).reshape(-1, len(plan.orientations))
+    solved = chunks(mapper, plan) if chunks is not None else \
+        ((index, solve_chunk(mapper, plan, index)) for index in range(plan.chunk_count))
+    for index, reached in solved:
+        reached = np.asarray(reached).reshape(-1, len(plan.orientations))
         ix, iy, iz = plan.voxel_indices(*plan.chunk_range(index)).T
         dense[ix, iy, iz] = reached
     try:
@@ -123,7 +130,7 @@ def reach_table(solver, cache_dir=None, resolution=MAP_RESOLUTION,
 
 
 def place_base(solver, targets, region=None, resolution=0.05, yaw_steps=36, height=(0.0, 0.0),
-               cache_dir=None, time_limit=60.0):
+               cache_dir=None, time_limit=60.0, chunks=None):
     """
     Find where to stand the robot so that it reaches the most targets; verify it.
 
@@ -136,6 +143,7 @@ def place_base(solver, targets, region=None, resolution=0.05, yaw_steps=36, heig
     :param yaw_steps: yaws tried, evenly over a turn
     :param height: (zmin, zmax) of the base [m] (a lift or a torso); one height when equal
     :param time_limit: seconds of verification at most, after the map and the ranking
+    :param chunks: where the map's chunks are solved when it is built (``reach_table``)
     :return: ``PlaceResult``
     :raises MapError: no targets, a target not finite or a zero quaternion, a region of
         no area, a resolution or yaw count out of range, too many candidates
@@ -175,7 +183,7 @@ def place_base(solver, targets, region=None, resolution=0.05, yaw_steps=36, heig
                        f'the limit is {MAX_CANDIDATES:,}: choose a smaller region or a '
                        f'coarser --resolution or fewer --yaw-steps')
     began = time.perf_counter()
-    plan, reached, cached = reach_table(solver, cache_dir)
+    plan, reached, cached = reach_table(solver, cache_dir, chunks=chunks)
     mapped = time.perf_counter()
     rotations = quaternion_to_matrix(poses[:, 3:] / norms[:, None])
     yaws = np.arange(int(yaw_steps)) * 2.0 * np.pi / int(yaw_steps)
