@@ -39,7 +39,7 @@ def test_the_front_page_is_short_and_links_every_page():
     for name in pages:
         assert f'(docs/{name})' in text, name
     for page in _pages():
-        for target in re.findall(r'\]\(((?:docs/|\.\./)?[\w./-]+\.(?:md|rst|xml))(?:#[\w-]+)?\)',
+        for target in re.findall(r'\]\(((?:docs/|\.\./)?[\w./-]+\.(?:md|rst|xml|png))(?:#[\w-]+)?\)',
                                  page.read_text()):
             assert (page.parent / target).resolve().exists(), (page.name, target)
     assert '## Two commands' in text and 'bash dev.sh node' in text and 'bash dev.sh test' in text
