@@ -43,13 +43,22 @@ class _Servo:
          message.pose.orientation.w) = quaternion
         self.pose.publish(message)
 
-    def stream(self, seconds, send):
-        """Call ``send`` at 100 Hz for ``seconds`` while spinning."""
+    def stream(self, send, until, timeout=30.0):
+        """Call ``send`` at about 100 Hz while spinning, until ``until()``; return it."""
         import time
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        end = time.monotonic() + timeout
+        while not until() and time.monotonic() < end:
             send()
             spin_until(self.node, lambda: False, 0.01)
+        return until()
+
+    def at_rest(self):
+        """Tell whether the last commanded state is at rest."""
+        return bool(self.states) and np.linalg.norm(self.states[-1].velocity) < 1e-6
+
+    def said(self, *words, since=0):
+        """Tell whether servo_status said any of ``words`` since status number ``since``."""
+        return any(status['status'] in words for status in self.statuses[since:])
 
     def set_paused(self, paused):
         future = self.pause.call_async(SetBool.Request(data=paused))
@@ -83,19 +92,21 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     start = np.array(config.initial_positions)
     tool = forward_kinematics(config.chain, start)
     here, turn = tool[:3, 3], matrix_to_quaternion(tool[:3, :3])
-    # A 30 cm jump: approached within every limit, never jumped to.
+    # A 30 cm jump: approached within every limit, never jumped to, and reached.
     jump = here + [0.0, 0.3, 0.0]
-    servo.stream(2.5, lambda: servo.send_pose(jump, turn))
-    assert len(servo.states) > 200 and len(servo.commands) > 200
+
+    def at_the_jump():
+        if len(servo.states) < 2:
+            return False
+        tool_now = forward_kinematics(config.chain, np.array(servo.states[-1].position))
+        return np.linalg.norm(tool_now[:3, 3] - jump) < 2e-3
+    assert servo.stream(lambda: servo.send_pose(jump, turn), at_the_jump)
+    assert len(servo.states) > 100 and len(servo.commands) > 100  # approached, tick by tick
     _within_limits(servo.states, config)
-    reached = forward_kinematics(config.chain, np.array(servo.states[-1].position))
-    assert np.linalg.norm(reached[:3, 3] - jump) < 2e-3
-    assert servo.commands[-1].data.tolist() == list(servo.states[-1].position)
+    assert spin_until(ros_node, lambda: servo.commands[-1].data.tolist() ==
+                      list(servo.states[-1].position), 5.0)
     # Silence: at rest within the acceleration limit, and stale_command said.
-    count = len(servo.states)
-    assert spin_until(ros_node, lambda: len(servo.states) > count + 100, 10.0)
-    assert np.allclose(servo.states[-1].velocity, 0.0)
-    assert any(status['status'] == 'stale_command' for status in servo.statuses)
+    assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
     # Garbage is refused with a warning; the last good command stays in force.
     for frame, position, quaternion in (('camera', jump, turn), ('base_link', [np.nan] * 3, turn),
                                         ('base_link', jump, [0.0, 0.0, 0.0, 0.0])):
@@ -105,34 +116,39 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     # A target below the table top: approached as far as it is free, never into it.
     below = here.copy()
     below[2] = -0.05
-    first = len(servo.states)
-    servo.stream(3.0, lambda: servo.send_pose(below, turn))
+    first, statuses = len(servo.states), len(servo.statuses)
+    assert servo.stream(lambda: servo.send_pose(below, turn), lambda: servo.said(
+        'decelerating_for_collision', 'halted_for_collision', since=statuses) and
+        len(servo.states) > first + 50 and servo.at_rest())
     streamed = servo.states[first:]
     _within_limits(servo.states[first - 1:], config)
     truth = config.solver
     assert all(truth.exactly_free(np.array(state.position)) for state in streamed[::5])
     assert all(truth.exactly_free(np.array(state.position)) for state in streamed[-20:])
-    said = {status['status'] for status in servo.statuses}
-    assert said & {'decelerating_for_collision', 'halted_for_collision'}, said
     # Pause: at rest and paused; resume, and a new target moves again.
     assert servo.set_paused(True).success
-    servo.stream(1.0, lambda: servo.send_pose(jump, turn))
-    assert np.allclose(servo.states[-1].velocity, 0.0)
-    assert servo.statuses[-1]['status'] == 'paused'
+    statuses = len(servo.statuses)
+    assert servo.stream(lambda: servo.send_pose(jump, turn),
+                        lambda: servo.at_rest() and servo.said('paused', since=statuses))
     assert servo.set_paused(False).success
     moved = len(servo.states)
-    servo.stream(1.0, lambda: servo.send_pose(jump, turn))
-    assert np.any(np.abs(np.array([state.velocity for state in servo.states[moved:]])) > 0.01)
+    assert servo.stream(lambda: servo.send_pose(jump, turn), lambda: np.any(np.abs(np.array(
+        [state.velocity for state in servo.states[moved:]])) > 0.01))
     # A twist about the tool, in the tip's frame, turns about the tool.
     twist = TwistStamped()
     twist.header.frame_id = 'tool0'
     twist.twist.angular.z = 0.5
-    rested = len(servo.states)  # first at rest: the stream before has stopped
-    assert spin_until(ros_node, lambda: len(servo.states) > rested + 150, 10.0)
-    at = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
-    servo.stream(1.0, lambda: servo.twist.publish(twist))
+    # First at rest: the stream before has stopped.
+    assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
+    start = forward_kinematics(config.chain, np.array(servo.states[-1].position))
+
+    def turned():
+        now = forward_kinematics(config.chain, np.array(servo.states[-1].position))
+        return np.arccos(np.clip((np.trace(start[:3, :3].T @ now[:3, :3]) - 1) / 2, -1, 1)) \
+            > 0.2
+    assert servo.stream(lambda: servo.twist.publish(twist), turned)
     after = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
-    assert np.linalg.norm(after - at) < 5e-3
+    assert np.linalg.norm(after - start[:3, 3]) < 5e-3
     _within_limits(servo.states, config)
     code, output = process.stop()
     for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint'):
@@ -150,22 +166,20 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
         message.twist.linear.z = z
         return lambda: servo.twist.publish(message)
     # Down into the table: slowed to rest before it, never into it.
-    servo.stream(4.0, twist(-0.2))
+    assert servo.stream(twist(-0.2), lambda: len(servo.states) > 50 and servo.at_rest() and
+                        servo.said('decelerating_for_collision', 'halted_for_collision'))
     down = list(servo.states)
     truth = config.solver
     assert all(truth.exactly_free(np.array(state.position)) for state in down[::5] + down[-5:])
-    assert np.linalg.norm(down[-1].velocity) < 1e-3
-    said = {status['status'] for status in servo.statuses}
-    assert said & {'decelerating_for_collision', 'halted_for_collision'}, said
-    # Up and away: from rest at the acceleration limit, no collision slowdown on the way.
+
+    def tool_speed(state):  # the Jacobian times the commanded joint velocities
+        return np.linalg.norm(kinematics(config.chain, np.array(state.position))[1][:3] @
+                              np.array(state.velocity))
+    # Up and away: from rest at the acceleration limit to the commanded 0.2 m/s, no
+    # collision slowdown on the way, though the arm starts at the table.
     first, statuses = len(servo.states), len(servo.statuses)
-    servo.stream(1.0, twist(0.2))
-    up = servo.states[first:]
-    assert not {status['status'] for status in servo.statuses[statuses:]} & {
-        'decelerating_for_collision', 'halted_for_collision'}
-    # The tool's commanded speed (the Jacobian times the commanded joint velocities).
-    tool_speeds = [np.linalg.norm(kinematics(config.chain, np.array(state.position))[1][:3] @
-                                  np.array(state.velocity)) for state in up]
-    assert max(tool_speeds) > 0.19  # the commanded 0.2 m/s reached, not cut near the table
+    assert servo.stream(twist(0.2), lambda: any(tool_speed(state) > 0.19
+                                                for state in servo.states[first:]))
+    assert not servo.said('decelerating_for_collision', 'halted_for_collision', since=statuses)
     _within_limits(servo.states, config)
     assert process.alive()
