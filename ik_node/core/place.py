@@ -40,6 +40,8 @@ MAX_CANDIDATES = 2_000_000
 MIN_VERIFIED, MAX_VERIFIED = 3, 120
 #: The best verified places refined between the grid's (``_refine``).
 _REFINED = 8
+#: Restarts and time budget [s] of a target while places are screened.
+_SCREEN_RESTARTS, _SCREEN_TIMEOUT = 5, 0.005
 #: Places whose map vote falls this share of the targets below the best verified share
 #: are not verified (the map's count is a guide, not a bound).
 _VOTE_SLACK = 0.15
@@ -190,17 +192,33 @@ def place_base(solver, targets, region=None, resolution=0.05, yaw_steps=36, heig
     votes = _votes(plan, reached, poses[:, :3], rotations, xs, ys, yaws, zs)
     ranked = time.perf_counter()
     heat = votes.max(axis=(2, 3)) / len(poses)
-    places, best = _verify(solver, poses, rotations, votes, xs, ys, yaws, zs,
-                           ranked + time_limit)
+    # Candidates are screened with few restarts and a short budget (a target a place
+    # cannot reach would spend the full budget at every place); the best is solved again
+    # with the solver's own settings, and that is the answer.
+    screen = type(solver)(solver.chain, replace(
+        solver.settings, max_restarts=min(solver.settings.max_restarts, _SCREEN_RESTARTS),
+        timeout=min(solver.settings.timeout, _SCREEN_TIMEOUT)), solver.collision, solver.world)
+    deadline = ranked + time_limit
+    places, _ = _verify(screen, poses, rotations, votes, xs, ys, yaws, zs, deadline)
     if places and places[0].share < 1.0:
         # Between the grid's places: the best few, refined by halving steps.
         for start in list(places[:_REFINED]):
-            found, answers = _refine(solver, poses, rotations, start, resolution,
-                                     2.0 * np.pi / int(yaw_steps), zmax > zmin)
-            if (found.share, found.score) > (places[0].share, places[0].score):
-                best = answers
+            if time.perf_counter() > deadline:
+                break
+            found, _ = _refine(screen, poses, rotations, start, resolution,
+                               2.0 * np.pi / int(yaw_steps), zmax > zmin)
             places.append(found)
             places.sort(key=lambda p: (-p.share, -p.score))
+    best = None
+    if places:
+        top = places[0]
+        final, best = _solve_from(solver, poses, rotations, (top.x, top.y, top.yaw, top.z),
+                                  top.votes)
+        places[0] = final
+        places.sort(key=lambda p: (-p.share, -p.score))
+        if places[0] is not final:  # a screened share the full solve did not keep
+            places.remove(final)
+            places.insert(0, final)
     verified = time.perf_counter()
     converged, answers = best if best is not None else (
         np.zeros(len(poses), dtype=bool), np.zeros((len(poses), solver.chain.dof)))
