@@ -16,6 +16,8 @@ DOCS = ROOT / 'docs'
 #: runs) or git, not in the pages that say how to use the package.
 RUN_HISTORY = ('the run before', 'runs before', 'before that', 'an earlier run', 'the last run',
                'this session', 'previous session', 'in this run', 'run to run', 'one run of')
+#: A link to a file of the repository: a page, the changelog, a profile, an image.
+LINK = r'\]\(((?:docs/|\.\./)?[\w./-]+\.(?:md|rst|xml|png))(?:#[\w-]+)?\)'
 #: A shell block the suite runs: the line before its fence says so.
 RUNNABLE = re.compile(r'<!-- runnable(?P<node>: node)? -->\n```sh\n(?P<body>.*?)```', re.S)
 
@@ -39,8 +41,7 @@ def test_the_front_page_is_short_and_links_every_page():
     for name in pages:
         assert f'(docs/{name})' in text, name
     for page in _pages():
-        for target in re.findall(r'\]\(((?:docs/|\.\./)?[\w./-]+\.(?:md|rst|xml|png))(?:#[\w-]+)?\)',
-                                 page.read_text()):
+        for target in re.findall(LINK, page.read_text()):
             assert (page.parent / target).resolve().exists(), (page.name, target)
     assert '## Two commands' in text and 'bash dev.sh node' in text and 'bash dev.sh test' in text
 

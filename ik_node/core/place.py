@@ -40,8 +40,9 @@ MAX_CANDIDATES = 2_000_000
 MIN_VERIFIED, MAX_VERIFIED = 3, 120
 #: The best verified places refined between the grid's (``_refine``).
 _REFINED = 8
-#: Restarts and time budget [s] of a target while places are screened.
-_SCREEN_RESTARTS, _SCREEN_TIMEOUT = 5, 0.005
+#: Restarts of a target while places are screened; restarts, not the clock, bound the
+#: work (as a map's), so that a busy machine ranks the places the same.
+_SCREEN_RESTARTS = 5
 #: Places whose map vote falls this share of the targets below the best verified share
 #: are not verified (the map's count is a guide, not a bound).
 _VOTE_SLACK = 0.15
@@ -192,12 +193,10 @@ def place_base(solver, targets, region=None, resolution=0.05, yaw_steps=36, heig
     votes = _votes(plan, reached, poses[:, :3], rotations, xs, ys, yaws, zs)
     ranked = time.perf_counter()
     heat = votes.max(axis=(2, 3)) / len(poses)
-    # Candidates are screened with few restarts and a short budget (a target a place
-    # cannot reach would spend the full budget at every place); the best is solved again
-    # with the solver's own settings, and that is the answer.
-    screen = type(solver)(solver.chain, replace(
-        solver.settings, max_restarts=min(solver.settings.max_restarts, _SCREEN_RESTARTS),
-        timeout=min(solver.settings.timeout, _SCREEN_TIMEOUT)), solver.collision, solver.world)
+    # Candidates are screened with few restarts (a target a place cannot reach would spend
+    # the solver's full budget at every place); the best is solved again with the
+    # solver's own settings, and that is the answer.
+    screen = map_solver(solver, _SCREEN_RESTARTS)
     deadline = ranked + time_limit
     places, _ = _verify(screen, poses, rotations, votes, xs, ys, yaws, zs, deadline)
     if places and places[0].share < 1.0:
