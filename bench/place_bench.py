@@ -17,6 +17,7 @@ import time
 from bench.collision_bench import _COMPARTMENT, EXAMPLES
 from ik_node.core import forward_kinematics, matrix_to_quaternion
 from ik_node.core.place import _solve_from, place_base
+from ik_node.core.reach import map_solver
 from ik_node.core.rotations import quaternion_to_matrix
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
@@ -51,6 +52,7 @@ def _targets(config, count, place, rng, inside=None):
 
 def _brute_force(solver, targets, region):
     """Return the best share of every place of a 10 cm, 12-yaw grid, each verified."""
+    solver = map_solver(solver, 5)  # as the search screens: 5 restarts a target
     rotations = quaternion_to_matrix(targets[:, 3:])
     best = 0.0
     for x in np.arange(region[0], region[1] + 1e-9, 0.1):
