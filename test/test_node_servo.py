@@ -131,15 +131,16 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     assert servo.stream(lambda: servo.send_pose(jump, turn),
                         lambda: servo.at_rest() and servo.said('paused', since=statuses))
     assert servo.set_paused(False).success
-    moved = len(servo.states)
+    moved, resumed = len(servo.states), len(servo.statuses)
     assert servo.stream(lambda: servo.send_pose(jump, turn), lambda: np.any(np.abs(np.array(
         [state.velocity for state in servo.states[moved:]])) > 0.01))
     # A twist about the tool, in the tip's frame, turns about the tool.
     twist = TwistStamped()
     twist.header.frame_id = 'tool0'
     twist.twist.angular.z = 0.5
-    # First at rest: the stream before has stopped.
-    assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
+    # First at rest: the stream before has stopped (stale since the resume), the arm halted.
+    assert spin_until(ros_node, lambda: servo.said('stale_command', since=resumed) and
+                      servo.at_rest(), 30.0)
     start = forward_kinematics(config.chain, np.array(servo.states[-1].position))
 
     def turned():
