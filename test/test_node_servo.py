@@ -79,7 +79,10 @@ def _within_limits(states, config):
     # Between two states received in a row, as many ticks as their stamps are apart (a
     # message the test's executor missed spans two): never more change than they allow.
     ticks = np.maximum(1, np.round(np.diff(stamps) * RATE))
-    assert np.all(np.abs(np.diff(velocities, axis=0)) <= step * ticks[:, None] + 1e-9)
+    changes = np.abs(np.diff(velocities, axis=0))
+    worst = np.unravel_index(np.argmax(changes / (step * ticks[:, None])), changes.shape)
+    assert np.all(changes <= step * ticks[:, None] + 1e-9), (
+        worst, changes[worst], ticks[worst[0]], velocities[worst[0]:worst[0] + 2].tolist())
     # Positions integrate the commanded velocities (no jump hides between them).
     assert np.all(np.abs(np.diff(positions, axis=0)) <=
                   velocity_limits * ticks[:, None] / RATE * (1 + 1e-9) + 1e-9)

@@ -365,7 +365,10 @@ def _collision_scale(solver, q, velocity, limits):
     """
     if not solver.checking or not np.any(velocity) or limits.slowdown_distance <= 0.0:
         return velocity, None
-    horizon = limits.slowdown_distance / limits.linear_speed
+    # At least as far ahead as the arm needs to stop at the acceleration limit, so that
+    # the slowdown it asks can be kept.
+    horizon = max(limits.slowdown_distance / limits.linear_speed,
+                  np.max(np.abs(velocity)) / limits.acceleration + limits.period)
     if _free(solver, q + velocity * horizon):
         return velocity, None
     free, blocked = 0.0, 1.0
