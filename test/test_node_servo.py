@@ -4,7 +4,7 @@ from conftest import EXAMPLES, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from ik_node.conversions import status_values
-from ik_node.core import forward_kinematics, kinematics, matrix_to_quaternion
+from ik_node.core import forward_kinematics, matrix_to_quaternion
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -38,6 +38,7 @@ class _Servo:
     def send_pose(self, position, quaternion, frame='base_link'):
         message = PoseStamped()
         message.header.frame_id = frame
+        message.header.stamp = self.node.get_clock().now().to_msg()
         message.pose.position.x, message.pose.position.y, message.pose.position.z = position
         (message.pose.orientation.x, message.pose.orientation.y, message.pose.orientation.z,
          message.pose.orientation.w) = quaternion
@@ -56,9 +57,18 @@ class _Servo:
         """Tell whether the last commanded state is at rest."""
         return bool(self.states) and np.linalg.norm(self.states[-1].velocity) < 1e-6
 
-    def said(self, *words, since=0):
-        """Tell whether servo_status said any of ``words`` since status number ``since``."""
-        return any(status['status'] in words for status in self.statuses[since:])
+    def said(self, *words, since=0, after=None):
+        """
+        Tell whether servo_status said any of ``words`` since status number ``since``.
+
+        :param after: only of ticks stamped after this ``JointState`` (a status is said
+            again once a second: one of a tick before may come after later states)
+        """
+        stamp = None if after is None else \
+            after.header.stamp.sec + after.header.stamp.nanosec * 1e-9
+        return any(status['status'] in words and
+                   (stamp is None or float(status['goal_stamp']) > stamp)
+                   for status in self.statuses[since:])
 
     def set_paused(self, paused):
         future = self.pause.call_async(SetBool.Request(data=paused))
@@ -150,7 +160,11 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
         now = forward_kinematics(config.chain, np.array(servo.states[-1].position))
         return np.arccos(np.clip((np.trace(start[:3, :3].T @ now[:3, :3]) - 1) / 2, -1, 1)) \
             > 0.2
-    assert servo.stream(lambda: servo.twist.publish(twist), turned)
+
+    def send_twist():
+        twist.header.stamp = ros_node.get_clock().now().to_msg()
+        servo.twist.publish(twist)
+    assert servo.stream(send_twist, turned)
     after = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
     assert np.linalg.norm(after - start[:3, 3]) < 5e-3
     _within_limits(servo.states, config)
@@ -164,26 +178,26 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
     process, _ = start_node('--params-file', str(EXAMPLES / 'ur5_table.yaml'))
     servo = _Servo(ros_node)
 
-    def twist(z):
-        message = TwistStamped()
-        message.header.frame_id = 'base_link'
-        message.twist.linear.z = z
-        return lambda: servo.twist.publish(message)
-    # Down into the table: slowed to rest before it, never into it.
-    assert servo.stream(twist(-0.2), lambda: len(servo.states) > 50 and servo.at_rest() and
+    def jog(speed):
+        # The shoulder lift: positive lowers the whole arm towards the table, negative
+        # raises every link beyond the shoulder away from it.
+        message = JointState(name=['shoulder_lift_joint'], velocity=[speed])
+
+        def send():
+            message.header.stamp = ros_node.get_clock().now().to_msg()
+            servo.jog.publish(message)
+        return send
+    # Down towards the table: slowed to rest before it, never into it.
+    assert servo.stream(jog(0.3), lambda: len(servo.states) > 50 and servo.at_rest() and
                         servo.said('decelerating_for_collision', 'halted_for_collision'))
     down = list(servo.states)
     truth = config.solver
     assert all(truth.exactly_free(np.array(state.position)) for state in down[::5] + down[-5:])
-
-    def tool_speed(state):  # the Jacobian times the commanded joint velocities
-        return np.linalg.norm(kinematics(config.chain, np.array(state.position))[1][:3] @
-                              np.array(state.velocity))
-    # Up and away: from rest at the acceleration limit to the commanded 0.2 m/s, no
+    # Up and away: from rest at the acceleration limit to the jog's full speed, no
     # collision slowdown on the way, though the arm starts at the table.
-    first, statuses = len(servo.states), len(servo.statuses)
-    assert servo.stream(twist(0.2), lambda: any(tool_speed(state) > 0.19
-                                                for state in servo.states[first:]))
-    assert not servo.said('decelerating_for_collision', 'halted_for_collision', since=statuses)
+    first, last = len(servo.states), servo.states[-1]
+    assert servo.stream(jog(-0.3), lambda: any(abs(state.velocity[1]) > 0.3 - 1e-9
+                                               for state in servo.states[first:]))
+    assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=last)
     _within_limits(servo.states, config)
     assert process.alive()

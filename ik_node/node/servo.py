@@ -70,6 +70,7 @@ class ServoRoom:
         self._state, self._config, self._limits = None, None, None
         self._changed_at = -float('inf')
         self._refused_at = {}
+        self._newest_stamp = 0  # of the commands taken, in [ns]
         self._status, self._status_said = None, -float('inf')
         #: Per tick: the work [s] and how late it began [s], for the benchmark.
         self.tick_work, self.tick_lateness = [], []
@@ -84,8 +85,19 @@ class ServoRoom:
 
     # --- commands in (the executor's thread) ------------------------------------------
 
-    def _take(self, kind, value):
+    def _take(self, kind, value, header):
+        """
+        Put a command in force, unless a newer one already is.
+
+        The three inputs are three topics, which DDS does not order among each other: a
+        command whose header stamp is older than one already taken is late and dropped
+        (stamps of zero are taken as they come).
+        """
+        stamp = header.stamp.sec * 10**9 + header.stamp.nanosec
         with self._lock:
+            if stamp and stamp < self._newest_stamp:
+                return
+            self._newest_stamp = max(self._newest_stamp, stamp)
             self._command = (kind, value, time.monotonic())
 
     def _refuse(self, kind, words):
@@ -127,7 +139,7 @@ class ServoRoom:
                 time.monotonic() - before[2] <= config.values['servo_command_timeout']:
             target = moving_target(before[1], target, time.monotonic() - before[2],
                                    self._limits)
-        self._take('pose', target)
+        self._take('pose', target, message.header)
 
     def _on_twist(self, message):
         config = self._robot.config
@@ -142,7 +154,7 @@ class ServoRoom:
             self._refuse('twist', f'servo_twist holds a value that is not finite: '
                          f'{values.tolist()}')
             return
-        self._take('twist', (values, frame == chain.tip_frame))
+        self._take('twist', (values, frame == chain.tip_frame), message.header)
 
     def _on_jog(self, message):
         chain = self._robot.config.chain
@@ -161,7 +173,7 @@ class ServoRoom:
             self._refuse('jog', f'servo_joint_jog holds a velocity that is not finite: '
                          f'{velocities}')
             return
-        self._take('jog', JointJog(jog))
+        self._take('jog', JointJog(jog), message.header)
 
     def _on_pause(self, request, response):
         with self._lock:
