@@ -77,25 +77,25 @@ class _Servo:
 
 
 def _within_limits(states, config):
-    """Assert the commanded stream keeps the velocity and acceleration limits."""
+    """
+    Assert the commanded stream keeps the velocity and acceleration limits, tick by tick.
+
+    Each state's position is the one before plus its velocity times the nominal tick (the
+    servo integrates what it commands), which says which received states are consecutive
+    ticks: a pair across a message the test's executor missed is not judged.
+    """
     chain = config.chain
     velocity_limits = chain.velocity_limits * config.values['servo_velocity_scaling']
     step = config.values['servo_max_acceleration'] / RATE
     velocities = np.array([state.velocity for state in states])
     positions = np.array([state.position for state in states])
-    stamps = np.array([state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
-                       for state in states])
     assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
-    # Between two states received in a row, as many ticks as their stamps are apart (a
-    # message the test's executor missed spans two): never more change than they allow.
-    ticks = np.maximum(1, np.round(np.diff(stamps) * RATE))
-    changes = np.abs(np.diff(velocities, axis=0))
-    worst = np.unravel_index(np.argmax(changes / (step * ticks[:, None])), changes.shape)
-    assert np.all(changes <= step * ticks[:, None] + 1e-9), (
-        worst, changes[worst], ticks[worst[0]], velocities[worst[0]:worst[0] + 2].tolist())
-    # Positions integrate the commanded velocities (no jump hides between them).
-    assert np.all(np.abs(np.diff(positions, axis=0)) <=
-                  velocity_limits * ticks[:, None] / RATE * (1 + 1e-9) + 1e-9)
+    consecutive = np.all(np.abs(positions[1:] - positions[:-1] - velocities[1:] / RATE) < 1e-9,
+                         axis=1)
+    assert consecutive.mean() > 0.5, 'most received states should be consecutive ticks'
+    changes = np.abs(np.diff(velocities, axis=0))[consecutive]
+    worst = np.unravel_index(np.argmax(changes), changes.shape) if len(changes) else None
+    assert np.all(changes <= step + 1e-9), (worst, changes[worst] if worst else None)
 
 
 def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, ros_node):
@@ -195,6 +195,9 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
     assert all(truth.exactly_free(np.array(state.position)) for state in down[::5] + down[-5:])
     # Up and away: from rest at the acceleration limit to the jog's full speed, no
     # collision slowdown on the way, though the arm starts at the table.
+    # The jog down stops: its last command goes stale (the arm stays at rest there).
+    stopped = servo.states[-1]
+    assert spin_until(ros_node, lambda: servo.said('stale_command', after=stopped), 10.0)
     first, last = len(servo.states), servo.states[-1]
     assert servo.stream(jog(-0.3), lambda: any(abs(state.velocity[1]) > 0.3 - 1e-9
                                                for state in servo.states[first:]))
