@@ -186,21 +186,30 @@ def near_cloud_box(header, points, row, radius):
     return gap < reach * reach
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _cells_met(header, x, y, z, reach):
+    """
+    Return the cells a sphere's box meets, clipped to the grid, as six scalars.
+
+    (first x, last x, first y, last y, first z, last z); a range is empty where first >
+    last. Scalars, so that a query allocates nothing.
+    """
+    cell, cells = header[3], int(header[4])
+    return (max(0, int(math.floor((x - reach - header[0]) / cell))),
+            min(cells - 1, int(math.floor((x + reach - header[0]) / cell))),
+            max(0, int(math.floor((y - reach - header[1]) / cell))),
+            min(cells - 1, int(math.floor((y + reach - header[1]) / cell))),
+            max(0, int(math.floor((z - reach - header[2]) / cell))),
+            min(cells - 1, int(math.floor((z + reach - header[2]) / cell))))
+
+
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def cloud_touches(centres, starts, header, points, row, radius):
     """Tell whether any point of the cloud lies within ``radius`` of ``points[row]``."""
     reach = radius + header[7]
-    cell = header[3]
     cells = int(header[4])
     x, y, z = points[row, 0], points[row, 1], points[row, 2]
-    # The cells the sphere's box meets, clipped to the grid: scalars, so that a query
-    # allocates nothing.
-    first_x = max(0, int(math.floor((x - reach - header[0]) / cell)))
-    last_x = min(cells - 1, int(math.floor((x + reach - header[0]) / cell)))
-    first_y = max(0, int(math.floor((y - reach - header[1]) / cell)))
-    last_y = min(cells - 1, int(math.floor((y + reach - header[1]) / cell)))
-    first_z = max(0, int(math.floor((z - reach - header[2]) / cell)))
-    last_z = min(cells - 1, int(math.floor((z + reach - header[2]) / cell)))
+    first_x, last_x, first_y, last_y, first_z, last_z = _cells_met(header, x, y, z, reach)
     if first_x > last_x or first_y > last_y or first_z > last_z:
         return False
     squared = reach * reach
@@ -229,23 +238,17 @@ def cloud_points_within(centres, starts, header, spheres, inflation, out):
     :param spheres: (k, 4) centre and radius [m]
     :param out: (at least M, 3)
     """
-    cell = header[3]
     cells = int(header[4])
     found = 0
     for sphere in range(spheres.shape[0]):
-        x, y, z = spheres[sphere, 0], spheres[sphere, 1], spheres[sphere, 2]
-        reach = spheres[sphere, 3] + inflation
-        first_x = max(0, int(math.floor((x - reach - header[0]) / cell)))
-        last_x = min(cells - 1, int(math.floor((x + reach - header[0]) / cell)))
-        first_y = max(0, int(math.floor((y - reach - header[1]) / cell)))
-        last_y = min(cells - 1, int(math.floor((y + reach - header[1]) / cell)))
-        first_z = max(0, int(math.floor((z - reach - header[2]) / cell)))
-        last_z = min(cells - 1, int(math.floor((z + reach - header[2]) / cell)))
+        first_x, last_x, first_y, last_y, first_z, last_z = _cells_met(
+            header, spheres[sphere, 0], spheres[sphere, 1], spheres[sphere, 2],
+            spheres[sphere, 3] + inflation)
+        if first_x > last_x:
+            continue
         for k in range(first_z, last_z + 1):
             for j in range(first_y, last_y + 1):
                 row_start = (k * cells + j) * cells
-                if first_x > last_x:
-                    continue
                 for index in range(starts[row_start + first_x], starts[row_start + last_x + 1]):
                     if _within_sphere(centres, index, spheres, sphere, inflation) and \
                             not _within_earlier(centres, index, spheres, sphere, inflation):
