@@ -23,39 +23,34 @@ the velocity is made, scaling the whole step so that its direction is kept:
    zero at contact and a step away from the contact is never slowed. A next state that
    collides is never commanded: the arm holds.
 
-Each tick returns a status code; ``STATUS_WORDS`` names them.
+Each tick returns a status code; ``STATUS_WORDS`` names them. The tick's arithmetic is
+compiled (``kernel/servo.py``) and runs without the GIL; this module packs its inputs
+once per command and decides exactly, with python-fcl, the few checks the spheres cannot.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
-from ik_node.core.kinematics import kinematics
+from ik_node.core import kernel
+from ik_node.core.kernel.servo import (COLLIDES, COMMAND_SIZE, DECELERATING_FOR_COLLISION,
+                                       DECELERATING_FOR_SINGULARITY, EXACT_CHECK, FREE,
+                                       HALTED_FOR_COLLISION, HALTED_FOR_SINGULARITY,
+                                       JOG_COMMAND, JOINT_BOUND, NO_CHECK, NO_COMMAND, OK,
+                                       PAUSED, POSE_COMMAND, POSE_GAIN, SERVO_CHECKS,
+                                       SPHERE_CHECK, STALE_COMMAND, TWIST_COMMAND, UNKNOWN,
+                                       UNREACHABLE)
 from ik_node.core.rotations import rotation_error
 import numpy as np
 
-__all__ = ['JointJog', 'moving_target', 'PoseTarget', 'servo_tick', 'ServoLimits', 'ServoState',
-           'STATUS_WORDS', 'Twist']
+__all__ = ['DECELERATING_FOR_COLLISION', 'DECELERATING_FOR_SINGULARITY', 'HALTED_FOR_COLLISION',
+           'HALTED_FOR_SINGULARITY', 'JointJog', 'JOINT_BOUND', 'moving_target', 'OK', 'PAUSED',
+           'PoseTarget', 'POSE_GAIN', 'servo_tick', 'ServoLimits', 'ServoState',
+           'STALE_COMMAND', 'STATUS_WORDS', 'Twist', 'UNREACHABLE']
 
-OK, DECELERATING_FOR_SINGULARITY, HALTED_FOR_SINGULARITY = 0, 1, 2
-DECELERATING_FOR_COLLISION, HALTED_FOR_COLLISION, JOINT_BOUND = 3, 4, 5
-UNREACHABLE, STALE_COMMAND, PAUSED = 6, 7, 8
-#: The status codes in words, as ``servo_status`` says them.
+#: The status codes in words, as ``servo_status`` says them (the kernel's codes, in order).
 STATUS_WORDS = ('ok', 'decelerating_for_singularity', 'halted_for_singularity',
                 'decelerating_for_collision', 'halted_for_collision', 'joint_bound',
                 'unreachable', 'stale_command', 'paused')
-#: How fast a pose target's error is closed, in [1/s]: the tool's commanded speed is the
-#: error times this, capped. A target moving at 0.1 m/s is followed 2 mm behind.
-POSE_GAIN = 50.0
-#: Damping of the least-squares inverse near a singularity (Nakamura and Hanafusa): none
-#: while the smallest singular value is above ``_DAMPING_ZONE``, rising to
-#: ``_MAX_DAMPING`` at a singular Jacobian, so steps stay bounded there.
-_DAMPING_ZONE = 0.04
-_MAX_DAMPING = 0.04
-#: Bisections of the collision look-ahead for its free share.
-_LOOKAHEAD_STEPS = 5
-#: A pose target farther than this [m, or rad] with the arm at rest below this joint
-#: speed [rad/s or m/s] is approached no further: ``unreachable``.
-_FAR = 1e-3
-_STUCK_SPEED = 1e-3
 
 
 @dataclass(frozen=True)
@@ -81,6 +76,15 @@ class PoseTarget:
     rotation: np.ndarray
     velocity: np.ndarray = None
 
+    @cached_property
+    def packed(self):
+        """Return the kernel's (kind, values): packed once, however many ticks it is in force."""
+        values = np.zeros(COMMAND_SIZE)
+        values[:3], values[3:12] = self.position, np.asarray(self.rotation).ravel()
+        if self.velocity is not None:
+            values[12:18] = self.velocity
+        return POSE_COMMAND, values
+
 
 @dataclass(frozen=True)
 class Twist:
@@ -89,12 +93,27 @@ class Twist:
     linear: np.ndarray
     angular: np.ndarray
 
+    @cached_property
+    def packed(self):
+        """Return the kernel's (kind, values)."""
+        values = np.zeros(COMMAND_SIZE)
+        values[:3], values[3:6] = self.linear, self.angular
+        return TWIST_COMMAND, values
+
 
 @dataclass(frozen=True)
 class JointJog:
     """(dof,) joint velocities [rad/s or m/s]; 0 for joints not jogged."""
 
     velocities: np.ndarray
+
+    @cached_property
+    def packed(self):
+        """Return the kernel's (kind, values)."""
+        velocities = np.asarray(self.velocities, dtype=float)
+        values = np.zeros(max(COMMAND_SIZE, len(velocities)))
+        values[:len(velocities)] = velocities
+        return JOG_COMMAND, values
 
 
 @dataclass(frozen=True)
@@ -150,6 +169,13 @@ class ServoLimits:
                    upper, slowdown_distance, singularity_slowdown, singularity_halt,
                    position_tolerance, orientation_tolerance)
 
+    @cached_property
+    def kernel_arrays(self):
+        """Return the kernel's (reals in ``kernel.SERVO_LIMITS`` order, velocity, lower, upper)."""
+        reals = np.array([float(getattr(self, name)) for name in kernel.SERVO_LIMITS])
+        return tuple([reals] + [np.ascontiguousarray(values, dtype=float)
+                                for values in (self.velocity, self.lower, self.upper)])
+
 
 def moving_target(previous, target, seconds, limits):
     """
@@ -171,9 +197,16 @@ def moving_target(previous, target, seconds, limits):
     return PoseTarget(target.position, target.rotation, np.concatenate([linear, angular]))
 
 
+_NO_COMMAND = (NO_COMMAND, np.zeros(COMMAND_SIZE))
+
+
 def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     """
     Return the next commanded state and its status code.
+
+    One call of the compiled tick (``kernel.servo_step``); where its spheres touch and
+    only the exact geometry can tell, that check is decided here (``exactly_free``) and
+    the tick is run again with the verdict, at most once per check.
 
     :param solver: the ``Solver`` of the robot model (chain, collision model, world)
     :param state: the last commanded ``ServoState``
@@ -183,201 +216,29 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     :return: (``ServoState``, status code)
     """
     chain = solver.chain
-    q, v = state.positions, state.velocities
-    rows = _task_rows(chain)
-    tool, jacobian = kinematics(chain, q)
-    jacobian = jacobian[rows]
-    status = OK
-    reached_for = None
-    if command is None:
-        desired, status = np.zeros(chain.dof), stop_status
-    elif isinstance(command, JointJog):
-        desired = np.nan_to_num(np.asarray(command.velocities, dtype=float))
-    else:
-        inverse, condition = _damped_inverse(jacobian)
-        if isinstance(command, PoseTarget):
-            closing = _pose_twist(tool, command, limits)
-            reached_for = closing
-            moving = np.zeros(6) if command.velocity is None else command.velocity
-            desired = inverse @ _capped_twist(moving + closing, limits)[rows]
-            # No faster than each joint can brake from before the Newton step's end (plus
-            # what the target's own motion asks): a far target is approached at full
-            # speed and reached without overshoot, a moving one followed.
-            to_go = np.abs(inverse @ (closing[rows] / POSE_GAIN))
-            desired = _capped(desired, np.maximum(_braking_speed(to_go, limits) +
-                                                  np.abs(inverse @ moving[rows]), 1e-12))
-        else:
-            desired = inverse @ _capped_twist(np.concatenate([command.linear,
-                                                              command.angular]), limits)[rows]
-        scale, singular = _singularity_scale(chain, rows, q, condition, desired, limits)
-        desired *= scale
-        status = singular or status
-    desired = _capped(desired, limits.velocity)
-    # How fast each joint may move towards each bound and still stop before it.
-    up = _braking_speed(np.maximum(limits.upper - q, 0.0), limits)
-    down = _braking_speed(np.maximum(q - limits.lower, 0.0), limits)
-    cut = np.clip(desired, -down, up)
-    if np.any(np.abs(cut - desired) > 1e-12) and status == OK:
-        status = JOINT_BOUND
-    change = limits.acceleration * limits.period
-    velocity = _accelerated(v, cut, change)
-    velocity, blocked = _collision_scale(solver, q, velocity, limits)
-    velocity = _braked(v, _accelerated(v, velocity, change), up, down, change)
-    if blocked is not None:
-        status = blocked
-    # A state that starts beyond a bound (a measured seed) moves back, never jumps in.
-    positions = np.clip(q + velocity * limits.period, np.minimum(limits.lower, q),
-                        np.maximum(limits.upper, q))
-    if not _free(solver, positions):
-        return ServoState(q.copy(), np.zeros(chain.dof)), HALTED_FOR_COLLISION
-    velocity = (positions - q) / limits.period
-    # Stopped short of a pose target it is still far from: as near as it can be.
-    if reached_for is not None and status == OK and \
-            np.linalg.norm(reached_for[rows]) > POSE_GAIN * _FAR and \
-            np.linalg.norm(velocity) < _STUCK_SPEED:
-        status = UNREACHABLE
-    return ServoState(positions, velocity), status
+    kind, values = _NO_COMMAND if command is None else command.packed
+    if kind == JOG_COMMAND and len(values) < chain.dof:
+        raise ValueError(f'a joint jog of {len(command.velocities)} joints for a chain of '
+                         f'{chain.dof}')
+    checking = NO_CHECK if not solver.checking else (
+        EXACT_CHECK if solver.collision.exact is not None else SPHERE_CHECK)
+    q = np.ascontiguousarray(state.positions, dtype=float)
+    v = np.ascontiguousarray(state.velocities, dtype=float)
+    positions, velocities = np.empty(chain.dof), np.empty(chain.dof)
+    verdicts = np.full(SERVO_CHECKS, UNKNOWN, dtype=np.int8)
+    reals, velocity, lower, upper = limits.kernel_arrays
+    while True:
+        status, pending = kernel.servo_step(
+            chain.kernel_arrays, *solver.kernel_model, checking, _task_rows(chain), q, v,
+            kind, values, reals, velocity, lower, upper, stop_status, verdicts, positions,
+            velocities)
+        if pending < 0:
+            return ServoState(positions, velocities), status
+        verdicts[pending] = FREE if solver.exactly_free(positions) else COLLIDES
 
 
 def _task_rows(chain):
-    """Return the twist rows a chain can follow: all six for a spatial arm of six joints."""
+    """Return how many twist rows a chain can follow: six for a spatial arm of six joints."""
     if chain.planar:
-        return np.array([0, 1])
-    return np.arange(6) if chain.dof >= 6 else np.arange(3)
-
-
-def _pose_twist(tool, target, limits):
-    """Return the twist that closes a pose target's error (zero within the tolerances)."""
-    linear = target.position - tool[:3, 3]
-    angular = rotation_error(tool[:3, :3], target.rotation)
-    if np.linalg.norm(linear) <= limits.position_tolerance and \
-            np.linalg.norm(angular) <= limits.orientation_tolerance:
-        return np.zeros(6)
-    return POSE_GAIN * np.concatenate([linear, angular])
-
-
-def _capped_twist(twist, limits):
-    """Scale a whole twist down (its direction kept) to the tool's linear and angular speeds."""
-    linear, angular = np.linalg.norm(twist[:3]), np.linalg.norm(twist[3:])
-    scale = min(1.0, limits.linear_speed / linear if linear > 0.0 else 1.0,
-                limits.angular_speed / angular if angular > 0.0 else 1.0)
-    return twist * scale
-
-
-def _damped_inverse(jacobian):
-    """
-    Return J^T (J J^T + lambda^2 I)^-1 and J's condition number.
-
-    lambda rises from zero as the smallest singular value falls below ``_DAMPING_ZONE``.
-    """
-    values = np.linalg.svd(jacobian, compute_uv=False)
-    smallest = values[-1]
-    damping = 0.0 if smallest >= _DAMPING_ZONE else \
-        (1.0 - (smallest / _DAMPING_ZONE) ** 2) * _MAX_DAMPING ** 2
-    gram = jacobian @ jacobian.T + damping * np.eye(len(jacobian))
-    condition = np.inf if smallest <= 0.0 else values[0] / smallest
-    return jacobian.T @ np.linalg.inv(gram), condition
-
-
-def _condition(jacobian):
-    values = np.linalg.svd(jacobian, compute_uv=False)
-    return np.inf if values[-1] <= 0.0 else values[0] / values[-1]
-
-
-def _singularity_scale(chain, rows, q, now, desired, limits):
-    """
-    Return (speed scale, status or None) for a step towards or away from a singularity.
-
-    Only a step that raises the condition number (``now``: the present one) is slowed:
-    from ``singularity_slowdown`` down to zero at ``singularity_halt``.
-    """
-    if now <= limits.singularity_slowdown or not np.any(desired):
-        return 1.0, None
-    ahead = _condition(kinematics(chain, q + desired * limits.period)[1][rows])
-    if ahead <= now:
-        return 1.0, None
-    scale = (limits.singularity_halt - now) / (limits.singularity_halt -
-                                               limits.singularity_slowdown)
-    if scale <= 0.0:
-        return 0.0, HALTED_FOR_SINGULARITY
-    return min(scale, 1.0), DECELERATING_FOR_SINGULARITY
-
-
-def _capped(velocity, limits):
-    """Scale a whole joint velocity down (its direction kept) to the joints' limits."""
-    ratio = np.max(np.abs(velocity) / limits, initial=0.0)
-    return velocity / ratio if ratio > 1.0 else velocity
-
-
-def _braked(previous, velocity, up, down, change):
-    """
-    Keep each joint on its braking curve after the whole velocity's acceleration limit.
-
-    A joint may move towards a bound no faster than it can stop from before it, at the
-    acceleration limit (``up``, ``down``: ``_braking_speed``). Scaling the whole change
-    keeps its direction, and so can leave one joint decelerating less than its bound asks;
-    that joint alone then brakes as hard as the limit allows (``change`` a tick), which
-    always suffices from a state on the curve (each tick's curve speed is at least the
-    last one's less a tick's deceleration).
-    """
-    return np.clip(velocity, -np.maximum(down, -previous - change),
-                   np.maximum(up, previous - change))
-
-
-def _braking_speed(room, limits):
-    """
-    Return the largest speed from which a joint stops within ``room``, tick by tick.
-
-    Moving at v and slowing by c = a dt a tick, a joint covers dt (v + (v - c) + ...)
-    before it rests: dt c m (m + 1) / 2 from v = m c, and between two such speeds the
-    distance grows linearly. Inverting that exactly keeps each tick's speed on the curve
-    one tick's deceleration below the last (``_braked``).
-    """
-    dt = limits.period
-    step = limits.acceleration * dt
-    whole = np.floor(0.5 * (np.sqrt(1.0 + 8.0 * room / (dt * step)) - 1.0))
-    return room / (dt * (whole + 1.0)) + 0.5 * step * whole
-
-
-def _accelerated(previous, desired, largest_change):
-    """Move from ``previous`` towards ``desired``, at most ``largest_change`` a joint, in line."""
-    change = desired - previous
-    ratio = np.max(np.abs(change), initial=0.0) / largest_change
-    return previous + (change / ratio if ratio > 1.0 else change)
-
-
-def _free(solver, positions):
-    """Tell whether a configuration is free: the real geometry where the spheres touch."""
-    if not solver.checking:
-        return True
-    collision = solver.collision
-    if collision is not None and collision.exact is not None:
-        return solver.exactly_free(positions)
-    return solver.collisions(positions[None])[0] is None
-
-
-def _collision_scale(solver, q, velocity, limits):
-    """
-    Return (velocity, status or None): the speed cut to the free share of the look-ahead.
-
-    The look-ahead is the state the velocity reaches in ``slowdown_distance`` of tool
-    travel at the tool's full speed; its free share is found by bisection.
-    """
-    if not solver.checking or not np.any(velocity) or limits.slowdown_distance <= 0.0:
-        return velocity, None
-    # At least as far ahead as the arm needs to stop at the acceleration limit, so that
-    # the slowdown it asks can be kept.
-    horizon = max(limits.slowdown_distance / limits.linear_speed,
-                  np.max(np.abs(velocity)) / limits.acceleration + limits.period)
-    if _free(solver, q + velocity * horizon):
-        return velocity, None
-    free, blocked = 0.0, 1.0
-    for _ in range(_LOOKAHEAD_STEPS):
-        middle = 0.5 * (free + blocked)
-        if _free(solver, q + velocity * horizon * middle):
-            free = middle
-        else:
-            blocked = middle
-    if free <= 0.0:
-        return np.zeros_like(velocity), HALTED_FOR_COLLISION
-    return velocity * free, DECELERATING_FOR_COLLISION
+        return 2
+    return 6 if chain.dof >= 6 else 3

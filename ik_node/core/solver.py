@@ -493,6 +493,11 @@ class Solver:
                          self.settings.prefer, values[order], int(attempts))
 
     @property
+    def kernel_model(self):
+        """Return the packed collision model and world, as the kernels take them."""
+        return self._model
+
+    @property
     def checking(self):
         """Return True when answers are collision-checked."""
         return self.collision is not None and self.collision.sphere_count > 0

@@ -13,6 +13,7 @@ from ik_node.core.cloud import Cloud
 from ik_node.core.collision import model_from_spheres, obstacle, World
 from ik_node.core.kinematics import joint_frames, kinematics
 from ik_node.core.path import solve_path
+from ik_node.core.servo import JointJog, PoseTarget, servo_tick, ServoLimits, ServoState, Twist
 from ik_node.core.settings import PathSettings
 from ik_node.core.solver import PARALLEL_BATCH, Solver
 from ik_node.core.spheres import fit_spheres
@@ -85,6 +86,12 @@ def warm_up():
                        np.empty((1, 2)), np.empty((1, 2)), 0)
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
+    # A servo tick of each command, with and without collision checking.
+    limits, rest = ServoLimits.for_chain(chain), ServoState(np.zeros(2), np.zeros(2))
+    for command in (None, PoseTarget(goals[0], np.eye(3)), Twist(np.ones(3), np.zeros(3)),
+                    JointJog(np.ones(2))):
+        servo_tick(solver, rest, command, limits)
+        servo_tick(checked, rest, command, limits)
     # The exact check's candidates and a new robot's sampled pair rules: kernels called
     # from Python only for a robot with meshes or without an SRDF (a new workspace's node
     # otherwise compiled sphere_contacts at its first answer whose spheres touch: 7 s).

@@ -16,6 +16,7 @@ The rooms, each calling only those below it (a test checks it):
 ``lane_math``   the lanes' arithmetic: evaluate and the damped step, lane last
 ``solutions``   all the distinct answers of one goal (``solve_all_goal``)
 ``paths``       the points of a Cartesian path in order, never jumping
+``servo``       one servo tick: a damped step within every limit, collisions looked ahead
 ``solve``       one goal's whole solve (``solve_goal``): attempts, restarts, checks
 ``preferences`` which answer (nearest, centered, manipulability), where restarts look
 ``newton``      one Newton attempt: ``theta <- theta + J^-1 (g - e)`` iterated
@@ -72,6 +73,7 @@ from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposit
 from ik_node.core.kernel.paths import solve_path_points
 from ik_node.core.kernel.points import points_touch_mesh, points_touch_primitive
 from ik_node.core.kernel.preferences import manipulability, preference
+from ik_node.core.kernel.servo import SERVO_LIMITS, servo_step
 from ik_node.core.kernel.solutions import answer_place, keep_answer, solve_all_goal
 from ik_node.core.kernel.solve import solve_goal
 from ik_node.core.kernel.steps import newton_step
@@ -88,6 +90,7 @@ __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinema
            'pair_contacts', 'pair_hulls', 'placed_spheres', 'points_touch_mesh',
            'points_touch_primitive', 'POSITION', 'preference',
            'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
-           'release_blocked', 'restart_configuration', 'singular_value_decomposition',
+           'release_blocked', 'restart_configuration', 'SERVO_LIMITS', 'servo_step',
+           'singular_value_decomposition',
            'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',
            'STALLED', 'TIME_BUDGET', 'time_path', 'UNDECIDED', 'ZERO_QUATERNION']
