@@ -10,7 +10,9 @@ tool may), jerk, steps beyond a joint's velocity limit (discontinuities), veloci
 beyond the acceleration limit, states in collision by pinocchio + coal (self and world).
 Peer on the same streams: TRAC-IK solving every tick from its last answer (what a user
 gets from an IK solver called at the controller's rate, RelaxedIK's baseline). Then the
-node at 250 and 1000 Hz over DDS: its ticks' work and lateness, collision checking on.
+node over DDS: one stream sent from another process to the servo and to the node's own
+goal topic (the other peer: what a user streaming targets at the node got before the
+servo), and the ticks' work and lateness at 250 and 1000 Hz, collision checking on.
 """
 
 import os
@@ -214,48 +216,106 @@ def _scene(title, file, wrist, log):
     return '\n'.join(lines)
 
 
-def _node_ticks(rate, seconds=6.0):
-    """Return the node's servo_status values after a figure-eight streamed at 100 Hz."""
+def _node(rate):
+    """Start the node on the UR5 on its table, its servo at ``rate``; return the process."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([str(Path(sys.executable).with_name('ik_node')), '--ros-args',
+                             '--params-file', str(EXAMPLES / 'ur5_table.yaml'), '-p',
+                             f'servo_rate:={rate:.1f}'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _stopped(process):
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+
+
+def _streamed(topic, answers, positions, rotations, rate=100.0, rest=1.0, servo_rate=RATE):
+    """
+    Stream targets to the node at ``rate`` (the target of the moment, from a RATE stream).
+
+    :param topic: ``servo_pose`` or ``goal_pose``
+    :param answers: ``servo_state`` or ``solution``: the JointStates to collect; None: none
+    :return: ((k, dof) positions answered, (k,) when each came [s from the start], (k,) the
+        index of the target then in force, the node's last servo_status values)
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PoseStamped
     from ik_node.conversions import status_values
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    process = subprocess.Popen([str(Path(sys.executable).with_name('ik_node')), '--ros-args',
-                                '--params-file', str(EXAMPLES / 'ur5_table.yaml'), '-p',
-                                f'servo_rate:={rate:.1f}'], env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    node = rclpy.create_node(f'servo_bench_{os.getpid()}_{int(rate)}')
-    statuses = []
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    process = _node(servo_rate)
+    node = rclpy.create_node(f'servo_bench_{os.getpid()}_{topic}_{int(servo_rate)}')
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    came, statuses, clock = [], [], {'began': None, 'index': 0}
+
+    def take(message):
+        if clock['began'] is not None:
+            came.append((np.array(message.position), time.monotonic() - clock['began'],
+                         clock['index']))
+    if answers is not None:
+        node.create_subscription(JointState, answers, take, qos)
     node.create_subscription(DiagnosticStatus, 'servo_status',
-                             lambda status: statuses.append(status_values(status)), 10)
-    publisher = node.create_publisher(PoseStamped, 'servo_pose', 10)
-    config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
-    home = forward_kinematics(config.chain, np.array(config.initial_positions))
-    quaternion = matrix_to_quaternion(home[:3, :3])
+                             lambda status: statuses.append(status_values(status)), qos)
+    publisher = node.create_publisher(PoseStamped, topic, qos)
     try:
         deadline = time.monotonic() + 60.0
         while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
-        began = time.monotonic()
-        while time.monotonic() - began < seconds:
-            phase = 2 * np.pi * (time.monotonic() - began) / 3.0
-            message = PoseStamped()
-            message.header.frame_id = 'base_link'
-            point = home[:3, 3] + [0.0, 0.1 * np.sin(phase), 0.05 * np.sin(2 * phase)]
-            message.pose.position.x, message.pose.position.y, message.pose.position.z = point
-            (message.pose.orientation.x, message.pose.orientation.y,
-             message.pose.orientation.z, message.pose.orientation.w) = quaternion
-            publisher.publish(message)
+        time.sleep(1.0)  # the node's first goal may load the kernels: not the stream's
+        clock['began'] = began = time.monotonic()
+        sent = 0
+        while True:
+            now = time.monotonic() - began
+            index = int(now * RATE)
+            if index >= len(positions):
+                break
+            if now >= sent / rate:
+                clock['index'] = index
+                message = PoseStamped()
+                message.header.frame_id = 'base_link'
+                message.header.stamp = node.get_clock().now().to_msg()
+                point, quaternion = positions[index], matrix_to_quaternion(rotations[index])
+                (message.pose.position.x, message.pose.position.y,
+                 message.pose.position.z) = point
+                (message.pose.orientation.x, message.pose.orientation.y,
+                 message.pose.orientation.z, message.pose.orientation.w) = quaternion
+                publisher.publish(message)
+                sent += 1
+            rclpy.spin_once(node, timeout_sec=max(0.0, min(0.002, sent / rate - now)))
+        end = time.monotonic() + rest
+        while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.01)
-        return statuses[-1] if statuses else {}
     finally:
         node.destroy_node()
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        _stopped(process)
+    states = np.array([item[0] for item in came])
+    return (states, np.array([item[1] for item in came]),
+            np.array([item[2] for item in came], dtype=int), statuses[-1] if statuses else {})
+
+
+def _node_peers(config, exact, limits, positions, rotations, log):
+    """Return table rows: the same stream to the servo and to the goal topic, over DDS."""
+    rows = []
+    for who, topic, answers in (('ik_node servo_pose (servo_state)', 'servo_pose', 'servo_state'),
+                                ('ik_node goal_pose (solution)', 'goal_pose', 'solution')):
+        log(f'the node: {topic}')
+        states, times, targets, _ = _streamed(topic, answers, positions, rotations)
+        steps = np.abs(np.diff(states, axis=0))
+        # The servo's steps are judged at its nominal tick (the controller's view); the
+        # goal topic's answers, more kindly, over the time between them.
+        allowed = 1.0 / RATE if topic == 'servo_pose' else np.maximum(np.diff(times), 1.0 / RATE)
+        ratio = np.max(steps / (limits.velocity * np.reshape(allowed, (-1, 1))), axis=1)
+        tool = forward_kinematics(config.chain, states)
+        error = np.linalg.norm(tool[:, :3, 3] - positions[targets], axis=1)
+        collisions = sum(exact.collides(q) for q in states)
+        rows.append(f'| {who} | {len(states) / times[-1]:.0f} | {int(np.sum(ratio > 1 + 1e-6))} | '
+                    f'{ratio.max():.2f}x | {1e3 * np.median(error):.1f} | {collisions} |')
+    return rows
 
 
 def run(log=print):
@@ -264,16 +324,47 @@ def run(log=print):
     sections = [_scene(title, file, wrist, log) for title, file, wrist in SCENES]
     rclpy.init()
     try:
-        lines = ['### The node (UR5 on its table, collision checking on, a figure-eight '
-                 'streamed at 100 Hz over DDS for 6 s)', '',
-                 '| servo_rate | ticks on time | p99 tick work [ms] | late ticks |',
-                 '| ---: | ---: | ---: | ---: |']
+        values = read_parameter_file(EXAMPLES / 'ur5_table.yaml')
+        config = build_config(values, base_dir=EXAMPLES)
+        exact = ExactCheck(config, ROOT / values['srdf_file'].replace('package://ik_node/', ''))
+        limits = ServoLimits.for_chain(config.chain, RATE)
+        start, streams = _streams(config, 4, np.random.default_rng(40))
+        chosen = ('figure-eight 10 cm, 3 s', '30 cm jump', 'into the obstacle, 3 s')
+        positions = np.concatenate([streams[name][0] for name in chosen])
+        rotations = np.concatenate([streams[name][1] for name in chosen])
+        lines = ['### The node over DDS (UR5 on its table)', '',
+                 'One stream sent at 100 Hz from another process: ' + ', then '.join(chosen) +
+                 ', then 1 s of silence; the same stream to the servo (ticking at 250 Hz) and '
+                 'to the goal topic (each goal solved from the last answer, as a user streaming '
+                 'targets at the node gets them). A step beyond a joint velocity limit: for '
+                 'the servo at its nominal tick, for the goal topic over the time between two '
+                 'answers. Error: the tool from the target sent when the answer came.', '',
+                 '| who | answers/s | steps beyond the velocity limit | largest step / limit '
+                 '| median error [mm] | collisions (coal) |',
+                 '| --- | ---: | ---: | ---: | ---: | ---: |']
+        lines += _node_peers(config, exact, limits, positions, rotations, log)
+        lines += ['', 'Ticks on time: the figure-eight streamed at 100 Hz for 6 s; collision '
+                  'checking on; the tick thread under SCHED_FIFO (servo_thread_priority 40). '
+                  'A tick is on time when begun and done within its period (a tick missed '
+                  'is late); p99 work over the last 1,000 ticks. The stream comes from a '
+                  'Python process, which also takes every servo_state in the second row of '
+                  'each rate (rclpy spends some 0.3 ms of a core per message: on 2 cores, '
+                  'the load a C++ controller would not add).', '',
+                  '| servo_rate | who takes the states | ticks | on time | p99 tick work [ms] |',
+                  '| ---: | --- | ---: | ---: | ---: |']
+        eight = streams['figure-eight 10 cm, 3 s']
         for rate in (250.0, 1000.0):
-            log(f'the node at {rate:g} Hz')
-            values = _node_ticks(rate)
-            lines.append(f'| {rate:g} Hz | {values.get("on_time_share", "-")} | '
-                         f'{values.get("p99_tick_work_ms", "-")} | '
-                         f'{values.get("late_ticks", "-")} |')
+            for taker in (None, 'servo_state'):
+                log(f'the node at {rate:g} Hz, {taker or "no subscriber"}')
+                repeated = [np.concatenate([part] * 2) for part in eight]
+                *_, status = _streamed('servo_pose', taker, *repeated, rest=0.0,
+                                       servo_rate=rate)
+                ticks = int(status.get('ticks_total', 0))
+                late = int(status.get('late_ticks_total', 0))
+                share = f'{100 * (ticks - late) / ticks:.1f} %' if ticks else '-'
+                work = status.get('p99_tick_work_ms')
+                lines.append(f'| {rate:g} Hz | {taker or "nobody"} | {ticks} | {share} | '
+                             + (f'{float(work):.2f} |' if work else '- |'))
         sections.append('\n'.join(lines))
     finally:
         rclpy.try_shutdown()

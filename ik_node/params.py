@@ -256,6 +256,12 @@ PARAMETERS = (
     ParameterSpec('servo_singularity_halt', 'double', 80.0, '',
                   'At this condition number, servo motion that raises it stops; it must be '
                   'above servo_singularity_slowdown.', 1.0, 1e6, node_only=True),
+    ParameterSpec('servo_thread_priority', 'integer', 40, '',
+                  'The servo tick thread runs under SCHED_FIFO at this priority (as MoveIt '
+                  "Servo's thread_priority), so that other work cannot make a tick late; "
+                  'without the permission (rtprio in /etc/security/limits.conf, or '
+                  'CAP_SYS_NICE) a warning and normal scheduling. 0: normal scheduling. '
+                  'Taken at the first servo command.', 0, 99, node_only=True),
     ParameterSpec('publish_collision_spheres', 'bool', False, '',
                   "Show the robot's collision spheres on markers with each answer.",
                   node_only=True),

@@ -4,7 +4,7 @@ from conftest import EXAMPLES, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from ik_node.conversions import status_values
-from ik_node.core import forward_kinematics, matrix_to_quaternion
+from ik_node.core import forward_kinematics, kinematics, matrix_to_quaternion
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -203,4 +203,55 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
                                                for state in servo.states[first:]))
     assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=last)
     _within_limits(servo.states, config)
+    assert process.alive()
+
+
+def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(start_node, ros_node):
+    values = read_parameter_file(EXAMPLES / 'ur5.yaml')
+    start = np.array(values['initial_positions'], dtype=float)
+    start[4] = 0.14  # wrist 2 near 0 (condition number about 55): wrists 1 and 3 near aligned
+    config = build_config({**values, 'initial_positions': start.tolist()}, base_dir=EXAMPLES)
+    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'), '-p',
+                            f'initial_positions:={start.tolist()}')
+    servo = _Servo(ros_node)
+    chain, limits = config.chain, config.values
+
+    def condition_at(positions):
+        return np.linalg.cond(kinematics(chain, np.asarray(positions))[1])
+    assert limits['servo_singularity_slowdown'] < condition_at(start) < \
+        limits['servo_singularity_halt']
+    # Wrist 2's own motion as a twist in the tip link's axes, where it stays the same
+    # whatever wrist 2's angle (everything beyond wrist 2 turns with it): positive turns
+    # wrist 2 away from 0, out of the singularity, negative into it.
+    tool, jacobian = kinematics(chain, start)
+    own = np.concatenate([tool[:3, :3].T @ jacobian[:3, 4], tool[:3, :3].T @ jacobian[3:, 4]])
+
+    def twist(speed):
+        message = TwistStamped()
+        message.header.frame_id = chain.tip_frame
+        (message.twist.linear.x, message.twist.linear.y,
+         message.twist.linear.z) = speed * own[:3]
+        (message.twist.angular.x, message.twist.angular.y,
+         message.twist.angular.z) = speed * own[3:]
+
+        def send():
+            message.header.stamp = ros_node.get_clock().now().to_msg()
+            servo.twist.publish(message)
+        return send
+    # Into it: slowed, and stopped short of the halt.
+    assert servo.stream(twist(-0.3), lambda: len(servo.states) > 50 and servo.at_rest() and
+                        servo.said('decelerating_for_singularity', 'halted_for_singularity'))
+    _within_limits(servo.states, config)
+    assert max(condition_at(state.position) for state in servo.states) < \
+        limits['servo_singularity_halt']
+    stopped = servo.states[-1]
+    assert spin_until(ros_node, lambda: servo.said('stale_command', after=stopped), 10.0)
+    # Out of it: never slowed for the singularity, at the jog's full speed, and out.
+    first, last = len(servo.states), servo.states[-1]
+    assert servo.stream(twist(0.3), lambda: len(servo.states) > first + 50 and
+                        condition_at(servo.states[-1].position) <
+                        limits['servo_singularity_slowdown'])
+    assert not servo.said('decelerating_for_singularity', 'halted_for_singularity', after=last)
+    assert max(state.velocity[4] for state in servo.states[first:]) > 0.3 * (1 - 1e-6)
+    _within_limits(servo.states[first - 1:], config)
     assert process.alive()

@@ -13,6 +13,8 @@ model changes, and starting again from ``joint_states`` (when fresh) after a pau
 ``servo_status`` says each change of status and once a second.
 """
 
+import os
+import sys
 import threading
 import time
 
@@ -72,8 +74,10 @@ class ServoRoom:
         self._refused_at = {}
         self._newest_stamp = 0  # of the commands taken, in [ns]
         self._status, self._status_said = None, -float('inf')
-        #: Per tick: the work [s] and how late it began [s], for the benchmark.
+        #: Per tick: the work [s] and how late it began [s], the last 10,000 of them.
         self.tick_work, self.tick_lateness = [], []
+        #: Ticks since the first command, and those not done within their period.
+        self.ticks, self.late_ticks = 0, 0
         self._stopping = False
         self._thread = threading.Thread(target=self._loop, name='ik_node servo', daemon=True)
         self._thread.start()
@@ -187,7 +191,27 @@ class ServoRoom:
 
     # --- the ticks (this room's thread) ------------------------------------------------
 
+    def _realtime(self, priority):
+        """
+        Put this thread under SCHED_FIFO at ``priority``, and make the GIL change hands soon.
+
+        A woken tick waits for the interpreter while another thread runs Python: by
+        default up to 5 ms (``sys.setswitchinterval``); a fifth of a tick at most.
+        """
+        period = 1.0 / self._robot.config.values['servo_rate']
+        sys.setswitchinterval(min(sys.getswitchinterval(), max(period / 5.0, 1e-4)))
+        if not priority:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as error:
+            self._node.get_logger().warn(
+                f'servo ticks at normal priority: SCHED_FIFO {priority} was refused ({error}); '
+                f'allow it (rtprio in /etc/security/limits.conf) or set '
+                f'servo_thread_priority 0 to silence this')
+
     def _loop(self):
+        started = False
         due = time.monotonic()
         while not self._stopping:
             config = self._robot.config
@@ -198,13 +222,25 @@ class ServoRoom:
                 time.sleep(wait)
             began = time.monotonic()
             if began - due > period:
-                due = began  # fell a tick or more behind: start again from now
+                # Fell a tick or more behind: the ticks missed were late, start from now.
+                if started:
+                    missed = int((began - due) / period)
+                    self.ticks += missed
+                    self.late_ticks += missed
+                due = began
             if not self._node.context.ok():
                 return  # shut down (Ctrl-C): destroy_node stops the room after
             try:
                 if self._tick(config, period):
-                    self.tick_work.append(time.monotonic() - began)
-                    self.tick_lateness.append(max(0.0, began - due))
+                    if not started:  # the first command: from now on, ticks count
+                        started = True
+                        self._realtime(config.values['servo_thread_priority'])
+                        due = began = time.monotonic()
+                    work, lateness = time.monotonic() - began, max(0.0, began - due)
+                    self.tick_work.append(work)
+                    self.tick_lateness.append(lateness)
+                    self.ticks += 1
+                    self.late_ticks += work + lateness > period
                     del self.tick_work[:-10_000], self.tick_lateness[:-10_000]
             except Exception:  # noqa: B902 - the boundary: a bug holds the arm, ticks go on
                 if not self._node.context.ok():
@@ -281,7 +317,8 @@ class ServoRoom:
                 # On time: begun and done within the tick's own period.
                 values.update(p99_tick_work_ms=float(np.percentile(work, 99) * 1e3),
                               on_time_share=float(np.mean(late + work <= period)),
-                              late_ticks=int(np.sum(late + work > period)))
+                              late_ticks=int(np.sum(late + work > period)),
+                              ticks_total=self.ticks, late_ticks_total=self.late_ticks)
             self._status_publisher.publish(diagnostic_status(self._name, level, words, stamp,
                                                              values))
 
