@@ -2,7 +2,8 @@
 The servo, RelaxedIK-style: target streams in, the commanded joint stream judged.
 
 Streams on the UR5 on its table and the Panda before its shelf, a target every tick at
-250 Hz: figure-eights and a circle at two speeds, a random-walk teleoperation, a pass
+250 Hz: figure-eights and a circle at two speeds, teleoperation (a jittery device's random
+walk, and a hand's smooth one), a pass
 through a wrist singularity, a target driven into the obstacle, and a 30 cm jump. The
 commanded stream is judged by what a controller sees: position and orientation error on
 the feasible ticks (the target has a collision-free answer and moves no faster than the
@@ -73,15 +74,22 @@ def _streams(config, wrist, rng):
                                        0.5 * size * np.sin(2 * phase)])
         turns = np.array([rotation @ _axis_turn(0.2 * np.sin(p)) for p in phase])
         streams[name] = (centre + offsets, turns)
-    # A teleoperator's hand: a velocity that wanders, bounded at 0.2 m/s.
-    velocity, position, positions = np.zeros(3), centre.copy(), []
-    for _ in range(int(8 * RATE)):
-        velocity = np.clip(velocity + rng.normal(0, 0.02, 3), -0.2, 0.2)
-        velocity -= 0.5 * (position - centre) / RATE  # drawn back towards the middle
-        position = position + velocity / RATE
-        positions.append(position.copy())
-    streams['random-walk teleop, 8 s'] = (np.array(positions),
-                                          np.repeat(rotation[None], len(positions), axis=0))
+    # A teleoperator's hand: a velocity that wanders, bounded at 0.2 m/s, its changes
+    # white noise of 5 m/s^2 a tick (a jittery device: no arm at 5 rad/s^2 follows it
+    # exactly), then a hand's own motion, its acceleration wandering smoothly (a quarter
+    # second's memory, some 1 m/s^2), from rest.
+    for name, smooth in (('random-walk teleop, 8 s', False), ('smooth teleop, 8 s', True)):
+        velocity, acceleration, position, positions = np.zeros(3), np.zeros(3), centre.copy(), []
+        for _ in range(int(8 * RATE)):
+            if smooth:
+                acceleration += -acceleration * 4.0 / RATE + rng.normal(0, 0.1, 3)
+                velocity = np.clip(velocity + acceleration / RATE, -0.2, 0.2)
+            else:
+                velocity = np.clip(velocity + rng.normal(0, 0.02, 3), -0.2, 0.2)
+            velocity -= 0.5 * (position - centre) / RATE  # drawn back towards the middle
+            position = position + velocity / RATE
+            positions.append(position.copy())
+        streams[name] = (np.array(positions), np.repeat(rotation[None], len(positions), axis=0))
     # Through a wrist singularity: the pose of the start with the wrist straightened.
     singular = start.copy()
     singular[wrist] = 0.0
