@@ -18,6 +18,7 @@ configuration seen over all attempts.
 
 from concurrent.futures import ThreadPoolExecutor
 import itertools
+import math
 import threading
 import time
 
@@ -232,7 +233,9 @@ class Solver:
         still (``kernel.solve_goal``). :return: the outcome, of whichever answer is taken
         """
         dof = self.chain.dof
-        if outcome[0] != kernel.CONVERGED or not np.isfinite(nearer[0]) or \
+        # math, not numpy: a scalar test of numpy's costs half a microsecond, a tenth of
+        # a solve whose seed already meets the goal.
+        if outcome[0] != kernel.CONVERGED or not math.isfinite(nearer[0]) or \
                 not self.exactly_free(nearer[:dof]):
             return outcome
         answer[:] = nearer[:dof]
