@@ -123,6 +123,23 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
                       list(servo.states[-1].position), 5.0)
     # Silence: at rest within the acceleration limit, and stale_command said.
     assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
+    # Goals are served alongside the ticks: a pose goal on goal_pose is answered.
+    solutions = []
+    ros_node.create_subscription(JointState, 'solution', solutions.append, 10)
+    goal = ros_node.create_publisher(PoseStamped, 'goal_pose', 10)
+    assert spin_until(ros_node, lambda: goal.get_subscription_count() > 0, 10.0)
+    request = PoseStamped()
+    request.header.frame_id = 'base_link'
+    request.header.stamp = ros_node.get_clock().now().to_msg()
+    (request.pose.position.x, request.pose.position.y, request.pose.position.z) = here
+    (request.pose.orientation.x, request.pose.orientation.y, request.pose.orientation.z,
+     request.pose.orientation.w) = turn
+    goal.publish(request)
+    assert spin_until(ros_node, lambda: bool(solutions), 10.0)
+    answered = forward_kinematics(config.chain, np.array(solutions[-1].position))
+    assert np.linalg.norm(answered[:3, 3] - here) < 1e-3
+    ticks = len(servo.states)
+    assert spin_until(ros_node, lambda: len(servo.states) > ticks + 10, 5.0)  # ticking on
     # Garbage is refused with a warning; the last good command stays in force.
     for frame, position, quaternion in (('camera', jump, turn), ('base_link', [np.nan] * 3, turn),
                                         ('base_link', jump, [0.0, 0.0, 0.0, 0.0])):
