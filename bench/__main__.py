@@ -58,6 +58,8 @@ def main():
     parser.add_argument('--robot-goals', type=int, default=200, help='goals per robot (robot)')
     parser.add_argument('--prefer-goals', type=int, default=500,
                         help='offset goals per arm (prefer)')
+    parser.add_argument('--speed-goals', type=int, default=1000,
+                        help='goals per set and arm (speed)')
     parser.add_argument('--seconds', type=float, default=2.0,
                         help='seconds per offered rate (node)')
     parser.add_argument('--paths', type=int, default=100, help='paths per arm (path)')
@@ -89,6 +91,8 @@ _BENCHMARKS = (
      lambda a: f'; {a.robot_goals} goals per robot, no SRDF'),
     ('prefer', 'Which answer', lambda module, a: module.run(a.prefer_goals), lambda a: ''),
     ('servo', 'Servo', lambda module, a: module.run(), lambda a: ''),
+    ('speed', 'Speed to the limit', lambda module, a: module.run(a.speed_goals),
+     lambda a: f'; {a.speed_goals} goals per set and arm'),
     ('place', 'Base placement', lambda module, a: module.run(), lambda a: ''),
     ('startup', 'Start-up', lambda module, a: module.run(), lambda a: ''),
     ('node', 'Node', lambda module, a: module.run(a.seconds), lambda a: ''),

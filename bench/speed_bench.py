@@ -1,0 +1,132 @@
+"""
+Speed to the limit: the rows of issue 43's table, measured in one run, on three goal sets.
+
+Both arms (the UR5 and the Panda from their URDFs, no collision model, as the solver
+benchmark runs them), full-pose goals, three goal sets of the same size: the solver
+benchmark's (``make_goals``, random seeds), goals of new random configurations with
+random seeds, and near seeds (a known answer within 0.05-1 rad of the seed on every
+joint). On each: a single solve with ``prefer: first`` against TRAC-IK (Speed) and
+robotics-toolbox's C++ ``ik_LM`` on the same goals and seeds; ``nearest`` against
+``first``, single and batch; a batch against the fastest peer's single rate; a solve
+whose seed is already an answer (0 iterations); how often ``nearest`` is as near as the
+known answer. Success is judged by ``chains.check`` (our FK and limits), never a flag.
+"""
+
+import time
+
+from bench.chains import bench_chains, check, Goals, make_goals
+from bench.peers import RoboticsToolbox, TracIK
+from ik_node.core import forward_kinematics, matrix_to_quaternion, Solver, SolverSettings
+from ik_node.core.warm import warm_up
+import numpy as np
+
+#: How much farther than the known answer (largest joint change) still counts as as near.
+SLACK = 1e-3
+TARGETS = {'TRAC-IK': 0.05, 'rtb': 0.15, 'zero': 3.0, 'batch': 40.0, 'nearest': 2.0,
+           'near': 0.99}
+
+
+def _goal_sets(bench_chain, count):
+    """Return {name: (Goals, seeds, known answers or None)}."""
+    chain = bench_chain.chain
+    benchmark = make_goals(bench_chain, count)
+    rng = np.random.default_rng(43)
+    sets = {"the solver benchmark's": (benchmark, benchmark.seeds['random'], None)}
+    targets = chain.random_configurations(rng, count)
+    sets['random seeds'] = (_goals(chain, targets), chain.random_configurations(rng, count),
+                            targets)
+    seeds, known = [], []
+    while len(seeds) < count:
+        seed = chain.random_configurations(rng, 1)[0]
+        offset = rng.uniform(-1.0, 1.0, chain.dof)
+        offset *= rng.uniform(0.05, 1.0) / np.abs(offset).max()
+        if chain.within_limits(seed + offset):
+            seeds.append(seed)
+            known.append(seed + offset)
+    sets['near seeds'] = (_goals(chain, np.array(known)), np.array(seeds), np.array(known))
+    return sets
+
+
+def _goals(chain, targets):
+    tool = forward_kinematics(chain, targets)
+    return Goals(tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3]), tool[:, :3, :3], {})
+
+
+def _singles(bench_chain, goals, seeds, solve):
+    """Return (mean seconds, success share, answers) of one solve per goal."""
+    answers, spent = [], 0.0
+    for index, seed in enumerate(seeds):
+        began = time.perf_counter()
+        answer = solve(goals.positions[index], goals.quaternions[index], seed)
+        spent += time.perf_counter() - began
+        answers.append(answer)
+    success = np.mean([check(bench_chain, goals, i, a) for i, a in enumerate(answers)])
+    return spent / len(seeds), float(success), answers
+
+
+def _batch_rate(solver, goals, seeds, repeat=8):
+    """Return goals a second of ``solve_batch`` on the goal set repeated ``repeat`` times."""
+    positions = np.tile(goals.positions, (repeat, 1))
+    quaternions = np.tile(goals.quaternions, (repeat, 1))
+    tiled = np.tile(seeds, (repeat, 1))
+    solver.solve_batch(positions[:64], quaternions[:64], tiled[:64])
+    began = time.perf_counter()
+    solver.solve_batch(positions, quaternions, tiled)
+    return len(positions) / (time.perf_counter() - began)
+
+
+def _row(bench_chain, set_name, goals, seeds, known, peers, log):
+    chain = bench_chain.chain
+    solvers = {prefer: Solver(chain, SolverSettings(prefer=prefer))
+               for prefer in ('first', 'nearest')}
+
+    def ours(prefer):
+        return lambda p, q, s: solvers[prefer].solve(p, q, s).positions
+    first, first_ok, _ = _singles(bench_chain, goals, seeds, ours('first'))
+    nearest, nearest_ok, nearest_answers = _singles(bench_chain, goals, seeds, ours('nearest'))
+    theirs = {name: _singles(bench_chain, goals, seeds, peer.solve)[:2]
+              for name, peer in peers.items()}
+    fastest = min(seconds for seconds, _ in theirs.values())
+    first_batch = _batch_rate(solvers['first'], goals, seeds)
+    nearest_batch = _batch_rate(solvers['nearest'], goals, seeds)
+    answers = known if known is not None else [
+        solvers['first'].solve(p, q, s).positions
+        for p, q, s in zip(goals.positions, goals.quaternions, seeds)]
+    zero, _, _ = _singles(bench_chain, goals, answers, ours('first'))
+    near = '-'
+    if known is not None:
+        change = np.array([np.abs(np.asarray(a) - s).max() if check(bench_chain, goals, i, a)
+                           else np.inf for i, (a, s) in enumerate(zip(nearest_answers, seeds))])
+        near = f'{np.mean(change <= np.abs(known - seeds).max(axis=1) + SLACK):.1%}'
+    log(f'speed: {bench_chain.name}, {set_name}: first {first * 1e6:.1f} us')
+    return (f'| {bench_chain.name} | {set_name} | {first * 1e6:.1f} ({first_ok:.1%}) | '
+            f'{theirs["TRAC-IK"][0] * 1e6:.0f} ({theirs["TRAC-IK"][1]:.1%}) | '
+            f'{theirs["rtb"][0] * 1e6:.0f} ({theirs["rtb"][1]:.1%}) | '
+            f'{first / theirs["TRAC-IK"][0]:.3f}x | {first / theirs["rtb"][0]:.3f}x | '
+            f'{zero * 1e6:.1f} | {nearest / first:.2f}x ({nearest_ok:.1%}) | '
+            f'{first_batch / nearest_batch:.2f}x | {first_batch:,.0f} | '
+            f'{first_batch * fastest:.1f}x | {nearest_batch * fastest:.1f}x | {near} |')
+
+
+def run(count=1000, log=print):
+    """Run the speed benchmark; return its Markdown section."""
+    warm_up()
+    lines = [f'{count} goals a set, full poses; a cell is ik_node against the peers on the '
+             'same goals and seeds in this run. Targets (issue 43): a single solve <= '
+             f'{TARGETS["TRAC-IK"]}x TRAC-IK and <= {TARGETS["rtb"]}x rtb, a 0-iteration solve '
+             f'<= {TARGETS["zero"]:g} us, nearest <= {TARGETS["nearest"]:g}x first, batches '
+             f'>= {TARGETS["batch"]:g}x the single rate of the fastest peer, nearest as near as '
+             f'the known answer (+ {SLACK:g} rad) on >= {TARGETS["near"]:.0%}.', '',
+             '| arm | goal set | first [us] (success) | TRAC-IK [us] | rtb [us] | / TRAC-IK | '
+             '/ rtb | 0 iterations [us] | nearest / first, single | nearest / first, batch '
+             '| first batch [goals/s] | first batch / fastest peer | nearest batch / fastest '
+             'peer | nearest as near as known |',
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: '
+             '| ---: | ---: |']
+    for bench_chain in bench_chains():
+        if not bench_chain.pose_goals:
+            continue
+        peers = {'TRAC-IK': TracIK(bench_chain), 'rtb': RoboticsToolbox(bench_chain)}
+        for set_name, (goals, seeds, known) in _goal_sets(bench_chain, count).items():
+            lines.append(_row(bench_chain, set_name, goals, seeds, known, peers, log))
+    return '\n'.join(lines)
