@@ -70,6 +70,7 @@ _SLICE_GOALS = 8
 PARALLEL_BATCH = 2 * _SLICE_GOALS
 _SLICES_PER_THREAD = 4
 _NO_ORIENTATION = np.zeros(4)
+_POSE = kernel.GOAL_KINDS['pose']
 _DIAGNOSIS_RESTARTS = 20
 _POOL = None
 _POOL_LOCK = threading.Lock()
@@ -174,6 +175,9 @@ class Solver:
         self._longest_exact_check = 0.0
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
+        # What every single solve needs, looked up once.
+        self._chain_arrays, self._goal_shape = chain.kernel_arrays, (chain.goal_size,)
+        self._prefer = settings.prefer
 
     def solve(self, position, orientation=None, seed=None):
         """
@@ -186,43 +190,48 @@ class Solver:
         :raises GoalError: a goal or seed of the wrong size, NaN, inf or beyond
             ``MAX_GOAL_MAGNITUDE``, or a zero quaternion
         """
-        # The kernel checks values; only shapes are checked here, so that a solve costs
-        # a few microseconds of Python.
-        chain = self.chain
+        # The kernel checks values; only shapes are checked here, and what a call needs
+        # of the chain and settings was looked up once (``__init__``), so that a solve
+        # whose seed already meets its goal costs a few microseconds of Python.
         # Contiguous arrays only: any other layout would make numba compile anew.
         target = np.ascontiguousarray(position, dtype=float)
-        if target.shape != (chain.goal_size,):
+        if target.shape != self._goal_shape:
             self._goal_arrays(target[None] if target.ndim == 1 else target, None)
         if orientation is None:
             quaternion, kind = _NO_ORIENTATION, self._position_kind
         else:
             quaternion = np.ascontiguousarray(orientation, dtype=float)
-            if chain.planar or quaternion.shape != (4,):
+            if self._goal_shape != (3,) or quaternion.shape != (4,):
                 self._goal_arrays(target[None], quaternion.reshape(1, -1))
-            kind = kernel.GOAL_KINDS['pose']
+            kind = _POSE
         if seed is None:
             start = self._middle
         else:
             start = np.ascontiguousarray(seed, dtype=float)
-            if start.shape != (chain.dof,):
+            if start.shape != self._middle.shape:
                 self._seed_array(start.reshape(1, -1), 1)
-        answer = np.empty(chain.dof)
+        dof = len(self._middle)
+        answer = np.empty(dof)
         contact = np.empty(3, dtype=np.int64)
-        nearer = np.empty(chain.dof + 2)
-        outcome = kernel.solve_goal(chain.kernel_arrays, self._limits, *self._model, target,
+        nearer = np.empty(dof + 2)
+        collision, world = self._model
+        outcome = kernel.solve_goal(self._chain_arrays, self._limits, collision, world, target,
                                     quaternion, kind, start, self._real, self._goal_integer,
                                     answer, contact, nearer)
-        if kernel.INVALID_POSITION <= outcome[0] <= kernel.INVALID_SEED:
-            raise self._invalid(0, outcome[0], target[None], quaternion[None], start[None])
-        if outcome[0] == kernel.CONTACT:
-            outcome = self._decide_contacts(outcome, target, quaternion, kind, start, answer,
-                                            contact, nearer)
-        outcome = self._take_nearer(outcome, nearer, answer, start, kind)
+        status = outcome[0]
+        if status != kernel.CONVERGED:
+            if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
+                raise self._invalid(0, status, target[None], quaternion[None], start[None])
+            if status == kernel.CONTACT:
+                outcome = self._decide_contacts(outcome, target, quaternion, kind, start,
+                                                answer, contact, nearer)
+        if outcome[0] == kernel.CONVERGED and math.isfinite(nearer[0]):
+            outcome = self._take_nearer(outcome, nearer, answer, start, kind)
         status, iterations, restarts, position_error, orientation_error, value = outcome
         return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
                         restarts, position_error, orientation_error,
                         self.contact_names(contact) if status == kernel.COLLISION else (),
-                        bool(contact[2]), self.settings.prefer, value)
+                        bool(contact[2]), self._prefer, value)
 
     def _take_nearer(self, outcome, nearer, answer, seed, kind):
         """
@@ -233,8 +242,6 @@ class Solver:
         still (``kernel.solve_goal``). :return: the outcome, of whichever answer is taken
         """
         dof = self.chain.dof
-        # math, not numpy: a scalar test of numpy's costs half a microsecond, a tenth of
-        # a solve whose seed already meets the goal.
         if outcome[0] != kernel.CONVERGED or not math.isfinite(nearer[0]) or \
                 not self.exactly_free(nearer[:dof]):
             return outcome
