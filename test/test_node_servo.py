@@ -62,14 +62,26 @@ class _Servo:
         """
         Tell whether servo_status said any of ``words`` since status number ``since``.
 
-        :param after: only of ticks stamped after this ``JointState`` (a status is said
-            again once a second: one of a tick before may come after later states)
+        :param after: only of ticks stamped after this ``JointState``, or this stamp [s]
+            (a status is said again once a second: one of a tick before may come after
+            later states)
         """
-        stamp = None if after is None else \
+        stamp = after if after is None or isinstance(after, float) else \
             after.header.stamp.sec + after.header.stamp.nanosec * 1e-9
         return any(status['status'] in words and
                    (stamp is None or float(status['goal_stamp']) > stamp)
                    for status in self.statuses[since:])
+
+    def stale_since(self, stopped):
+        """
+        Wait until stale_command is said of a tick after ``stopped``; return that tick's stamp.
+
+        The mark for what comes next: the states received may lag the node's ticks (a
+        backlog the test's executor works through), its statuses of that tick do not.
+        """
+        assert spin_until(self.node, lambda: self.said('stale_command', after=stopped), 10.0)
+        return max(float(status['goal_stamp']) for status in self.statuses
+                   if status['status'] == 'stale_command')
 
     def set_paused(self, paused):
         future = self.pause.call_async(SetBool.Request(data=paused))
@@ -216,12 +228,11 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
     # Up and away: from rest at the acceleration limit to the jog's full speed, no
     # collision slowdown on the way, though the arm starts at the table.
     # The jog down stops: its last command goes stale (the arm stays at rest there).
-    stopped = servo.states[-1]
-    assert spin_until(ros_node, lambda: servo.said('stale_command', after=stopped), 10.0)
-    first, last = len(servo.states), servo.states[-1]
+    mark = servo.stale_since(servo.states[-1])
+    first = len(servo.states)
     assert servo.stream(jog(-0.3), lambda: any(abs(state.velocity[1]) > 0.3 - 1e-9
                                                for state in servo.states[first:]))
-    assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=last)
+    assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=mark)
     _within_limits(servo.states, config)
     assert process.alive()
 
@@ -264,14 +275,13 @@ def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(start_node
     _within_limits(servo.states, config)
     assert max(condition_at(state.position) for state in servo.states) < \
         limits['servo_singularity_halt']
-    stopped = servo.states[-1]
-    assert spin_until(ros_node, lambda: servo.said('stale_command', after=stopped), 10.0)
+    mark = servo.stale_since(servo.states[-1])
     # Out of it: never slowed for the singularity, at the jog's full speed, and out.
-    first, last = len(servo.states), servo.states[-1]
+    first = len(servo.states)
     assert servo.stream(twist(0.3), lambda: len(servo.states) > first + 50 and
                         condition_at(servo.states[-1].position) <
                         limits['servo_singularity_slowdown'])
-    assert not servo.said('decelerating_for_singularity', 'halted_for_singularity', after=last)
+    assert not servo.said('decelerating_for_singularity', 'halted_for_singularity', after=mark)
     assert max(state.velocity[4] for state in servo.states[first:]) > 0.3 * (1 - 1e-6)
     _within_limits(servo.states[first - 1:], config)
     assert process.alive()

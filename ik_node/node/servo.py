@@ -218,8 +218,9 @@ class ServoRoom:
             period = 1.0 / config.values['servo_rate']
             due += period
             wait = due - time.monotonic()
-            if wait > 0.0:
-                time.sleep(wait)
+            # Behind, it still sleeps a tenth of a tick: a thread under SCHED_FIFO whose
+            # ticks overran (exact checks at a high rate) must not hold its core for good.
+            time.sleep(wait if wait > 0.0 else 0.1 * period)
             began = time.monotonic()
             if began - due > period:
                 # Fell a tick or more behind: the ticks missed were late, start from now.
