@@ -196,10 +196,11 @@ class ServoRoom:
         Put this thread under SCHED_FIFO at ``priority``, and make the GIL change hands soon.
 
         A woken tick waits for the interpreter while another thread runs Python: by
-        default up to 5 ms (``sys.setswitchinterval``); a fifth of a tick at most.
+        default up to 5 ms (``sys.setswitchinterval``); a twentieth of a tick at most
+        (measured at 1 kHz: fewer late ticks and a lower p99 than at a fifth).
         """
         period = 1.0 / self._robot.config.values['servo_rate']
-        sys.setswitchinterval(min(sys.getswitchinterval(), max(period / 5.0, 1e-4)))
+        sys.setswitchinterval(min(sys.getswitchinterval(), max(period / 20.0, 5e-5)))
         if not priority:
             return
         try:
