@@ -143,3 +143,12 @@ def test_a_twist_about_the_tool_turns_about_the_tool():
     assert np.linalg.norm(after[:3, 3] - before[:3, 3]) < 2e-3
     turned = np.arccos(np.clip((np.trace(before[:3, :3].T @ after[:3, :3]) - 1) / 2, -1, 1))
     assert turned > 0.3
+
+
+def test_a_joint_jog_of_another_size_than_the_chain_is_refused():
+    config = _config('ur5.yaml')
+    limits = ServoLimits.for_chain(config.chain, RATE)
+    state = ServoState(np.array(config.initial_positions), np.zeros(config.chain.dof))
+    for size in (3, 7):
+        with pytest.raises(ValueError, match='joint jog of'):
+            servo_tick(config.solver, state, JointJog(np.ones(size)), limits)

@@ -217,7 +217,8 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     """
     chain = solver.chain
     kind, values = _NO_COMMAND if command is None else command.packed
-    if kind == JOG_COMMAND and len(values) < chain.dof:
+    # The packed jog is padded to the command's size: the jog itself must fit the chain.
+    if kind == JOG_COMMAND and len(command.velocities) != chain.dof:
         raise ValueError(f'a joint jog of {len(command.velocities)} joints for a chain of '
                          f'{chain.dof}')
     checking = NO_CHECK if not solver.checking else (

@@ -201,7 +201,7 @@ class Solver:
             quaternion, kind = _NO_ORIENTATION, self._position_kind
         else:
             quaternion = np.ascontiguousarray(orientation, dtype=float)
-            if self._goal_shape != (3,) or quaternion.shape != (4,):
+            if self.chain.planar or quaternion.shape != (4,):
                 self._goal_arrays(target[None], quaternion.reshape(1, -1))
             kind = _POSE
         if seed is None:
@@ -239,11 +239,12 @@ class Solver:
 
         ``nearest`` weighs the answers whose spheres touch against the free ones: the
         kernel returns the nearest free answer, and in ``nearer`` a touching one nearer
-        still (``kernel.solve_goal``). :return: the outcome, of whichever answer is taken
+        still (``kernel.solve_goal``). Called only for a converged outcome with a nearer
+        answer (``nearer[0]`` finite): its callers pick those out, the batch all its rows
+        at once. :return: the outcome, of whichever answer is taken
         """
         dof = self.chain.dof
-        if outcome[0] != kernel.CONVERGED or not math.isfinite(nearer[0]) or \
-                not self.exactly_free(nearer[:dof]):
+        if not self.exactly_free(nearer[:dof]):
             return outcome
         answer[:] = nearer[:dof]
         return (outcome[0], outcome[1], outcome[2], float(nearer[dof]), float(nearer[dof + 1]),
