@@ -135,6 +135,26 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
                       list(servo.states[-1].position), 5.0)
     # Silence: at rest within the acceleration limit, and stale_command said.
     assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
+    # A command that waited in a queue past servo_command_timeout moves nothing: stamped
+    # after every command taken (so not dropped as out of order), but half a second
+    # before it is sent, as a busy executor's backlog comes after a stream stopped.
+    mark = servo.stale_since(servo.states[-1])
+    sent = ros_node.get_clock().now().nanoseconds
+    assert spin_until(ros_node, lambda: ros_node.get_clock().now().nanoseconds - sent > 1e9,
+                      5.0)
+    queued = PoseStamped()
+    queued.header.frame_id = 'base_link'
+    queued.header.stamp.sec, queued.header.stamp.nanosec = divmod(
+        ros_node.get_clock().now().nanoseconds - 500_000_000, 10**9)
+    queued.pose.position.x, queued.pose.position.y, queued.pose.position.z = here
+    (queued.pose.orientation.x, queued.pose.orientation.y, queued.pose.orientation.z,
+     queued.pose.orientation.w) = turn
+    servo.pose.publish(queued)
+    later = len(servo.states)
+    assert spin_until(ros_node, lambda: len(servo.states) > later + 50, 10.0)
+    assert all(np.abs(state.velocity).max() < 1e-9 for state in servo.states[later:])
+    assert not any(status['status'] == 'ok' and float(status['goal_stamp']) > mark
+                   for status in servo.statuses)
     # Goals are served alongside the ticks: a pose goal on goal_pose is answered.
     solutions = []
     ros_node.create_subscription(JointState, 'solution', solutions.append, 10)
@@ -201,7 +221,8 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     assert np.linalg.norm(after - start[:3, 3]) < 5e-3
     _within_limits(servo.states, config)
     code, output = process.stop()
-    for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint'):
+    for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint',
+                  'waited in a queue'):
         assert words in output, output[-2000:]
 
 

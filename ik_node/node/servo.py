@@ -73,6 +73,8 @@ class ServoRoom:
         self._changed_at = -float('inf')
         self._refused_at = {}
         self._newest_stamp = 0  # of the commands taken, in [ns]
+        # The smallest delay from a command's stamp to its coming, in [ns] (``_take``).
+        self._least_delay = float('inf')
         self._status, self._status_said = None, -float('inf')
         #: Per tick: the work [s] and how late it began [s], the last 10,000 of them.
         self.tick_work, self.tick_lateness = [], []
@@ -91,18 +93,34 @@ class ServoRoom:
 
     def _take(self, kind, value, header):
         """
-        Put a command in force, unless a newer one already is.
+        Put a command in force, unless a newer one already is, or it came stale.
 
         The three inputs are three topics, which DDS does not order among each other: a
-        command whose header stamp is older than one already taken is late and dropped
-        (stamps of zero are taken as they come).
+        command whose header stamp is older than one already taken is late and dropped.
+        A command that waited in a queue (a busy executor works through a backlog after
+        the stream stopped) must not move the arm again: one whose delay, from its stamp
+        to its coming, exceeds the smallest delay seen by more than
+        ``servo_command_timeout`` is dropped. Delays are compared with each other, not
+        with zero, so that a sender's clock set apart from ours (another machine) costs
+        nothing. Stamps of zero are taken as they come.
         """
         stamp = header.stamp.sec * 10**9 + header.stamp.nanosec
+        came = self._node.get_clock().now().nanoseconds
+        timeout = self._robot.config.values['servo_command_timeout']
+        waited = 0.0
         with self._lock:
             if stamp and stamp < self._newest_stamp:
                 return
-            self._newest_stamp = max(self._newest_stamp, stamp)
-            self._command = (kind, value, time.monotonic())
+            if stamp:
+                self._least_delay = min(self._least_delay, came - stamp)
+                waited = (came - stamp - self._least_delay) * 1e-9
+            if waited <= timeout:
+                self._newest_stamp = max(self._newest_stamp, stamp)
+                self._command = (kind, value, time.monotonic())
+                return
+        self._refuse('stale', f'a {kind} command came {waited:.3f} s later than its stamp '
+                     f'says, more than servo_command_timeout ({timeout:g} s): it waited in a '
+                     'queue')
 
     def _refuse(self, kind, words):
         """Say why a command was refused: once a second at most for each kind of fault."""
