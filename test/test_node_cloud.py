@@ -255,8 +255,15 @@ def test_large_clouds_from_another_process_are_all_delivered_and_used(start_node
         # Every cloud DDS was given arrived whole: none lost, none left over.
         assert int(report['clouds_received_total']) == received, report
         assert report['clouds_lost_total'] == '0', report
-        words = client.solve(*_BELOW_THE_TABLE, timeout=10.0).values['collision_cloud']
-        assert words.startswith('stamp 107.000, ') and f' kept of {points} ' in words, words
+        # And was built into the world goals are checked against: the last one received
+        # may still be building (a busy machine's build thread runs at a lower priority).
+        words = []
+
+        def in_force():
+            words.append(client.solve(*_BELOW_THE_TABLE, timeout=10.0)
+                         .values['collision_cloud'])
+            return words[-1].startswith('stamp 107.000, ') and f' kept of {points} ' in words[-1]
+        assert spin_until(ros_node, in_force, 30.0), words[-1]
     assert process.alive()
 
 
