@@ -79,6 +79,13 @@ def restart_configuration(random_seed, restart, low, high, q):
 
 
 @njit(cache=True, nogil=True, inline='always')
+def copy_vector(source, target):
+    """Copy a vector into the start of another (``a[:] = b`` would need reference counts)."""
+    for i in range(len(source)):
+        target[i] = source[i]
+
+
+@njit(cache=True, nogil=True, inline='always')
 def release_blocked(q, lower, upper, delta, jacobian_rows):
     """
     Zero the Jacobian columns of joints on a limit that ``delta`` pushes past it.

@@ -13,7 +13,7 @@ from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST,
                                        GOAL_ROWS, NEAREST, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_contact, sure_contact
 from ik_node.core.kernel.frames import placed_frames
-from ik_node.core.kernel.joints import nearest_copy, projected
+from ik_node.core.kernel.joints import copy_vector, nearest_copy, projected
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
                                              restart_start)
 from ik_node.core.kernel.solve import contact_patience
@@ -50,13 +50,6 @@ def write_outcome(goal, code, answer, lane, iterations, restart, position_error,
     contacts[goal, 0], contacts[goal, 1], contacts[goal, 2] = contact[0], contact[1], contact[2]
     values[goal] = value
     nearer[goal, 0] = np.nan
-
-
-@njit(cache=True, nogil=True, inline='always')
-def _copy(source, target):
-    """Copy a vector into another (``a[:] = b`` would need reference counts)."""
-    for i in range(len(source)):
-        target[i] = source[i]
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
@@ -113,8 +106,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         if prefer != FIRST:
             nearest_copy(one_q, seed, wrapped, chain_lower, chain_upper)
         if polishing:
-            _copy(one_q, unpolished)
-            _copy(one_errors, unpolished_errors)
+            copy_vector(one_q, unpolished)
+            copy_vector(one_errors, unpolished_errors)
             for i in range(jacobian_rows.shape[0]):
                 for j in range(dof):
                     work[4][i, j] = jacobian_rows[i, j, lane]
@@ -128,8 +121,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         hit = checking and collision_contact(collision, world, work[0], scratch, found)
         if hit and polishing:
             # The polish moved into a collision: take the answer as it converged.
-            _copy(unpolished, one_q)
-            _copy(unpolished_errors, one_errors)
+            copy_vector(unpolished, one_q)
+            copy_vector(unpolished_errors, one_errors)
             placed_frames(chain[0], chain[1], chain[2], chain[3], one_q, work[0], work[1],
                           work[2])
             hit = collision_contact(collision, world, work[0], scratch, found)

@@ -155,11 +155,46 @@ def workspace(dof, kind):
     runs in it allocates nothing.
     """
     rows = GOAL_ROWS[kind]
-    scratch = (np.empty((dof, rows)), np.empty((rows, rows)), np.empty(rows),
-               np.empty((rows, rows)), np.empty((rows, rows)), np.empty(rows))
-    pulling = (np.empty((6, dof)), np.empty((rows, rows)), np.empty((rows, rows)),
-               np.empty(rows), np.empty((dof, rows)), np.empty(dof), np.empty(3))
-    polishing = (np.empty(dof), np.empty(dof), np.empty(dof), np.empty(dof), np.empty(3))
-    return (np.empty((dof, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), scratch,
-            np.empty((rows, dof)), np.empty(rows), np.empty(dof), np.empty(rows), pulling,
-            polishing)
+    # One allocation carved into views: 26 allocations were a fifth of a solve whose
+    # seed already meets its goal (0.85 us of 4 on the UR5).
+    buffer = np.empty(16 * dof + 32 + 3 * dof * rows + 5 * rows * rows + 5 * rows + 12 * dof + 6)
+    frames, at = carve(buffer, 0, 16 * dof)
+    tip, at = carve(buffer, at, 16)
+    local, at = carve(buffer, at, 16)
+    step_rows, at = carve(buffer, at, dof * rows)
+    step_gram, at = carve(buffer, at, rows * rows)
+    step_right, at = carve(buffer, at, rows)
+    step_factor, at = carve(buffer, at, rows * rows)
+    step_inverse, at = carve(buffer, at, rows * rows)
+    step_solution, at = carve(buffer, at, rows)
+    jacobian_rows, at = carve(buffer, at, rows * dof)
+    residual, at = carve(buffer, at, rows)
+    delta, at = carve(buffer, at, dof)
+    shifted, at = carve(buffer, at, rows)
+    pull_jacobian, at = carve(buffer, at, 6 * dof)
+    pull_gram, at = carve(buffer, at, rows * rows)
+    pull_factor, at = carve(buffer, at, rows * rows)
+    pull_right, at = carve(buffer, at, rows)
+    pull_rows, at = carve(buffer, at, dof * rows)
+    pull_z, at = carve(buffer, at, dof)
+    pull_three, at = carve(buffer, at, 3)
+    saved, at = carve(buffer, at, dof)
+    direction, at = carve(buffer, at, dof)
+    projected, at = carve(buffer, at, dof)
+    best, at = carve(buffer, at, dof)
+    errors, at = carve(buffer, at, 3)
+    scratch = (step_rows.reshape((dof, rows)), step_gram.reshape((rows, rows)), step_right,
+               step_factor.reshape((rows, rows)), step_inverse.reshape((rows, rows)),
+               step_solution)
+    pulling = (pull_jacobian.reshape((6, dof)), pull_gram.reshape((rows, rows)),
+               pull_factor.reshape((rows, rows)), pull_right, pull_rows.reshape((dof, rows)),
+               pull_z, pull_three)
+    return (frames.reshape((dof, 4, 4)), tip.reshape((4, 4)), local.reshape((4, 4)), scratch,
+            jacobian_rows.reshape((rows, dof)), residual, delta, shifted, pulling,
+            (saved, direction, projected, best, errors))
+
+
+@njit(cache=True, nogil=True, inline='always')
+def carve(buffer, at, size):
+    """Return ``buffer[at:at + size]`` and the offset past it: many arrays, one allocation."""
+    return buffer[at:at + size], at + size

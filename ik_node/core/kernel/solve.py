@@ -14,8 +14,8 @@ from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOA
 from ik_node.core.kernel.collision import collision_contact, collision_scratch, sure_contact
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
-from ik_node.core.kernel.joints import nearest_copy
-from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.joints import copy_vector, nearest_copy
+from ik_node.core.kernel.newton import attempt, carve, workspace
 from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
                                              restart_start)
@@ -97,10 +97,26 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
         every converged attempt collided; unconverged, the errors are those of the
         lowest-cost configuration seen
     """
-    goal_rotation = np.empty((3, 3))
+    dof = len(seed)
+    # Working memory, allocated once per goal, never per iteration, and named in this
+    # function only: the search itself runs without reference counts (``_search``).
+    buffer = np.empty(8 * dof + 24)
+    goal_rotation = buffer[8 * dof + 15:].reshape((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0, 0.0
+    checking = len(collision[0]) > 0
+    collision = model_views(collision)
+    return _search(chain, limits, collision, world_views(world), checking,
+                   collision_scratch(collision), goal_position, goal_rotation, kind, seed,
+                   real, integer, out, contact, nearer, workspace(dof, kind),
+                   np.zeros(4, dtype=np.int64), buffer)
+
+
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
+def _search(chain, limits, collision, world, checking, scratch, goal_position, goal_rotation,
+            kind, seed, real, integer, out, contact, nearer, work, pairs, buffer):
+    """Run ``solve_goal``'s attempts in the working memory it allocated; return its outcome."""
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
     wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
     sample_low, sample_high = limits[5], limits[6]
@@ -111,30 +127,33 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     deadline = monotonic_seconds() + real[6]
     dof = len(seed)
     axes, prismatic = chain[1], chain[2]
-    # Working memory, allocated once per goal, never per iteration.
-    work = workspace(dof, kind)
     frames, tip, pulling = work[0], work[1], work[8]
-    checking = len(collision[0]) > 0
-    collision, world = model_views(collision), world_views(world)
-    scratch = collision_scratch(collision)
-    found = np.zeros(2, dtype=np.int64)
-    best_errors = np.array([np.inf, 0.0, 0.0])
-    attempt_best, attempt_errors, answer_errors = np.empty(dof), np.empty(3), np.empty(3)
-    low, high = np.empty(dof), np.empty(dof)
+    found, pending_pair = pairs[:2], pairs[2:]
+    best_errors, at = carve(buffer, 0, 3)
+    best_errors[0], best_errors[1], best_errors[2] = np.inf, 0.0, 0.0
+    attempt_best, at = carve(buffer, at, dof)
+    attempt_errors, at = carve(buffer, at, 3)
+    answer_errors, at = carve(buffer, at, 3)
+    low, at = carve(buffer, at, dof)
+    high, at = carve(buffer, at, dof)
+    anchor, at = carve(buffer, at, dof)
+    scale, at = carve(buffer, at, dof)
+    unpolished, at = carve(buffer, at, dof)
+    unpolished_errors, at = carve(buffer, at, 3)
+    pending_errors, at = carve(buffer, at, 3)
+    pending_q, at = carve(buffer, at, dof)
+    q, at = carve(buffer, at, dof)
+    copy_vector(seed, q)
     polishing = prefer != FIRST and dof > GOAL_ROWS[kind]
-    anchor, scale = np.empty(dof), np.empty(dof)
     polish_target(prefer, seed, chain_lower, chain_upper, anchor, scale)
-    unpolished, unpolished_errors = np.empty(dof), np.empty(3)
-    q = seed.copy()
-    out[:] = seed
+    copy_vector(seed, out)
     contact[0], contact[1], contact[2] = 0, 0, 0 if checking else 1
     iterations, restart = 0, first_restart
     answers, first_answer_restart = 0, -1
     chosen, chosen_value, fallback_cost = -np.inf, 0.0, np.inf
     collided = False
-    pending, pending_restart, pending_errors, pending_score = False, 0, np.empty(3), -np.inf
+    pending, pending_restart, pending_score = False, 0, -np.inf
     nearer[0] = np.nan
-    pending_q, pending_pair = np.empty(dof), np.zeros(2, dtype=np.int64)
     if restart > 0:  # a solve taken up again where the exact check turned an answer down
         restart_start(prefer, random_seed, restart, seed, sample_low, sample_high, 0, 0.0,
                       low, high, q)
@@ -145,19 +164,21 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
             deadline, seed, dof < 0, q, work, attempt_best, attempt_errors)
         iterations += attempt_iterations
         if attempt_errors[0] < best_errors[0]:
-            best_errors[:] = attempt_errors
+            copy_vector(attempt_errors, best_errors)
         if status == CONVERGED:
             if prefer != FIRST:
                 nearest_copy(q, seed, wrapped, chain_lower, chain_upper)
             if polishing:
-                unpolished[:], unpolished_errors[:] = q, attempt_errors
+                copy_vector(q, unpolished)
+                copy_vector(attempt_errors, unpolished_errors)
                 polish(chain, bounds, goal_position, goal_rotation, kind, real, method,
                        deadline, prefer, anchor, scale, q, work, attempt_errors)
             # frames hold the joint frames of q, the converged (or polished) configuration.
             hit = checking and collision_contact(collision, world, frames, scratch, found)
             if hit and polishing:
                 # The polish moved into a collision: take the answer as it converged.
-                q[:], attempt_errors[:] = unpolished, unpolished_errors
+                copy_vector(unpolished, q)
+                copy_vector(unpolished_errors, attempt_errors)
                 _chain_frames(chain, q, work)
                 hit = collision_contact(collision, world, frames, scratch, found)
             if hit and stop_at_contact and (answers == 0 or prefer == NEAREST) and \
@@ -170,8 +191,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                                       prismatic, frames, tip, kind, pulling)
                 if not pending or (prefer == NEAREST and score > pending_score):
                     pending, pending_restart, pending_score = True, restart, score
-                    pending_q[:] = q
-                    pending_errors[:] = attempt_errors
+                    copy_vector(q, pending_q)
+                    copy_vector(attempt_errors, pending_errors)
                     pending_pair[0], pending_pair[1] = found[0], found[1]
             elif hit:
                 collided = True
@@ -181,8 +202,8 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
                                           prismatic, frames, tip, kind, pulling)
                 if score > chosen:
                     chosen, chosen_value = score, value
-                    out[:] = q
-                    answer_errors[:] = attempt_errors
+                    copy_vector(q, out)
+                    copy_vector(attempt_errors, answer_errors)
                 if answers == 0:
                     first_answer_restart = restart
                 answers += 1
@@ -195,14 +216,14 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
             if not checking or not collision_contact(collision, world, frames, scratch,
                                                      found):
                 fallback_cost = attempt_errors[0]
-                out[:] = attempt_best
+                copy_vector(attempt_best, out)
                 contact[2] = 1
         if pending and answers == 0 and (
                 status == TIME_BUDGET or restart >= max_restarts or
                 restart - pending_restart >= contact_patience(pending_pair[1])):
             # Taken up again, the solve goes on after the touching answer's restart, so
             # that a later one the spheres touch gets its exact check too.
-            out[:] = pending_q
+            copy_vector(pending_q, out)
             contact[0], contact[1] = pending_pair[0], pending_pair[1]
             return CONTACT, iterations, pending_restart, pending_errors[1], pending_errors[2], \
                 0.0
@@ -214,7 +235,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     if answers:
         contact[2] = 1
         if pending and pending_score > chosen:
-            nearer[:dof] = pending_q
+            copy_vector(pending_q, nearer)
             nearer[dof], nearer[dof + 1] = pending_errors[1], pending_errors[2]
         return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value
     if collided:
