@@ -79,6 +79,18 @@ def restart_configuration(random_seed, restart, low, high, q):
 
 
 @njit(cache=True, nogil=True, inline='always')
+def within(q, other, wrapped, radius):
+    """Tell whether q is within ``radius`` of ``other`` on every joint, full turns aside."""
+    for j in range(len(q)):
+        change = q[j] - other[j]
+        if wrapped[j]:
+            change = (change + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(change) > radius:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, inline='always')
 def copy_vector(source, target):
     """Copy a vector into the start of another (``a[:] = b`` would need reference counts)."""
     for i in range(len(source)):

@@ -97,7 +97,6 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
     if attempt_errors[0, lane] < best_errors[0, lane]:
         for k in range(3):
             best_errors[k, lane] = attempt_errors[k, lane]
-    done = False
     if code == CONVERGED:
         # The frames of the converged q, as its last ``evaluate`` left them.
         _placed(chain, attempt_q, lane, one_q, work)
@@ -153,8 +152,6 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
             if answers[lane] == 0:
                 first_answer_restart[lane] = restart[lane]
             answers[lane] += 1
-            done = enough_answers(prefer, answers[lane], restart[lane],
-                                  first_answer_restart[lane], chosen_value[lane])
     elif answers[lane] == 0 and attempt_errors[0, lane] < fallback_cost[lane]:
         _placed(chain, attempt_q, lane, one_q, work)
         if not checking or not collision_contact(collision, world, work[0], scratch, found):
@@ -162,6 +159,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
             for j in range(dof):
                 out[j, lane] = attempt_q[j, lane]
             marks[2, lane] = 1
+    done = answers[lane] > 0 and enough_answers(prefer, answers[lane], restart[lane],
+                                                first_answer_restart[lane], chosen_value[lane])
     out_of_time = code == TIME_BUDGET or restart[lane] >= max_restarts
     if not done and marks[1, lane] and answers[lane] == 0 and (
             out_of_time or

@@ -11,23 +11,24 @@ time (``lane_ends``). The arithmetic is ``attempt``'s and ``solve_goal``'s, oper
 for operation and in the same order, so the answers equal a single solve's bit for bit
 (the batch tests hold it). Lane by lane: the checks that end an attempt, the limits,
 and the step of a lane whose Gram matrix Cholesky refuses (``newton_step``'s SVD).
-Calls ``lane_ends``, ``lane_math``, ``newton``, ``steps``, ``collision``, ``packing``,
-``goals``, ``joints``, ``clock`` and ``codes``.
+Calls ``lane_ends``, ``lane_math``, ``newton``, ``steps``, ``preferences``, ``collision``,
+``packing``, ``goals``, ``joints``, ``clock`` and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM,
+from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM, NEAREST,
                                        NOT_STARTED, POSE, STALLED, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_scratch
 from ik_node.core.kernel.goals import check_goal
-from ik_node.core.kernel.joints import projected, pushed_past, release_blocked
+from ik_node.core.kernel.joints import projected, pushed_past, release_blocked, within
 from ik_node.core.kernel.lane_ends import attempt_ended, begin_attempt
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
 from ik_node.core.kernel.newton import PROGRESS_FRACTION, STALL_ITERATIONS, workspace
 from ik_node.core.kernel.packing import model_views, world_views
+from ik_node.core.kernel.preferences import SAME_ANSWER
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
 from numba import njit
 import numpy as np
@@ -92,6 +93,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                np.zeros(LANES), np.zeros(LANES, dtype=np.int64),
                np.zeros(LANES, dtype=np.int64), np.zeros(LANES), np.zeros(LANES),
                np.zeros((3, LANES)))
+    answers, nearest = touches[6], integer[4] == NEAREST
     checking = len(collision[0]) > 0
     collision, world = model_views(collision), world_views(world)
     scratch_collision = collision_scratch(collision)
@@ -139,6 +141,9 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                 attempt_errors[0, lane], attempt_errors[1, lane], attempt_errors[2, lane] = \
                     cost, position_error, orientation_error
                 code = CONVERGED
+            elif nearest and answers[lane] and within(q[:, lane], fallback[:, lane], wrapped,
+                                                      SAME_ANSWER):
+                code = STALLED  # heading for the answer it has (``attempt``'s ``known``)
             else:
                 if cost < lowest[lane] * (1.0 - PROGRESS_FRACTION):
                     since[lane] = 0

@@ -13,7 +13,7 @@ from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, PLANAR, POSE,
                                        STALLED, TIME_BUDGET, TRANSPOSE)
 from ik_node.core.kernel.frames import forward_kinematics, jacobian, log_map
-from ik_node.core.kernel.joints import project, release_blocked
+from ik_node.core.kernel.joints import project, release_blocked, within
 from ik_node.core.kernel.steps import newton_step
 from numba import njit
 import numpy as np
@@ -59,7 +59,7 @@ def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, anchor, hold, q, work, best, best_errors):
+            deadline, anchor, hold, q, work, best, best_errors, known=None, known_radius=0.0):
     """
     Run one Newton attempt from q, in place; keep the lowest-cost configuration in ``best``.
 
@@ -75,6 +75,9 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
     :param work: working arrays, see ``workspace``
     :param best_errors: (3,) cost, position error [m] and orientation error [rad] of
         ``best``; a cost of inf before any
+    :param known: (n,) an answer already found, or None: an attempt that comes within
+        ``known_radius`` of it on every joint (full turns aside) is heading for it, and
+        ends there as STALLED (``nearest`` looks for another answer)
     :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
     """
     lower, upper, wrapped, wrap_lower, wrap_upper = bounds
@@ -107,6 +110,8 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
             return CONVERGED, iterations
+        if known is not None and within(q, known, wrapped, known_radius):
+            return STALLED, iterations
         if cost < attempt_best * (1.0 - fraction):
             since_progress = 0
         else:

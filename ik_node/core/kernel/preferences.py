@@ -29,8 +29,18 @@ kernel_cache.register()
 # answer (on the Panda, another part of its self-motion than the polish reaches). An
 # answer within _NEAR_ENOUGH of the seed on every joint needs no look. The benchmark's
 # offset goals, as near as the known answer: Panda 97.6 % -> 99.2 %, UR5 97.6 -> 99.4 %.
+# The checks are restarts, whatever each meets (until issue 43 the look went on until
+# one converged after the fourth, often many more), and a restart that comes within
+# SAME_ANSWER [rad] of the answer already found, on every joint, is heading for that
+# answer (Newton's basin around an answer is wider, and two answers of a 6R arm are far
+# apart): it ends there, as stalled, without the iterations that would only meet it
+# again. Five checks so, against four before, on 1,000 goals of the speed benchmark's
+# sets (random and near seeds), Newton iterations a goal and the share as near as the
+# known answer: UR5 47.1 -> 47.3 and 98.9 -> 99.6 %, 18.5 -> 15.8 and 99.1 -> 98.9 %;
+# Panda 65.8 -> 63.2 and 97.4 -> 96.9 %, 17.7 -> 18.3 and 100 -> 99.5 %.
 _NEIGHBOURHOOD = 0.25
-_NEAREST_CHECKS = 4
+SAME_ANSWER = 0.1
+_NEAREST_CHECKS = 5
 _NEAR_ENOUGH = 0.25
 # ``centered`` and ``manipulability`` compare this many answers (the first attempt's and
 # those of restarts).

@@ -18,7 +18,7 @@ from ik_node.core.kernel.joints import copy_vector, nearest_copy
 from ik_node.core.kernel.newton import attempt, carve, workspace
 from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
-                                             restart_start)
+                                             restart_start, SAME_ANSWER)
 from numba import njit
 import numpy as np
 
@@ -161,7 +161,8 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
         attempt_errors[0] = np.inf
         status, attempt_iterations = attempt(
             chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, seed, dof < 0, q, work, attempt_best, attempt_errors)
+            deadline, seed, dof < 0, q, work, attempt_best, attempt_errors, out,
+            SAME_ANSWER if prefer == NEAREST and answers else -1.0)
         iterations += attempt_iterations
         if attempt_errors[0] < best_errors[0]:
             copy_vector(attempt_errors, best_errors)
@@ -207,9 +208,6 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
                 if answers == 0:
                     first_answer_restart = restart
                 answers += 1
-                if enough_answers(prefer, answers, restart, first_answer_restart,
-                                  chosen_value):
-                    break
         elif answers == 0 and attempt_errors[0] < fallback_cost:
             # No answer yet: keep the closest configuration of this attempt, if free.
             _chain_frames(chain, attempt_best, work)
@@ -218,6 +216,10 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
                 fallback_cost = attempt_errors[0]
                 copy_vector(attempt_best, out)
                 contact[2] = 1
+        # After an answer, whatever this attempt met: nearest's checks count restarts.
+        if answers and enough_answers(prefer, answers, restart, first_answer_restart,
+                                      chosen_value):
+            break
         if pending and answers == 0 and (
                 status == TIME_BUDGET or restart >= max_restarts or
                 restart - pending_restart >= contact_patience(pending_pair[1])):
