@@ -36,8 +36,8 @@ kernel_cache.register()
 # apart): it ends there, as stalled, without the iterations that would only meet it
 # again. Five checks so, against four before, on 1,000 goals of the speed benchmark's
 # sets (random and near seeds), Newton iterations a goal and the share as near as the
-# known answer: UR5 47.1 -> 47.3 and 98.9 -> 99.6 %, 18.5 -> 15.8 and 99.1 -> 98.9 %;
-# Panda 65.8 -> 63.2 and 97.4 -> 96.9 %, 17.7 -> 18.3 and 100 -> 99.5 %.
+# known answer: UR5 46.0 -> 47.3 and 98.9 -> 99.6 %, 19.2 -> 15.8 and 99.1 -> 98.9 %;
+# Panda 65.9 -> 63.2 and 97.4 -> 96.9 %, 17.4 -> 18.3 and 100 -> 99.5 %.
 _NEIGHBOURHOOD = 0.25
 SAME_ANSWER = 0.1
 _NEAREST_CHECKS = 5
