@@ -76,6 +76,21 @@ _POOL = None
 _POOL_LOCK = threading.Lock()
 
 
+def _compiled(dispatcher, arguments):
+    """
+    Return the dispatcher's compiled function for these arguments' types.
+
+    Called directly it skips numba's type dispatch, a microsecond of a single solve's few
+    (26 arrays' types looked up on every call; they never change for a solver, and the
+    call's own arrays are contiguous float64 vectors by construction). Where numba's
+    objects are not as this numba's are, the dispatcher itself.
+    """
+    try:
+        return dispatcher.overloads[tuple(numba.typeof(a) for a in arguments)].entry_point
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return dispatcher
+
+
 def _run_in_slices(solve_slice, count):
     """
     Call ``solve_slice(start, stop)`` over [0, count) in slices on several threads.
@@ -178,6 +193,10 @@ class Solver:
         # What every single solve needs, looked up once.
         self._chain_arrays, self._goal_shape = chain.kernel_arrays, (chain.goal_size,)
         self._prefer = settings.prefer
+        self._solve_goal = None  # kernel.solve_goal's compiled function (``_compiled``)
+        # A solve's own output arrays beside the answer, one pair a thread: nothing of
+        # them outlives the call, and two allocations were a tenth of a solve's cost.
+        self._scratch = threading.local()
 
     def solve(self, position, orientation=None, seed=None):
         """
@@ -210,14 +229,20 @@ class Solver:
             start = np.ascontiguousarray(seed, dtype=float)
             if start.shape != self._middle.shape:
                 self._seed_array(start.reshape(1, -1), 1)
-        dof = len(self._middle)
-        answer = np.empty(dof)
-        contact = np.empty(3, dtype=np.int64)
-        nearer = np.empty(dof + 2)
+        answer = np.empty(len(start))
+        try:
+            contact, nearer = self._scratch.arrays
+        except AttributeError:
+            contact, nearer = self._scratch.arrays = (np.empty(3, dtype=np.int64),
+                                                      np.empty(len(start) + 2))
         collision, world = self._model
-        outcome = kernel.solve_goal(self._chain_arrays, self._limits, collision, world, target,
-                                    quaternion, kind, start, self._real, self._goal_integer,
-                                    answer, contact, nearer)
+        arguments = (self._chain_arrays, self._limits, collision, world, target, quaternion,
+                     kind, start, self._real, self._goal_integer, answer, contact, nearer)
+        if self._solve_goal is None:
+            outcome = kernel.solve_goal(*arguments)
+            self._solve_goal = _compiled(kernel.solve_goal, arguments)
+        else:
+            outcome = self._solve_goal(*arguments)
         status = outcome[0]
         if status != kernel.CONVERGED:
             if kernel.INVALID_POSITION <= status <= kernel.INVALID_SEED:
@@ -228,10 +253,10 @@ class Solver:
         if outcome[0] == kernel.CONVERGED and math.isfinite(nearer[0]):
             outcome = self._take_nearer(outcome, nearer, answer, start, kind)
         status, iterations, restarts, position_error, orientation_error, value = outcome
-        return IKResult(answer, status == kernel.CONVERGED, _STATUS_REASONS[status], iterations,
-                        restarts, position_error, orientation_error,
-                        self.contact_names(contact) if status == kernel.COLLISION else (),
-                        bool(contact[2]), self._prefer, value)
+        return IKResult.of(answer, status == kernel.CONVERGED, _STATUS_REASONS[status],
+                           iterations, restarts, position_error, orientation_error,
+                           self.contact_names(contact) if status == kernel.COLLISION else (),
+                           bool(contact[2]), self._prefer, value)
 
     def _take_nearer(self, outcome, nearer, answer, seed, kind):
         """
