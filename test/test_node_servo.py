@@ -199,6 +199,10 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
     moved, resumed = len(servo.states), len(servo.statuses)
     assert servo.stream(lambda: servo.send_pose(jump, turn), lambda: np.any(np.abs(np.array(
         [state.velocity for state in servo.states[moved:]])) > 0.01))
+    # On to the jump itself, so that the twist below starts from the same posture however
+    # long this machine took to see the arm move (from some postures between the table
+    # and the jump a turn about the tool cannot be followed exactly).
+    assert servo.stream(lambda: servo.send_pose(jump, turn), at_the_jump)
     # A twist about the tool, in the tip's frame, turns about the tool.
     twist = TwistStamped()
     twist.header.frame_id = 'tool0'
@@ -253,7 +257,8 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
     first = len(servo.states)
     assert servo.stream(jog(-0.3), lambda: any(abs(state.velocity[1]) > 0.3 - 1e-9
                                                for state in servo.states[first:]))
-    assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=mark)
+    assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=mark), \
+        [(status['status'], status['goal_stamp']) for status in servo.statuses[-30:]] + [mark]
     _within_limits(servo.states, config)
     assert process.alive()
 
