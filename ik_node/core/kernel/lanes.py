@@ -26,9 +26,9 @@ from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import projected, pushed_past, release_blocked, within
 from ik_node.core.kernel.lane_ends import attempt_ended, begin_attempt
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
-from ik_node.core.kernel.newton import PROGRESS_FRACTION, STALL_ITERATIONS, workspace
+from ik_node.core.kernel.newton import FAR_AFTER, PROGRESS_FRACTION, STALL_ITERATIONS, workspace
 from ik_node.core.kernel.packing import model_views, world_views
-from ik_node.core.kernel.preferences import SAME_ANSWER
+from ik_node.core.kernel.preferences import FARTHER, SAME_ANSWER
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
 from numba import njit
 import numpy as np
@@ -93,7 +93,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                np.zeros(LANES), np.zeros(LANES, dtype=np.int64),
                np.zeros(LANES, dtype=np.int64), np.zeros(LANES), np.zeros(LANES),
                np.zeros((3, LANES)))
-    answers, nearest = touches[6], integer[4] == NEAREST
+    answers, chosen_value, nearest = touches[6], touches[9], integer[4] == NEAREST
     checking = len(collision[0]) > 0
     collision, world = model_views(collision), world_views(world)
     scratch_collision = collision_scratch(collision)
@@ -141,8 +141,11 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                 attempt_errors[0, lane], attempt_errors[1, lane], attempt_errors[2, lane] = \
                     cost, position_error, orientation_error
                 code = CONVERGED
-            elif nearest and answers[lane] and within(q[:, lane], fallback[:, lane], wrapped,
-                                                      SAME_ANSWER):
+            elif nearest and answers[lane] and (
+                    within(q[:, lane], fallback[:, lane], wrapped, SAME_ANSWER) or (
+                        iterations[lane] >= FAR_AFTER and not within(
+                            q[:, lane], seeds[goal[lane]], wrapped,
+                            chosen_value[lane] + FARTHER))):
                 code = STALLED  # heading for the answer it has (``attempt``'s ``known``)
             else:
                 if cost < lowest[lane] * (1.0 - PROGRESS_FRACTION):

@@ -29,6 +29,9 @@ kernel_cache.register()
 # is gradient descent, whose slow, steady progress needs a longer and more lenient look.
 STALL_ITERATIONS = 2
 PROGRESS_FRACTION = 1e-1
+# ``attempt``'s ``farthest``: judged from this many iterations on, when Newton's first
+# steps (the longest) have taken the attempt towards its answer.
+FAR_AFTER = 2
 _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
@@ -59,7 +62,8 @@ def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, anchor, hold, q, work, best, best_errors, known=None, known_radius=0.0):
+            deadline, anchor, hold, q, work, best, best_errors, known=None, known_radius=0.0,
+            farthest=math.inf):
     """
     Run one Newton attempt from q, in place; keep the lowest-cost configuration in ``best``.
 
@@ -77,7 +81,9 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
         ``best``; a cost of inf before any
     :param known: (n,) an answer already found, or None: an attempt that comes within
         ``known_radius`` of it on every joint (full turns aside) is heading for it, and
-        ends there as STALLED (``nearest`` looks for another answer)
+        ends there as STALLED (``nearest`` looks for another answer); and so does one
+        that, after ``FAR_AFTER`` iterations, is farther than ``farthest`` from the anchor
+        on some joint (it heads for an answer no nearer than the one found)
     :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
     """
     lower, upper, wrapped, wrap_lower, wrap_upper = bounds
@@ -110,7 +116,8 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
             return CONVERGED, iterations
-        if known is not None and within(q, known, wrapped, known_radius):
+        if known is not None and (within(q, known, wrapped, known_radius) or (
+                iterations >= FAR_AFTER and not within(q, anchor, wrapped, farthest))):
             return STALLED, iterations
         if cost < attempt_best * (1.0 - fraction):
             since_progress = 0

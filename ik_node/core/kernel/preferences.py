@@ -34,12 +34,16 @@ kernel_cache.register()
 # SAME_ANSWER [rad] of the answer already found, on every joint, is heading for that
 # answer (Newton's basin around an answer is wider, and two answers of a 6R arm are far
 # apart): it ends there, as stalled, without the iterations that would only meet it
-# again. Five checks so, against four before, on 1,000 goals of the speed benchmark's
-# sets (random and near seeds), Newton iterations a goal and the share as near as the
-# known answer: UR5 46.0 -> 47.3 and 98.9 -> 99.6 %, 19.2 -> 15.8 and 99.1 -> 98.9 %;
-# Panda 65.9 -> 63.2 and 97.4 -> 96.9 %, 17.4 -> 18.3 and 100 -> 99.5 %.
+# again; and so does one that, after its first steps (``newton.FAR_AFTER``), is farther
+# from the seed on some joint than the answer's own joint change plus FARTHER [rad]: it
+# heads for an answer no nearer. Five checks so, against four before, on 1,000 goals of the
+# speed benchmark's sets (random and near seeds), Newton iterations a goal and the share
+# as near as the known answer: UR5 46.0 -> 43.2 and 98.9 -> 99.6 %, 19.2 -> 14.9 and
+# 99.1 -> 98.9 %; Panda 65.9 -> 54.2 and 97.4 -> 96.7 %, 17.4 -> 17.6 and 100 -> 99.5 %.
+# (FARTHER 0.2: Panda 49.3 and 96.1 %; six checks: Panda 59.1 and 97.5 %, UR5 48.7.)
 _NEIGHBOURHOOD = 0.25
 SAME_ANSWER = 0.1
+FARTHER = 0.5
 _NEAREST_CHECKS = 5
 _NEAR_ENOUGH = 0.25
 # ``centered`` and ``manipulability`` compare this many answers (the first attempt's and

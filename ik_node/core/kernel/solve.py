@@ -17,8 +17,8 @@ from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import copy_vector, nearest_copy
 from ik_node.core.kernel.newton import attempt, carve, workspace
 from ik_node.core.kernel.packing import model_views, world_views
-from ik_node.core.kernel.preferences import (enough_answers, polish, polish_target, preference,
-                                             restart_start, SAME_ANSWER)
+from ik_node.core.kernel.preferences import (enough_answers, FARTHER, polish, polish_target,
+                                             preference, restart_start, SAME_ANSWER)
 from numba import njit
 import numpy as np
 
@@ -162,7 +162,8 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
         status, attempt_iterations = attempt(
             chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
             deadline, seed, dof < 0, q, work, attempt_best, attempt_errors, out,
-            SAME_ANSWER if prefer == NEAREST and answers else -1.0)
+            SAME_ANSWER if prefer == NEAREST and answers else -1.0,
+            chosen_value + FARTHER if prefer == NEAREST and answers else np.inf)
         iterations += attempt_iterations
         if attempt_errors[0] < best_errors[0]:
             copy_vector(attempt_errors, best_errors)
