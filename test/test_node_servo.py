@@ -18,21 +18,29 @@ RATE = 250.0
 class _Servo:
     """The test's side of the servo: commands out, states, commands and statuses in."""
 
-    def __init__(self, ros_node):
+    def __init__(self, ros_node, namespace):
+        """
+        Talk to the node started in ``namespace`` (``_start``), and to no other.
+
+        Any ik_node in the domain takes servo commands: one an earlier test of this worker
+        left shutting down took a test's commands and said its own states and statuses
+        beside this node's (two CI runs: 42 cm between two "consecutive" states).
+        """
         # Deep: a backlog the test's executor works through later is not lost.
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.node = ros_node
         self.states, self.commands, self.statuses = [], [], []
-        self.pose = ros_node.create_publisher(PoseStamped, 'servo_pose', 10)
-        self.twist = ros_node.create_publisher(TwistStamped, 'servo_twist', 10)
-        self.jog = ros_node.create_publisher(JointState, 'servo_joint_jog', 10)
-        ros_node.create_subscription(JointState, 'servo_state', self.states.append, qos)
-        ros_node.create_subscription(Float64MultiArray, 'servo_command', self.commands.append,
+        self.pose = ros_node.create_publisher(PoseStamped, f'{namespace}/servo_pose', 10)
+        self.twist = ros_node.create_publisher(TwistStamped, f'{namespace}/servo_twist', 10)
+        self.jog = ros_node.create_publisher(JointState, f'{namespace}/servo_joint_jog', 10)
+        ros_node.create_subscription(JointState, f'{namespace}/servo_state', self.states.append,
                                      qos)
-        ros_node.create_subscription(DiagnosticStatus, 'servo_status',
+        ros_node.create_subscription(Float64MultiArray, f'{namespace}/servo_command',
+                                     self.commands.append, qos)
+        ros_node.create_subscription(DiagnosticStatus, f'{namespace}/servo_status',
                                      lambda status: self.statuses.append(status_values(status)),
                                      qos)
-        self.pause = ros_node.create_client(SetBool, 'servo_pause')
+        self.pause = ros_node.create_client(SetBool, f'{namespace}/servo_pause')
         assert spin_until(ros_node, lambda: self.pose.get_subscription_count() > 0 and
                           self.pause.service_is_ready(), 20.0)
 
@@ -89,6 +97,21 @@ class _Servo:
         return future.result()
 
 
+def _start(start_node, tmp_path, example, namespace, *ros_args):
+    """
+    Start ik_node on an example's parameters in a namespace of the test's own.
+
+    A parameter file keyed ``ik_node:`` names the node ``/ik_node`` only: the copy is
+    keyed ``/**:``, which names it in any namespace.
+    """
+    text = (EXAMPLES / example).read_text()
+    params = tmp_path / example
+    params.write_text(text.replace('\nik_node:\n', '\n/**:\n', 1))
+    assert '/**:' in params.read_text()
+    process, _ = start_node('--params-file', str(params), *ros_args, namespace=namespace)
+    return process
+
+
 def _within_limits(states, config):
     """
     Assert the commanded stream keeps the velocity and acceleration limits, tick by tick.
@@ -113,10 +136,11 @@ def _within_limits(states, config):
     assert np.all(changes <= step + 1e-9), (worst, changes[worst] if worst else None)
 
 
-def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, ros_node):
+def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
+        start_node, ros_node, tmp_path):
     config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
-    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5_table.yaml'))
-    servo = _Servo(ros_node)
+    process = _start(start_node, tmp_path, 'ur5_table.yaml', '/servo_jump')
+    servo = _Servo(ros_node, '/servo_jump')
     start = np.array(config.initial_positions)
     tool = forward_kinematics(config.chain, start)
     here, turn = tool[:3, 3], matrix_to_quaternion(tool[:3, :3])
@@ -157,8 +181,8 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
                    for status in servo.statuses)
     # Goals are served alongside the ticks: a pose goal on goal_pose is answered.
     solutions = []
-    ros_node.create_subscription(JointState, 'solution', solutions.append, 10)
-    goal = ros_node.create_publisher(PoseStamped, 'goal_pose', 10)
+    ros_node.create_subscription(JointState, '/servo_jump/solution', solutions.append, 10)
+    goal = ros_node.create_publisher(PoseStamped, '/servo_jump/goal_pose', 10)
     assert spin_until(ros_node, lambda: goal.get_subscription_count() > 0, 10.0)
     request = PoseStamped()
     request.header.frame_id = 'base_link'
@@ -230,10 +254,10 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(start_node, r
         assert words in output, output[-2000:]
 
 
-def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
+def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node, tmp_path):
     config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
-    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5_table.yaml'))
-    servo = _Servo(ros_node)
+    process = _start(start_node, tmp_path, 'ur5_table.yaml', '/servo_away')
+    servo = _Servo(ros_node, '/servo_away')
 
     def jog(speed):
         # The shoulder lift: positive lowers the whole arm towards the table, negative
@@ -263,14 +287,15 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node):
     assert process.alive()
 
 
-def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(start_node, ros_node):
+def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(
+        start_node, ros_node, tmp_path):
     values = read_parameter_file(EXAMPLES / 'ur5.yaml')
     start = np.array(values['initial_positions'], dtype=float)
     start[4] = 0.14  # wrist 2 near 0 (condition number about 55): wrists 1 and 3 near aligned
     config = build_config({**values, 'initial_positions': start.tolist()}, base_dir=EXAMPLES)
-    process, _ = start_node('--params-file', str(EXAMPLES / 'ur5.yaml'), '-p',
-                            f'initial_positions:={start.tolist()}')
-    servo = _Servo(ros_node)
+    process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_wrist', '-p',
+                     f'initial_positions:={start.tolist()}')
+    servo = _Servo(ros_node, '/servo_wrist')
     chain, limits = config.chain, config.values
 
     def condition_at(positions):
