@@ -13,6 +13,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
 RATE = 250.0
+#: servo_command_timeout of the example files, in [s].
+_COMMAND_TIMEOUT = 0.1
 
 
 class _Servo:
@@ -59,6 +61,7 @@ class _Servo:
         end = time.monotonic() + timeout
         while not until() and time.monotonic() < end:
             send()
+            self.last_sent = self.node.get_clock().now().nanoseconds * 1e-9
             spin_until(self.node, lambda: False, 0.01)
         return until()
 
@@ -86,8 +89,14 @@ class _Servo:
 
         The mark for what comes next: the states received may lag the node's ticks (a
         backlog the test's executor works through), its statuses of that tick do not.
+        And a tick after the last command streamed could go stale: the last command can
+        still be in the node's queue, and be taken, fresh by its stamp (a CI run: the
+        stream into a singularity said so after the mark). Past its stamp plus
+        ``servo_command_timeout`` (with some margin), the node refuses it.
         """
-        assert spin_until(self.node, lambda: self.said('stale_command', after=stopped), 10.0)
+        after = stopped.header.stamp.sec + stopped.header.stamp.nanosec * 1e-9
+        after = max(after, getattr(self, 'last_sent', 0.0) + _COMMAND_TIMEOUT + 0.05)
+        assert spin_until(self.node, lambda: self.said('stale_command', after=after), 10.0)
         return max(float(status['goal_stamp']) for status in self.statuses
                    if status['status'] == 'stale_command')
 
