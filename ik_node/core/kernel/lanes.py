@@ -23,10 +23,11 @@ from ik_node.core.kernel.codes import (CONVERGED, GOAL_ROWS, ITERATION_LIMIT, LM
                                        NOT_STARTED, POSE, STALLED, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_scratch
 from ik_node.core.kernel.goals import check_goal
-from ik_node.core.kernel.joints import projected, pushed_past, release_blocked, within
+from ik_node.core.kernel.joints import projected, pushed_past, release_blocked
 from ik_node.core.kernel.lane_ends import attempt_ended, begin_attempt
 from ik_node.core.kernel.lane_math import damped_steps, evaluate_lanes, LANES
-from ik_node.core.kernel.newton import FAR_AFTER, PROGRESS_FRACTION, STALL_ITERATIONS, workspace
+from ik_node.core.kernel.newton import (no_nearer_answer, PROGRESS_FRACTION, STALL_ITERATIONS,
+                                        workspace)
 from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.preferences import FARTHER, SAME_ANSWER
 from ik_node.core.kernel.steps import ERROR_DAMPING, newton_step
@@ -141,12 +142,10 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                 attempt_errors[0, lane], attempt_errors[1, lane], attempt_errors[2, lane] = \
                     cost, position_error, orientation_error
                 code = CONVERGED
-            elif nearest and answers[lane] and (
-                    within(q[:, lane], fallback[:, lane], wrapped, SAME_ANSWER) or (
-                        iterations[lane] >= FAR_AFTER and not within(
-                            q[:, lane], seeds[goal[lane]], wrapped,
-                            chosen_value[lane] + FARTHER))):
-                code = STALLED  # heading for the answer it has (``attempt``'s ``known``)
+            elif nearest and answers[lane] and no_nearer_answer(
+                    q[:, lane], fallback[:, lane], seeds[goal[lane]], wrapped, SAME_ANSWER,
+                    chosen_value[lane] + FARTHER, iterations[lane]):
+                code = STALLED  # as ``attempt`` with ``known``
             else:
                 if cost < lowest[lane] * (1.0 - PROGRESS_FRACTION):
                     since[lane] = 0

@@ -116,8 +116,8 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
             return CONVERGED, iterations
-        if known is not None and (within(q, known, wrapped, known_radius) or (
-                iterations >= FAR_AFTER and not within(q, anchor, wrapped, farthest))):
+        if known is not None and no_nearer_answer(q, known, anchor, wrapped, known_radius,
+                                                  farthest, iterations):
             return STALLED, iterations
         if cost < attempt_best * (1.0 - fraction):
             since_progress = 0
@@ -154,6 +154,19 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             q[j] += scale * delta[j]
         project(q, lower, upper, wrapped, wrap_lower, wrap_upper)
         iterations += 1
+
+
+@njit(cache=True, nogil=True, inline='always')
+def no_nearer_answer(q, known, anchor, wrapped, known_radius, farthest, iterations):
+    """
+    Tell whether an attempt at q heads for no answer nearer the anchor than ``known``.
+
+    Within ``known_radius`` of ``known`` on every joint it heads for that answer again;
+    after ``FAR_AFTER`` iterations, farther than ``farthest`` from the anchor on some
+    joint, for one no nearer (``attempt``'s ``known``, and the lanes' same test).
+    """
+    return within(q, known, wrapped, known_radius) or (
+        iterations >= FAR_AFTER and not within(q, anchor, wrapped, farthest))
 
 
 @njit(cache=True, nogil=True)
