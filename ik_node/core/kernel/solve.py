@@ -97,11 +97,11 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
         every converged attempt collided; unconverged, the errors are those of the
         lowest-cost configuration seen
     """
-    dof = len(seed)
     # Working memory, allocated once per goal, never per iteration, and named in this
-    # function only: the search itself runs without reference counts (``_search``).
-    buffer = np.empty(8 * dof + 24)
-    goal_rotation = buffer[8 * dof + 15:].reshape((3, 3))
+    # function only: the search itself runs without reference counts (``_search``). The
+    # goal's rotation first, then what ``_search`` carves.
+    buffer = np.empty(9 + 8 * len(seed) + 15)
+    goal_rotation = buffer[:9].reshape((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0, 0.0
@@ -109,7 +109,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     collision = model_views(collision)
     return _search(chain, limits, collision, world_views(world), checking,
                    collision_scratch(collision), goal_position, goal_rotation, kind, seed,
-                   real, integer, out, contact, nearer, workspace(dof, kind),
+                   real, integer, out, contact, nearer, workspace(len(seed), kind),
                    np.zeros(4, dtype=np.int64), buffer)
 
 
@@ -129,7 +129,7 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
     axes, prismatic = chain[1], chain[2]
     frames, tip, pulling = work[0], work[1], work[8]
     found, pending_pair = pairs[:2], pairs[2:]
-    best_errors, at = carve(buffer, 0, 3)
+    best_errors, at = carve(buffer, 9, 3)  # after the goal's rotation (``solve_goal``)
     best_errors[0], best_errors[1], best_errors[2] = np.inf, 0.0, 0.0
     attempt_best, at = carve(buffer, at, dof)
     attempt_errors, at = carve(buffer, at, 3)
