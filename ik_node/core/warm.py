@@ -6,8 +6,6 @@ node and the offline commands call it before their first goal.
 """
 
 import os
-import subprocess
-import sys
 
 from ik_node.core import kernel
 from ik_node.core.chain import Chain, Joint
@@ -21,7 +19,7 @@ from ik_node.core.solver import PARALLEL_BATCH, Solver
 from ik_node.core.spheres import fit_spheres
 import numpy as np
 
-__all__ = ['kernels_cached', 'warm_beside', 'warm_up']
+__all__ = ['kernels_cached', 'warm_up']
 
 # Whether warm_up has run in this process.
 _warm = False
@@ -49,69 +47,17 @@ def warm_up():
 
     A solve of each kind, and a path of each kind, on a two-joint chain: after this, a
     first goal costs what every later one does. Only the first call in a process works;
-    later ones return at once. When there is something to compile, the kernels no solve
-    calls compile meanwhile in a second process (``warm_beside``): the batch kernel alone
-    is most of a compile (92 s of 155 here), the servo, the checks called from Python,
-    the clouds and the sphere fit 40 s more, and machines have two cores or more.
+    later ones return at once.
     """
     global _warm
     if _warm:
         return
     _warm = True
-    helper = None
-    if not kernels_cached():
-        helper = subprocess.Popen(
-            [sys.executable, '-c', 'from ik_node.core.warm import warm_beside; warm_beside()'],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    chain, solver, model, checked, box, goals = _two_joints()
-    _warm_solves(chain, solver, checked, goals)
-    cloud = _cloud(checked)
-    Solver(chain, collision=model, world=World([box], cloud)).solve(goals[0],
-                                                                    [0.0, 0.0, 0.0, 1.0])
-    # What the helper compiled is loaded here; what it has not yet, compiled here too.
-    _warm_beside(chain, solver, model, checked, goals, cloud)
-    if helper is not None:
-        try:
-            helper.wait(timeout=600.0)
-        except subprocess.TimeoutExpired:
-            helper.kill()
-
-
-def warm_beside():
-    """Compile the kernels that no solve calls: the second process of ``warm_up``."""
-    chain, solver, model, checked, _, goals = _two_joints()
-    _warm_beside(chain, solver, model, checked, goals, _cloud(checked))
-
-
-def _two_joints():
-    """Return the warm-up's chain, solvers, collision model, box and goals."""
     joints = [Joint('turn', 'revolute', np.eye(4), np.array([0.0, 0.0, 1.0]), -3.0, 3.0),
               Joint('slide', 'prismatic', np.eye(4), np.array([1.0, 0.0, 0.0]), 0.0, 1.0)]
     chain = Chain(joints)
-    # The collision checks: a sphere on the base, each joint frame and the tool (the base
-    # and the slide make a pair, so the sampling of always-colliding pairs runs), a box.
-    spheres = {name: np.array([[0.0, 0.0, 0.0, 0.05]])
-               for name in ('base_link', 'turn', 'slide', 'tool')}
-    model = model_from_spheres(None, chain, spheres, source='warm-up')
-    box = obstacle('warm/0', 'box', [2.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.1, 0.1, 0.1])
-    checked = Solver(chain, collision=model, world=World([box]))
+    solver = Solver(chain)
     goals = np.tile([0.5, 0.1, 0.0], (PARALLEL_BATCH, 1))
-    return chain, Solver(chain), model, checked, box, goals
-
-
-def _cloud(checked):
-    """Return a point cloud of two points, read and built as a camera's are."""
-    # Its reading: float32 and float64 coordinates, a message's bytes or an array.
-    for kind in (np.float32, np.float64):
-        for writeable in (False, True):
-            view = np.zeros((1, 4), dtype=kind)[:, ::2]
-            view.flags.writeable = writeable
-            kernel.gather_points(view, view, view, 1.0, np.empty((2, 3)))
-    return Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
-
-
-def _warm_solves(chain, solver, checked, goals):
-    """Solve and plan a path of each kind, unchecked and checked."""
     solver.solve_batch(goals)
     solver.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     solver.solve_all(goals[0], budget=1e-3)
@@ -122,6 +68,13 @@ def _warm_solves(chain, solver, checked, goals):
     solve_path(solver, goals[:1], [[0.0, 0.0, 0.0, 1.0]], None, unhurried)
     joint_frames(chain, np.zeros(2))
     kinematics(chain, np.zeros(2))
+    # The collision checks: a sphere on the base, each joint frame and the tool (the base
+    # and the slide make a pair, so the sampling of always-colliding pairs runs), a box.
+    spheres = {name: np.array([[0.0, 0.0, 0.0, 0.05]])
+               for name in ('base_link', 'turn', 'slide', 'tool')}
+    model = model_from_spheres(None, chain, spheres, source='warm-up')
+    box = obstacle('warm/0', 'box', [2.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.1, 0.1, 0.1])
+    checked = Solver(chain, collision=model, world=World([box]))
     checked.solve_batch(goals)
     checked.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
     checked.solve_all(goals[0], budget=1e-3)
@@ -133,10 +86,6 @@ def _warm_solves(chain, solver, checked, goals):
                        np.empty((1, 2)), np.empty((1, 2)), 0)
     solve_path(checked, goals[:1], None, None, unhurried)
     checked.collisions(np.zeros((1, 2)))
-
-
-def _warm_beside(chain, solver, model, checked, goals, cloud):
-    """Run the servo, the checks called from Python, the cloud's and the sphere fit."""
     # A servo tick of each command, with and without collision checking.
     limits, rest = ServoLimits.for_chain(chain), ServoState(np.zeros(2), np.zeros(2))
     for command in (None, PoseTarget(goals[0], np.eye(3)), Twist(np.ones(3), np.zeros(3)),
@@ -150,15 +99,26 @@ def _warm_beside(chain, solver, model, checked, goals, cloud):
     kernel.pair_contacts(chain.kernel_arrays, model.kernel_arrays, np.zeros((1, 2)),
                          np.zeros((1, len(model.pairs)), dtype=np.bool_))
     checked.placed_spheres(np.zeros(2))
-    # A box mesh: the exact check of a link against the cloud's own points (the points
-    # its spheres caught, then a mesh's triangles or a primitive's surface), and the
-    # sphere fit of a new robot's meshes: a box, in one corner of its own.
+    # A box mesh: the exact cloud check below, and the sphere fit at the end.
     corners = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.05) for z in (0.0, 0.02)])
     faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                       [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    # A point cloud: its reading (float32 and float64 coordinates), its build, and the
+    # solves and checks that query it.
+    for kind in (np.float32, np.float64):
+        for writeable in (False, True):  # a message's bytes, or a deserialized array
+            view = np.zeros((1, 4), dtype=kind)[:, ::2]
+            view.flags.writeable = writeable
+            kernel.gather_points(view, view, view, 1.0, np.empty((2, 3)))
+    cloud = Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
+    clouded = Solver(chain, collision=model, world=World([box], cloud))
+    clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
+    # The exact check of a link against the cloud's own points: the points its spheres
+    # caught, then a mesh's triangles or a primitive's surface.
     points, starts = cloud.exact_arrays
     kernel.cloud_points_within(points, starts, cloud.kernel_arrays[2], np.zeros((1, 4)), 0.0,
                                np.empty((len(points), 3)))
     kernel.points_touch_mesh(corners, faces, np.zeros((1, 3)), 1, 0.0)
     kernel.points_touch_primitive(0, np.ones(3), np.zeros((1, 3)), 1, 0.0)
+    # The sphere fit of a new robot's meshes: a box, in one corner of its own.
     fit_spheres(corners, faces)
