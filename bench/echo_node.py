@@ -1,14 +1,15 @@
 """
 The baseline for the node benchmark: ik_node's topics, QoS and messages, but no IK.
 
-It answers every goal at once with a ``JointState`` and a ``DiagnosticStatus`` built by
-the same conversions ik_node uses, so the difference between the two is the solver and
-nothing else: what remains is the floor rclpy itself sets on this machine.
+It answers every goal at once with a ``JointState`` and a ``DiagnosticStatus`` written by
+the same conversions ik_node uses (serialized, as ik_node publishes them), so that the
+difference between the two is the solver and nothing else: what remains is the floor
+rclpy itself sets on this machine.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
-from ik_node.conversions import diagnostic_status, joint_state
+from ik_node.conversions import joint_state_bytes, status_bytes
 from ik_node.core import planar_chain
 from ik_node.node import spin_until_shutdown, topic_qos
 import numpy as np
@@ -33,8 +34,8 @@ class EchoNode(Node):
 
     def _answer(self, goal):
         stamp = goal.header.stamp
-        self._solutions.publish(joint_state(self._chain, self._positions, stamp))
-        self._statuses.publish(diagnostic_status(self._name, 'ok', 'echo', stamp, {
+        self._solutions.publish(joint_state_bytes(self._chain, self._positions, stamp))
+        self._statuses.publish(status_bytes(self._name, 'ok', 'echo', stamp, {
             'converged': True, 'solution_published': True}))
 
 

@@ -8,7 +8,9 @@ the solver is here or in the solver, each raising ``GoalError`` with words a per
 act on.
 """
 
+import functools
 import math
+import struct
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -22,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = ['diagnostic_status', 'goal_from_point', 'goal_from_pose', 'joint_state',
-           'joint_trajectory', 'marker_fields', 'markers', 'obstacle_markers',
-           'sphere_markers', 'stamp_is_zero', 'stamp_key', 'status_values',
+           'joint_state_bytes', 'joint_trajectory', 'marker_fields', 'markers', 'obstacle_markers',
+           'sphere_markers', 'stamp_is_zero', 'stamp_key', 'status_bytes', 'status_values',
            'time_from_nanoseconds', 'waypoints_from_path']
 
 
@@ -206,6 +208,49 @@ def diagnostic_status(name, level, message, stamp, values):
     status.values = ([] if stamp is None else [KeyValue(key='goal_stamp', value=stamp_key(stamp))]
                      ) + [KeyValue(key=key, value=_text(value)) for key, value in values.items()]
     return status
+
+
+# The node's messages of every goal, written as the serialized CDR that publishers take and
+# rclpy's serialize_message writes (XCDR1, little endian) without message objects between:
+# a DiagnosticStatus of twenty values built and serialized cost 30 us, more than a batch's
+# solve of the goal, and these writers 6-8 us. Every string begins on a 4-byte boundary,
+# so each one's bytes, padding included, do not depend on where it stands (and are cached).
+_CDR_HEADER = b'\x00\x01\x00\x00'
+_PACK_COUNT = struct.Struct('<I').pack
+_PACK_STAMP = struct.Struct('<iI').pack
+_PADDING = (b'', b'\0\0\0', b'\0\0', b'\0')
+
+
+@functools.lru_cache(maxsize=4096)
+def _cdr_string(text):
+    data = text.encode()
+    return _PACK_COUNT(len(data) + 1) + data + b'\0' + _PADDING[(len(data) + 1) % 4]
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_state_middle(frame, names):
+    # The frame, the names and the position count; the positions begin 8-aligned after it.
+    middle = _cdr_string(frame) + _PACK_COUNT(len(names)) + \
+        b''.join(_cdr_string(name) for name in names) + _PACK_COUNT(len(names))
+    return middle + bytes(-(8 + len(middle)) % 8)
+
+
+def joint_state_bytes(chain, positions, stamp):
+    """Return ``joint_state(chain, positions, stamp)`` serialized, as a publisher takes it."""
+    return b''.join((_CDR_HEADER, _PACK_STAMP(stamp.sec, stamp.nanosec),
+                     _joint_state_middle(chain.base_frame, tuple(chain.joint_names)),
+                     np.asarray(positions, dtype='<f8').tobytes(), bytes(8)))
+
+
+def status_bytes(name, level, message, stamp, values):
+    """Return ``diagnostic_status(...)`` of the same arguments serialized."""
+    parts = [_CDR_HEADER, _LEVELS[level], b'\0\0\0', _cdr_string(name), _cdr_string(message),
+             _cdr_string(''), _PACK_COUNT(len(values) + (stamp is not None))]
+    if stamp is not None:
+        parts += (_cdr_string('goal_stamp'), _cdr_string(stamp_key(stamp)))
+    for key, value in values.items():
+        parts += (_cdr_string(key), _cdr_string(_text(value)))
+    return b''.join(parts)
 
 
 def _text(value):

@@ -70,3 +70,30 @@ def test_a_trajectory_message_holds_the_result():
         assert list(point.accelerations) == accelerations.tolist()
         assert point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 == \
             pytest.approx(seconds, abs=1e-9)
+
+
+def test_answers_written_as_bytes_read_back_as_the_messages():
+    # The node publishes its answers as CDR it writes itself; rclpy's own typesupport must
+    # read each back as the message the message builders give, whatever the strings'
+    # lengths (every padding of 0-3 bytes), their characters and the chain's size.
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from ik_node.conversions import (diagnostic_status, joint_state, joint_state_bytes,
+                                     status_bytes)
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    rng = np.random.default_rng(7)
+    words = ['', 'a', 'ab', 'abc', 'abcd', 'é', 'joint_ü2', 'x' * 300]
+    for chain in [planar_chain([1.0] * dof) for dof in (1, 2, 3, 4, 7)] + [build_chain('ur5')]:
+        stamp = Time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9)))
+        positions = rng.normal(size=chain.dof)
+        assert deserialize_message(joint_state_bytes(chain, positions, stamp), JointState) == \
+            joint_state(chain, positions, stamp)
+    for level in ('ok', 'warn', 'error'):
+        for stamp in (None, Time(sec=3, nanosec=7)):
+            values = {rng.choice(words) + str(k): value for k, value in enumerate(
+                [True, False, 0, 17, 1.5e-7, float('nan'), *rng.choice(words, 5)])}
+            message = rng.choice(words)
+            assert deserialize_message(status_bytes('/arm/ik_node', level, message, stamp,
+                                                    values), DiagnosticStatus) == \
+                diagnostic_status('/arm/ik_node', level, message, stamp, values)

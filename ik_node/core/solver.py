@@ -69,6 +69,10 @@ NO_WORLD = (np.zeros((0, 5, 4)), *kernel.empty_cloud())
 _SLICE_GOALS = 8
 PARALLEL_BATCH = 2 * _SLICE_GOALS
 _SLICES_PER_THREAD = 4
+# ... and only when the batch's first slice says that the rest is at least
+# _PARALLEL_SECONDS of work: handing a node's batch of 30 planar goals (0.1 ms) to a second
+# thread took a fifth of the busy node's time, and the core its client needed.
+_PARALLEL_SECONDS = 2e-4
 _NO_ORIENTATION = np.zeros(4)
 _POSE = kernel.GOAL_KINDS['pose']
 _DIAGNOSIS_RESTARTS = 20
@@ -97,20 +101,28 @@ def _run_in_slices(solve_slice, count):
 
     The kernel releases the GIL, so Python threads run it in parallel. A thread pool of
     our own rather than numba's ``parallel=True``: its parfor compile took 5-10 s of the
-    kernels' first compile, for the same speed.
+    kernels' first compile, for the same speed. The first slice runs on this thread
+    alone and says whether the rest is worth the other threads (``_PARALLEL_SECONDS``).
     """
     global _POOL
     threads = numba.get_num_threads()
-    slices = min(threads * _SLICES_PER_THREAD, count // _SLICE_GOALS)
-    if threads < 2 or slices < 2:
+    if threads < 2 or count < PARALLEL_BATCH:
         solve_slice(0, count)
+        return
+    # The first slice on this thread alone measures what the rest will cost.
+    began = time.perf_counter()
+    solve_slice(0, _SLICE_GOALS)
+    rest = count - _SLICE_GOALS
+    slices = min(threads * _SLICES_PER_THREAD, rest // _SLICE_GOALS)
+    if slices < 2 or (time.perf_counter() - began) * rest < _PARALLEL_SECONDS * _SLICE_GOALS:
+        solve_slice(_SLICE_GOALS, count)
         return
     with _POOL_LOCK:
         if _POOL is None:
             _POOL = ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS,
                                        thread_name_prefix='ik_node_batch')
         pool = _POOL
-    edges = np.linspace(0, count, slices + 1).astype(int)
+    edges = np.linspace(_SLICE_GOALS, count, slices + 1).astype(int)
     taken = itertools.count()  # next() on it is atomic under the GIL
 
     def take_slices():

@@ -11,7 +11,7 @@ import threading
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ik_node.conversions import diagnostic_status
+from ik_node.conversions import diagnostic_status, status_bytes
 from ik_node.core.limits import shorten_text
 from ik_node.node.topics import DIAGNOSTICS_PERIOD, topic_qos
 import numpy as np
@@ -157,13 +157,15 @@ class Diagnostics:
         :param level: ``'ok'``, ``'warn'`` or ``'error'``
         :param words: the status message
         :param values: the status values (``request`` is added: new or stamp_reused)
-        :param messages: (publisher, message) pairs to publish before the status
+        :param messages: (publisher, message) pairs to publish before the status; a
+            message may be serialized already (bytes)
         :param remember: False for an answer a resend must not get (a dropped request)
         """
-        status = diagnostic_status(self.name, level, words, request.stamp,
-                                   {**values, 'request': request.kind})
-        answer = [(publisher, serialize_message(message))
-                  for publisher, message in (*messages, (self._status_publisher, status))]
+        status = status_bytes(self.name, level, words, request.stamp,
+                              {**values, 'request': request.kind})
+        answer = [(publisher, message if isinstance(message, bytes)
+                   else serialize_message(message)) for publisher, message in messages]
+        answer.append((self._status_publisher, status))
         for publisher, data in answer:
             publisher.publish(data)
         if remember:

@@ -14,7 +14,7 @@ import threading
 import time
 
 from geometry_msgs.msg import PointStamped, PoseStamped
-from ik_node.conversions import (goal_from_point, goal_from_pose, joint_state, markers,
+from ik_node.conversions import (goal_from_point, goal_from_pose, joint_state_bytes, markers,
                                  obstacle_markers, sphere_markers)
 from ik_node.core import GoalError
 from ik_node.node.answers import AnswerMemory, IN_FLIGHT, REPEAT, Request
@@ -260,7 +260,8 @@ class GoalServer:
         messages = []
         if published:
             messages.append((self._solution_publisher,
-                             joint_state(config.chain, result.positions, request.stamp)))
+                             joint_state_bytes(config.chain, result.positions,
+                                               request.stamp)))
         if result.converged:
             level, words = 'ok', f'converged in {result.iterations} iterations'
         else:
