@@ -10,8 +10,14 @@ robotics-toolbox's C++ ``ik_LM`` on the same goals and seeds; ``nearest`` agains
 ``first``, single and batch; a batch against the fastest peer's single rate; a solve
 whose seed is already an answer (0 iterations); how often ``nearest`` is as near as the
 known answer. Success is judged by ``chains.check`` (our FK and limits), never a flag.
+And the offline command against the library with the same settings (``_offline``).
 """
 
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
 import time
 
 from bench.chains import bench_chains, check, Goals, make_goals
@@ -23,7 +29,21 @@ import numpy as np
 #: How much farther than the known answer (largest joint change) still counts as as near.
 SLACK = 1e-3
 TARGETS = {'TRAC-IK': 0.05, 'rtb': 0.15, 'zero': 3.0, 'batch': 40.0, 'nearest': 2.0,
-           'near': 0.99}
+           'near': 0.99, 'offline': 0.8}
+#: The offline rows: Panda goals a file, and the goals of the run whose time is the
+#: command's fixed cost (start-up and the kernels' first calls), taken off the rate.
+OFFLINE_GOALS, OFFLINE_BASE = 20_000, 64
+_PANDA = Path(__file__).resolve().parent.parent / 'msg_examples' / 'panda.yaml'
+_LIBRARY = r"""
+import sys, time, numpy as np
+from ik_node.params import build_config, read_parameter_file
+config = build_config(read_parameter_file(sys.argv[1]), base_dir=sys.argv[3])
+goals = np.load(sys.argv[2])
+config.solver.solve_batch(goals[:64, :3], goals[:64, 3:], config.initial_positions)
+start = time.perf_counter()
+config.solver.solve_batch(goals[:, :3], goals[:, 3:], config.initial_positions)
+print(len(goals) / (time.perf_counter() - start))
+"""
 
 
 def _goal_sets(bench_chain, count):
@@ -108,6 +128,59 @@ def _row(bench_chain, set_name, goals, seeds, known, peers, log):
             f'{first_batch * fastest:.1f}x | {nearest_batch * fastest:.1f}x | {near} |')
 
 
+def _command_seconds(params, goals, out):
+    began = time.perf_counter()
+    subprocess.run([sys.executable, '-m', 'ik_node', 'solve', '--params', str(params),
+                    '--goals', str(goals), '--out', str(out)], check=True,
+                   capture_output=True)
+    return time.perf_counter() - began
+
+
+def _offline(log, rounds=3):
+    """
+    Return the rows of ``python -m ik_node solve`` against the library, Panda goals.
+
+    The command on ``OFFLINE_GOALS`` goals (CSV in, CSV out) and on the first
+    ``OFFLINE_BASE`` of them, in fresh processes; its rate is the goals between them over
+    the time between them, so that start-up is not counted (the library's rate does not
+    count it either: ``solve_batch`` of the goals in memory, after a first call). The
+    settings of ``panda.yaml`` (prefer nearest, collision checking on), and with
+    ``prefer: first``. The best of ``rounds`` each, measured in turn.
+    """
+    from bench.throughput_bench import _goals
+    lines = []
+    with tempfile.TemporaryDirectory(prefix='ik_node_speed_') as folder:
+        folder = Path(folder)
+        goals = _goals(folder, OFFLINE_GOALS)
+        base = folder / 'base.csv'
+        with open(goals) as stream:
+            base.write_text(''.join(next(stream) for _ in range(OFFLINE_BASE + 1)))
+        first = folder / 'first.yaml'
+        first.write_text(_PANDA.read_text().replace('    method: lm\n',
+                                                    '    method: lm\n    prefer: first\n'))
+        for name, params in (('panda.yaml (prefer nearest)', _PANDA),
+                             ('panda.yaml with prefer: first', first)):
+            library, command = 0.0, 0.0
+            for _ in range(rounds):
+                done = subprocess.run([sys.executable, '-c', _LIBRARY, str(params),
+                                       str(folder / 'goals.npy'), str(_PANDA.parent)],
+                                      capture_output=True, text=True, check=True,
+                                      env=dict(os.environ, PYTHONPATH=str(_PANDA.parent.parent)))
+                library = max(library, float(done.stdout.split()[-1]))
+                whole = _command_seconds(params, goals, folder / 'out.csv')
+                fixed = _command_seconds(params, base, folder / 'base_out.csv')
+                command = max(command, (OFFLINE_GOALS - OFFLINE_BASE) / (whole - fixed))
+            log(f'speed: offline {name}: {command:,.0f} against {library:,.0f} goals/s')
+            lines.append(f'| {name} | {library:,.0f} | {command:,.0f} | '
+                         f'{command / library:.2f}x |')
+    return ['', f'The offline command, {OFFLINE_GOALS:,} Panda goals (target: >= '
+            f'{TARGETS["offline"]}x the library with the same settings). Its rate counts the '
+            f'goals and time between a run on the whole file and one on its first '
+            f'{OFFLINE_BASE} goals, so that start-up is not counted; the best of 3 runs each.',
+            '', '| settings | library batch [goals/s] | `solve` command [goals/s] | command '
+            '/ library |', '| --- | ---: | ---: | ---: |', *lines]
+
+
 def run(count=1000, log=print):
     """Run the speed benchmark; return its Markdown section."""
     warm_up()
@@ -129,4 +202,4 @@ def run(count=1000, log=print):
         peers = {'TRAC-IK': TracIK(bench_chain), 'rtb': RoboticsToolbox(bench_chain)}
         for set_name, (goals, seeds, known) in _goal_sets(bench_chain, count).items():
             lines.append(_row(bench_chain, set_name, goals, seeds, known, peers, log))
-    return '\n'.join(lines)
+    return '\n'.join(lines + _offline(log))

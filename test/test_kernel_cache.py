@@ -188,3 +188,45 @@ def test_an_edit_to_a_callee_in_another_room_recompiles_the_caller(package_copy)
         assert after['path'] != before['path'] and after['misses'] >= 1
     finally:
         shutil.rmtree(after['path'], ignore_errors=True)
+
+
+def test_the_vectorizer_is_on_for_the_kernels_compiles_only():
+    # numba's SLP vectorizer, off by default, is turned on while a function of the
+    # watched files compiles and back off after; a function of any other file compiles
+    # as numba would. Here the watched file is this test's own.
+    from numba import config, njit
+    from numba.core import event
+    seen = {}
+
+    class Probe(event.Listener):
+        def on_start(self, happening):
+            seen[happening.data['dispatcher'].py_func.__name__] = config.SLP_VECTORIZE
+
+        def on_end(self, happening):
+            pass
+    before = config.SLP_VECTORIZE
+    listeners = (kernel_cache._vectorize_kernel_compiles({os.path.realpath(__file__)}),
+                 Probe())
+    event.register('numba:compile', listeners[1])
+    try:
+        @njit
+        def watched(x):
+            return x + 1
+        namespace = {}
+        exec(compile('def elsewhere(x):\n    return x - 1\n', '/elsewhere.py', 'exec'),
+             namespace)
+        elsewhere = njit(namespace['elsewhere'])
+        assert watched(1) == 2 and elsewhere(1) == 0
+    finally:
+        for listener in listeners:
+            event.unregister('numba:compile', listener)
+    assert seen == {'watched': 1, 'elsewhere': before}
+    assert config.SLP_VECTORIZE == before
+
+
+def test_the_digest_says_whether_the_kernels_are_vectorized():
+    probe = 'from ik_node.core import kernel_cache; print(kernel_cache.kernel_digest())'
+    digests = {subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                              check=True, env=dict(os.environ, IK_NODE_VECTORIZE=flag)
+                              ).stdout for flag in ('0', '1')}
+    assert len(digests) == 2
