@@ -13,7 +13,6 @@ known answer. Success is judged by ``chains.check`` (our FK and limits), never a
 And the offline command against the library with the same settings (``_offline``).
 """
 
-import os
 from pathlib import Path
 import subprocess
 import sys
@@ -40,9 +39,12 @@ from ik_node.params import build_config, read_parameter_file
 config = build_config(read_parameter_file(sys.argv[1]), base_dir=sys.argv[3])
 goals = np.load(sys.argv[2])
 config.solver.solve_batch(goals[:64, :3], goals[:64, 3:], config.initial_positions)
-start = time.perf_counter()
-config.solver.solve_batch(goals[:, :3], goals[:, 3:], config.initial_positions)
-print(len(goals) / (time.perf_counter() - start))
+seconds = []
+for _ in range(int(sys.argv[4])):
+    start = time.perf_counter()
+    config.solver.solve_batch(goals[:, :3], goals[:, 3:], config.initial_positions)
+    seconds.append(time.perf_counter() - start)
+print(len(goals) / sorted(seconds)[len(seconds) // 2])
 """
 
 
@@ -128,24 +130,31 @@ def _row(bench_chain, set_name, goals, seeds, known, peers, log):
             f'{first_batch * fastest:.1f}x | {nearest_batch * fastest:.1f}x | {near} |')
 
 
-def _command_seconds(params, goals, out):
+_COMMAND = r"""
+import statistics, sys, time
+from ik_node.cli import main
+params, base, goals, out = sys.argv[1:5]
+def seconds(path):
     began = time.perf_counter()
-    subprocess.run([sys.executable, '-m', 'ik_node', 'solve', '--params', str(params),
-                    '--goals', str(goals), '--out', str(out)], check=True,
-                   capture_output=True)
+    assert main(['solve', '--params', params, '--goals', path, '--out', out]) == 0
     return time.perf_counter() - began
+seconds(base)
+runs = [(seconds(base), seconds(goals)) for _ in range(int(sys.argv[5]))]
+print(statistics.median(b for b, _ in runs), statistics.median(g for _, g in runs))
+"""
 
 
 def _offline(log, rounds=3):
     """
     Return the rows of ``python -m ik_node solve`` against the library, Panda goals.
 
-    The command on ``OFFLINE_GOALS`` goals (CSV in, CSV out) and on the first
-    ``OFFLINE_BASE`` of them, in fresh processes; its rate is the goals between them over
-    the time between them, so that start-up is not counted (the library's rate does not
-    count it either: ``solve_batch`` of the goals in memory, after a first call). The
-    settings of ``panda.yaml`` (prefer nearest, collision checking on), and with
-    ``prefer: first``. The best of ``rounds`` each, measured in turn.
+    The command (its ``main``: CSV in, CSV out) on ``OFFLINE_GOALS`` goals and on the
+    first ``OFFLINE_BASE`` of them, in turn in one process after a first call; its rate
+    is the goals between the two over the time between their medians, so that what a
+    call costs whatever its goals (the URDF read, the models built) is not counted, as
+    the library's rate (``solve_batch`` of the goals in memory, after a first call) does
+    not count it. The settings of ``panda.yaml`` (prefer nearest, collision checking on),
+    and with ``prefer: first``.
     """
     from bench.throughput_bench import _goals
     lines = []
@@ -160,23 +169,23 @@ def _offline(log, rounds=3):
                                                     '    method: lm\n    prefer: first\n'))
         for name, params in (('panda.yaml (prefer nearest)', _PANDA),
                              ('panda.yaml with prefer: first', first)):
-            library, command = 0.0, 0.0
-            for _ in range(rounds):
-                done = subprocess.run([sys.executable, '-c', _LIBRARY, str(params),
-                                       str(folder / 'goals.npy'), str(_PANDA.parent)],
-                                      capture_output=True, text=True, check=True,
-                                      env=dict(os.environ, PYTHONPATH=str(_PANDA.parent.parent)))
-                library = max(library, float(done.stdout.split()[-1]))
-                whole = _command_seconds(params, goals, folder / 'out.csv')
-                fixed = _command_seconds(params, base, folder / 'base_out.csv')
-                command = max(command, (OFFLINE_GOALS - OFFLINE_BASE) / (whole - fixed))
+            done = subprocess.run([sys.executable, '-c', _LIBRARY, str(params),
+                                   str(folder / 'goals.npy'), str(_PANDA.parent), str(rounds)],
+                                  capture_output=True, text=True, check=True)
+            library = float(done.stdout.split()[-1])
+            done = subprocess.run([sys.executable, '-c', _COMMAND, str(params), str(base),
+                                   str(goals), str(folder / 'out.csv'), str(rounds)],
+                                  capture_output=True, text=True, check=True)
+            fixed, whole = map(float, done.stdout.split())
+            command = (OFFLINE_GOALS - OFFLINE_BASE) / (whole - fixed)
             log(f'speed: offline {name}: {command:,.0f} against {library:,.0f} goals/s')
             lines.append(f'| {name} | {library:,.0f} | {command:,.0f} | '
                          f'{command / library:.2f}x |')
     return ['', f'The offline command, {OFFLINE_GOALS:,} Panda goals (target: >= '
             f'{TARGETS["offline"]}x the library with the same settings). Its rate counts the '
-            f'goals and time between a run on the whole file and one on its first '
-            f'{OFFLINE_BASE} goals, so that start-up is not counted; the best of 3 runs each.',
+            f'goals and time between its run on the whole file and on its first '
+            f'{OFFLINE_BASE} goals (medians of 3, in one process after a first call), so '
+            f'that what a call costs whatever its goals is not counted.',
             '', '| settings | library batch [goals/s] | `solve` command [goals/s] | command '
             '/ library |', '| --- | ---: | ---: | ---: |', *lines]
 
