@@ -52,7 +52,7 @@ class DevelopAndCompile(develop):
 
 setup(
     name=PACKAGE,
-    version='0.2.0',
+    version='0.2.1',
     packages=find_packages(exclude=['test', 'bench', 'bench.*']),
     # The sphere fits of the shipped robots (ik_node/core/spheres.py, SHIPPED_FITS).
     package_data={'ik_node.core': ['fits/*.npy']},
