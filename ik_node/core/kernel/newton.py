@@ -169,6 +169,13 @@ def no_nearer_answer(q, known, anchor, wrapped, known_radius, farthest, iteratio
         iterations >= FAR_AFTER and not within(q, anchor, wrapped, farthest))
 
 
+@njit(cache=True, nogil=True, inline='always')
+def workspace_size(dof, kind):
+    """Return the length of the buffer ``carved_workspace`` carves."""
+    rows = GOAL_ROWS[kind]
+    return 16 * dof + 32 + 3 * dof * rows + 5 * rows * rows + 5 * rows + 12 * dof + 6
+
+
 @njit(cache=True, nogil=True)
 def workspace(dof, kind):
     """
@@ -179,11 +186,21 @@ def workspace(dof, kind):
     (saved, direction, projected, best, errors)): allocated once a solve, so that what
     runs in it allocates nothing.
     """
-    rows = GOAL_ROWS[kind]
     # One allocation carved into views: 26 allocations were a fifth of a solve whose
     # seed already meets its goal (0.85 us of 4 on the UR5).
-    buffer = np.empty(16 * dof + 32 + 3 * dof * rows + 5 * rows * rows + 5 * rows + 12 * dof + 6)
-    frames, at = carve(buffer, 0, 16 * dof)
+    return carved_workspace(np.empty(workspace_size(dof, kind)), 0, dof, kind)[0]
+
+
+@njit(cache=True, nogil=True, inline='always')
+def carved_workspace(buffer, at, dof, kind):
+    """
+    Return ``workspace``'s arrays carved from ``buffer`` at ``at``, and the offset past them.
+
+    Inlined, so that it is compiled as its caller is: in ``solve``'s search, which runs
+    without reference counts, the thirty views cost none (0.65 us a solve with them).
+    """
+    rows = GOAL_ROWS[kind]
+    frames, at = carve(buffer, at, 16 * dof)
     tip, at = carve(buffer, at, 16)
     local, at = carve(buffer, at, 16)
     step_rows, at = carve(buffer, at, dof * rows)
@@ -216,7 +233,7 @@ def workspace(dof, kind):
                pull_z, pull_three)
     return (frames.reshape((dof, 4, 4)), tip.reshape((4, 4)), local.reshape((4, 4)), scratch,
             jacobian_rows.reshape((rows, dof)), residual, delta, shifted, pulling,
-            (saved, direction, projected, best, errors))
+            (saved, direction, projected, best, errors)), at
 
 
 @njit(cache=True, nogil=True, inline='always')

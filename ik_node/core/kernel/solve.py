@@ -15,7 +15,7 @@ from ik_node.core.kernel.collision import collision_contact, collision_scratch, 
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import copy_vector, nearest_copy
-from ik_node.core.kernel.newton import attempt, carve, workspace
+from ik_node.core.kernel.newton import attempt, carve, carved_workspace, workspace_size
 from ik_node.core.kernel.packing import model_views, world_views
 from ik_node.core.kernel.preferences import (enough_answers, FARTHER, polish, polish_target,
                                              preference, restart_start, SAME_ANSWER)
@@ -100,7 +100,7 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     # Working memory, allocated once per goal, never per iteration, and named in this
     # function only: the search itself runs without reference counts (``_search``). The
     # goal's rotation first, then what ``_search`` carves.
-    buffer = np.empty(9 + 8 * len(seed) + 15)
+    buffer = np.empty(9 + 8 * len(seed) + 15 + workspace_size(len(seed), kind))
     goal_rotation = buffer[:9].reshape((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
@@ -109,13 +109,12 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     collision = model_views(collision)
     return _search(chain, limits, collision, world_views(world), checking,
                    collision_scratch(collision), goal_position, goal_rotation, kind, seed,
-                   real, integer, out, contact, nearer, workspace(len(seed), kind),
-                   np.zeros(4, dtype=np.int64), buffer)
+                   real, integer, out, contact, nearer, np.zeros(4, dtype=np.int64), buffer)
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _search(chain, limits, collision, world, checking, scratch, goal_position, goal_rotation,
-            kind, seed, real, integer, out, contact, nearer, work, pairs, buffer):
+            kind, seed, real, integer, out, contact, nearer, pairs, buffer):
     """Run ``solve_goal``'s attempts in the working memory it allocated; return its outcome."""
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
     wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
@@ -127,7 +126,6 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
     deadline = monotonic_seconds() + real[6]
     dof = len(seed)
     axes, prismatic = chain[1], chain[2]
-    frames, tip, pulling = work[0], work[1], work[8]
     found, pending_pair = pairs[:2], pairs[2:]
     best_errors, at = carve(buffer, 9, 3)  # after the goal's rotation (``solve_goal``)
     best_errors[0], best_errors[1], best_errors[2] = np.inf, 0.0, 0.0
@@ -143,6 +141,8 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
     pending_errors, at = carve(buffer, at, 3)
     pending_q, at = carve(buffer, at, dof)
     q, at = carve(buffer, at, dof)
+    work, at = carved_workspace(buffer, at, dof, kind)
+    frames, tip, pulling = work[0], work[1], work[8]
     copy_vector(seed, q)
     polishing = prefer != FIRST and dof > GOAL_ROWS[kind]
     polish_target(prefer, seed, chain_lower, chain_upper, anchor, scale)
