@@ -54,8 +54,9 @@ TARGETS = {
 }
 # Each node is measured twice, in this order; its rows are the mean of its two rounds.
 ROUNDS = (ECHO, PLANAR, ECHO_POSE, PANDA) * 2
-#: The issue's target: ik_node answers at least this share of what the echo node answers.
-SHARE_TARGET = 0.9
+#: Issue 43's target: ik_node, on its default chain and on the Panda, answers the share the
+#: echo node answers at 1000 and 2000 goals/s.
+SHARE_TARGET = 1.0
 
 
 class _Client:
@@ -204,9 +205,8 @@ def run(seconds=2.0):
     for node_name, echo_name in ((PANDA, ECHO_POSE), (PLANAR, ECHO)):
         ratios = [table[node_name, rate][1] / max(table[echo_name, rate][1], 1e-9)
                   for rate in (1000, 2000)]
-        verdict = ('MET' if all(ratio >= SHARE_TARGET for ratio in ratios) else 'NOT MET') \
-            if node_name == PANDA else 'no target'
+        verdict = 'MET' if all(ratio >= SHARE_TARGET for ratio in ratios) else 'NOT MET'
         lines.append(f'- {node_name}: answered share against the echo node at 1000 and 2000 '
                      f'goals/s: {ratios[0]:.3f}x and {ratios[1]:.3f}x (target >= '
-                     f'{SHARE_TARGET}x with the defaults on the Panda: {verdict})')
+                     f'{SHARE_TARGET}x: {verdict})')
     return '\n'.join(lines)
