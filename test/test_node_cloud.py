@@ -301,9 +301,14 @@ def test_a_camera_that_sends_nothing_is_said_and_a_required_cloud_fails_closed(
     # Not required: answered, and every status and /diagnostics say without what.
     assert all(result.successful for result in set_parameters(
         ros_node, [Parameter('collision_cloud_required', value=False)]))
-    answer = client.solve([0.4, 0.2, 0.3], timeout=5.0)
-    assert answer.values['reason'] != 'no_cloud'
-    assert answer.values['collision_cloud'].startswith('none (publisher matched, no cloud for')
+    # Refused by the cloud's age at once, the cloud is dropped by the next expiry tick
+    # (every 0.1 s on the node's executor): until then an answer may still name it.
+    answers = []
+    assert spin_until(ros_node, lambda: answers.append(client.solve([0.4, 0.2, 0.3],
+                                                                    timeout=5.0)) or
+                      answers[-1].values['collision_cloud'].startswith(
+                          'none (publisher matched, no cloud for'), 5.0), answers[-1].values
+    assert all(answer.values['reason'] != 'no_cloud' for answer in answers)
     report = _node_diagnostics(ros_node, [], lambda values: 'collision_cloud' in values, 5.0)
     assert report is not None
     ros_node.destroy_publisher(publisher)
