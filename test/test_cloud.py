@@ -172,8 +172,13 @@ def test_the_exact_points_are_the_cloud_s_own_in_the_voxels_kept(rng):
     # kept; a voxel the robot's filter removed keeps none of its points.
     assert len(points) <= len(table) and starts[-1] == len(points)
     assert np.isin(points.view([('', float)] * 3), table.view([('', float)] * 3)).all()
-    nearest = np.min(np.linalg.norm(points[::37, None] - centres[None], axis=2), axis=1)
-    assert np.all(nearest <= header[7] + 1e-12)
+    # Against the centres of a strip as wide as that around the point's x (sorted): the
+    # same test as against every centre, without a 2 GB array of distances.
+    ordered = centres[np.argsort(centres[:, 0])]
+    reach = header[7] + 1e-12
+    for point in points[::37]:
+        low, high = np.searchsorted(ordered[:, 0], [point[0] - reach, point[0] + reach])
+        assert low < high and np.linalg.norm(ordered[low:high] - point, axis=1).min() <= reach
     assert len(points) > len(centres)  # 0.7 cm apart: some voxels hold two or more
     for _ in range(300):
         spheres = np.column_stack([rng.uniform(-0.9, 0.9, (3, 3)) * [1, 1, 0.05],
