@@ -45,9 +45,10 @@ UNCOUNTED = {'_nrt': False} if hasattr(CPUTargetOptions, '_nrt') else {}
 #: numba's SLP vectorizer on while a kernel compiles (``IK_NODE_VECTORIZE=0``: off, as
 #: numba has it by default since 0.57, for miscompiles reported then): the lanes' loops
 #: over 8 goals (``lane_math``) become vector instructions. A Panda batch on one thread
-#: went from 46,000-52,000 to 74,000 goals a second; the answers are the same bit for
-#: bit (the tests compare batches with single solves, and both with finite differences
-#: and forward kinematics). Part of the digest: the two compiles never share a cache.
+#: went from 46,000-52,000 to 67,000-74,000 goals a second; the answers are the same bit
+#: for bit (the tests compare batches with single solves, and both with finite
+#: differences and forward kinematics). Part of the digest: the two compiles never share
+#: a cache.
 VECTORIZE = os.environ.get('IK_NODE_VECTORIZE', '1') != '0'
 
 
