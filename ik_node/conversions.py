@@ -205,9 +205,14 @@ def diagnostic_status(name, level, message, stamp, values):
     :return: ``diagnostic_msgs/DiagnosticStatus``
     """
     status = DiagnosticStatus(level=_LEVELS[level], name=name, message=message)
-    status.values = ([] if stamp is None else [KeyValue(key='goal_stamp', value=stamp_key(stamp))]
-                     ) + [KeyValue(key=key, value=_text(value)) for key, value in values.items()]
+    status.values = [KeyValue(key=key, value=text) for key, text in _status_pairs(stamp, values)]
     return status
+
+
+def _status_pairs(stamp, values):
+    """Return a status's (key, text) pairs: the goal's stamp first, if any, then the values."""
+    pairs = [] if stamp is None else [('goal_stamp', stamp_key(stamp))]
+    return pairs + [(key, _text(value)) for key, value in values.items()]
 
 
 # The node's messages of every goal, written as the serialized CDR that publishers take and
@@ -244,12 +249,11 @@ def joint_state_bytes(chain, positions, stamp):
 
 def status_bytes(name, level, message, stamp, values):
     """Return ``diagnostic_status(...)`` of the same arguments serialized."""
+    pairs = _status_pairs(stamp, values)
     parts = [_CDR_HEADER, _LEVELS[level], b'\0\0\0', _cdr_string(name), _cdr_string(message),
-             _cdr_string(''), _PACK_COUNT(len(values) + (stamp is not None))]
-    if stamp is not None:
-        parts += (_cdr_string('goal_stamp'), _cdr_string(stamp_key(stamp)))
-    for key, value in values.items():
-        parts += (_cdr_string(key), _cdr_string(_text(value)))
+             _cdr_string(''), _PACK_COUNT(len(pairs))]
+    for key, text in pairs:
+        parts += (_cdr_string(key), _cdr_string(text))
     return b''.join(parts)
 
 
