@@ -33,19 +33,6 @@ TARGETS = {'TRAC-IK': 0.05, 'rtb': 0.15, 'zero': 3.0, 'batch': 40.0, 'nearest': 
 #: command's fixed cost (start-up and the kernels' first calls), taken off the rate.
 OFFLINE_GOALS, OFFLINE_BASE = 20_000, 64
 _PANDA = Path(__file__).resolve().parent.parent / 'msg_examples' / 'panda.yaml'
-_LIBRARY = r"""
-import sys, time, numpy as np
-from ik_node.params import build_config, read_parameter_file
-config = build_config(read_parameter_file(sys.argv[1]), base_dir=sys.argv[3])
-goals = np.load(sys.argv[2])
-config.solver.solve_batch(goals[:64, :3], goals[:64, 3:], config.initial_positions)
-seconds = []
-for _ in range(int(sys.argv[4])):
-    start = time.perf_counter()
-    config.solver.solve_batch(goals[:, :3], goals[:, 3:], config.initial_positions)
-    seconds.append(time.perf_counter() - start)
-print(len(goals) / sorted(seconds)[len(seconds) // 2])
-"""
 
 
 def _goal_sets(bench_chain, count):
@@ -153,10 +140,11 @@ def _offline(log, rounds=3):
     is the goals between the two over the time between their medians, so that what a
     call costs whatever its goals (the URDF read, the models built) is not counted, as
     the library's rate (``solve_batch`` of the goals in memory, after a first call) does
-    not count it. The settings of ``panda.yaml`` (prefer nearest, collision checking on),
-    and with ``prefer: first``.
+    not count it: the faster of its two counts (``throughput_bench._library_rate``). The
+    settings of ``panda.yaml`` (prefer nearest, collision checking on), and with
+    ``prefer: first``.
     """
-    from bench.throughput_bench import _goals
+    from bench.throughput_bench import _goals, _library_rate
     lines = []
     with tempfile.TemporaryDirectory(prefix='ik_node_speed_') as folder:
         folder = Path(folder)
@@ -169,10 +157,7 @@ def _offline(log, rounds=3):
                                                     '    method: lm\n    prefer: first\n'))
         for name, params in (('panda.yaml (prefer nearest)', _PANDA),
                              ('panda.yaml with prefer: first', first)):
-            done = subprocess.run([sys.executable, '-c', _LIBRARY, str(params),
-                                   str(folder / 'goals.npy'), str(_PANDA.parent), str(rounds)],
-                                  capture_output=True, text=True, check=True)
-            library = float(done.stdout.split()[-1])
+            library = max(_library_rate(folder, params))
             done = subprocess.run([sys.executable, '-c', _COMMAND, str(params), str(base),
                                    str(goals), str(folder / 'out.csv'), str(rounds)],
                                   capture_output=True, text=True, check=True)

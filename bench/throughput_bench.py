@@ -76,8 +76,9 @@ def _command(tree, goals, out):
     return seconds, float(done.stdout.split()[-1])
 
 
-def _library_rate(folder):
-    done = subprocess.run([sys.executable, '-c', _LIBRARY, str(PARAMS), str(folder / 'goals.npy'),
+def _library_rate(folder, params=PARAMS):
+    """Return ``solve_batch``'s rates (blocks of 4096, one batch) on the folder's goals."""
+    done = subprocess.run([sys.executable, '-c', _LIBRARY, str(params), str(folder / 'goals.npy'),
                            str(PARAMS.parent)], capture_output=True, text=True, check=True,
                           cwd=ROOT)
     return tuple(map(float, done.stdout.split()))
