@@ -121,6 +121,27 @@ def _start(start_node, tmp_path, example, namespace, *ros_args):
     return process
 
 
+def _around(servo, index, config, count=4):
+    """
+    Say the states received around state ``index`` and the statuses of their time.
+
+    A busy machine's CI run (twice) read the state a turn starts from 42 cm from where the
+    turn then went on: this says which states came, in what order, when.
+    """
+    def stamp(message):
+        return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+    near = servo.states[max(0, index - count):index + count + 1]
+    lines = [f'state {index} of {len(servo.states)}; around it (number, stamp, tool, |v|):']
+    for number, state in enumerate(near, max(0, index - count)):
+        tool = forward_kinematics(config.chain, np.array(state.position))[:3, 3]
+        lines.append(f'  {number} {stamp(state):.4f} {np.round(tool, 4).tolist()} '
+                     f'{np.linalg.norm(state.velocity):.3g}')
+    begin, end = stamp(near[0]) - 1.0, stamp(near[-1]) + 1.0
+    lines += [f'  status {status["status"]} of {status["goal_stamp"]}'
+              for status in servo.statuses if begin <= float(status['goal_stamp']) <= end]
+    return '\n'.join(lines)
+
+
 def _within_limits(states, config):
     """
     Assert the commanded stream keeps the velocity and acceleration limits, tick by tick.
@@ -135,6 +156,18 @@ def _within_limits(states, config):
     velocities = np.array([state.velocity for state in states])
     positions = np.array([state.position for state in states])
     assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
+    # Ticks missed by the test are not judged below, but no message may be out of order
+    # and no pair may be further apart than the ticks between their stamps could move
+    # (a tick starts at its due time or later and before the next, so at most elapsed /
+    # period + 1 of them; its stamp comes after its work, a few ticks' time on a busy
+    # machine at most).
+    stamps = np.array([state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
+                       for state in states])
+    assert np.all(np.diff(stamps) > 0.0), np.flatnonzero(np.diff(stamps) <= 0.0)
+    ticks = np.diff(stamps)[:, None] * RATE + 5.0
+    jumps = np.abs(np.diff(positions, axis=0)) > velocity_limits / RATE * ticks + 1e-9
+    assert not jumps.any(), [(index, positions[index].tolist(), positions[index + 1].tolist())
+                             for index in np.flatnonzero(jumps.any(axis=1))[:3]]
     consecutive = np.all(np.abs(positions[1:] - positions[:-1] - velocities[1:] / RATE) < 1e-9,
                          axis=1)
     # A loaded machine's test process misses messages (500 a second at 250 Hz): the
@@ -243,6 +276,8 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     # First at rest: the stream before has stopped (stale since the resume), the arm halted.
     assert spin_until(ros_node, lambda: servo.said('stale_command', since=resumed) and
                       servo.at_rest(), 30.0)
+    _within_limits(servo.states, config)
+    start_at = len(servo.states)
     start = forward_kinematics(config.chain, np.array(servo.states[-1].position))
 
     def turned():
@@ -255,7 +290,7 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
         servo.twist.publish(twist)
     assert servo.stream(send_twist, turned)
     after = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
-    assert np.linalg.norm(after - start[:3, 3]) < 5e-3
+    assert np.linalg.norm(after - start[:3, 3]) < 5e-3, _around(servo, start_at - 1, config)
     _within_limits(servo.states, config)
     code, output = process.stop()
     for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint',
