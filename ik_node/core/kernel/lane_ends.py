@@ -62,8 +62,8 @@ def _placed(chain, values, lane, one_q, work):
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limits, kind,
-                  checking, collision, world, scratch, lanes, touches, q, jacobian_rows,
-                  attempt_q, attempt_errors, progress, one, results):
+                  checking, collision, world, scratch, lanes, touches, q, attempt_q,
+                  attempt_errors, progress, one, results):
     """
     Do what ``solve_goal`` does after an attempt of a lane's goal, for every preference.
 
@@ -107,9 +107,6 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         if polishing:
             copy_vector(one_q, unpolished)
             copy_vector(one_errors, unpolished_errors)
-            for i in range(jacobian_rows.shape[0]):
-                for j in range(dof):
-                    work[4][i, j] = jacobian_rows[i, j, lane]
             for i in range(3):
                 for j in range(3):
                     one_rotation[i, j] = rotation[i, j, lane]

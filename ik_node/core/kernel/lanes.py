@@ -164,7 +164,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
                     continue
             if attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limits,
                              kind, checking, collision, world, scratch_collision, lanes,
-                             touches, q, jacobian_rows, attempt_q, attempt_errors, progress,
+                             touches, q, attempt_q, attempt_errors, progress,
                              one, results):
                 continue
             taken = _take_goal(lane, taken, goal_positions, goal_quaternions, kind, seeds,

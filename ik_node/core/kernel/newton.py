@@ -32,6 +32,8 @@ PROGRESS_FRACTION = 1e-1
 # ``attempt``'s ``farthest``: judged from this many iterations on, when Newton's first
 # steps (the longest) have taken the attempt towards its answer.
 FAR_AFTER = 2
+# ``attempt`` reads the clock for its time budget every this many iterations.
+CLOCK_EVERY = 4
 _STALL_ITERATIONS_TRANSPOSE = 64
 _PROGRESS_FRACTION_TRANSPOSE = 1e-3
 
@@ -43,11 +45,20 @@ def evaluate(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, 
     Write J and the residual g - e at q; return (cost, position error, orientation error).
 
     Pose goals add the rotation vector to the residual, weighted like J's angular rows;
-    the cost is |g - e|^2 / 2 over the weighted residual.
+    the cost is |g - e|^2 / 2 over the weighted residual (``goal_residual``).
     """
+    errors = goal_residual(chain, q, goal_position, goal_rotation, kind, weight, frames, tip,
+                           local, residual)
+    jacobian(chain[1], chain[2], frames, tip, kind, weight, jacobian_rows)
+    return errors
+
+
+@njit(cache=True, nogil=True, inline='always')
+def goal_residual(chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
+                  residual):
+    """Write the frames of q and the residual g - e; return ``evaluate``'s three values."""
     origins, axes, prismatic, tool = chain
     forward_kinematics(origins, axes, prismatic, tool, q, frames, tip, local)
-    jacobian(axes, prismatic, frames, tip, kind, weight, jacobian_rows)
     squared = 0.0
     for row in range(2 if kind == PLANAR else 3):
         residual[row] = goal_position[row] - tip[row, 3]
@@ -101,9 +112,9 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
     since_progress = 0
     iterations = 0
     while True:
-        cost, position_error, orientation_error = evaluate(
-            chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local,
-            jacobian_rows, residual)
+        # J after the checks: the last evaluation of an attempt that converges needs none.
+        cost, position_error, orientation_error = goal_residual(
+            chain, q, goal_position, goal_rotation, kind, weight, frames, tip, local, residual)
         if cost < best_errors[0]:
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
@@ -128,8 +139,12 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             return ITERATION_LIMIT, iterations
         if since_progress >= window or not math.isfinite(cost):
             return STALLED, iterations
-        if monotonic_seconds() > deadline:
+        # The clock costs 60-110 ns a call here (a tenth of a UR5 iteration): read at an
+        # attempt's first iteration, so that a spent budget ends it at once, then every
+        # CLOCK_EVERY iterations (a few microseconds late at most).
+        if iterations % CLOCK_EVERY == 0 and monotonic_seconds() > deadline:
             return TIME_BUDGET, iterations
+        jacobian(chain[1], chain[2], frames, tip, kind, weight, jacobian_rows)
         for _ in range(2):
             if hold:
                 for i in range(rows):

@@ -241,8 +241,8 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
     from fighting the attempt's convergence (it cost the Panda 12 % of first attempts).
 
     :param anchor, scale: (n,) of ``_largest_scaled`` (unused for ``manipulability``)
-    :param q: (n,) converged answer; ``work``'s frames and J are those of q on entry
-        and on return
+    :param q: (n,) converged answer; ``work``'s frames are those of q on entry and on
+        return (J is computed here: a converged ``attempt`` leaves none)
     :param q_errors: (3,) cost, position and orientation errors of q, on entry and on
         return
     """
@@ -267,6 +267,7 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
                 change = scale[j] * (q[j] - anchor[j])
                 direction[j] = -scale[j] * math.copysign(
                     (abs(change) / current) ** (_POLISH_EXPONENT - 1), change)
+        jacobian(axes, prismatic, frames, tip, kind, real[2], jacobian_rows)
         if not _null_projection(jacobian_rows, direction, pulling, projected):
             return
         largest = 0.0
