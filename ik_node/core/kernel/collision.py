@@ -44,7 +44,18 @@ def _place(frames, frame, source, row, out, out_row):
 @njit(cache=True, nogil=True)
 def collision_scratch(collision):
     """Return the working arrays of ``collision_contact`` for a model."""
-    spheres, links, groups = len(collision[1]), len(collision[3]), len(collision[7])
+    return _scratch(len(collision[1]), len(collision[3]), len(collision[7]))
+
+
+@njit(cache=True, nogil=True)
+def packed_collision_scratch(packed):
+    """Return ``collision_scratch`` of a packed model, its sizes read from its index."""
+    index = packed[2]
+    return _scratch(index[3 + index[0]], index[0], index[1])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _scratch(spheres, links, groups):
     # Two allocations, not five: a solve allocates this once.
     points = np.empty((spheres + links + groups, 3))
     flags = np.zeros(links + groups, np.bool_)

@@ -13,9 +13,10 @@ holds a link's real geometry (``exact.outline_arrays``). A world is (O, 5, 4): r
 the obstacle's rotation and centre, row 3 (kind, half sizes), row 4 (bounding radius, 0,
 0, 0), then the cloud's arrays (``clouds``). ``ik_node/core/collision.py`` packs them.
 
-``model_views`` unpacks a model into (centres (S, 3) in their carrying frame, radii (S,),
-each link's first sphere (L + 1,), each link's carrying frame (L,) (a joint index, or
--1: the base), each link's bounding sphere (L, 4) in that frame, link pairs (2 P,), each
+``model_views`` (or ``inlined_model_views``, compiled into its caller) unpacks a model
+into (centres (S, 3) in their carrying frame, radii (S,), each link's first sphere
+(L + 1,), each link's carrying frame (L,) (a joint index, or -1: the base), each link's
+bounding sphere (L, 4) in that frame, link pairs (2 P,), each
 link's first group (L + 1,), the groups' bounding spheres (G, 4), each group's first
 sphere (G + 1,), then the outlines and the convex links as its docstring says): links,
 then groups of a few neighbouring spheres, then spheres, each level tested only where
@@ -41,6 +42,18 @@ def model_views(collision):
     Then the outlines: rows of ``spheres`` (x, y, z, padding), the clusters' bounding
     spheres, each link's first cluster, each cluster's first row (``obstacles.beside_box``);
     then 1 for each convex link (``sure_contact``).
+    """
+    return inlined_model_views(collision)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def inlined_model_views(collision):
+    """
+    ``model_views``, compiled into its caller.
+
+    In a caller without reference counts (``solve``'s search) the views cost none: from
+    ``model_views`` each came counted, and a single solve spent about 1 us of its 3 in the
+    kernel on the atomic counts of these and the world's views (perf).
     """
     spheres, boxes, index = collision
     links, groups, pairs = index[0], index[1], index[2]
@@ -72,6 +85,12 @@ def world_views(world):
     (kinds, frames (O, 3, 4), half sizes, bounding radii, cloud centres, cloud cell
     starts, cloud header): see ``clouds`` for the cloud's.
     """
+    return inlined_world_views(world)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def inlined_world_views(world):
+    """``world_views``, compiled into its caller (``inlined_model_views`` says why)."""
     primitives, centres, starts, header = world
     return (primitives[:, 3, 0], primitives[:, :3, :], primitives[:, 3, 1:],
             primitives[:, 4, 0], centres, starts, header)

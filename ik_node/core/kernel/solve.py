@@ -11,12 +11,13 @@ from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
                                        TIME_BUDGET)
-from ik_node.core.kernel.collision import collision_contact, collision_scratch, sure_contact
+from ik_node.core.kernel.collision import (collision_contact, packed_collision_scratch,
+                                           sure_contact)
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import copy_vector, nearest_copy
 from ik_node.core.kernel.newton import attempt, carve, carved_workspace, workspace_size
-from ik_node.core.kernel.packing import model_views, world_views
+from ik_node.core.kernel.packing import inlined_model_views, inlined_world_views
 from ik_node.core.kernel.preferences import (enough_answers, FARTHER, polish, polish_target,
                                              preference, restart_start, SAME_ANSWER)
 from numba import njit
@@ -105,17 +106,19 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0, 0.0
-    checking = len(collision[0]) > 0
-    collision = model_views(collision)
-    return _search(chain, limits, collision, world_views(world), checking,
-                   collision_scratch(collision), goal_position, goal_rotation, kind, seed,
-                   real, integer, out, contact, nearer, np.zeros(4, dtype=np.int64), buffer)
+    # The model and world go on packed: their views are made in the search, without
+    # reference counts (``inlined_model_views``).
+    return _search(chain, limits, collision, world, len(collision[0]) > 0,
+                   packed_collision_scratch(collision), goal_position, goal_rotation, kind,
+                   seed, real, integer, out, contact, nearer, np.zeros(4, dtype=np.int64),
+                   buffer)
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _search(chain, limits, collision, world, checking, scratch, goal_position, goal_rotation,
             kind, seed, real, integer, out, contact, nearer, pairs, buffer):
     """Run ``solve_goal``'s attempts in the working memory it allocated; return its outcome."""
+    collision, world = inlined_model_views(collision), inlined_world_views(world)
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
     wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
     sample_low, sample_high = limits[5], limits[6]
