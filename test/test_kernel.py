@@ -293,7 +293,9 @@ def test_a_batch_in_lanes_equals_single_solves_bit_for_bit(name, rng):
 @pytest.mark.parametrize('name', SPATIAL_CHAINS)
 def test_the_time_budget_ends_a_hopeless_solve(name):
     chain = build_chain(name)
-    settings = SolverSettings(max_iterations=100000, max_restarts=100000, timeout=0.2)
+    # Restarts enough that the budget ends the solve on any machine: 100,000 stalled
+    # attempts once took longer than 0.2 s, and after a faster attempt they did not.
+    settings = SolverSettings(max_iterations=100000, max_restarts=10**9, timeout=0.2)
     start = time.monotonic()
     result = Solver(chain, settings).solve([5.0, 5.0, 5.0], [0.0, 0.0, 0.0, 1.0])
     elapsed = time.monotonic() - start

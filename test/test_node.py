@@ -574,12 +574,13 @@ def test_diagnostics_report_the_node_once_a_second(start_node, ros_node):
         for goal in ([1.2, 0.8], [2.0, 1.0], [5.0, 0.0]):
             client.solve(goal, timeout=10.0)
         client.solve([1.0, 1.0], timeout=10.0, frame_id='elsewhere')
+        # A report may come between the goals: the one after all three counts them.
         assert spin_until(ros_node, lambda: any(
-            int(status_values(s)['goals_served']) > 0 for s in reports), 10.0)
-        report = next(s for s in reports if int(status_values(s)['goals_served']) > 0)
+            int(status_values(s)['goals_served_total']) >= 3 for s in reports), 10.0)
+        report = next(s for s in reports if int(status_values(s)['goals_served_total']) >= 3)
         values = status_values(report)
         assert 'planar chain base_link -> tool with 3 joints' in values['chain']
-        assert int(values['goals_served_total']) >= 3
+        assert int(values['goals_served']) > 0
         assert float(values['p99_solve_time_ms']) >= float(values['mean_solve_time_ms']) > 0
         refusal = set_parameters(ros_node, [Parameter('method', value='newton')])[0]
         assert not refusal.successful
