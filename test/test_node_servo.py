@@ -32,11 +32,14 @@ class _Servo:
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.node = ros_node
         self.states, self.commands, self.statuses = [], [], []
+        #: Per state: its writer's sequence number, which says exactly which states are
+        #: consecutive ticks (no gap) and that one writer said them all, in order.
+        self.sequence = []
+        self.topic = f'{namespace}/servo_state'
         self.pose = ros_node.create_publisher(PoseStamped, f'{namespace}/servo_pose', 10)
         self.twist = ros_node.create_publisher(TwistStamped, f'{namespace}/servo_twist', 10)
         self.jog = ros_node.create_publisher(JointState, f'{namespace}/servo_joint_jog', 10)
-        ros_node.create_subscription(JointState, f'{namespace}/servo_state', self.states.append,
-                                     qos)
+        ros_node.create_subscription(JointState, self.topic, self._on_state, qos)
         ros_node.create_subscription(Float64MultiArray, f'{namespace}/servo_command',
                                      self.commands.append, qos)
         ros_node.create_subscription(DiagnosticStatus, f'{namespace}/servo_status',
@@ -45,6 +48,15 @@ class _Servo:
         self.pause = ros_node.create_client(SetBool, f'{namespace}/servo_pause')
         assert spin_until(ros_node, lambda: self.pose.get_subscription_count() > 0 and
                           self.pause.service_is_ready(), 20.0)
+
+    def _on_state(self, message, info):
+        self.states.append(message)
+        self.sequence.append(info['publication_sequence_number'])
+
+    def writers(self):
+        """Say who publishes the states: node and endpoint of each writer."""
+        return [f'{info.node_namespace}/{info.node_name} {bytes(info.endpoint_gid).hex()}'
+                for info in self.node.get_publishers_info_by_topic(self.topic)]
 
     def send_pose(self, position, quaternion, frame='base_link'):
         message = PoseStamped()
@@ -125,57 +137,65 @@ def _around(servo, index, config, count=4):
     """
     Say the states received around state ``index`` and the statuses of their time.
 
-    A busy machine's CI run (twice) read the state a turn starts from 42 cm from where the
-    turn then went on: this says which states came, in what order, when.
+    A busy machine's CI run read the state a turn starts from 42 cm from where the turn
+    then went on, another a velocity change of 1 rad/s in one tick: this says which states
+    came, from which writer's sequence, in what order, when.
     """
     def stamp(message):
         return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
     near = servo.states[max(0, index - count):index + count + 1]
-    lines = [f'state {index} of {len(servo.states)}; around it (number, stamp, tool, |v|):']
+    lines = [f'state {index} of {len(servo.states)}; around it (number, sequence number, '
+             f'stamp, tool, v):']
     for number, state in enumerate(near, max(0, index - count)):
         tool = forward_kinematics(config.chain, np.array(state.position))[:3, 3]
-        lines.append(f'  {number} {stamp(state):.4f} {np.round(tool, 4).tolist()} '
-                     f'{np.linalg.norm(state.velocity):.3g}')
+        lines.append(f'  {number} {servo.sequence[number]} {stamp(state):.4f} '
+                     f'{np.round(tool, 4).tolist()} {np.round(state.velocity, 3).tolist()}')
     begin, end = stamp(near[0]) - 1.0, stamp(near[-1]) + 1.0
     lines += [f'  status {status["status"]} of {status["goal_stamp"]}'
               for status in servo.statuses if begin <= float(status['goal_stamp']) <= end]
     return '\n'.join(lines)
 
 
-def _within_limits(states, config):
+def _within_limits(servo, config, first=0):
     """
-    Assert the commanded stream keeps the velocity and acceleration limits, tick by tick.
+    Assert the commanded stream from state ``first`` on keeps every limit, tick by tick.
 
-    Each state's position is the one before plus its velocity times the nominal tick (the
-    servo integrates what it commands), which says which received states are consecutive
-    ticks: a pair across a message the test's executor missed is not judged.
+    The writer's sequence numbers count its ticks (one state each), so every pair of
+    states received is judged, however many the test's executor missed between them (a
+    loaded machine's test process misses most of 250 a second): k ticks apart, no joint's
+    velocity may differ by more than k ticks of the acceleration limit, nor its position
+    by more than k ticks at the velocity limit. They must only rise: one writer, in
+    order. A state one tick after the one before is that one plus its velocity times the
+    nominal tick (the servo integrates what it commands).
     """
+    states, sequence = servo.states[first:], np.array(servo.sequence[first:])
     chain = config.chain
     velocity_limits = chain.velocity_limits * config.values['servo_velocity_scaling']
     step = config.values['servo_max_acceleration'] / RATE
     velocities = np.array([state.velocity for state in states])
     positions = np.array([state.position for state in states])
+    assert len(states) >= 20, f'only {len(states)} states received'
+    ticks = np.diff(sequence)
+
+    def said(index, what):
+        return f'{what}; writers: {servo.writers()}\n' + \
+            _around(servo, first + int(index), config)
+    assert np.all(ticks > 0), said(np.argmax(ticks <= 0), 'states out of their writer order')
     assert np.all(np.abs(velocities) <= velocity_limits * (1 + 1e-9))
-    # Ticks missed by the test are not judged below, but no message may be out of order
-    # and no pair may be further apart than the ticks between their stamps could move
-    # (a tick starts at its due time or later and before the next, so at most elapsed /
-    # period + 1 of them; its stamp comes after its work, a few ticks' time on a busy
-    # machine at most).
-    stamps = np.array([state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
-                       for state in states])
-    assert np.all(np.diff(stamps) > 0.0), np.flatnonzero(np.diff(stamps) <= 0.0)
-    ticks = np.diff(stamps)[:, None] * RATE + 5.0
-    jumps = np.abs(np.diff(positions, axis=0)) > velocity_limits / RATE * ticks + 1e-9
-    assert not jumps.any(), [(index, positions[index].tolist(), positions[index + 1].tolist())
-                             for index in np.flatnonzero(jumps.any(axis=1))[:3]]
-    consecutive = np.all(np.abs(positions[1:] - positions[:-1] - velocities[1:] / RATE) < 1e-9,
-                         axis=1)
-    # A loaded machine's test process misses messages (500 a second at 250 Hz): the
-    # pairs it did receive are enough to judge, if there are some.
-    assert consecutive.sum() >= 20, f'only {consecutive.sum()} consecutive ticks received'
-    changes = np.abs(np.diff(velocities, axis=0))[consecutive]
-    worst = np.unravel_index(np.argmax(changes), changes.shape) if len(changes) else None
-    assert np.all(changes <= step + 1e-9), (worst, changes[worst] if worst else None)
+    changes = np.abs(np.diff(velocities, axis=0))
+    over = np.any(changes > step * ticks[:, None] + 1e-9, axis=1)
+    assert not over.any(), said(np.argmax(over), f'joint velocities changed by '
+                                f'{changes[np.argmax(over)].round(3).tolist()} in '
+                                f'{ticks[np.argmax(over)]} ticks (limit {step:g} a tick)')
+    moves = np.abs(np.diff(positions, axis=0))
+    far = np.any(moves > velocity_limits / RATE * ticks[:, None] + 1e-9, axis=1)
+    assert not far.any(), said(np.argmax(far), f'joints moved by '
+                               f'{moves[np.argmax(far)].round(4).tolist()} in '
+                               f'{ticks[np.argmax(far)]} ticks')
+    integrated = np.all(np.abs(positions[1:] - positions[:-1] - velocities[1:] / RATE) < 1e-9,
+                        axis=1)
+    astray = (ticks == 1) & ~integrated
+    assert not astray.any(), said(np.argmax(astray), 'a tick not its velocity times the period')
 
 
 def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
@@ -196,7 +216,7 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
         return np.linalg.norm(tool_now[:3, 3] - jump) < 2e-3
     assert servo.stream(lambda: servo.send_pose(jump, turn), at_the_jump)
     assert len(servo.states) > 100 and len(servo.commands) > 100  # approached, tick by tick
-    _within_limits(servo.states, config)
+    _within_limits(servo, config)
     assert spin_until(ros_node, lambda: servo.commands[-1].data.tolist() ==
                       list(servo.states[-1].position), 5.0)
     # Silence: at rest within the acceleration limit, and stale_command said.
@@ -252,7 +272,7 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
         'decelerating_for_collision', 'halted_for_collision', since=statuses) and
         len(servo.states) > first + 50 and servo.at_rest())
     streamed = servo.states[first:]
-    _within_limits(servo.states[first - 1:], config)
+    _within_limits(servo, config, first - 1)
     truth = config.solver
     assert all(truth.exactly_free(np.array(state.position)) for state in streamed[::5])
     assert all(truth.exactly_free(np.array(state.position)) for state in streamed[-20:])
@@ -276,7 +296,7 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     # First at rest: the stream before has stopped (stale since the resume), the arm halted.
     assert spin_until(ros_node, lambda: servo.said('stale_command', since=resumed) and
                       servo.at_rest(), 30.0)
-    _within_limits(servo.states, config)
+    _within_limits(servo, config)
     start_at = len(servo.states)
     start = forward_kinematics(config.chain, np.array(servo.states[-1].position))
 
@@ -291,7 +311,7 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     assert servo.stream(send_twist, turned)
     after = forward_kinematics(config.chain, np.array(servo.states[-1].position))[:3, 3]
     assert np.linalg.norm(after - start[:3, 3]) < 5e-3, _around(servo, start_at - 1, config)
-    _within_limits(servo.states, config)
+    _within_limits(servo, config)
     code, output = process.stop()
     for words in ('frame camera', 'not finite', 'zero quaternion', 'no_such_joint',
                   'waited in a queue'):
@@ -327,7 +347,7 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node, tmp_p
                                                for state in servo.states[first:]))
     assert not servo.said('decelerating_for_collision', 'halted_for_collision', after=mark), \
         [(status['status'], status['goal_stamp']) for status in servo.statuses[-30:]] + [mark]
-    _within_limits(servo.states, config)
+    _within_limits(servo, config)
     assert process.alive()
 
 
@@ -367,7 +387,7 @@ def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(
     # Into it: slowed, and stopped short of the halt.
     assert servo.stream(twist(-0.3), lambda: len(servo.states) > 50 and servo.at_rest() and
                         servo.said('decelerating_for_singularity', 'halted_for_singularity'))
-    _within_limits(servo.states, config)
+    _within_limits(servo, config)
     assert max(condition_at(state.position) for state in servo.states) < \
         limits['servo_singularity_halt']
     mark = servo.stale_since(servo.states[-1])
@@ -378,5 +398,5 @@ def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(
                         limits['servo_singularity_slowdown'])
     assert not servo.said('decelerating_for_singularity', 'halted_for_singularity', after=mark)
     assert max(state.velocity[4] for state in servo.states[first:]) > 0.3 * (1 - 1e-6)
-    _within_limits(servo.states[first - 1:], config)
+    _within_limits(servo, config, first - 1)
     assert process.alive()
