@@ -77,9 +77,23 @@ class _Servo:
             spin_until(self.node, lambda: False, 0.01)
         return until()
 
-    def at_rest(self):
-        """Tell whether the last commanded state is at rest."""
-        return bool(self.states) and np.linalg.norm(self.states[-1].velocity) < 1e-6
+    def at_rest(self, after=None):
+        """
+        Tell whether the last state received is at rest (and stamped after ``after`` [s]).
+
+        The states received can lag the node's ticks by seconds (the test's executor works
+        through a backlog on a busy machine): "at rest now" is of a state stamped after
+        what it must follow, never merely the last one received (a CI run: a pause, a
+        resume and a stream judged from states the arm had left long before).
+        """
+        return bool(self.states) and np.linalg.norm(self.states[-1].velocity) < 1e-6 and \
+            (after is None or _stamp(self.states[-1]) > after)
+
+    def rested_after(self, *words, since=0):
+        """Tell whether a state at rest came after servo_status said one of ``words``."""
+        said = [float(status['goal_stamp']) for status in self.statuses[since:]
+                if status['status'] in words]
+        return bool(said) and self.at_rest(after=min(said))
 
     def said(self, *words, since=0, after=None):
         """
@@ -89,8 +103,7 @@ class _Servo:
             (a status is said again once a second: one of a tick before may come after
             later states)
         """
-        stamp = after if after is None or isinstance(after, float) else \
-            after.header.stamp.sec + after.header.stamp.nanosec * 1e-9
+        stamp = after if after is None or isinstance(after, float) else _stamp(after)
         return any(status['status'] in words and
                    (stamp is None or float(status['goal_stamp']) > stamp)
                    for status in self.statuses[since:])
@@ -118,6 +131,11 @@ class _Servo:
         return future.result()
 
 
+def _stamp(message):
+    """Return a message's header stamp in [s]."""
+    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+
+
 def _start(start_node, tmp_path, example, namespace, *ros_args):
     """
     Start ik_node on an example's parameters in a namespace of the test's own.
@@ -141,16 +159,14 @@ def _around(servo, index, config, count=4):
     then went on, another a velocity change of 1 rad/s in one tick: this says which states
     came, from which writer's sequence, in what order, when.
     """
-    def stamp(message):
-        return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
     near = servo.states[max(0, index - count):index + count + 1]
     lines = [f'state {index} of {len(servo.states)}; around it (number, sequence number, '
              f'stamp, tool, v):']
     for number, state in enumerate(near, max(0, index - count)):
         tool = forward_kinematics(config.chain, np.array(state.position))[:3, 3]
-        lines.append(f'  {number} {servo.sequence[number]} {stamp(state):.4f} '
+        lines.append(f'  {number} {servo.sequence[number]} {_stamp(state):.4f} '
                      f'{np.round(tool, 4).tolist()} {np.round(state.velocity, 3).tolist()}')
-    begin, end = stamp(near[0]) - 1.0, stamp(near[-1]) + 1.0
+    begin, end = _stamp(near[0]) - 1.0, _stamp(near[-1]) + 1.0
     lines += [f'  status {status["status"]} of {status["goal_stamp"]}'
               for status in servo.statuses if begin <= float(status['goal_stamp']) <= end]
     return '\n'.join(lines)
@@ -219,12 +235,13 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     _within_limits(servo, config)
     assert spin_until(ros_node, lambda: servo.commands[-1].data.tolist() ==
                       list(servo.states[-1].position), 5.0)
-    # Silence: at rest within the acceleration limit, and stale_command said.
-    assert spin_until(ros_node, lambda: servo.at_rest() and servo.said('stale_command'), 30.0)
+    # Silence: stale_command said, and at rest within the acceleration limit.
+    mark = servo.stale_since(servo.states[-1])
+    assert spin_until(ros_node, lambda: servo.at_rest(after=mark), 30.0)
+    rested = _stamp(servo.states[-1])
     # A command that waited in a queue past servo_command_timeout moves nothing: stamped
     # after every command taken (so not dropped as out of order), but half a second
     # before it is sent, as a busy executor's backlog comes after a stream stopped.
-    mark = servo.stale_since(servo.states[-1])
     sent = ros_node.get_clock().now().nanoseconds
     assert spin_until(ros_node, lambda: ros_node.get_clock().now().nanoseconds - sent > 1e9,
                       5.0)
@@ -236,9 +253,12 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     (queued.pose.orientation.x, queued.pose.orientation.y, queued.pose.orientation.z,
      queued.pose.orientation.w) = turn
     servo.pose.publish(queued)
+    queued_at = _stamp(queued) + 0.5
     later = len(servo.states)
-    assert spin_until(ros_node, lambda: len(servo.states) > later + 50, 10.0)
-    assert all(np.abs(state.velocity).max() < 1e-9 for state in servo.states[later:])
+    assert spin_until(ros_node, lambda: len(servo.states) > later + 50 and
+                      _stamp(servo.states[-1]) > queued_at + 0.2, 10.0)
+    assert all(np.abs(state.velocity).max() < 1e-9 for state in servo.states
+               if _stamp(state) > rested)
     assert not any(status['status'] == 'ok' and float(status['goal_stamp']) > mark
                    for status in servo.statuses)
     # Goals are served alongside the ticks: a pose goal on goal_pose is answered.
@@ -268,9 +288,9 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     below = here.copy()
     below[2] = -0.05
     first, statuses = len(servo.states), len(servo.statuses)
-    assert servo.stream(lambda: servo.send_pose(below, turn), lambda: servo.said(
+    assert servo.stream(lambda: servo.send_pose(below, turn), lambda: servo.rested_after(
         'decelerating_for_collision', 'halted_for_collision', since=statuses) and
-        len(servo.states) > first + 50 and servo.at_rest())
+        len(servo.states) > first + 50)
     streamed = servo.states[first:]
     _within_limits(servo, config, first - 1)
     truth = config.solver
@@ -280,22 +300,25 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
     assert servo.set_paused(True).success
     statuses = len(servo.statuses)
     assert servo.stream(lambda: servo.send_pose(jump, turn),
-                        lambda: servo.at_rest() and servo.said('paused', since=statuses))
+                        lambda: servo.rested_after('paused', since=statuses))
     assert servo.set_paused(False).success
-    moved, resumed = len(servo.states), len(servo.statuses)
-    assert servo.stream(lambda: servo.send_pose(jump, turn), lambda: np.any(np.abs(np.array(
-        [state.velocity for state in servo.states[moved:]])) > 0.01))
+    resumed = ros_node.get_clock().now().nanoseconds * 1e-9
+    moved = len(servo.states)
+    assert servo.stream(lambda: servo.send_pose(jump, turn), lambda: any(
+        _stamp(state) > resumed and np.abs(state.velocity).max() > 0.01
+        for state in servo.states[moved:]))
     # On to the jump itself, so that the twist below starts from the same posture however
     # long this machine took to see the arm move (from some postures between the table
     # and the jump a turn about the tool cannot be followed exactly).
-    assert servo.stream(lambda: servo.send_pose(jump, turn), at_the_jump)
+    assert servo.stream(lambda: servo.send_pose(jump, turn),
+                        lambda: at_the_jump() and _stamp(servo.states[-1]) > resumed)
     # A twist about the tool, in the tip's frame, turns about the tool.
     twist = TwistStamped()
     twist.header.frame_id = 'tool0'
     twist.twist.angular.z = 0.5
-    # First at rest: the stream before has stopped (stale since the resume), the arm halted.
-    assert spin_until(ros_node, lambda: servo.said('stale_command', since=resumed) and
-                      servo.at_rest(), 30.0)
+    # First at rest: the stream before has stopped (stale), the arm halted.
+    stopped = servo.stale_since(servo.states[-1])
+    assert spin_until(ros_node, lambda: servo.at_rest(after=stopped), 30.0)
     _within_limits(servo, config)
     start_at = len(servo.states)
     start = forward_kinematics(config.chain, np.array(servo.states[-1].position))
@@ -318,6 +341,35 @@ def test_a_jump_a_target_below_the_table_silence_pause_and_garbage(
         assert words in output, output[-2000:]
 
 
+def test_a_resume_while_braking_from_a_pause_goes_on_within_the_limits(
+        start_node, ros_node, tmp_path):
+    # A low acceleration limit: braking from the jog's speed takes a second, so the resume
+    # comes while the arm still brakes from the pause, however slow this machine is.
+    values = read_parameter_file(EXAMPLES / 'ur5.yaml')
+    config = build_config({**values, 'servo_max_acceleration': 1.0}, base_dir=EXAMPLES)
+    process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_resume', '-p',
+                     'servo_max_acceleration:=1.0')
+    servo = _Servo(ros_node, '/servo_resume')
+    jog = JointState(name=['wrist_3_joint'], velocity=[1.0])
+
+    def send():
+        jog.header.stamp = ros_node.get_clock().now().to_msg()
+        servo.jog.publish(jog)
+    assert servo.stream(send, lambda: bool(servo.states) and servo.states[-1].velocity[5] > 0.5)
+    statuses = len(servo.statuses)
+    assert servo.set_paused(True).success
+    assert spin_until(ros_node, lambda: servo.said('paused', since=statuses), 10.0)
+    assert servo.set_paused(False).success
+    resumed = ros_node.get_clock().now().nanoseconds * 1e-9
+    assert servo.stream(send, lambda: any(_stamp(state) > resumed and state.velocity[5] > 0.9
+                                          for state in servo.states))
+    # The case this test is for: paused and resumed, and the arm never came to rest.
+    assert min(state.velocity[5] for state in servo.states
+               if _stamp(state) > _stamp(servo.states[0]) + 0.1) > 0.0
+    _within_limits(servo, config)
+    assert process.alive()
+
+
 def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node, tmp_path):
     config = build_config(read_parameter_file(EXAMPLES / 'ur5_table.yaml'), base_dir=EXAMPLES)
     process = _start(start_node, tmp_path, 'ur5_table.yaml', '/servo_away')
@@ -333,8 +385,8 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node, tmp_p
             servo.jog.publish(message)
         return send
     # Down towards the table: slowed to rest before it, never into it.
-    assert servo.stream(jog(0.3), lambda: len(servo.states) > 50 and servo.at_rest() and
-                        servo.said('decelerating_for_collision', 'halted_for_collision'))
+    assert servo.stream(jog(0.3), lambda: len(servo.states) > 50 and servo.rested_after(
+        'decelerating_for_collision', 'halted_for_collision'))
     down = list(servo.states)
     truth = config.solver
     assert all(truth.exactly_free(np.array(state.position)) for state in down[::5] + down[-5:])
@@ -385,8 +437,8 @@ def test_into_a_wrist_singularity_slows_and_out_of_it_is_never_slowed(
             servo.twist.publish(message)
         return send
     # Into it: slowed, and stopped short of the halt.
-    assert servo.stream(twist(-0.3), lambda: len(servo.states) > 50 and servo.at_rest() and
-                        servo.said('decelerating_for_singularity', 'halted_for_singularity'))
+    assert servo.stream(twist(-0.3), lambda: len(servo.states) > 50 and servo.rested_after(
+        'decelerating_for_singularity', 'halted_for_singularity'))
     _within_limits(servo, config)
     assert max(condition_at(state.position) for state in servo.states) < \
         limits['servo_singularity_halt']

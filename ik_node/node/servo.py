@@ -9,7 +9,8 @@ state, on the robot model in force, and its state goes out at once on ``servo_st
 and ``servo_command`` (or ``servo_trajectory``). Nothing is published until the first
 command comes; after that the room ticks on, holding the arm at rest when the stream
 stops (``servo_command_timeout``), when paused (``servo_pause``), or when the robot
-model changes, and starting again from ``joint_states`` (when fresh) after a pause.
+model changes, and starting again from ``joint_states`` (when fresh) after a pause
+that came to rest.
 ``servo_status`` says each change of status and once a second.
 """
 
@@ -68,7 +69,7 @@ class ServoRoom:
         self._lock = threading.Lock()
         self._command = None  # (kind, value, time.monotonic() it came)
         self._paused = False
-        self._reseed = True
+        self._reseed = False  # resumed: start again from joint_states, if at rest
         self._state, self._config, self._limits = None, None, None
         self._changed_at = -float('inf')
         self._refused_at = {}
@@ -282,15 +283,21 @@ class ServoRoom:
             if self._config is not None and config is not self._config:
                 # A new robot model: come to rest; only a command sent after it moves.
                 self._changed_at = time.monotonic()
-                reseed = reseed or self._config.chain.dof != chain.dof
             self._limits = _limits(config, period)
             self._config = config
-        if reseed or self._state is None:
+        if self._state is None or len(self._state.positions) != chain.dof:
             standing = self._robot.standing(config)
-            start = standing if standing is not None else (
-                self._state.positions if self._state is not None and
-                len(self._state.positions) == chain.dof else config.initial_positions)
+            start = config.initial_positions if standing is None else standing
             self._state = ServoState(np.array(start, dtype=float), np.zeros(chain.dof))
+        elif reseed and not np.any(self._state.velocities):
+            # Resumed at rest: from where joint_states say the arm is (it may have been
+            # moved while paused), or where it was commanded. Resumed while still braking
+            # from the pause, the commanded stream goes on: a jump to rest, or to a
+            # measured state, would break the acceleration limit (a CI run: 1 rad/s in
+            # one tick).
+            standing = self._robot.standing(config)
+            if standing is not None:
+                self._state = ServoState(np.array(standing, dtype=float), np.zeros(chain.dof))
         stop_status = PAUSED if paused else STALE_COMMAND
         in_force = None
         if not paused and command is not None and command[2] > self._changed_at and \
