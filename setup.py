@@ -2,6 +2,8 @@
 
 from glob import glob
 import os
+from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -11,6 +13,12 @@ from setuptools.command.install import install
 
 PACKAGE = 'ik_node'
 MAPS = ['h5py', 'matplotlib', 'dask[distributed]']
+
+
+def _version():
+    """Return package.xml's version: said there only (a test holds ik_node.__version__ to it)."""
+    text = (Path(__file__).resolve().parent / 'package.xml').read_text()
+    return re.search(r'<version>\s*([^<\s]+)\s*</version>', text).group(1)
 
 
 def _compile_kernels(library):
@@ -52,7 +60,7 @@ class DevelopAndCompile(develop):
 
 setup(
     name=PACKAGE,
-    version='0.2.1',
+    version=_version(),
     packages=find_packages(exclude=['test', 'bench', 'bench.*']),
     # The sphere fits of the shipped robots (ik_node/core/spheres.py, SHIPPED_FITS).
     package_data={'ik_node.core': ['fits/*.npy']},

@@ -17,7 +17,7 @@ from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.hulls import APART, hull_scratch, hulls_meet, MEET
 from ik_node.core.kernel.obstacles import (beside_box, inside_box, link_meets_obstacle,
                                            obstacle_gap_squared)
-from ik_node.core.kernel.packing import model_views, world_views
+from ik_node.core.kernel.packing import model_views, packed_sizes, world_views
 from numba import njit
 import numpy as np
 
@@ -50,8 +50,8 @@ def collision_scratch(collision):
 @njit(cache=True, nogil=True)
 def packed_collision_scratch(packed):
     """Return ``collision_scratch`` of a packed model, its sizes read from its index."""
-    index = packed[2]
-    return _scratch(index[3 + index[0]], index[0], index[1])
+    spheres, links, groups = packed_sizes(packed)
+    return _scratch(spheres, links, groups)
 
 
 @njit(cache=True, nogil=True, inline='always')

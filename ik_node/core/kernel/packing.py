@@ -33,6 +33,9 @@ from numba import njit
 
 kernel_cache.register()
 
+#: The index's first entries: L, G, P.
+_INDEX_HEADER = 3
+
 
 @njit(cache=True, nogil=True)
 def model_views(collision):
@@ -47,6 +50,14 @@ def model_views(collision):
 
 
 @njit(cache=True, nogil=True, inline='always')
+def packed_sizes(collision):
+    """Return a packed model's (spheres, links, groups), read from its index."""
+    index = collision[2]
+    links = index[0]
+    return index[_INDEX_HEADER + links], links, index[1]
+
+
+@njit(cache=True, nogil=True, inline='always')
 def inlined_model_views(collision):
     """
     ``model_views``, compiled into its caller.
@@ -57,7 +68,7 @@ def inlined_model_views(collision):
     """
     spheres, boxes, index = collision
     links, groups, pairs = index[0], index[1], index[2]
-    offset = 3
+    offset = _INDEX_HEADER
     start = index[offset:offset + links + 1]
     offset += links + 1
     link_frames = index[offset:offset + links]
