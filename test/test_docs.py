@@ -58,7 +58,10 @@ def test_the_changelog_names_the_version_being_built():
     version = re.search(r'<version>([\d.]+)</version>', (ROOT / 'package.xml').read_text())[1]
     assert changelog.startswith('^^^') and 'Changelog for package ik_node' in changelog
     assert re.search(rf'^{re.escape(version)} \(\d{{4}}-\d\d-\d\d\)\n-+$', changelog, re.M)
-    assert f"version='{version}'" in (ROOT / 'setup.py').read_text()
+    # setup.py reads package.xml's version: what it builds is what the changelog names.
+    built = subprocess.run([sys.executable, 'setup.py', '--version'], cwd=ROOT, text=True,
+                           capture_output=True, timeout=60)
+    assert built.stdout.strip().splitlines()[-1] == version, built.stderr
 
 
 def _blocks(node):
