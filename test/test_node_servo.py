@@ -186,7 +186,9 @@ def _within_limits(servo, config, first=0):
     """
     states, sequence = servo.states[first:], np.array(servo.sequence[first:])
     chain = config.chain
-    velocity_limits = chain.velocity_limits * config.values['servo_velocity_scaling']
+    # A joint the URDF gives no velocity limit moves at path_max_velocity at most.
+    velocity_limits = np.where(np.isnan(chain.velocity_limits), config.values['path_max_velocity'],
+                               chain.velocity_limits) * config.values['servo_velocity_scaling']
     step = config.values['servo_max_acceleration'] / RATE
     velocities = np.array([state.velocity for state in states])
     positions = np.array([state.position for state in states])
@@ -366,6 +368,25 @@ def test_a_resume_while_braking_from_a_pause_goes_on_within_the_limits(
     # The case this test is for: paused and resumed, and the arm never came to rest.
     assert min(state.velocity[5] for state in servo.states
                if _stamp(state) > _stamp(servo.states[0]) + 0.1) > 0.0
+    _within_limits(servo, config)
+    assert process.alive()
+
+
+def test_the_default_chain_servos_its_unbounded_joints_within_every_limit(
+        start_node, ros_node):
+    # ros2 run's chain: three continuous joints, no bound and no URDF velocity limit (a
+    # bound of inf once made every commanded speed NaN).
+    config = build_config({})
+    process, _ = start_node(namespace='/servo_default')
+    servo = _Servo(ros_node, '/servo_default')
+    jog = JointState(name=['joint1', 'joint3'], velocity=[0.5, -0.5])
+
+    def send():
+        jog.header.stamp = ros_node.get_clock().now().to_msg()
+        servo.jog.publish(jog)
+    assert servo.stream(send, lambda: bool(servo.states) and
+                        np.allclose(servo.states[-1].velocity, [0.5, 0.0, -0.5]))
+    assert all(np.all(np.isfinite(state.position)) for state in servo.states)
     _within_limits(servo, config)
     assert process.alive()
 

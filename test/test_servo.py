@@ -152,3 +152,34 @@ def test_a_joint_jog_of_another_size_than_the_chain_is_refused():
     for size in (3, 7):
         with pytest.raises(ValueError, match='joint jog of'):
             servo_tick(config.solver, state, JointJog(np.ones(size)), limits)
+
+
+def test_unbounded_joints_are_never_braked_for_a_bound_and_keep_every_limit(rng):
+    # The node's default chain: three continuous joints, no bound at all (a Kinova Jaco's
+    # three continuous joints made every speed NaN the same way: inf / inf).
+    config = build_config({})
+    solver, chain = config.solver, config.chain
+    assert not chain.limited.any()
+    limits = ServoLimits.for_chain(chain, RATE)
+    start = np.array(config.initial_positions, dtype=float)
+    jog = JointJog(np.array([0.5, -0.5, 0.5]))
+    states, words = _run(solver, limits, start, [jog] * 200 + [None] * 100)
+    _assert_within_limits(states, limits)
+    assert np.allclose(states[200].velocities, jog.velocities)
+    assert np.all(states[-1].velocities == 0.0)
+    assert 'joint_bound' not in words
+    # A target elsewhere is reached (planar: the tool's position in the plane).
+    goal = forward_kinematics(chain, chain.random_configurations(rng, 1)[0])
+    states, words = _run(solver, limits, states[-1].positions,
+                         [PoseTarget(goal[:3, 3], goal[:3, :3])] * 1500)
+    _assert_within_limits(states, limits)
+    reached = forward_kinematics(chain, states[-1].positions)
+    assert np.linalg.norm(reached[:2, 3] - goal[:2, 3]) < 1e-3, words[-5:]
+
+
+def test_a_tick_that_is_not_a_number_is_refused_not_commanded():
+    config = build_config({})
+    limits = ServoLimits.for_chain(config.chain, RATE)
+    state = ServoState(np.full(config.chain.dof, np.nan), np.zeros(config.chain.dof))
+    with pytest.raises(FloatingPointError, match='not finite'):
+        servo_tick(config.solver, state, None, limits)

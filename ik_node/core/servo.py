@@ -162,7 +162,8 @@ class ServoLimits:
         velocity = np.where(np.isnan(chain.velocity_limits), default_velocity,
                             chain.velocity_limits) * velocity_scaling
         lower, upper = chain.lower + margin, chain.upper - margin
-        middle = np.where(chain.limited, 0.5 * (chain.lower + chain.upper), 0.0)
+        middle = 0.5 * (np.where(chain.limited, chain.lower, 0.0) +
+                        np.where(chain.limited, chain.upper, 0.0))
         # A range narrower than twice the margin keeps its middle.
         lower, upper = np.minimum(lower, middle), np.maximum(upper, middle)
         return cls(1.0 / rate, velocity, acceleration, linear_speed, angular_speed, lower,
@@ -214,6 +215,8 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
     :param limits: ``ServoLimits``
     :param stop_status: the status while coming to rest without a command
     :return: (``ServoState``, status code)
+    :raises FloatingPointError: the tick's state came out not finite (a state or limits
+        that are not numbers): nothing is commanded
     """
     chain = solver.chain
     kind, values = _NO_COMMAND if command is None else command.packed
@@ -234,6 +237,11 @@ def servo_tick(solver, state, command, limits, stop_status=STALE_COMMAND):
             kind, values, reals, velocity, lower, upper, stop_status, verdicts, positions,
             velocities)
         if pending < 0:
+            if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
+                # Never a command that is not a number: the node's tick holds the arm.
+                raise FloatingPointError(f'a servo tick came out not finite: positions '
+                                         f'{positions.tolist()}, velocities '
+                                         f'{velocities.tolist()}')
             return ServoState(positions, velocities), status
         verdicts[pending] = FREE if solver.exactly_free(positions) else COLLIDES
 

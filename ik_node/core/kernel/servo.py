@@ -105,7 +105,7 @@ def servo_step(chain, packed, packed_world, checking, rows, q, v, kind, command,
             for row in range(6):
                 moving[row] = command[12 + row]
                 scratch[row] = moving[row] + twist[row]
-            _capped_twist(scratch, limits)
+            _capped_twist(scratch, rows, limits)
             _apply_inverse(work, factors, rows, scratch, desired)
             # No faster than each joint can brake from before the Newton step's end (plus
             # what the target's own motion asks): a far target is approached at full
@@ -121,7 +121,7 @@ def servo_step(chain, packed, packed_world, checking, rows, q, v, kind, command,
         else:
             for row in range(6):
                 scratch[row] = command[row]
-            _capped_twist(scratch, limits)
+            _capped_twist(scratch, rows, limits)
             _apply_inverse(work, factors, rows, scratch, desired)
         scale, singular = _singularity_scale(chain, rows, q, condition, desired, limits, work)
         for joint in range(dof):
@@ -281,8 +281,16 @@ def _pose_twist(tip, command, rows, limits, out, rotation):
 
 
 @njit(cache=True, nogil=True)
-def _capped_twist(twist, limits):
-    """Scale a whole twist down (its direction kept) to the tool's linear and angular speeds."""
+def _capped_twist(twist, rows, limits):
+    """
+    Scale a twist's first ``rows`` rows down (direction kept) to the tool's speeds; zero the rest.
+
+    Rows a chain does not follow (a planar chain's beyond x and y, a position arm's
+    rotation) must not count: a pose target's orientation error throttled a planar
+    chain's approach fifty-fold.
+    """
+    for row in range(rows, 6):
+        twist[row] = 0.0
     linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
     angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
     scale = 1.0
@@ -315,6 +323,8 @@ def _braking_speed(room, period, acceleration):
     distance grows linearly. Inverting that exactly keeps each tick's speed on the curve
     one tick's deceleration below the last.
     """
+    if room == math.inf:
+        return math.inf  # an unbounded joint (continuous): inf / inf made every speed NaN
     step = acceleration * period
     whole = math.floor(0.5 * (math.sqrt(1.0 + 8.0 * room / (period * step)) - 1.0))
     return room / (period * (whole + 1.0)) + 0.5 * step * whole
