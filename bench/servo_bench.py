@@ -326,10 +326,94 @@ def _node_peers(config, exact, limits, positions, rotations, log):
     return rows
 
 
+def _unshipped(log):
+    """
+    Return the table of the servo on arms the package never shipped, judged tick by tick.
+
+    From the middle of the joint ranges (or initial_positions, where free): each joint
+    jogged at 0.5 rad/s for 150 ticks then left to rest, three pose targets (tools of
+    random free configurations, 1,000 ticks each), and a 0.1 m/s twist up.
+    """
+    import tempfile
+    from bench.robot_bench import ROBOTS, _robots_folder, _urdf
+    from ik_node.core.servo import JointJog, Twist
+    from ik_node.node.servo import _limits
+    folder, scratch = _robots_folder(), tempfile.mkdtemp()
+    rng = np.random.default_rng(49)
+    lines = ['### Arms it never shipped', '',
+             "example-robot-data's arms and the shipped two, from their URDFs without an SRDF, "
+             "the node's default servo parameters, collision checking on (self), at 250 Hz: "
+             'each joint jogged at 0.5 rad/s for 150 ticks then left to rest, three pose '
+             'targets (the tools of random free configurations, 1,000 ticks each, 100 at rest '
+             'after), a 0.1 m/s twist up. Velocity change and speed as shares of their limits '
+             '(1.000: at the limit); collisions by the exact check (python-fcl) every 10th '
+             "tick and at each stream's end; a pose reached within 1 mm (a servo stops at a "
+             'singularity or an obstacle rather than going round it).', '',
+             '| arm | joints (unbounded) | ticks | mean tick [us] | largest velocity change '
+             '/ limit | largest speed / limit | beyond a bound | in collision | poses '
+             'reached | statuses said |',
+             '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |']
+    for name, where, base, tip in ROBOTS:
+        log(f'servo: {name}')
+        config = build_config({'urdf_file': str(_urdf(where, folder, scratch)),
+                               'base_link': base, 'tip_link': tip})
+        chain, solver = config.chain, config.solver
+        limits = _limits(config, 1.0 / RATE)
+        step = limits.acceleration * limits.period
+        start = np.array(config.initial_positions, dtype=float)
+        if not solver.exactly_free(start):
+            start = chain.middle_configuration()
+        tally = {'change': 0.0, 'speed': 0.0, 'beyond': 0, 'collisions': 0, 'ticks': 0,
+                 'seconds': 0.0}
+        words = set()
+
+        def run_stream(state, command, count):
+            for index in range(count):
+                began = time.perf_counter()
+                new, status = servo_tick(solver, state, command, limits)
+                tally['seconds'] += time.perf_counter() - began
+                tally['ticks'] += 1
+                words.add(STATUS_WORDS[status])
+                tally['change'] = max(tally['change'],
+                                      np.max(np.abs(new.velocities - state.velocities)) / step)
+                tally['speed'] = max(tally['speed'],
+                                     np.max(np.abs(new.velocities) / limits.velocity))
+                tally['beyond'] += int(np.any(chain.limited & (
+                    (new.positions < chain.lower - 1e-9) | (new.positions > chain.upper + 1e-9))))
+                if index % 10 == 0 or index == count - 1:
+                    tally['collisions'] += int(not solver.exactly_free(new.positions))
+                state = new
+            return state
+        state = ServoState(start.copy(), np.zeros(chain.dof))
+        for joint in range(chain.dof):
+            jog = np.zeros(chain.dof)
+            jog[joint] = 0.5 * rng.choice([-1.0, 1.0])
+            state = run_stream(run_stream(state, JointJog(jog), 150), None, 100)
+        reached, tried = 0, 0
+        while tried < 3:
+            target = chain.random_configurations(rng, 1)[0]
+            if not solver.exactly_free(target):
+                continue
+            tried += 1
+            tool = forward_kinematics(chain, target)
+            state = run_stream(state, PoseTarget(tool[:3, 3], tool[:3, :3]), 1000)
+            reached += int(np.linalg.norm(forward_kinematics(chain, state.positions)[:3, 3] -
+                                          tool[:3, 3]) < 1e-3)
+            state = run_stream(state, None, 100)
+        run_stream(run_stream(state, Twist(np.array([0.0, 0.0, 0.1]), np.zeros(3)), 250),
+                   None, 100)
+        lines.append(f'| {name} | {chain.dof} ({int(np.sum(~chain.limited))}) | '
+                     f'{tally["ticks"]} | {tally["seconds"] / tally["ticks"] * 1e6:.0f} | '
+                     f'{tally["change"]:.3f} | {tally["speed"]:.3f} | {tally["beyond"]} | '
+                     f'{tally["collisions"]} | {reached} of 3 | {", ".join(sorted(words))} |')
+    return '\n'.join(lines)
+
+
 def run(log=print):
     """Run the servo benchmark; return its Markdown section."""
     import rclpy
     sections = [_scene(title, file, wrist, log) for title, file, wrist in SCENES]
+    sections.append(_unshipped(log))
     rclpy.init()
     try:
         values = read_parameter_file(EXAMPLES / 'ur5_table.yaml')
