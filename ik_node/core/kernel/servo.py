@@ -282,17 +282,10 @@ def _pose_twist(tip, command, rows, limits, out, rotation):
 
 @njit(cache=True, nogil=True)
 def _capped_twist(twist, rows, limits):
-    """
-    Scale a twist's first ``rows`` rows down (direction kept) to the tool's speeds; zero the rest.
-
-    Rows a chain does not follow (a planar chain's beyond x and y, a position arm's
-    rotation) must not count: a pose target's orientation error throttled a planar
-    chain's approach fifty-fold.
-    """
-    for row in range(rows, 6):
-        twist[row] = 0.0
-    linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+    """Scale a whole twist down (its direction kept) to the tool's speeds in the rows followed."""
+    # An unfollowed row (2 rows: planar, 3: position) must not slow the rest (it did 50-fold).
+    linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + (twist[2] ** 2 if rows > 2 else 0.0))
+    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2) if rows > 3 else 0.0
     scale = 1.0
     if linear > 0.0:
         scale = min(scale, limits[2] / linear)
