@@ -413,7 +413,6 @@ def run(log=print):
     """Run the servo benchmark; return its Markdown section."""
     import rclpy
     sections = [_scene(title, file, wrist, log) for title, file, wrist in SCENES]
-    sections.append(_unshipped(log))
     rclpy.init()
     try:
         values = read_parameter_file(EXAMPLES / 'ur5_table.yaml')
@@ -460,4 +459,5 @@ def run(log=print):
         sections.append('\n'.join(lines))
     finally:
         rclpy.try_shutdown()
+    sections.append(_unshipped(log))
     return '\n\n'.join(sections)
