@@ -3,14 +3,16 @@
 from conftest import EXAMPLES, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from ik_node.client import IKClient
 from ik_node.conversions import status_values
 from ik_node.core import forward_kinematics, kinematics, matrix_to_quaternion
 from ik_node.params import build_config, read_parameter_file
 import numpy as np
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
+from visualization_msgs.msg import Marker, MarkerArray
 
 RATE = 250.0
 #: servo_command_timeout of the example files, in [s].
@@ -388,6 +390,46 @@ def test_the_default_chain_servos_its_unbounded_joints_within_every_limit(
                         np.allclose(servo.states[-1].velocity, [0.5, 0.0, -0.5]))
     assert all(np.all(np.isfinite(state.position)) for state in servo.states)
     _within_limits(servo, config)
+    assert process.alive()
+
+
+def test_new_obstacles_are_checked_and_never_stop_the_stream(
+        start_node, ros_node, tmp_path):
+    # A world change (here obstacles; a camera's every cloud alike) is not a new robot
+    # model: the command in force goes on, checked against the new world.
+    config = build_config(read_parameter_file(EXAMPLES / 'ur5.yaml'), base_dir=EXAMPLES)
+    process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_world')
+    servo = _Servo(ros_node, '/servo_world')
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    obstacles = ros_node.create_publisher(MarkerArray, '/servo_world/collision_objects',
+                                          latched)
+    jog = JointState(name=['wrist_3_joint'], velocity=[0.5])
+    sent = []
+
+    def send():
+        jog.header.stamp = ros_node.get_clock().now().to_msg()
+        servo.jog.publish(jog)
+        if servo.states and servo.states[-1].velocity[5] >= 0.5 - 1e-9 and len(sent) < 40:
+            # Far from the arm, a new box every tick of this loop once at full speed.
+            box = Marker(ns='far', id=len(sent), type=Marker.CUBE, action=Marker.ADD)
+            box.header.frame_id = 'base_link'
+            box.pose.position.x, box.pose.orientation.w = 3.0 + 0.1 * len(sent), 1.0
+            box.scale.x = box.scale.y = box.scale.z = 0.05
+            obstacles.publish(MarkerArray(markers=[box]))
+            sent.append(ros_node.get_clock().now().nanoseconds * 1e-9)
+    assert servo.stream(send, lambda: len(sent) >= 40 and bool(servo.states) and
+                        _stamp(servo.states[-1]) > sent[-1] + 0.5)
+    full = [state for state in servo.states if _stamp(state) > sent[0]]
+    assert len(full) > 50
+    assert min(state.velocity[5] for state in full) >= 0.5 - 1e-9
+    _within_limits(servo, config)
+    # The boxes were taken: the node checks goals against a world now.
+    client = IKClient(ros_node, '/servo_world')
+    tool = forward_kinematics(config.chain, np.array(config.initial_positions))
+    answer = client.solve(tool[:3, 3], matrix_to_quaternion(tool[:3, :3]), timeout=10.0)
+    assert answer.values['collision_check'] == 'self+world', answer.values
+    ros_node.destroy_publisher(obstacles)
     assert process.alive()
 
 

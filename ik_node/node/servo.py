@@ -280,8 +280,12 @@ class ServoRoom:
             return False
         chain = config.chain
         if config is not self._config or self._limits.period != period:
-            if self._config is not None and config is not self._config:
-                # A new robot model: come to rest; only a command sent after it moves.
+            if self._config is not None and (config.chain is not self._config.chain or
+                                             config.values is not self._config.values):
+                # A new robot model (URDF, parameters): come to rest; only a command sent
+                # after it moves. A new world (obstacles, a cloud) keeps the same chain
+                # and values, and is checked from this tick on: a camera's every cloud
+                # must not stop the stream.
                 self._changed_at = time.monotonic()
             self._limits = _limits(config, period)
             self._config = config
