@@ -396,9 +396,12 @@ def test_the_default_chain_servos_its_unbounded_joints_within_every_limit(
 def test_new_obstacles_are_checked_and_never_stop_the_stream(
         start_node, ros_node, tmp_path):
     # A world change (here obstacles; a camera's every cloud alike) is not a new robot
-    # model: the command in force goes on, checked against the new world.
+    # model: the command in force goes on, checked against the new world. A command
+    # timeout of 1 s: on a busy machine a jog that came late (the node's executor
+    # building a world for each box) is not the stop this test looks for (a CI run).
     config = build_config(read_parameter_file(EXAMPLES / 'ur5.yaml'), base_dir=EXAMPLES)
-    process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_world')
+    process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_world', '-p',
+                     'servo_command_timeout:=1.0')
     servo = _Servo(ros_node, '/servo_world')
     latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
