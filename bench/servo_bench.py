@@ -330,7 +330,7 @@ def _unshipped(log):
     """
     Return the table of the servo on arms the package never shipped, judged tick by tick.
 
-    From the middle of the joint ranges (or initial_positions, where free): each joint
+    From initial_positions (the middle of the joint ranges where that is not free): each joint
     jogged at 0.5 rad/s for 150 ticks then left to rest, three pose targets (tools of
     random free configurations, 1,000 ticks each), and a 0.1 m/s twist up.
     """

@@ -279,16 +279,16 @@ class ServoRoom:
         if command is None and self._state is None:
             return False
         chain = config.chain
-        if config is not self._config or self._limits.period != period:
-            if self._config is not None and (config.chain is not self._config.chain or
-                                             config.values is not self._config.values):
-                # A new robot model (URDF, parameters): come to rest; only a command sent
-                # after it moves. A new world (obstacles, a cloud) keeps the same chain
-                # and values, and is checked from this tick on: a camera's every cloud
-                # must not stop the stream.
+        # A new robot model (URDF, parameters; servo_rate, so the period, among them): new
+        # limits, and the arm comes to rest; only a command sent after it moves. A new
+        # world (obstacles, a cloud) keeps the same chain and values, and is checked from
+        # this tick on: a camera's every cloud must not stop the stream.
+        if self._config is None or config.chain is not self._config.chain or \
+                config.values is not self._config.values:
+            if self._config is not None:
                 self._changed_at = time.monotonic()
             self._limits = _limits(config, period)
-            self._config = config
+        self._config = config
         if self._state is None or len(self._state.positions) != chain.dof:
             standing = self._robot.standing(config)
             start = config.initial_positions if standing is None else standing
