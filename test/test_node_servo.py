@@ -60,6 +60,15 @@ class _Servo:
         return [f'{info.node_namespace}/{info.node_name} {bytes(info.endpoint_gid).hex()}'
                 for info in self.node.get_publishers_info_by_topic(self.topic)]
 
+    def jogger(self, names, velocities):
+        """Return ``stream``'s ``send`` for this joint jog: each one stamped as it goes."""
+        message = JointState(name=list(names), velocity=list(velocities))
+
+        def send():
+            message.header.stamp = self.node.get_clock().now().to_msg()
+            self.jog.publish(message)
+        return send
+
     def send_pose(self, position, quaternion, frame='base_link'):
         message = PoseStamped()
         message.header.frame_id = frame
@@ -354,11 +363,7 @@ def test_a_resume_while_braking_from_a_pause_goes_on_within_the_limits(
     process = _start(start_node, tmp_path, 'ur5.yaml', '/servo_resume', '-p',
                      'servo_max_acceleration:=1.0')
     servo = _Servo(ros_node, '/servo_resume')
-    jog = JointState(name=['wrist_3_joint'], velocity=[1.0])
-
-    def send():
-        jog.header.stamp = ros_node.get_clock().now().to_msg()
-        servo.jog.publish(jog)
+    send = servo.jogger(['wrist_3_joint'], [1.0])
     assert servo.stream(send, lambda: bool(servo.states) and servo.states[-1].velocity[5] > 0.5)
     statuses = len(servo.statuses)
     assert servo.set_paused(True).success
@@ -381,12 +386,8 @@ def test_the_default_chain_servos_its_unbounded_joints_within_every_limit(
     config = build_config({})
     process, _ = start_node(namespace='/servo_default')
     servo = _Servo(ros_node, '/servo_default')
-    jog = JointState(name=['joint1', 'joint3'], velocity=[0.5, -0.5])
-
-    def send():
-        jog.header.stamp = ros_node.get_clock().now().to_msg()
-        servo.jog.publish(jog)
-    assert servo.stream(send, lambda: bool(servo.states) and
+    assert servo.stream(servo.jogger(['joint1', 'joint3'], [0.5, -0.5]),
+                        lambda: bool(servo.states) and
                         np.allclose(servo.states[-1].velocity, [0.5, 0.0, -0.5]))
     assert all(np.all(np.isfinite(state.position)) for state in servo.states)
     _within_limits(servo, config)
@@ -407,12 +408,11 @@ def test_new_obstacles_are_checked_and_never_stop_the_stream(
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     obstacles = ros_node.create_publisher(MarkerArray, '/servo_world/collision_objects',
                                           latched)
-    jog = JointState(name=['wrist_3_joint'], velocity=[0.5])
+    jog = servo.jogger(['wrist_3_joint'], [0.5])
     sent = []
 
     def send():
-        jog.header.stamp = ros_node.get_clock().now().to_msg()
-        servo.jog.publish(jog)
+        jog()
         if servo.states and servo.states[-1].velocity[5] >= 0.5 - 1e-9 and len(sent) < 40:
             # Far from the arm, a new box every tick of this loop once at full speed.
             box = Marker(ns='far', id=len(sent), type=Marker.CUBE, action=Marker.ADD)
@@ -444,12 +444,7 @@ def test_backing_away_from_the_table_is_never_slowed(start_node, ros_node, tmp_p
     def jog(speed):
         # The shoulder lift: positive lowers the whole arm towards the table, negative
         # raises every link beyond the shoulder away from it.
-        message = JointState(name=['shoulder_lift_joint'], velocity=[speed])
-
-        def send():
-            message.header.stamp = ros_node.get_clock().now().to_msg()
-            servo.jog.publish(message)
-        return send
+        return servo.jogger(['shoulder_lift_joint'], [speed])
     # Down towards the table: slowed to rest before it, never into it.
     assert servo.stream(jog(0.3), lambda: len(servo.states) > 50 and servo.rested_after(
         'decelerating_for_collision', 'halted_for_collision'))
