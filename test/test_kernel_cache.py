@@ -230,3 +230,31 @@ def test_the_digest_says_whether_the_kernels_are_vectorized():
                               check=True, env=dict(os.environ, IK_NODE_VECTORIZE=flag)
                               ).stdout for flag in ('0', '1')}
     assert len(digests) == 2
+
+
+def test_a_save_to_the_kernels_index_waits_for_another_process_s_save():
+    # Two processes compiling two signatures of one kernel at once (the warm-up and its
+    # helper, two nodes started together) each read the index, added their entry and
+    # wrote it back: one entry was lost, or both named one data file. A save now holds an
+    # exclusive lock on the folder's index.lock, as another process's would.
+    import fcntl
+    import threading
+    from numba.core import caching
+    from ik_node.core import kernel  # noqa: F401 - registers the locator and the lock
+    folder = kernel_cache.kernel_cache_directory()
+    folder.mkdir(parents=True, exist_ok=True)
+    index = caching.IndexDataCacheFile(str(folder), f'lock_test_{os.getpid()}', 'stamp')
+    saved = threading.Thread(target=index.save, args=(('key',), b'data'))
+    try:
+        with open(folder / 'index.lock', 'a') as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            saved.start()
+            saved.join(timeout=0.5)
+            waited = saved.is_alive() and not Path(index._index_path).exists()
+        saved.join(timeout=30)
+        assert waited, 'the save wrote the index while another held the lock'
+        assert not saved.is_alive()
+        assert index.load(('key',)) == b'data'
+    finally:
+        for leftover in folder.glob(f'lock_test_{os.getpid()}*'):
+            leftover.unlink()

@@ -143,8 +143,37 @@ def register():
             return locator
 
     implementation._locator_classes.insert(0, DigestCacheLocator)
+    _serialize_index_saves(caching)
     if VECTORIZE:
         _vectorize_kernel_compiles(files)
+
+
+def _serialize_index_saves(caching):
+    """
+    Let one process at a time write an entry into the kernels' cache index.
+
+    numba reads a function's index, adds the entry and writes the index back, unlocked: of
+    two processes compiling two signatures of one function at once (the warm-up's helper,
+    two nodes started together on an empty cache), one entry was lost, or both named one
+    data file, and a later load could then read one signature's machine code for the
+    other's. An exclusive ``flock`` on a file in the kernels' folder, held for the save
+    (a millisecond), makes the read and the write one step.
+    """
+    try:
+        import fcntl
+        index_file = caching.IndexDataCacheFile
+        unlocked = index_file.save
+    except (ImportError, AttributeError):
+        return
+
+    def save(self, key, data):
+        folder = getattr(self, '_cache_path', None)
+        if folder != str(kernel_cache_directory()):
+            return unlocked(self, key, data)
+        with open(os.path.join(folder, 'index.lock'), 'a') as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            return unlocked(self, key, data)
+    index_file.save = save
 
 
 def _vectorize_kernel_compiles(files):

@@ -621,10 +621,15 @@ class Solver:
         rows = (goal_positions, quaternions, initial)
         results = (answers, status, counts, errors, contacts, values, nearer)
 
+        in_lanes = kernel.lanes_apply(self._goal_integer)
+
         def solve_slice(start, stop):
-            kernel.solve_goals(*model, *(a[start:stop] for a in rows[:2]), kind,
-                               initial[start:stop], self._real, self._goal_integer, start_by,
-                               start == 0, *(a[start:stop] for a in results))
+            arguments = (*model, *(a[start:stop] for a in rows[:2]), kind, initial[start:stop],
+                         self._real, self._goal_integer, start_by, start == 0)
+            if in_lanes:
+                kernel.solve_lanes(*arguments, tuple(a[start:stop] for a in results))
+            else:
+                kernel.solve_goals(*arguments, *(a[start:stop] for a in results))
             # The exact checks of the slice's answers whose spheres touch, in Python, while
             # the other threads' kernels run without the GIL (after the whole batch they
             # were a quarter of a 2-core Panda batch's time). Each row's outcome depends on

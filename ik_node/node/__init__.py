@@ -57,8 +57,9 @@ servo_command, status and /diagnostics out. With no arguments: a planar chain of
 Every parameter, with its unit and range: docs/parameters.md (or ros2 param describe).
 Large camera clouds: FASTRTPS_DEFAULT_PROFILES_FILE=share/ik_node/dds/large_data.xml.
 Documentation: README.md and docs/ in the package's share folder."""
-#: What a first compile of the kernels takes on a 2-core machine, in [s], for the log.
-COMPILE_SECONDS = 40
+#: What a first compile of the kernels takes on a 2-core machine, in [s], for the log
+#: (two processes, ``warm``; 220 s on one core).
+COMPILE_SECONDS = 120
 
 
 class IKNode(Node):

@@ -69,6 +69,7 @@ from ik_node.core.kernel.goals import check_goal, first_invalid_goal, quaternion
 from ik_node.core.kernel.hulls import APART, MEET, UNDECIDED
 from ik_node.core.kernel.joints import (nearest_copy, project, release_blocked,
                                         restart_configuration)
+from ik_node.core.kernel.lanes import lanes_apply, solve_lanes
 from ik_node.core.kernel.linalg import cholesky_solve, singular_value_decomposition
 from ik_node.core.kernel.paths import solve_path_points
 from ik_node.core.kernel.points import points_touch_mesh, points_touch_primitive
@@ -85,12 +86,14 @@ __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinema
            'FIRST',
            'first_invalid_goal', 'forward_kinematics', 'gather_points', 'GOAL_KINDS',
            'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
-           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'log_map', 'manipulability',
+           'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'lanes_apply', 'log_map',
+           'manipulability',
            'MEET', 'monotonic_seconds', 'nearest_copy', 'newton_step', 'NOT_STARTED',
            'pair_contacts', 'pair_hulls', 'placed_spheres', 'points_touch_mesh',
            'points_touch_primitive', 'POSITION', 'preference',
            'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
            'release_blocked', 'restart_configuration', 'SERVO_LIMITS', 'servo_step',
            'singular_value_decomposition',
-           'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_path_points', 'sphere_contacts',
+           'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_lanes', 'solve_path_points',
+           'sphere_contacts',
            'STALLED', 'TIME_BUDGET', 'time_path', 'UNDECIDED', 'ZERO_QUATERNION']

@@ -3,8 +3,10 @@ Many goals in one call: ``solve_goals``, and the preference values of answers.
 
 The Python layer runs one call per thread over a slice of the goals; each goal is the
 same ``solve_goal`` call a single goal makes, or with lm the same arithmetic in lanes of
-several goals at once (``solve_lanes``). Calls ``lanes``, ``solve``, ``preferences``,
-``newton``, ``frames``, ``clock`` and ``codes``.
+several goals at once: then it calls ``lanes.solve_lanes`` instead, itself. The two
+never call each other, so that the two largest kernels compile in two processes at once
+(``warm``). Calls ``solve``, ``preferences``, ``newton``, ``frames``, ``clock`` and
+``codes``.
 """
 
 import math
@@ -13,7 +15,6 @@ from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import NOT_STARTED
 from ik_node.core.kernel.frames import placed_frames
-from ik_node.core.kernel.lanes import lanes_apply, solve_lanes
 from ik_node.core.kernel.newton import workspace
 from ik_node.core.kernel.preferences import preference
 from ik_node.core.kernel.solve import solve_goal
@@ -43,6 +44,9 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     """
     Solve goals one after another, each by the same ``solve_goal`` call.
 
+    The solver calls ``solve_lanes`` (same parameters, the results in a tuple) instead
+    where ``lanes_apply`` says it solves these settings as ``solve_goal`` does.
+
     Without the GIL: the solver runs slices of a batch on several threads at once, and
     since each goal's answer depends on nothing but the goal, answers never depend on
     the number of threads or on which goals share a batch.
@@ -62,11 +66,6 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     :param values: (count,) result: the preference value of each answer
     :param nearer: (count, n + 2) result: ``solve_goal``'s nearer touching answer of each
     """
-    if lanes_apply(integer):
-        solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternions, kind,
-                    seeds, real, integer, start_by, first_begins,
-                    (positions, status, counts, errors, contacts, values, nearer))
-        return
     for goal in range(len(seeds)):
         if (goal > 0 or not first_begins) and start_by < math.inf and \
                 monotonic_seconds() > start_by:
