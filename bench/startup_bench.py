@@ -53,11 +53,17 @@ print(json.dumps({'total': total, 'own': own, 'count': count}))
 """
 
 
-def _compile_profile(tree, python=sys.executable):
-    """Return (total seconds, {kernel: own seconds}, {kernel: compiles}) from empty caches."""
+def _compile_profile(tree, python=sys.executable, helper=False):
+    """
+    Return (total seconds, {kernel: own seconds}, {kernel: compiles}) from empty caches.
+
+    Without the warm-up's helper process, every kernel compiles in the one process that
+    records numba's events; with it (``helper``), only the total means anything.
+    """
     with tempfile.TemporaryDirectory(prefix='ik_node_numba_') as cache:
         env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=cache,
-                   IK_NODE_CACHE=os.path.join(cache, 'ik_node'))
+                   IK_NODE_CACHE=os.path.join(cache, 'ik_node'),
+                   IK_NODE_WARM_HELPER='1' if helper else '0')
         done = subprocess.run([python, '-c', _PROBE], env=env, cwd=tree, capture_output=True,
                               text=True, timeout=900)
     if done.returncode:
@@ -75,6 +81,8 @@ def _kernel_table(log):
         before = _compile_profile(Path(baseline))
     log('compile profile: this tree')
     after = _compile_profile(ROOT)
+    log('compile: this tree, with the helper process')
+    helped = _compile_profile(ROOT, helper=True)[0]
     names = sorted(set(before[1]) | set(after[1]),
                    key=lambda n: -max(before[1].get(n, 0.0), after[1].get(n, 0.0)))
     # numba's own overloads (numpy, unicode) are many small ones: one row for them all.
@@ -92,7 +100,9 @@ def _kernel_table(log):
                 f'| {rest[1]:.2f} |')
     rows.append(f'| **warm-up, empty cache, in all** | | **{before[0]:.1f}** | | '
                 f'**{after[0]:.1f}** |')
-    return '\n'.join(rows), before[0], after[0]
+    rows.append(f'| **warm-up with its helper process (two cores), in all** | | | | '
+                f'**{helped:.1f}** |')
+    return '\n'.join(rows), before[0], after[0], helped
 
 
 # numba's implementations of numpy and str functions, compiled on the way.
@@ -165,17 +175,21 @@ def _new_user(log):
 
 def run(log=print):
     """Run the start-up benchmark; return its Markdown section."""
-    table, before, after = _kernel_table(log)
+    table, before, after, helped = _kernel_table(log)
     build, first, second = _new_user(log)
     return '\n'.join([
         '### Compile time per kernel', '',
         f'From an empty numba cache, in a fresh process running `warm_up` (every kernel a '
-        f'node, a batch, a path and a collision check use); "before" is commit {BASELINE}, '
-        'measured in the same run. Own time of each kernel, without the kernels it calls; '
-        'rows under 0.3 s folded into the last but one.', '', table, '',
-        f'In all {before:.1f} s before, {after:.1f} s now ({after / before:.2f}x), with the '
-        'kernels added since: `prefer`, `solve_all`, the TOPP-RA timing, the sphere fit, the '
-        'sampled pairs and the exact checks, point clouds.', '',
+        f'node, a batch, a path and a collision check use) without its helper process '
+        f'(`IK_NODE_WARM_HELPER=0`); "before" is commit {BASELINE}, measured in the same '
+        'run. Own time of each kernel, without the kernels it calls; rows under 0.3 s folded '
+        'into the last but one. The last row: the same warm-up as a user gets it on two '
+        'cores, the batches, servo, clouds and sphere fit compiled by a helper process.', '',
+        table, '',
+        f'In all {before:.1f} s before, {after:.1f} s now in one process ({after / before:.2f}x),'
+        ' with the kernels added since: `prefer`, `solve_all`, the TOPP-RA timing, the sphere '
+        'fit, the sampled pairs and the exact checks, point clouds, the lanes, the servo; '
+        f'{helped:.1f} s with the helper ({after / helped:.2f}x faster).', '',
         '### A new user', '',
         '`colcon build` of the package in a fresh workspace, then `ros2 run ik_node ik_node '
         '--ros-args --params-file install/ik_node/share/ik_node/msg_examples/panda.yaml`, '

@@ -258,3 +258,15 @@ def test_a_save_to_the_kernels_index_waits_for_another_process_s_save():
     finally:
         for leftover in folder.glob(f'lock_test_{os.getpid()}*'):
             leftover.unlink()
+
+
+def test_the_warm_up_helper_runs_its_half_and_is_not_started_for_a_filled_cache():
+    # The helper's failure is silent by design (the warm-up then compiles its half
+    # itself, minutes later): so its entry point is run here, loading from the cache
+    # this run's set-up filled, as the warm-up runs it.
+    from ik_node.core import warm
+    warm.warm_up()
+    assert warm.kernels_cached() and warm._start_helper() is None
+    done = subprocess.run([sys.executable, '-m', 'ik_node.core.warm'], capture_output=True,
+                          text=True, timeout=600, cwd=tempfile.gettempdir())
+    assert done.returncode == 0, done.stderr

@@ -14,6 +14,7 @@ processes' writes to the cache's index, so neither's entry is lost.
 """
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -33,6 +34,9 @@ __all__ = ['kernels_cached', 'warm_up']
 
 # Whether warm_up has run in this process.
 _warm = False
+#: How long the warm-up waits for its helper, in [s] (a loaded 2-core machine compiled
+#: everything in 580 s in one process); after that it compiles the rest itself.
+HELPER_SECONDS = 1800
 
 
 def kernels_cached():
@@ -66,12 +70,14 @@ def warm_up():
     helper = _start_helper()
     try:
         _warm_solves(_Rig())
-    except BaseException:
         if helper is not None:
-            helper.kill()
-        raise
-    if helper is not None:
-        helper.wait()
+            helper.wait(timeout=HELPER_SECONDS)
+    except subprocess.TimeoutExpired:
+        pass  # this process compiles what the helper has not
+    finally:
+        if helper is not None and helper.poll() is None:
+            helper.kill()  # an interrupted warm-up, or a helper past its time
+            helper.wait()
     rig = _Rig()
     _warm_solves(rig)  # loaded, now: the helper may have compiled some of them first
     _warm_batches_servo_clouds(rig)
@@ -81,14 +87,22 @@ def _start_helper():
     """
     Start the process that compiles the other half, if the cache is empty and a core is free.
 
-    :return: its ``Popen``, or None (the kernels are cached, one core, or no process)
+    ``IK_NODE_WARM_HELPER=0`` compiles everything in this process (as the start-up
+    benchmark does, to time each kernel's compile).
+
+    :return: its ``Popen``, or None (the kernels are cached, one core, no process, or off)
     """
-    if kernels_cached() or len(os.sched_getaffinity(0)) < 2:
+    if kernels_cached() or len(os.sched_getaffinity(0)) < 2 or \
+            os.environ.get('IK_NODE_WARM_HELPER', '1') == '0':
         return None
     try:
         # Its output is not shown: should it fail, this process compiles its part itself,
-        # and says what failed.
-        return subprocess.Popen([sys.executable, '-m', 'ik_node.core.warm'],
+        # and says what failed. These very sources first on its path: it compiles into
+        # the cache of their digest.
+        root = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [root, *filter(None, [os.environ.get('PYTHONPATH')])]))
+        return subprocess.Popen([sys.executable, '-m', 'ik_node.core.warm'], env=env,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     except OSError:
