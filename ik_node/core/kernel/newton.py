@@ -71,10 +71,13 @@ def goal_residual(chain, q, goal_position, goal_rotation, kind, weight, frames, 
     return 0.5 * (squared + (weight * angle) ** 2), math.sqrt(squared), angle
 
 
+#: ``attempt``'s ``known_radius`` that looks for no known answer.
+NO_KNOWN = -1.0
+
+
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
-            deadline, anchor, hold, q, work, best, best_errors, known=None, known_radius=0.0,
-            farthest=math.inf):
+            deadline, anchor, hold, q, work, best, best_errors, known, known_radius, farthest):
     """
     Run one Newton attempt from q, in place; keep the lowest-cost configuration in ``best``.
 
@@ -90,11 +93,14 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
     :param work: working arrays, see ``workspace``
     :param best_errors: (3,) cost, position error [m] and orientation error [rad] of
         ``best``; a cost of inf before any
-    :param known: (n,) an answer already found, or None: an attempt that comes within
+    :param known: (n,) an answer already found: an attempt that comes within
         ``known_radius`` of it on every joint (full turns aside) is heading for it, and
         ends there as STALLED (``nearest`` looks for another answer); and so does one
         that, after ``FAR_AFTER`` iterations, is farther than ``farthest`` from the anchor
-        on some joint (it heads for an answer no nearer than the one found)
+        on some joint (it heads for an answer no nearer than the one found). A negative
+        ``known_radius`` looks for neither (``NO_KNOWN``): every caller passes all three,
+        an array whatever it holds, so that ``attempt`` compiles once (with an optional
+        ``known`` it compiled twice, 32 s of a first compile's 195).
     :return: (status, iterations); on CONVERGED, q (and ``best``) is the answer
     """
     lower, upper, wrapped, wrap_lower, wrap_upper = bounds
@@ -127,8 +133,8 @@ def attempt(chain, bounds, goal_position, goal_rotation, kind, real, method, max
             best_errors[0], best_errors[1], best_errors[2] = cost, position_error, \
                 orientation_error
             return CONVERGED, iterations
-        if known is not None and no_nearer_answer(q, known, anchor, wrapped, known_radius,
-                                                  farthest, iterations):
+        if known_radius >= 0.0 and no_nearer_answer(q, known, anchor, wrapped, known_radius,
+                                                    farthest, iterations):
             return STALLED, iterations
         if cost < attempt_best * (1.0 - fraction):
             since_progress = 0

@@ -10,7 +10,7 @@ from ik_node.core.kernel.codes import COLLISION, CONVERGED, GOAL_ROWS, JUMP, POS
 from ik_node.core.kernel.collision import collision_contact, collision_scratch
 from ik_node.core.kernel.goals import quaternion_rotation
 from ik_node.core.kernel.joints import restart_configuration
-from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.newton import attempt, NO_KNOWN, workspace
 from ik_node.core.kernel.packing import model_views, world_views
 from numba import njit
 import numpy as np
@@ -88,7 +88,7 @@ def solve_path_points(chain, limits, collision, world, goal_positions, goal_quat
             status, count = attempt(
                 chain, bounds, goal_positions[point], goal_rotation, kind, real, method,
                 max_iterations, point_deadline, previous, hold and restart == 0, q, work, best,
-                best_errors)
+                best_errors, q, NO_KNOWN, np.inf)
             iterations += count
             if status == CONVERGED:
                 met = True

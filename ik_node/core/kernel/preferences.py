@@ -14,7 +14,7 @@ from ik_node.core.kernel.codes import CENTERED, CONVERGED, FIRST, MANIPULABILITY
 from ik_node.core.kernel.frames import jacobian
 from ik_node.core.kernel.joints import restart_configuration
 from ik_node.core.kernel.linalg import cholesky_solve, gram_matrix
-from ik_node.core.kernel.newton import attempt, evaluate
+from ik_node.core.kernel.newton import attempt, evaluate, NO_KNOWN
 from numba import njit
 import numpy as np
 
@@ -290,7 +290,7 @@ def polish(chain, bounds, goal_position, goal_rotation, kind, real, method, dead
             errors[0] = np.inf
             status, _ = attempt(chain, bounds, goal_position, goal_rotation, kind, real,
                                 method, np.int64(_POLISH_ITERATIONS), deadline, q, dof < 0, q,
-                                work, best, errors)
+                                work, best, errors, q, NO_KNOWN, math.inf)
             if status == CONVERGED:
                 if upward:
                     value = -manipulability(axes, prismatic, frames, tip, kind, pulling)

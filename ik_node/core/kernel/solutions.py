@@ -12,7 +12,7 @@ from ik_node.core.kernel.codes import CONVERGED, TIME_BUDGET
 from ik_node.core.kernel.collision import collision_contact, collision_scratch, sure_contact
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import nearest_copy, restart_configuration, TWO_PI
-from ik_node.core.kernel.newton import attempt, workspace
+from ik_node.core.kernel.newton import attempt, NO_KNOWN, workspace
 from ik_node.core.kernel.packing import model_views, world_views
 from numba import njit
 import numpy as np
@@ -144,7 +144,7 @@ def solve_all_goal(chain, limits, collision, world, goal_position, goal_quaterni
         attempt_errors[0] = np.inf
         status, _ = attempt(chain, bounds, goal_position, goal_rotation, kind, real, method,
                             max_iterations, deadline, seed, dof < 0, q, work, best,
-                            attempt_errors)
+                            attempt_errors, q, NO_KNOWN, math.inf)
         attempts += 1
         stale += 1
         if status == CONVERGED:

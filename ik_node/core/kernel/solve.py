@@ -16,7 +16,8 @@ from ik_node.core.kernel.collision import (collision_contact, packed_collision_s
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import copy_vector, nearest_copy
-from ik_node.core.kernel.newton import attempt, carve, carved_workspace, workspace_size
+from ik_node.core.kernel.newton import (attempt, carve, carved_workspace, NO_KNOWN,
+                                        workspace_size)
 from ik_node.core.kernel.packing import inlined_model_views, inlined_world_views
 from ik_node.core.kernel.preferences import (enough_answers, FARTHER, polish, polish_target,
                                              preference, restart_start, SAME_ANSWER)
@@ -165,7 +166,7 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
         status, attempt_iterations = attempt(
             chain, bounds, goal_position, goal_rotation, kind, real, method, max_iterations,
             deadline, seed, dof < 0, q, work, attempt_best, attempt_errors, out,
-            SAME_ANSWER if prefer == NEAREST and answers else -1.0,
+            SAME_ANSWER if prefer == NEAREST and answers else NO_KNOWN,
             chosen_value + FARTHER if prefer == NEAREST and answers else np.inf)
         iterations += attempt_iterations
         if attempt_errors[0] < best_errors[0]:
