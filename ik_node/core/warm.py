@@ -170,35 +170,40 @@ def _warm_solves(rig):
 def _warm_batches_servo_clouds(rig, helper=False):
     """Warm the batches in lanes, the servo, point clouds, the sphere fit: the helper's half."""
     chain, solver, checked, goals = rig.chain, rig.solver, rig.checked, rig.goals
-    solver.solve_batch(goals)
-    checked.solve_batch(goals)
-    # A servo tick of each command, with and without collision checking.
-    limits, rest = ServoLimits.for_chain(chain), ServoState(np.zeros(2), np.zeros(2))
-    for command in (None, PoseTarget(goals[0], np.eye(3)), Twist(np.ones(3), np.zeros(3)),
-                    JointJog(np.ones(2))):
-        servo_tick(solver, rest, command, limits)
-        servo_tick(checked, rest, command, limits)
+    # First what the single solves do not call: the other half meanwhile compiles the
+    # Newton attempt, the polish and the collision checks, which the batches below then
+    # load from the cache instead of compiling them a second time (the batches first, the
+    # helper alone took 136 s; the whole warm-up, two runs each way in turn: 77 -> 72 s,
+    # 131 -> 100 s).
+    # The sphere fit of a new robot's meshes: a box, in one corner of its own.
+    fit_spheres(rig.corners, rig.faces)
     # A point cloud: its reading (float32 and float64 coordinates), its build, and the
-    # solves and checks that query it.
+    # exact check of a link against its own points: the points its spheres caught, then
+    # a mesh's triangles or a primitive's surface.
     for kind in (np.float32, np.float64):
         for writeable in (False, True):  # a message's bytes, or a deserialized array
             view = np.zeros((1, 4), dtype=kind)[:, ::2]
             view.flags.writeable = writeable
             kernel.gather_points(view, view, view, 1.0, np.empty((2, 3)))
     cloud = Cloud.build(np.array([[2.0, 0.0, 0.0], [0.3, 0.3, 0.0]]), checked, np.zeros(2))
-    clouded = Solver(chain, collision=rig.model, world=World([rig.box], cloud))
-    clouded.solve_batch(goals)
-    if not helper:  # a single solve: the other half compiles solve_goal
-        clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
-    # The exact check of a link against the cloud's own points: the points its spheres
-    # caught, then a mesh's triangles or a primitive's surface.
     points, starts = cloud.exact_arrays
     kernel.cloud_points_within(points, starts, cloud.kernel_arrays[2], np.zeros((1, 4)), 0.0,
                                np.empty((len(points), 3)))
     kernel.points_touch_mesh(rig.corners, rig.faces, np.zeros((1, 3)), 1, 0.0)
     kernel.points_touch_primitive(0, np.ones(3), np.zeros((1, 3)), 1, 0.0)
-    # The sphere fit of a new robot's meshes: a box, in one corner of its own.
-    fit_spheres(rig.corners, rig.faces)
+    # A servo tick of each command, with and without collision checking.
+    limits, rest = ServoLimits.for_chain(chain), ServoState(np.zeros(2), np.zeros(2))
+    for command in (None, PoseTarget(goals[0], np.eye(3)), Twist(np.ones(3), np.zeros(3)),
+                    JointJog(np.ones(2))):
+        servo_tick(solver, rest, command, limits)
+        servo_tick(checked, rest, command, limits)
+    # The batches, alone, checked and before the cloud.
+    solver.solve_batch(goals)
+    checked.solve_batch(goals)
+    clouded = Solver(chain, collision=rig.model, world=World([rig.box], cloud))
+    clouded.solve_batch(goals)
+    if not helper:  # a single solve: the other half compiles solve_goal
+        clouded.solve(goals[0], [0.0, 0.0, 0.0, 1.0])
 
 
 if __name__ == '__main__':
