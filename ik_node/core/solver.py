@@ -206,8 +206,9 @@ class Solver:
         self._chain_arrays, self._goal_shape = chain.kernel_arrays, (chain.goal_size,)
         self._prefer = settings.prefer
         self._solve_goal = None  # kernel.solve_goal's compiled function (``_compiled``)
-        # A solve's own output arrays beside the answer, one pair a thread: nothing of
-        # them outlives the call, and two allocations were a tenth of a solve's cost.
+        # A solve's own output arrays beside the answer and its working memory, one set a
+        # thread (``_thread_scratch``): nothing of them outlives the call, and the kernel
+        # that allocates nothing runs without reference counts (``kernel.solve_goal``).
         self._scratch = threading.local()
 
     def solve(self, position, orientation=None, seed=None):
@@ -242,14 +243,11 @@ class Solver:
             if start.shape != self._middle.shape:
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(len(start))
-        try:
-            contact, nearer = self._scratch.arrays
-        except AttributeError:
-            contact, nearer = self._scratch.arrays = (np.empty(3, dtype=np.int64),
-                                                      np.empty(len(start) + 2))
+        contact, nearer, scratch = self._thread_scratch()
         collision, world = self._model
         arguments = (self._chain_arrays, self._limits, collision, world, target, quaternion,
-                     kind, start, self._real, self._goal_integer, answer, contact, nearer)
+                     kind, start, self._real, self._goal_integer, answer, contact, nearer,
+                     scratch)
         if self._solve_goal is None:
             outcome = kernel.solve_goal(*arguments)
             self._solve_goal = _compiled(kernel.solve_goal, arguments)
@@ -269,6 +267,16 @@ class Solver:
                            iterations, restarts, position_error, orientation_error,
                            self.contact_names(contact) if status == kernel.COLLISION else (),
                            bool(contact[2]), self._prefer, value)
+
+    def _thread_scratch(self):
+        """Return this thread's (contact, nearer, ``kernel.goal_scratch``) of single solves."""
+        try:
+            return self._scratch.arrays
+        except AttributeError:
+            dof = self.chain.dof
+            self._scratch.arrays = (np.empty(3, dtype=np.int64), np.empty(dof + 2),
+                                    kernel.goal_scratch(self._model[0], dof))
+            return self._scratch.arrays
 
     def _take_nearer(self, outcome, nearer, answer, seed, kind):
         """
@@ -316,7 +324,7 @@ class Solver:
             began = time.monotonic()
             outcome = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                         target, quaternion, kind, seed, real, integer, answer,
-                                        contact, nearer)
+                                        contact, nearer, self._thread_scratch()[2])
             left -= time.monotonic() - began
             status, restarts = outcome[0], outcome[2]
             iterations += outcome[1]
@@ -343,7 +351,8 @@ class Solver:
                 kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model,
                                   np.full_like(target, np.nan), quaternion, kind, seed,
                                   self._real, self._goal_integer, np.empty(self.chain.dof),
-                                  np.empty(3, dtype=np.int64), np.empty(self.chain.dof + 2))
+                                  np.empty(3, dtype=np.int64), np.empty(self.chain.dof + 2),
+                                  self._thread_scratch()[2])
                 _SINGLE_GOAL_LOADED = True
 
     def _preference_value(self, answer, seed, kind):
@@ -722,7 +731,8 @@ class Solver:
         contact = np.empty(3, dtype=np.int64)
         status = kernel.solve_goal(self.chain.kernel_arrays, self._limits, *self._model, position,
                                    quaternion, kind, seed, self._real, self._diagnosis_integer,
-                                   answer, contact, np.empty(self.chain.dof + 2))[0]
+                                   answer, contact, np.empty(self.chain.dof + 2),
+                                   self._thread_scratch()[2])[0]
         return status == kernel.CONVERGED, answer
 
     def _goal_arrays(self, positions, orientations):

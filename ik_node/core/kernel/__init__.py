@@ -76,7 +76,7 @@ from ik_node.core.kernel.points import points_touch_mesh, points_touch_primitive
 from ik_node.core.kernel.preferences import manipulability, preference
 from ik_node.core.kernel.servo import SERVO_LIMITS, servo_step
 from ik_node.core.kernel.solutions import answer_place, keep_answer, solve_all_goal
-from ik_node.core.kernel.solve import solve_goal
+from ik_node.core.kernel.solve import goal_scratch, solve_goal
 from ik_node.core.kernel.steps import newton_step
 from ik_node.core.kernel.timing import time_path
 
@@ -85,6 +85,7 @@ __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinema
            'collision_scratch', 'configuration_contacts', 'CONTACT', 'CONVERGED', 'empty_cloud',
            'FIRST',
            'first_invalid_goal', 'forward_kinematics', 'gather_points', 'GOAL_KINDS',
+           'goal_scratch',
            'INTEGER_SETTINGS', 'INVALID_ORIENTATION', 'INVALID_POSITION', 'INVALID_SEED',
            'ITERATION_LIMIT', 'jacobian', 'JUMP', 'keep_answer', 'lanes_apply', 'log_map',
            'manipulability',

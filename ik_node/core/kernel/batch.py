@@ -17,7 +17,7 @@ from ik_node.core.kernel.codes import NOT_STARTED
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.newton import workspace
 from ik_node.core.kernel.preferences import preference
-from ik_node.core.kernel.solve import solve_goal
+from ik_node.core.kernel.solve import goal_scratch, solve_goal
 from numba import njit
 import numpy as np
 
@@ -66,6 +66,7 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
     :param values: (count,) result: the preference value of each answer
     :param nearer: (count, n + 2) result: ``solve_goal``'s nearer touching answer of each
     """
+    scratch = goal_scratch(collision, seeds.shape[1])
     for goal in range(len(seeds)):
         if (goal > 0 or not first_begins) and start_by < math.inf and \
                 monotonic_seconds() > start_by:
@@ -78,7 +79,7 @@ def solve_goals(chain, limits, collision, world, goal_positions, goal_quaternion
             continue
         outcome = solve_goal(chain, limits, collision, world, goal_positions[goal],
                              goal_quaternions[goal], kind, seeds[goal], real, integer,
-                             positions[goal], contacts[goal], nearer[goal])
+                             positions[goal], contacts[goal], nearer[goal], scratch)
         status[goal], counts[goal, 0], counts[goal, 1] = outcome[0], outcome[1], outcome[2]
         errors[goal, 0], errors[goal, 1] = outcome[3], outcome[4]
         values[goal] = outcome[5]

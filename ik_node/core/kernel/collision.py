@@ -14,7 +14,7 @@ Calls ``packing``, ``clouds``, ``frames``, ``hulls`` and ``obstacles``.
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clouds import cloud_touches, near_cloud_box
 from ik_node.core.kernel.frames import placed_frames
-from ik_node.core.kernel.hulls import APART, hull_scratch, hulls_meet, MEET
+from ik_node.core.kernel.hulls import APART, HULL_SCRATCH, hull_scratch, hulls_meet, MEET
 from ik_node.core.kernel.obstacles import (beside_box, inside_box, link_meets_obstacle,
                                            obstacle_gap_squared)
 from ik_node.core.kernel.packing import model_views, packed_sizes, world_views
@@ -47,11 +47,29 @@ def collision_scratch(collision):
     return _scratch(len(collision[1]), len(collision[3]), len(collision[7]))
 
 
-@njit(cache=True, nogil=True)
-def packed_collision_scratch(packed):
-    """Return ``collision_scratch`` of a packed model, its sizes read from its index."""
+@njit(cache=True, nogil=True, inline='always')
+def packed_scratch_sizes(packed):
+    """Return the (floats, flags) of ``carved_collision_scratch`` for a packed model."""
     spheres, links, groups = packed_sizes(packed)
-    return _scratch(spheres, links, groups)
+    return 3 * (spheres + links + groups) + HULL_SCRATCH, links + groups
+
+
+@njit(cache=True, nogil=True, inline='always')
+def carved_collision_scratch(packed, floats, flags):
+    """
+    Return ``collision_scratch`` of a packed model carved from given memory, flags cleared.
+
+    For a caller that allocates nothing (``solve_goal``): ``floats`` and ``flags`` as
+    long as ``packed_scratch_sizes`` says, or longer.
+    """
+    spheres, links, groups = packed_sizes(packed)
+    count = spheres + links + groups
+    for flag in range(links + groups):
+        flags[flag] = False
+    points = floats[:3 * count].reshape((count, 3))
+    return (points[:spheres], points[spheres:spheres + links], flags[:links],
+            points[spheres + links:], flags[links:],
+            floats[3 * count:3 * count + HULL_SCRATCH].reshape((HULL_SCRATCH // 3, 3)))
 
 
 @njit(cache=True, nogil=True, inline='always')

@@ -17,7 +17,7 @@ import numpy as np
 kernel_cache.register()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _within(values, count, magnitude):
     """Tell whether the first ``count`` values are finite and at most ``magnitude``."""
     for index in range(count):
@@ -26,7 +26,7 @@ def _within(values, count, magnitude):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def quaternion_rotation(quaternion, out):
     """
     Write the rotation matrix of a quaternion (x, y, z, w) of any finite size.
@@ -58,7 +58,7 @@ def quaternion_rotation(quaternion, out):
     return 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def check_goal(goal_position, goal_quaternion, kind, seed, rotation):
     """
     Check one goal and seed, and write the goal's rotation (POSE goals).

@@ -37,10 +37,14 @@ HULL_POINTS = 4096
 GAP_SLACK = 1e-9
 
 
+#: The floats of GJK's working array (``hull_scratch``).
+HULL_SCRATCH = 12
+
+
 @njit(cache=True, nogil=True)
 def hull_scratch():
     """Return GJK's working array: the simplex, up to four points of the difference."""
-    return np.empty((4, 3))
+    return np.empty((HULL_SCRATCH // 3, 3))
 
 
 @njit(cache=True, nogil=True, inline='always')

@@ -10,9 +10,9 @@ a choice of what J^-1 means. Calls ``preferences``, ``newton``, ``collision``,
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
 from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
-                                       TIME_BUDGET)
-from ik_node.core.kernel.collision import (collision_contact, packed_collision_scratch,
-                                           sure_contact)
+                                       POSE, TIME_BUDGET)
+from ik_node.core.kernel.collision import (carved_collision_scratch, collision_contact,
+                                           packed_scratch_sizes, sure_contact)
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.goals import check_goal
 from ik_node.core.kernel.joints import copy_vector, nearest_copy
@@ -51,8 +51,27 @@ def _chain_frames(chain, q, work):
 
 
 @njit(cache=True, nogil=True)
+def goal_scratch(collision, dof):
+    """
+    Return ``solve_goal``'s working memory for a chain of ``dof`` joints and a packed model.
+
+    (floats, flags, integers): allocated by its caller, once a thread or a batch, so that
+    ``solve_goal`` allocates nothing and runs without reference counts; any goal kind.
+    """
+    floats, flags = packed_scratch_sizes(collision)
+    return (np.empty(floats + _search_floats(dof, POSE)), np.zeros(flags, np.bool_),
+            np.zeros(4, np.int64))
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _search_floats(dof, kind):
+    """Return the floats ``_search`` carves: the goal's rotation, its vectors, ``attempt``'s."""
+    return 9 + 8 * dof + 15 + workspace_size(dof, kind)
+
+
+@njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, kind, seed,
-               real, integer, out, contact, nearer):
+               real, integer, out, contact, nearer, scratch):
     """
     Solve one goal by Newton's method with restarts; write the preferred configuration.
 
@@ -93,32 +112,40 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     :param nearer: (n + 2,) result: with ``nearest`` and ``stop_at_contact``, an answer
         nearer the seed than ``out`` whose spheres touch, then its position and
         orientation errors; NaN first when there is none
+    :param scratch: ``goal_scratch(collision, n)``, of this thread alone
     :return: (status, iterations, restarts, position error [m], orientation error [rad],
         preference value of the answer, see ``preference``); status is an INVALID_*
         code, and nothing else is set, for a goal ``check_goal`` refuses; COLLISION when
         every converged attempt collided; unconverged, the errors are those of the
         lowest-cost configuration seen
     """
-    # Working memory, allocated once per goal, never per iteration, and named in this
-    # function only: the search itself runs without reference counts (``_search``). The
-    # goal's rotation first, then what ``_search`` carves.
-    buffer = np.empty(9 + 8 * len(seed) + 15 + workspace_size(len(seed), kind))
+    # No allocation and no reference counts: a solve whose seed already meets its goal
+    # took 2.8 us inside this call, a quarter of it in the atomic counts of the arrays
+    # passed on, and its call from Python 2.4 us, most of it making and freeing a counted
+    # record of each of the 26 arrays (0.7 us uncounted). The working memory is the
+    # caller's (``goal_scratch``); the goal's rotation first in the search's part, then
+    # what ``_search`` carves.
+    floats, flags, pairs = scratch
+    collision_floats, _ = packed_scratch_sizes(collision)
+    buffer = floats[collision_floats:collision_floats + _search_floats(len(seed), kind)]
     goal_rotation = buffer[:9].reshape((3, 3))
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0, 0.0
-    # The model and world go on packed: their views are made in the search, without
-    # reference counts (``inlined_model_views``).
+    for index in range(len(pairs)):
+        pairs[index] = 0
+    # The model and world go on packed: their views are made in the search
+    # (``inlined_model_views``).
     return _search(chain, limits, collision, world, len(collision[0]) > 0,
-                   packed_collision_scratch(collision), goal_position, goal_rotation, kind,
-                   seed, real, integer, out, contact, nearer, np.zeros(4, dtype=np.int64),
+                   carved_collision_scratch(collision, floats, flags), goal_position,
+                   goal_rotation, kind, seed, real, integer, out, contact, nearer, pairs,
                    buffer)
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
 def _search(chain, limits, collision, world, checking, scratch, goal_position, goal_rotation,
             kind, seed, real, integer, out, contact, nearer, pairs, buffer):
-    """Run ``solve_goal``'s attempts in the working memory it allocated; return its outcome."""
+    """Run ``solve_goal``'s attempts in its working memory; return its outcome."""
     collision, world = inlined_model_views(collision), inlined_world_views(world)
     bounds = (limits[0], limits[1], limits[2], limits[3], limits[4])
     wrapped, chain_lower, chain_upper = limits[2], limits[3], limits[4]
