@@ -44,7 +44,11 @@ cost an atomic increment and decrement for every array a function names (a tuple
 member, a row taken as a view). Those counts were 40 % of a self-collision check's time;
 single solves with a collision model ran 10-20 % faster without them. The flag also
 passes to what such a function calls, so one that allocates (``np.empty``, a slice copy
-``a[:] = b``) keeps the counts, and the compile says so.
+``a[:] = b``) keeps the counts, and the compile says so. The single solve's entry
+(``solve_goal``) is one of them, its working memory allocated by its caller
+(``goal_scratch``): called from Python, an uncounted function also skips making and
+freeing a counted record of each array it is given (26 of them: 2.4 us counted, 0.7 us
+not).
 
 The public names the rest of ik_node uses are importable from here. With
 ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python (slowly), for debugging;
