@@ -250,3 +250,40 @@ def test_seed_outside_limits_is_clipped_not_refused():
     goal = forward_kinematics(chain, [0.3, 0.8])[:2, 3]
     result = Solver(chain).solve(goal, seed=[5.0, -5.0])
     assert result.converged and chain.within_limits(result.positions)
+
+
+def test_single_solves_from_several_threads_at_once_give_the_answers_of_one_thread(rng):
+    """
+    Each thread has its own working memory: answers never depend on another thread's solve.
+
+    A solve's working memory belongs to its solver, one set a thread, and outlives the
+    call: the same goals solved in another order, and from four threads at once (the
+    kernel runs without the GIL), must give bit for bit the answers of one thread.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    from dataclasses import replace
+    from pathlib import Path
+    from ik_node.params import build_config, read_parameter_file
+    examples = Path(__file__).resolve().parent.parent / 'msg_examples'
+    built = build_config(read_parameter_file(examples / 'panda.yaml'), base_dir=examples).solver
+    # A budget no goal meets, so that answers depend on nothing but the goal and seed.
+    solver = Solver(built.chain, replace(built.settings, timeout=30.0), built.collision,
+                    built.world)
+    chain = solver.chain
+    positions, orientations = _goals(chain, rng, 60)
+    seeds = chain.random_configurations(rng, 60)
+
+    def solve(index):
+        result = solver.solve(positions[index], orientations[index], seeds[index])
+        return result.positions, result.converged, result.iterations, result.free
+
+    serial = [solve(index) for index in range(60)]
+    assert sum(converged for _, converged, _, _ in serial) >= 55
+    backwards = [solve(index) for index in reversed(range(60))][::-1]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(solve, [index for _ in range(3) for index in range(60)]))
+    for other in (backwards, threaded[:60], threaded[60:120], threaded[120:]):
+        for (q, converged, iterations, free), (q2, converged2, iterations2, free2) in \
+                zip(serial, other):
+            assert np.array_equal(q, q2)
+            assert (converged, iterations, free) == (converged2, iterations2, free2)
