@@ -201,6 +201,7 @@ class Solver:
         # solve_all's estimate of one exact check, in [s] (see there).
         self._longest_exact_check = 0.0
         self._goal_integer = np.concatenate([self._integer, [0, int(self._exact is not None)]])
+        self._planar = chain.planar
         self._position_kind = kernel.GOAL_KINDS['planar' if chain.planar else 'position']
         # What every single solve needs, looked up once.
         self._chain_arrays, self._goal_shape = chain.kernel_arrays, (chain.goal_size,)
@@ -233,7 +234,7 @@ class Solver:
             quaternion, kind = _NO_ORIENTATION, self._position_kind
         else:
             quaternion = np.ascontiguousarray(orientation, dtype=float)
-            if self.chain.planar or quaternion.shape != (4,):
+            if self._planar or quaternion.shape != (4,):
                 self._goal_arrays(target[None], quaternion.reshape(1, -1))
             kind = _POSE
         if seed is None:
@@ -243,7 +244,10 @@ class Solver:
             if start.shape != self._middle.shape:
                 self._seed_array(start.reshape(1, -1), 1)
         answer = np.empty(len(start))
-        contact, nearer, scratch = self._thread_scratch()
+        try:
+            contact, nearer, scratch = self._scratch.arrays
+        except AttributeError:
+            contact, nearer, scratch = self._thread_scratch()
         collision, world = self._model
         arguments = (self._chain_arrays, self._limits, collision, world, target, quaternion,
                      kind, start, self._real, self._goal_integer, answer, contact, nearer,
@@ -260,7 +264,8 @@ class Solver:
             if status == kernel.CONTACT:
                 outcome = self._decide_contacts(outcome, target, quaternion, kind, start,
                                                 answer, contact, nearer)
-        if outcome[0] == kernel.CONVERGED and math.isfinite(nearer[0]):
+        if self._exact is not None and outcome[0] == kernel.CONVERGED and \
+                math.isfinite(nearer[0]):
             outcome = self._take_nearer(outcome, nearer, answer, start, kind)
         status, iterations, restarts, position_error, orientation_error, value = outcome
         return IKResult.of(answer, status == kernel.CONVERGED, _STATUS_REASONS[status],
