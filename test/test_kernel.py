@@ -290,6 +290,38 @@ def test_a_batch_in_lanes_equals_single_solves_bit_for_bit(name, rng):
     assert np.array_equal(batch.preference_values, [one.preference_value for one in singles])
 
 
+@pytest.mark.parametrize('prefer', ['first', 'nearest'])
+@pytest.mark.parametrize('name', ALL_CHAINS)
+def test_a_seed_that_meets_its_goal_is_answered_as_the_search_answers_it(name, prefer, rng):
+    """
+    A seed that already meets its goal is the single solve's answer at once, the same one.
+
+    ``solve_goal`` takes it without the search's set-up; the batch in lanes has no such
+    shortcut: answers, iterations, errors and values must agree bit for bit. A seed a
+    hair off its goal (still within the tolerances) and one past its limits (clipped
+    first, so not the answer as it stands) go the same way.
+    """
+    chain = build_chain(name)
+    solver = Solver(chain, SolverSettings(prefer=prefer, timeout=10.0))
+    count = 2 * LANES
+    seeds = chain.random_configurations(rng, count)
+    tool = forward_kinematics(chain, seeds)
+    positions = tool[:, :chain.goal_size, 3]
+    orientations = None if chain.planar else matrix_to_quaternion(tool[:, :3, :3])
+    seeds[1] += 1e-9
+    seeds[2] = np.where(chain.limited, chain.upper + 0.5, seeds[2])
+    singles = [solver.solve(positions[i], None if orientations is None else orientations[i],
+                            seeds[i]) for i in range(count)]
+    for index in (0, 1, *range(3, count)):
+        assert singles[index].converged and singles[index].iterations == 0
+        assert singles[index].preference_value == 0.0
+    assert np.array_equal(singles[0].positions, seeds[0])
+    assert singles[1].position_error > 0.0
+    _assert_same_on_every_thread_count(solver, positions, orientations, seeds, singles)
+    batch = solver.solve_batch(positions, orientations, seeds)
+    assert np.array_equal(batch.preference_values, [one.preference_value for one in singles])
+
+
 @pytest.mark.parametrize('name', SPATIAL_CHAINS)
 def test_the_time_budget_ends_a_hopeless_solve(name):
     chain = build_chain(name)
