@@ -132,56 +132,53 @@ def solve_goal(chain, limits, collision, world, goal_position, goal_quaternion, 
     code = check_goal(goal_position, goal_quaternion, kind, seed, goal_rotation)
     if code:
         return code, 0, 0, 0.0, 0.0, 0.0
-    if _seed_is_the_answer(chain, limits, collision, goal_position, goal_rotation, kind, seed,
-                           real, integer, buffer):
-        # ``_search`` would meet the goal at the seed in its first evaluation, and for
-        # ``first`` and ``nearest`` take that answer (0 from the seed: nearer there is
-        # none) with no check to make: the same outcome, without its set-up (the
-        # search's views, the polish's target), a third of a 0-iteration solve.
-        copy_vector(seed, out)
-        contact[0], contact[1], contact[2] = 0, 0, 1
-        nearer[0] = np.nan
-        errors = buffer[9:12]
-        return CONVERGED, 0, 0, errors[1], errors[2], 0.0
+    checking = len(collision[0]) > 0
+    prefer, first_restart = integer[4], integer[5] if len(integer) > 5 else 0
+    if not checking and first_restart == 0 and (prefer == FIRST or prefer == NEAREST):
+        # ``_search`` would meet the goal at a seed that meets it in its first evaluation,
+        # and for ``first`` and ``nearest`` take that answer (0 from the seed: nearer
+        # there is none) with no check to make: the same outcome, without its set-up
+        # (the search's views, the polish's target), a third of a 0-iteration solve.
+        met, position_error, orientation_error = _seed_meets_goal(
+            chain, limits, goal_position, goal_rotation, kind, seed, real, buffer[9:])
+        if met:
+            copy_vector(seed, out)
+            contact[0], contact[1], contact[2] = 0, 0, 1
+            nearer[0] = np.nan
+            return CONVERGED, 0, 0, position_error, orientation_error, 0.0
     for index in range(len(pairs)):
         pairs[index] = 0
     # The model and world go on packed: their views are made in the search
     # (``inlined_model_views``).
-    return _search(chain, limits, collision, world, len(collision[0]) > 0,
+    return _search(chain, limits, collision, world, checking,
                    carved_collision_scratch(collision, floats, flags), goal_position,
                    goal_rotation, kind, seed, real, integer, out, contact, nearer, pairs,
                    buffer)
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
-def _seed_is_the_answer(chain, limits, collision, goal_position, goal_rotation, kind, seed,
-                        real, integer, buffer):
+def _seed_meets_goal(chain, limits, goal_position, goal_rotation, kind, seed, real, buffer):
     """
-    Tell whether the seed, as it stands, is ``solve_goal``'s answer for ``first`` or ``nearest``.
+    Return (met, position error, orientation error) of the seed as it stands.
 
-    It is when nothing is checked (no model), the solve starts at its first attempt, the
-    seed lies within the clipping bounds (``attempt`` would not move it before its first
-    evaluation) and it meets both tolerances there. Writes (cost, position error,
-    orientation error) into ``buffer[9:12]``; its frames after them.
+    Met when the seed lies within the clipping bounds (``attempt`` would not move it
+    before its first evaluation) and meets both tolerances there, as ``attempt`` judges
+    it. ``buffer`` holds the frames and residual of the evaluation.
     """
-    if integer[4] != FIRST and integer[4] != NEAREST:
-        return False
-    if len(collision[0]) > 0 or (len(integer) > 5 and integer[5] != 0):
-        return False
     for j in range(len(seed)):
         if projected(seed[j], limits[0][j], limits[1][j], limits[2][j], limits[3][j],
                      limits[4][j]) != seed[j]:
-            return False
+            return False, 0.0, 0.0
     dof = len(seed)
-    errors, at = carve(buffer, 9, 3)
-    frames, at = carve(buffer, at, 16 * dof)
+    frames, at = carve(buffer, 0, 16 * dof)
     tip, at = carve(buffer, at, 16)
     local, at = carve(buffer, at, 16)
     residual, at = carve(buffer, at, GOAL_ROWS[kind])
-    errors[0], errors[1], errors[2] = goal_residual(
+    _, position_error, orientation_error = goal_residual(
         chain, seed, goal_position, goal_rotation, kind, real[2], frames.reshape((dof, 4, 4)),
         tip.reshape((4, 4)), local.reshape((4, 4)), residual)
-    return errors[1] < real[0] and (kind != POSE or errors[2] < real[1])
+    met = position_error < real[0] and (kind != POSE or orientation_error < real[1])
+    return met, position_error, orientation_error
 
 
 @njit(cache=True, nogil=True, **kernel_cache.UNCOUNTED)
