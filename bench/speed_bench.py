@@ -8,8 +8,8 @@ random seeds, and near seeds (a known answer within 0.05-1 rad of the seed on ev
 joint). On each: a single solve with ``prefer: first`` against TRAC-IK (Speed) and
 robotics-toolbox's C++ ``ik_LM`` on the same goals and seeds; ``nearest`` against
 ``first``, single and batch; a batch against the fastest peer's single rate; a solve
-whose seed is already an answer (0 iterations); how often ``nearest`` is as near as the
-known answer. Success is judged by ``chains.check`` (our FK and limits), never a flag.
+whose seed is already an answer (0 iterations, the fastest of three passes); how often
+``nearest`` is as near as the known answer. Success is judged by ``chains.check`` (our FK and limits), never a flag.
 And the offline command against the library with the same settings (``_offline``).
 """
 
@@ -57,8 +57,11 @@ def _goal_sets(bench_chain, count):
 
 
 def _goals(chain, targets):
+    # Contiguous rows, as a user's (n, 3) array has them: a row of the (n, 4, 4) poses'
+    # slice is strided, and the solver copies such a goal (0.3 us of a 3 us solve).
     tool = forward_kinematics(chain, targets)
-    return Goals(tool[:, :3, 3], matrix_to_quaternion(tool[:, :3, :3]), tool[:, :3, :3], {})
+    return Goals(np.ascontiguousarray(tool[:, :3, 3]), matrix_to_quaternion(tool[:, :3, :3]),
+                 tool[:, :3, :3], {})
 
 
 def _singles(bench_chain, goals, seeds, solve):
@@ -101,7 +104,9 @@ def _row(bench_chain, set_name, goals, seeds, known, peers, log):
     answers = known if known is not None else [
         solvers['first'].solve(p, q, s).positions
         for p, q, s in zip(goals.positions, goals.quaternions, seeds)]
-    zero, _, _ = _singles(bench_chain, goals, answers, ours('first'))
+    # The same work on every call: the fastest of three passes, as ``timeit`` takes it
+    # (a pass is 1000 calls of a few microseconds, which one preemption moves by 20 %).
+    zero = min(_singles(bench_chain, goals, answers, ours('first'))[0] for _ in range(3))
     near = '-'
     if known is not None:
         change = np.array([np.abs(np.asarray(a) - s).max() if check(bench_chain, goals, i, a)

@@ -23,7 +23,7 @@ import time
 from ik_node.core import IKError, METHODS, PREFERENCES
 from ik_node.core.limits import MAX_BATCH_SIZE, parse_decimal, shorten_text
 from ik_node.core.path import solve_path
-from ik_node.files import (CommandError, decimal_column, format_rows, number_blocks, numbers,
+from ik_node.files import (answer_rows, CommandError, number_blocks, numbers,
                            POSE_HEADER as _POSE_HEADER, POSITION_HEADERS as _POSITION_HEADERS,
                            read_waypoints)
 from ik_node.params import build_config, read_parameter_file
@@ -459,9 +459,9 @@ class _Threads:
         self.window = _blocks_at_once()
         self.pool = ThreadPoolExecutor(self.window, thread_name_prefix='ik_node_solve')
 
-    def solve_batch(self, positions, orientations, seeds):
-        """Return a future of ``Solver.solve_batch`` of these goals."""
-        return self.pool.submit(self.solver.solve_batch, positions, orientations, seeds)
+    def solve_rows(self, positions, orientations, seeds):
+        """Return a future of ``files.answer_rows`` of these goals, solved and written here."""
+        return self.pool.submit(_solved_rows, self.solver, positions, orientations, seeds)
 
     def solve_chunk(self, plan, index):
         """Return a future of ``reach.solve_chunk`` of one chunk of a map."""
@@ -471,6 +471,10 @@ class _Threads:
     def close(self):
         """Wait for the solves under way; drop those not begun."""
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _solved_rows(solver, positions, orientations, seeds):
+    return answer_rows(solver.solve_batch(positions, orientations, seeds))
 
 
 def _in_order(tasks, window):
@@ -522,9 +526,9 @@ def _solve_blocks(runner, config, pose, seeds, out_file, blocks):
     """
     Solve blocks of goals and write their answers in file order, reading while solving.
 
-    Writing the answers costs about a third of solving them (``repr`` of each number),
-    so blocks solve on the runner's threads or workers (the kernel releases the GIL)
-    while the one before them is written and the next is read. The output is the same
+    Blocks solve, and their rows are written as text (``answer_rows``), on the runner's
+    threads or workers (the kernels release the GIL) while the rows before them go to
+    the file and the next block is read. The output is the same
     as one block after another, and a bad row is reported after the rows of every block
     before its own are written, as before. Yields the number of goals written.
     """
@@ -538,27 +542,17 @@ def _solve_blocks(runner, config, pose, seeds, out_file, blocks):
                 seed_array = config.initial_positions if seeds is None else \
                     seeds(len(goal_array), taken + 1)
                 taken += len(goal_array)
-                yield runner.solve_batch(goal_array[:, :chain.goal_size],
-                                         goal_array[:, 3:] if pose else None, seed_array)
+                yield runner.solve_rows(goal_array[:, :chain.goal_size],
+                                        goal_array[:, 3:] if pose else None, seed_array)
         except (CommandError, csv.Error, UnicodeDecodeError) as error:
             failure.append(error)
     done = 0
-    for result in _in_order(tasks(), runner.window):
-        done += _write_answers(out_file, result)
+    for count, rows in _in_order(tasks(), runner.window):
+        out_file.write(rows)
+        done += count
         yield done
     if failure:
         raise failure[0]
-
-
-def _write_answers(out_file, result):
-    """Write a ``BatchResult`` as rows of the solve command's output; return the count."""
-    out_file.write(format_rows([
-        np.where(result.converged, 'true', 'false').tolist(),
-        list(map(str, result.iterations.tolist())),
-        decimal_column(result.position_error), decimal_column(result.orientation_error),
-        *(decimal_column(result.positions[:, joint])
-          for joint in range(result.positions.shape[1]))]))
-    return len(result)
 
 
 def _refuse_overwriting_inputs(arguments, inputs):

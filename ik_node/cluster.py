@@ -15,7 +15,7 @@ import hashlib
 import pickle
 import threading
 
-from ik_node.files import CommandError
+from ik_node.files import answer_rows, CommandError
 
 __all__ = ['Cluster', 'connect', 'solve_goal_block', 'solve_map_chunk']
 
@@ -67,9 +67,10 @@ def solve_goal_block(parts_key, parts, positions, orientations, seeds):
     """
     Solve one block of a goal file on a worker: a task, a plain function of data.
 
-    :return: ``BatchResult``, as ``Solver.solve_batch`` gives it
+    :return: (goals, their rows of the solve command), as ``files.answer_rows`` gives them
     """
-    return _task_solver(parts_key, parts).solve_batch(positions, orientations, seeds)
+    solver = _task_solver(parts_key, parts)
+    return answer_rows(solver.solve_batch(positions, orientations, seeds))
 
 
 def _task_solver(parts_key, parts):
@@ -91,7 +92,7 @@ class Cluster:
     """
     A solver's work as tasks on a Dask cluster: its parts sent once, one task per call.
 
-    The same face as the offline commands' local threads: ``solve_batch`` and
+    The same face as the offline commands' local threads: ``solve_rows`` and
     ``solve_chunk`` return futures, ``window`` says how many may be in flight (four
     per worker thread, so that no worker waits and the client's memory stays bounded).
     """
@@ -116,8 +117,8 @@ class Cluster:
         self.parts = client.scatter([parts], broadcast=True, hash=False)[0]
         self._plan = (None, None)
 
-    def solve_batch(self, positions, orientations, seeds):
-        """Return a future of ``Solver.solve_batch`` of these goals, solved on a worker."""
+    def solve_rows(self, positions, orientations, seeds):
+        """Return a future of ``files.answer_rows`` of these goals, solved on a worker."""
         return self._submit(solve_goal_block, positions, orientations, seeds)
 
     def solve_chunk(self, plan, index):

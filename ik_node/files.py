@@ -14,8 +14,8 @@ from ik_node.core.limits import MAX_PATH_POINTS, parse_decimal, read_text_file, 
     shorten_text
 import numpy as np
 
-__all__ = ['batches', 'CommandError', 'decimal_column', 'format_rows', 'number_blocks',
-           'numbers', 'POSE_HEADER', 'POSITION_HEADERS', 'read_waypoints']
+__all__ = ['answer_rows', 'batches', 'CommandError', 'number_blocks', 'numbers', 'POSE_HEADER',
+           'POSITION_HEADERS', 'read_waypoints']
 
 POSITION_HEADERS = {2: ['x', 'y'], 3: ['x', 'y', 'z']}
 POSE_HEADER = ['x', 'y', 'z', 'qx', 'qy', 'qz', 'qw']
@@ -140,21 +140,25 @@ def _plain_block(text, width):
         return None
 
 
-def format_rows(columns):
+def answer_rows(result):
     """
-    Return CSV lines of columns, as ``csv.writer`` writes them, at a fraction of its cost.
+    Return the solve command's rows of a ``BatchResult``, as ``csv.writer`` writes them.
 
-    :param columns: sequence of lists of str, one list per column, all as long
-    :return: str of one line per row, each ended by a newline
+    Each row: converged (true or false), iterations, the position and orientation
+    errors, the joints; every number as ``repr`` writes it (the shortest text that reads
+    back exactly), compiled (``kernel.write_answer_rows``), without the GIL: written on
+    the threads that solve, at a tenth of ``repr``'s cost.
+
+    :return: (rows, str of one line per row, each ended by a newline)
     """
-    if not columns or not columns[0]:
-        return ''
-    return '\n'.join(map(','.join, zip(*columns))) + '\n'
-
-
-def decimal_column(values):
-    """Return numbers as ``repr`` writes them: the shortest text that reads back exactly."""
-    return list(map(repr, np.asarray(values, dtype=float).tolist()))
+    from ik_node.core import kernel  # not at the top: the request client reads files too
+    floats = np.column_stack((result.position_error, result.orientation_error,
+                              result.positions)).astype(float, order='C')
+    text = np.empty(len(floats) * kernel.row_bytes(floats.shape[1]), dtype=np.uint8)
+    length = kernel.write_answer_rows(np.ascontiguousarray(result.converged, dtype=bool),
+                                      np.ascontiguousarray(result.iterations, dtype=np.int64),
+                                      floats.view(np.uint64), text)
+    return len(floats), text[:length].tobytes().decode('ascii')
 
 
 def batches(reader, size):

@@ -370,3 +370,40 @@ def test_a_batch_begins_no_goal_after_its_start_within():
     assert np.array_equal(batch.positions[~begun],
                           np.tile(chain.middle_configuration(), (skipped, 1)))
     assert not batch.converged[~begun].any() and np.all(batch.iterations[~begun] == 0)
+
+
+def _written(values):
+    """Return the texts ``kernel.write_answer_rows`` writes of these floats, one a row."""
+    values = np.ascontiguousarray(values, dtype=float).reshape(-1, 1)
+    out = np.empty(len(values) * kernel.row_bytes(1), dtype=np.uint8)
+    length = kernel.write_answer_rows(np.ones(len(values), dtype=bool),
+                                      np.arange(len(values)), values.view(np.uint64), out)
+    rows = out[:length].tobytes().decode('ascii').split('\n')
+    assert rows.pop() == ''
+    assert all(row.startswith(f'true,{index},') for index, row in enumerate(rows))
+    return [row.split(',', 2)[2] for row in rows]
+
+
+def test_numbers_are_written_as_repr_writes_them(rng):
+    # Ryu against CPython's repr (David Gay's shortest text that reads back, the nearest
+    # of those): bit patterns of every binade and sign, subnormals, every power of two
+    # and of ten, integers below and beyond 2^53, short decimals (ties of the shortest),
+    # the layouts' edges (1e16 / 1e15, 1e-4 / 1e-5) and the specials.
+    bits = rng.integers(0, 2 ** 64 - 1, 200_000, dtype=np.uint64, endpoint=True)
+    values = [bits.view(float), rng.uniform(-7.0, 7.0, 50_000), rng.uniform(0.0, 1e-6, 20_000),
+              rng.integers(1, 2 ** 52, 20_000, dtype=np.uint64).view(float),
+              np.ldexp(1.0, np.arange(-1074, 1024)),
+              np.array([float(f'1e{e}') for e in range(-323, 309)]),
+              rng.integers(-2 ** 62, 2 ** 62, 20_000).astype(float),
+              rng.integers(-10 ** 6, 10 ** 6, 5_000).astype(float),
+              np.array([float(f'{rng.integers(1, 10 ** digits)}e{rng.integers(-40, 40)}')
+                        for digits in rng.integers(1, 18, 20_000)]),
+              np.array([0.0, -0.0, 0.1, 0.3, 1 / 3, 1e16, 1e15, 9999999999999998.0, 1e-4,
+                        1e-5, 9.999e-5, 1e22, 1e23, 5e-324, 2.2250738585072014e-308,
+                        1.7976931348623157e308, 2.0 ** 53, 2.0 ** 53 + 2.0, np.inf, -np.inf,
+                        np.nan, -np.nan])]
+    values = np.concatenate(values)
+    written = _written(values)
+    wrong = [(repr(value), text) for value, text in zip(values.tolist(), written)
+             if repr(value) != text]
+    assert not wrong, f'{len(wrong)} of {len(values)} differ, e.g. {wrong[:5]}'

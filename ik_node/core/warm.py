@@ -168,7 +168,7 @@ def _warm_solves(rig):
 
 
 def _warm_batches_servo_clouds(rig, helper=False):
-    """Warm the batches in lanes, the servo, point clouds, the sphere fit: the helper's half."""
+    """Warm the batches in lanes, the servo, clouds, the sphere fit, rows: the helper's half."""
     chain, solver, checked, goals = rig.chain, rig.solver, rig.checked, rig.goals
     # First what the single solves do not call: the other half meanwhile compiles the
     # Newton attempt, the polish and the collision checks, which the batches below then
@@ -177,6 +177,9 @@ def _warm_batches_servo_clouds(rig, helper=False):
     # 131 -> 100 s).
     # The sphere fit of a new robot's meshes: a box, in one corner of its own.
     fit_spheres(rig.corners, rig.faces)
+    # The offline solve command's rows.
+    kernel.write_answer_rows(np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                             np.zeros((1, 1)).view(np.uint64), np.empty(64, dtype=np.uint8))
     # A point cloud: its reading (float32 and float64 coordinates), its build, and the
     # exact check of a link against its own points: the points its spheres caught, then
     # a mesh's triangles or a primitive's surface.

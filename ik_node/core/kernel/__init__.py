@@ -36,6 +36,7 @@ The rooms, each calling only those below it (a test checks it):
 ``clock``       CLOCK_MONOTONIC in nopython mode
 ``codes``       status codes, goal kinds, methods, preferences, settings layout
 ``fitting``     the sphere fit's loops (``spheres.py`` calls it), apart from the solve
+``text``        numbers as ``repr`` writes them (Ryu): the offline solve command's rows
 =============== ==========================================================================
 
 Functions that allocate nothing (and call only such functions) are compiled with
@@ -82,6 +83,7 @@ from ik_node.core.kernel.servo import SERVO_LIMITS, servo_step
 from ik_node.core.kernel.solutions import answer_place, keep_answer, solve_all_goal
 from ik_node.core.kernel.solve import goal_scratch, solve_goal
 from ik_node.core.kernel.steps import newton_step
+from ik_node.core.kernel.text import row_bytes, write_answer_rows
 from ik_node.core.kernel.timing import time_path
 
 __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinematics',
@@ -97,8 +99,9 @@ __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinema
            'pair_contacts', 'pair_hulls', 'placed_spheres', 'points_touch_mesh',
            'points_touch_primitive', 'POSITION', 'preference',
            'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
-           'release_blocked', 'restart_configuration', 'SERVO_LIMITS', 'servo_step',
+           'release_blocked', 'restart_configuration', 'row_bytes', 'SERVO_LIMITS', 'servo_step',
            'singular_value_decomposition',
            'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_lanes', 'solve_path_points',
            'sphere_contacts',
-           'STALLED', 'TIME_BUDGET', 'time_path', 'UNDECIDED', 'ZERO_QUATERNION']
+           'STALLED', 'TIME_BUDGET', 'time_path', 'UNDECIDED', 'write_answer_rows',
+           'ZERO_QUATERNION']
