@@ -10,7 +10,8 @@ robotics-toolbox's C++ ``ik_LM`` on the same goals and seeds; ``nearest`` agains
 ``first``, single and batch; a batch against the fastest peer's single rate; a solve
 whose seed is already an answer (0 iterations, the fastest of three passes); how often
 ``nearest`` is as near as the known answer. Success is judged by ``chains.check`` (our
-FK and limits), never a flag. And the offline command against the library with the same settings (``_offline``).
+FK and limits), never a flag. And the offline command against the library with the
+same settings (``_offline``).
 """
 
 from pathlib import Path
