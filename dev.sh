@@ -70,10 +70,11 @@ case "$command" in
     test)
         setup test
         export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
-        # Two workers (pytest-xdist), each on a domain of its own: half the suite waits on
-        # DDS and node start-ups, so two run in about half the time on two cores. A later
+        # Three workers (pytest-xdist), each on a domain of its own: half the suite waits on
+        # DDS and node start-ups, so on two cores a third worker fills the waits (a fresh
+        # clone's suite, idle: 420 s with two, 361 s with three, 364 s with four). A later
         # -n of yours wins (-n 0: one process).
-        exec "$VENV/bin/python" -m pytest -n 2 "$@" ;;
+        exec "$VENV/bin/python" -m pytest -n 3 "$@" ;;
     fits)
         setup run
         rm -rf ik_node/core/fits && mkdir -p ik_node/core/fits

@@ -89,7 +89,7 @@ setup(
         # Extras, not dependencies: the node and the other commands never import them.
         'maps': MAPS,
         'run': MAPS,
-        # pytest-xdist: dev.sh test runs two workers, each on a ROS domain of its own.
+        # pytest-xdist: dev.sh test runs three workers, each on a ROS domain of its own.
         'test': [*MAPS, 'pytest', 'pytest-xdist', 'hypothesis', 'colcon-common-extensions',
                  'flake8', 'flake8-builtins', 'flake8-comprehensions', 'flake8-docstrings',
                  'flake8-import-order', 'flake8-quotes', 'pydocstyle'],
