@@ -9,8 +9,8 @@ Calls ``preferences``, ``solve``, ``collision``, ``joints``, ``frames`` and ``co
 """
 
 from ik_node.core import kernel_cache
-from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST,
-                                       GOAL_ROWS, NEAREST, TIME_BUDGET)
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
+                                       MANIPULABILITY, NEAREST, TIME_BUDGET)
 from ik_node.core.kernel.collision import collision_contact, sure_contact
 from ik_node.core.kernel.frames import placed_frames
 from ik_node.core.kernel.joints import copy_vector, nearest_copy, projected
@@ -98,8 +98,14 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
         for k in range(3):
             best_errors[k, lane] = attempt_errors[k, lane]
     if code == CONVERGED:
-        # The frames of the converged q, as its last ``evaluate`` left them.
-        _placed(chain, attempt_q, lane, one_q, work)
+        # The frames of the converged q, as its last ``evaluate`` left them, where the
+        # checks, the polish or the manipulability read them (``solve_goal`` has them
+        # from the attempt; here they cost a goal a sixth of its batch time).
+        if checking or polishing or prefer == MANIPULABILITY:
+            _placed(chain, attempt_q, lane, one_q, work)
+        else:
+            for j in range(dof):
+                one_q[j] = attempt_q[j, lane]
         for k in range(3):
             one_errors[k] = attempt_errors[k, lane]
         if prefer != FIRST:
@@ -150,7 +156,8 @@ def attempt_ended(lane, code, chain, goal_positions, seeds, real, integer, limit
                 first_answer_restart[lane] = restart[lane]
             answers[lane] += 1
     elif answers[lane] == 0 and attempt_errors[0, lane] < fallback_cost[lane]:
-        _placed(chain, attempt_q, lane, one_q, work)
+        if checking:
+            _placed(chain, attempt_q, lane, one_q, work)
         if not checking or not collision_contact(collision, world, work[0], scratch, found):
             fallback_cost[lane] = attempt_errors[0, lane]
             for j in range(dof):

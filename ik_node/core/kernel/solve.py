@@ -9,8 +9,8 @@ a choice of what J^-1 means. Calls ``preferences``, ``newton``, ``collision``,
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.clock import monotonic_seconds
-from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS, NEAREST,
-                                       POSE, TIME_BUDGET)
+from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOAL_ROWS,
+                                       MANIPULABILITY, NEAREST, POSE, TIME_BUDGET)
 from ik_node.core.kernel.collision import (carved_collision_scratch, collision_contact,
                                            packed_scratch_sizes, sure_contact)
 from ik_node.core.kernel.frames import placed_frames
@@ -281,7 +281,8 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
                 answers += 1
         elif answers == 0 and attempt_errors[0] < fallback_cost:
             # No answer yet: keep the closest configuration of this attempt, if free.
-            _chain_frames(chain, attempt_best, work)
+            if checking:
+                _chain_frames(chain, attempt_best, work)
             if not checking or not collision_contact(collision, world, frames, scratch,
                                                      found):
                 fallback_cost = attempt_errors[0]
@@ -313,7 +314,8 @@ def _search(chain, limits, collision, world, checking, scratch, goal_position, g
         return CONVERGED, iterations, restart, answer_errors[1], answer_errors[2], chosen_value
     if collided:
         status = COLLISION
-    _chain_frames(chain, out, work)
+    if prefer == MANIPULABILITY:  # the one preference that reads the frames
+        _chain_frames(chain, out, work)
     value, _ = preference(prefer, out, seed, chain_lower, chain_upper, axes, prismatic, frames,
                           tip, kind, pulling)
     return status, iterations, restart, best_errors[1], best_errors[2], value
