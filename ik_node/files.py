@@ -127,9 +127,16 @@ def number_blocks(stream, width, size, path, first_line=1):
 
 
 def _plain_block(text, width):
+    from ik_node.core import kernel  # not at the top: the request client reads files too
     data = text.encode('ascii').rstrip()
     if data.translate(None, _DECIMAL_CSV_BYTES) or not data:
         return None
+    # Compiled (Eisel-Lemire: 0.35 us a Panda goal's row, float() 2.2 us) wherever it is
+    # exact; a block it leaves (a number it cannot round for sure, a row it would not
+    # take) goes to float() whole, which reads the same numbers.
+    values = np.empty((data.count(b'\n') + 1, width), dtype=np.uint64)
+    if kernel.read_decimal_rows(np.frombuffer(data, dtype=np.uint8), values):
+        return values.view(float)
     rows = data.split(b'\n')
     if any(row.count(b',') != width - 1 for row in rows):
         return None

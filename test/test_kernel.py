@@ -407,3 +407,46 @@ def test_numbers_are_written_as_repr_writes_them(rng):
     wrong = [(repr(value), text) for value, text in zip(values.tolist(), written)
              if repr(value) != text]
     assert not wrong, f'{len(wrong)} of {len(values)} differ, e.g. {wrong[:5]}'
+
+
+def test_decimals_are_read_as_float_reads_them_or_left_to_it(rng):
+    # Eisel-Lemire against float(): the shortest texts of any double, long decimals of
+    # 19 digits over the whole exponent range, short ones, and the forms a CSV holds;
+    # a number it cannot be sure of, or a cell that is not a plain decimal, leaves the
+    # whole block to float() (False), never a wrong number.
+    bits = rng.integers(0, 2 ** 63, 100_000, dtype=np.uint64).view(float)
+    cells = [repr(value) for value in bits[np.isfinite(bits)].tolist()]
+    cells += [repr(value) for value in rng.uniform(-7.0, 7.0, 50_000).tolist()]
+    cells += [f'{rng.integers(10 ** 18, 10 ** 19 - 1, dtype=np.uint64)}e{rng.integers(-300, 280)}'
+              for _ in range(30_000)]
+    cells += [f'{rng.integers(0, 10 ** int(digits))}e{rng.integers(-40, 40)}'
+              for digits in rng.integers(1, 16, 20_000)]
+    cells += ['1.', '.5', '+1', '-0', '-0.0', ' 1.5\t', '1E5', '1e+5', '00012.5000',
+              '9007199254740993', '0.1', '1.7976931348623157e308', '5e-324', '1e0000000001']
+
+    def wrong_in(chunk):
+        """Return the numbers of chunk read wrong, or None when the kernel leaves it."""
+        text = np.frombuffer('\n'.join(chunk).encode(), dtype=np.uint8)
+        out = np.empty((len(chunk), 1), dtype=np.uint64)
+        if not kernel.read_decimal_rows(text, out):
+            return None
+        return int(np.sum(out[:, 0] != np.array([float(c) for c in chunk]).view(np.uint64)))
+    read = wrong = 0
+    for start in range(0, len(cells), 500):
+        chunk = cells[start:start + 500]
+        whole = wrong_in(chunk)
+        # A chunk left to float(): each of its cells alone, to count those read.
+        for outcome in [whole] if whole is not None else [wrong_in([c]) for c in chunk]:
+            if outcome is not None:
+                wrong += outcome
+                read += len(chunk) if whole is not None else 1
+    assert wrong == 0
+    assert read >= 0.99 * len(cells)  # left to float(): subnormals, ties, the far range
+    for row, width in (('1,2', 2), (' 1 , 2 ', 2), ('1,2\r', 2)):
+        out = np.empty((1, width), dtype=np.uint64)
+        assert kernel.read_decimal_rows(np.frombuffer(row.encode(), dtype=np.uint8), out)
+        assert out.view(float).tolist() == [[1.0, 2.0]]
+    for bad, width in (('1.2.3', 1), ('--1', 1), ('1e', 1), ('+', 1), ('.', 1), ('1 2', 1),
+                       ('e5', 1), ('1,2', 1), ('1', 2), ('1,2,3', 2), ('1,,2', 3)):
+        out = np.empty((1, width), dtype=np.uint64)
+        assert not kernel.read_decimal_rows(np.frombuffer(bad.encode(), dtype=np.uint8), out)

@@ -177,9 +177,11 @@ def _warm_batches_servo_clouds(rig, helper=False):
     # 131 -> 100 s).
     # The sphere fit of a new robot's meshes: a box, in one corner of its own.
     fit_spheres(rig.corners, rig.faces)
-    # The offline solve command's rows.
+    # The offline solve command's rows, written and read.
     kernel.write_answer_rows(np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                              np.zeros((1, 1)).view(np.uint64), np.empty(64, dtype=np.uint8))
+    kernel.read_decimal_rows(np.frombuffer(b'1.5', dtype=np.uint8),
+                             np.empty((1, 1), dtype=np.uint64))
     # A point cloud: its reading (float32 and float64 coordinates), its build, and the
     # exact check of a link against its own points: the points its spheres caught, then
     # a mesh's triangles or a primitive's surface.

@@ -36,6 +36,7 @@ The rooms, each calling only those below it (a test checks it):
 ``clock``       CLOCK_MONOTONIC in nopython mode
 ``codes``       status codes, goal kinds, methods, preferences, settings layout
 ``fitting``     the sphere fit's loops (``spheres.py`` calls it), apart from the solve
+``decimals``    text as numbers, as ``float`` reads it (Eisel-Lemire): goal files
 ``text``        numbers as ``repr`` writes them (Ryu): the offline solve command's rows
 =============== ==========================================================================
 
@@ -68,6 +69,7 @@ from ik_node.core.kernel.codes import (COLLISION, CONTACT, CONVERGED, FIRST, GOA
 from ik_node.core.kernel.collision import (collision_contact, collision_scratch,
                                            configuration_contacts, pair_contacts, pair_hulls,
                                            placed_spheres, sphere_contacts)
+from ik_node.core.kernel.decimals import read_decimal_rows
 from ik_node.core.kernel.frames import (chain_frames, chain_kinematics, forward_kinematics,
                                         jacobian, log_map)
 from ik_node.core.kernel.goals import check_goal, first_invalid_goal, quaternion_rotation
@@ -99,7 +101,8 @@ __all__ = ['answer_place', 'APART', 'build_cloud', 'chain_frames', 'chain_kinema
            'pair_contacts', 'pair_hulls', 'placed_spheres', 'points_touch_mesh',
            'points_touch_primitive', 'POSITION', 'preference',
            'preference_values', 'project', 'quaternion_rotation', 'REAL_SETTINGS',
-           'release_blocked', 'restart_configuration', 'row_bytes', 'SERVO_LIMITS', 'servo_step',
+           'read_decimal_rows', 'release_blocked', 'restart_configuration', 'row_bytes',
+           'SERVO_LIMITS', 'servo_step',
            'singular_value_decomposition',
            'solve_all_goal', 'solve_goal', 'solve_goals', 'solve_lanes', 'solve_path_points',
            'sphere_contacts',

@@ -54,7 +54,7 @@ _ZERO, _POINT, _MINUS, _PLUS, _COMMA, _NEWLINE, _E = (ord(c) for c in '0.-+,\ne'
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _high_low(a, b):
+def high_low(a, b):
     """Return (low, high) 64-bit halves of the 128-bit product a * b."""
     a_low, a_high = a & _LOW32, a >> _U32
     b_low, b_high = b & _LOW32, b >> _U32
@@ -68,8 +68,8 @@ def _high_low(a, b):
 @njit(cache=True, nogil=True, inline='always')
 def _mul_shift(m, table, index, shift):
     """Return (m * table[index]) >> (64 + shift), the entry 128 bits; 0 < shift < 64."""
-    low_one, high_one = _high_low(m, table[index, 1])
-    _, high_zero = _high_low(m, table[index, 0])
+    low_one, high_one = high_low(m, table[index, 1])
+    _, high_zero = high_low(m, table[index, 0])
     total = high_zero + low_one
     if total < high_zero:
         high_one += _U1
