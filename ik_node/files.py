@@ -159,8 +159,8 @@ def answer_rows(result):
     :return: (rows, str of one line per row, each ended by a newline)
     """
     from ik_node.core import kernel  # not at the top: the request client reads files too
-    floats = np.column_stack((result.position_error, result.orientation_error,
-                              result.positions)).astype(float, order='C')
+    floats = np.ascontiguousarray(np.column_stack(
+        (result.position_error, result.orientation_error, result.positions)), dtype=float)
     text = np.empty(len(floats) * kernel.row_bytes(floats.shape[1]), dtype=np.uint8)
     length = kernel.write_answer_rows(np.ascontiguousarray(result.converged, dtype=bool),
                                       np.ascontiguousarray(result.iterations, dtype=np.int64),
