@@ -104,6 +104,15 @@ def decimal_bits(mantissa, exponent, negative):
 _SPACES = (ord(' '), ord('\t'), ord('\r'))
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _past_blanks(text, at):
+    """Return the index of the first byte from ``at`` on that is not a blank."""
+    while at < len(text) and (text[at] == _SPACES[0] or text[at] == _SPACES[1] or
+                              text[at] == _SPACES[2]):
+        at += 1
+    return at
+
+
 @njit(cache=True, nogil=True)
 def read_decimal_rows(text, out):
     """
@@ -118,9 +127,7 @@ def read_decimal_rows(text, out):
     at, end = 0, len(text)
     for row in range(rows):
         for column in range(width):
-            while at < end and (text[at] == _SPACES[0] or text[at] == _SPACES[1] or
-                                text[at] == _SPACES[2]):
-                at += 1
+            at = _past_blanks(text, at)
             negative = False
             if at < end and (text[at] == _MINUS or text[at] == _PLUS):
                 negative = text[at] == _MINUS
@@ -160,9 +167,7 @@ def read_decimal_rows(text, out):
                 if exponent_digits == 0:
                     return False
                 exponent *= sign
-            while at < end and (text[at] == _SPACES[0] or text[at] == _SPACES[1] or
-                                text[at] == _SPACES[2]):
-                at += 1
+            at = _past_blanks(text, at)
             ok, bits = decimal_bits(mantissa, exponent - after_point, negative)
             if not ok:
                 return False
