@@ -18,6 +18,7 @@ from ik_node.core import (chain_from_urdf, forward_kinematics, kernel, matrix_to
                           METHODS, Solver, SolverSettings)
 from ik_node.core.kernel.codes import FIRST, NEAREST
 from ik_node.core.kernel.frames import cos_sin
+from ik_node.core.kernel.lane_math import _cos_sin_lanes
 from ik_node.core.kernel.lanes import LANES
 from ik_node.core.kernel.preferences import restart_start
 from ik_node.core.rotations import quaternion_to_matrix, rotation_error_and_angle
@@ -212,6 +213,23 @@ def test_cos_sin_is_libms_within_an_ulp_in_every_quadrant_and_far_out():
         assert abs(sine - math.sin(angle)) <= 2.3e-16 + 1e-16 * abs(angle) / 1e6
     assert cos_sin(2e6) == (math.cos(2e6), math.sin(2e6))  # far out: libm's own
     assert all(math.isnan(value) for value in cos_sin(math.nan) + cos_sin(math.inf))
+
+
+def test_the_lanes_cos_sin_is_cos_sin_lane_by_lane_far_out_too():
+    # The lanes take the branch-free reduction at once, and cos_sin's own where any lane
+    # is beyond its range: bit for bit what a single solve's cos_sin gives, either way.
+    rng = np.random.default_rng(4)
+    near = rng.uniform(-20.0, 20.0, (2, LANES))
+    far = near.copy()
+    far[1, [0, 5]] = 3e7, -1e12
+    far[1, 3] = math.nan
+    for q in (near, far):
+        turn = np.zeros((9, LANES))
+        for j in range(len(q)):
+            cosine, sine = _cos_sin_lanes(q, j, turn)
+            expected = [cos_sin(angle) for angle in q[j]]
+            assert np.array_equal(cosine, [c for c, _ in expected], equal_nan=True)
+            assert np.array_equal(sine, [s for _, s in expected], equal_nan=True)
 
 
 def test_the_kernel_clock_is_the_monotonic_clock():

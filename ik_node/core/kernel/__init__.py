@@ -14,6 +14,7 @@ The rooms, each calling only those below it (a test checks it):
 ``lanes``       an lm batch in lanes: one iteration of several goals at once
 ``lane_ends``   a lane's goal between attempts: solve_goal's bookkeeping, lane by lane
 ``lane_math``   the lanes' arithmetic: evaluate and the damped step, lane last
+``simd``        eight lanes as one value: 8-tuples that become vector instructions
 ``solutions``   all the distinct answers of one goal (``solve_all_goal``)
 ``paths``       the points of a Cartesian path in order, never jumping
 ``servo``       one servo tick: a damped step within every limit, collisions looked ahead

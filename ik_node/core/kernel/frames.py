@@ -25,7 +25,7 @@ _SIN = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.984126982985
 _COS = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05,
         -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11)
 #: Beyond this angle [rad] the two-part reduction loses digits: libm's cos and sin.
-_REDUCED = 1e6
+REDUCED = 1e6
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -37,8 +37,14 @@ def cos_sin(x):
     Panda batch's time, this takes about a third of its time. The single solve and the
     lanes share it, so that their answers stay equal bit for bit.
     """
-    if not abs(x) < _REDUCED:
+    if not abs(x) < REDUCED:
         return math.cos(x), math.sin(x)
+    return reduced_cos_sin(x)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def reduced_cos_sin(x):
+    """Return ``cos_sin(x)`` for abs(x) < ``REDUCED``: branch-free, so eight make vectors."""
     k = math.floor(x * _TWO_OVER_PI + 0.5)
     r = (x - k * _PIO2_1) - k * _PIO2_1T
     z = r * r

@@ -3,24 +3,24 @@ The lanes' arithmetic: ``evaluate`` and lm's damped step over ``LANES`` goals at
 
 Structure of arrays, the lane last: each loop runs over the lanes with unit stride,
 the arithmetic of ``frames``, ``newton.evaluate`` and ``steps`` operation for operation,
-so that a lane's numbers are a single solve's bit for bit. numba's LLVM unrolls these
-8-long loops rather than emit vector instructions (its SLP vectorizer is off, and a
-loop of unknown length pays alias checks that cost more than 8 lanes save): the gain
-is in amortized overhead and independent work in flight, not SIMD. Calls ``frames``
-(cos_sin and the log map's scalar arithmetic) and ``codes``.
+so that a lane's numbers are a single solve's bit for bit. Each value of the eight
+lanes is a tuple (``simd``), which LLVM makes vector instructions; only the log map and
+the errors' square roots go lane by lane. Calls ``frames`` (cos_sin and the log
+map's scalar arithmetic), ``simd`` and ``codes``.
 """
 
 import math
 
 from ik_node.core import kernel_cache
 from ik_node.core.kernel.codes import PLANAR, POSE
-from ik_node.core.kernel.frames import cos_sin, rotation_vector
+from ik_node.core.kernel.frames import cos_sin, REDUCED, reduced_cos_sin, rotation_vector
+from ik_node.core.kernel.simd import (broadcast, difference_of_products, dot, LANES,
+                                      load_lanes, load_row, load_vector, minus, minus_product,
+                                      plus, plus_product, quotient, scaled, square_root,
+                                      store_lanes, store_row, weighted_sum, ZEROS)
 from numba import njit
 
 kernel_cache.register()
-
-#: Goals iterated at once.
-LANES = 8
 
 
 @njit(cache=True, nogil=True, error_model='numpy', **kernel_cache.UNCOUNTED)
@@ -45,93 +45,87 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
                 along = (origins[j, row, 0] * axes[j, 0] + origins[j, row, 1] * axes[j, 1]
                          + origins[j, row, 2] * axes[j, 2])
                 for column in range(3):
-                    for lane in range(LANES):
-                        local[row, column, lane] = origins[j, row, column]
-                for lane in range(LANES):
-                    local[row, 3, lane] = origins[j, row, 3] + q[j, lane] * along
+                    store_lanes(local, row, column, broadcast(origins[j, row, column]))
+                store_lanes(local, row, 3, plus(broadcast(origins[j, row, 3]),
+                                                scaled(load_row(q, j), along)))
         else:
             # Rodrigues: R = cos q I + sin q [a]x + (1 - cos q) a a^T.
             x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
-            for lane in range(LANES):
-                cosine, sine = cos_sin(q[j, lane])
-                versine = 1.0 - cosine
-                xy, xz, yz = versine * x * y, versine * x * z, versine * y * z
-                turn[0, lane] = cosine + versine * x * x
-                turn[1, lane] = xy - sine * z
-                turn[2, lane] = xz + sine * y
-                turn[3, lane] = xy + sine * z
-                turn[4, lane] = cosine + versine * y * y
-                turn[5, lane] = yz - sine * x
-                turn[6, lane] = xz - sine * y
-                turn[7, lane] = yz + sine * x
-                turn[8, lane] = cosine + versine * z * z
+            cosine, sine = _cos_sin_lanes(q, j, turn)
+            versine = minus(broadcast(1.0), cosine)
+            xy, xz = scaled(scaled(versine, x), y), scaled(scaled(versine, x), z)
+            yz = scaled(scaled(versine, y), z)
+            store_row(turn, 0, plus(cosine, scaled(scaled(versine, x), x)))
+            store_row(turn, 1, minus(xy, scaled(sine, z)))
+            store_row(turn, 2, plus(xz, scaled(sine, y)))
+            store_row(turn, 3, plus(xy, scaled(sine, z)))
+            store_row(turn, 4, plus(cosine, scaled(scaled(versine, y), y)))
+            store_row(turn, 5, minus(yz, scaled(sine, x)))
+            store_row(turn, 6, minus(xz, scaled(sine, y)))
+            store_row(turn, 7, plus(yz, scaled(sine, x)))
+            store_row(turn, 8, plus(cosine, scaled(scaled(versine, z), z)))
             for row in range(3):
                 o0, o1, o2 = origins[j, row, 0], origins[j, row, 1], origins[j, row, 2]
                 for column in range(3):
-                    for lane in range(LANES):
-                        local[row, column, lane] = (o0 * turn[column, lane]
-                                                    + o1 * turn[3 + column, lane]
-                                                    + o2 * turn[6 + column, lane])
-                for lane in range(LANES):
-                    local[row, 3, lane] = origins[j, row, 3]
+                    store_lanes(local, row, column,
+                                weighted_sum(load_row(turn, column), o0,
+                                             load_row(turn, 3 + column), o1,
+                                             load_row(turn, 6 + column), o2))
+                store_lanes(local, row, 3, broadcast(origins[j, row, 3]))
         if j == 0:
             for row in range(3):
                 for column in range(4):
-                    for lane in range(LANES):
-                        frames[0, row, column, lane] = local[row, column, lane]
+                    _store_frame(frames, 0, row, column, load_lanes(local, row, column))
             continue
         for row in range(3):
             for column in range(4):
-                for lane in range(LANES):
-                    frames[j, row, column, lane] = (
-                        frames[j - 1, row, 0, lane] * local[0, column, lane]
-                        + frames[j - 1, row, 1, lane] * local[1, column, lane]
-                        + frames[j - 1, row, 2, lane] * local[2, column, lane])
-            for lane in range(LANES):
-                frames[j, row, 3, lane] += frames[j - 1, row, 3, lane]
+                composed = dot(_frame(frames, j - 1, row, 0), load_lanes(local, 0, column),
+                               _frame(frames, j - 1, row, 1), load_lanes(local, 1, column),
+                               _frame(frames, j - 1, row, 2), load_lanes(local, 2, column))
+                if column == 3:
+                    composed = plus(composed, _frame(frames, j - 1, row, 3))
+                _store_frame(frames, j, row, column, composed)
     last = dof - 1
     for row in range(3):
         for column in range(4):
-            r0, r1, r2 = tool[0, column], tool[1, column], tool[2, column]
-            for lane in range(LANES):
-                tip[row, column, lane] = (frames[last, row, 0, lane] * r0
-                                          + frames[last, row, 1, lane] * r1
-                                          + frames[last, row, 2, lane] * r2)
-        for lane in range(LANES):
-            tip[row, 3, lane] += frames[last, row, 3, lane]
+            at = weighted_sum(_frame(frames, last, row, 0), tool[0, column],
+                              _frame(frames, last, row, 1), tool[1, column],
+                              _frame(frames, last, row, 2), tool[2, column])
+            if column == 3:
+                at = plus(at, _frame(frames, last, row, 3))
+            store_lanes(tip, row, column, at)
     for index in range(dof):
         a0, a1, a2 = axes[index, 0], axes[index, 1], axes[index, 2]
-        for lane in range(LANES):
-            zx = (frames[index, 0, 0, lane] * a0 + frames[index, 0, 1, lane] * a1
-                  + frames[index, 0, 2, lane] * a2)
-            zy = (frames[index, 1, 0, lane] * a0 + frames[index, 1, 1, lane] * a1
-                  + frames[index, 1, 2, lane] * a2)
-            zz = (frames[index, 2, 0, lane] * a0 + frames[index, 2, 1, lane] * a1
-                  + frames[index, 2, 2, lane] * a2)
-            if prismatic[index]:
-                lx, ly, lz = zx, zy, zz
-                wx, wy, wz = 0.0, 0.0, 0.0
-            else:
-                dx = tip[0, 3, lane] - frames[index, 0, 3, lane]
-                dy = tip[1, 3, lane] - frames[index, 1, 3, lane]
-                dz = tip[2, 3, lane] - frames[index, 2, 3, lane]
-                lx, ly, lz = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
-                wx, wy, wz = zx, zy, zz
-            jacobian_rows[0, index, lane] = lx
-            jacobian_rows[1, index, lane] = ly
-            if kind != PLANAR:
-                jacobian_rows[2, index, lane] = lz
-            if kind == POSE:
-                jacobian_rows[3, index, lane] = weight * wx
-                jacobian_rows[4, index, lane] = weight * wy
-                jacobian_rows[5, index, lane] = weight * wz
-    for lane in range(LANES):
-        errors[1, lane] = 0.0
+        zx = weighted_sum(_frame(frames, index, 0, 0), a0, _frame(frames, index, 0, 1), a1,
+                          _frame(frames, index, 0, 2), a2)
+        zy = weighted_sum(_frame(frames, index, 1, 0), a0, _frame(frames, index, 1, 1), a1,
+                          _frame(frames, index, 1, 2), a2)
+        zz = weighted_sum(_frame(frames, index, 2, 0), a0, _frame(frames, index, 2, 1), a1,
+                          _frame(frames, index, 2, 2), a2)
+        if prismatic[index]:
+            lx, ly, lz = zx, zy, zz
+            wx, wy, wz = ZEROS, ZEROS, ZEROS
+        else:
+            dx = minus(load_lanes(tip, 0, 3), _frame(frames, index, 0, 3))
+            dy = minus(load_lanes(tip, 1, 3), _frame(frames, index, 1, 3))
+            dz = minus(load_lanes(tip, 2, 3), _frame(frames, index, 2, 3))
+            lx, ly = difference_of_products(zy, dz, zz, dy), difference_of_products(zz, dx, zx, dz)
+            lz = difference_of_products(zx, dy, zy, dx)
+            wx, wy, wz = zx, zy, zz
+        store_lanes(jacobian_rows, 0, index, lx)
+        store_lanes(jacobian_rows, 1, index, ly)
+        if kind != PLANAR:
+            store_lanes(jacobian_rows, 2, index, lz)
+        if kind == POSE:
+            store_lanes(jacobian_rows, 3, index, scaled(wx, weight))
+            store_lanes(jacobian_rows, 4, index, scaled(wy, weight))
+            store_lanes(jacobian_rows, 5, index, scaled(wz, weight))
+    squares = ZEROS
     for row in range(2 if kind == PLANAR else 3):
-        for lane in range(LANES):
-            difference = target[row, lane] - tip[row, 3, lane]
-            residual[row, lane] = difference
-            errors[1, lane] += difference * difference
+        difference = minus(load_row(target, row), load_lanes(tip, row, 3))
+        store_row(residual, row, difference)
+        squares = plus_product(squares, difference, difference)
+    store_row(errors, 1, squares)
     for lane in range(LANES):
         squared = errors[1, lane]
         errors[1, lane] = math.sqrt(squared)
@@ -165,60 +159,95 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
         errors[2, lane] = angle
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _frame(frames, joint, row, column):
+    """Return ``frames[joint, row, column, :]`` of the (dof, 3, 4, LANES) frames."""
+    return (frames[joint, row, column, 0], frames[joint, row, column, 1],
+            frames[joint, row, column, 2], frames[joint, row, column, 3],
+            frames[joint, row, column, 4], frames[joint, row, column, 5],
+            frames[joint, row, column, 6], frames[joint, row, column, 7])
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _store_frame(frames, joint, row, column, value):
+    """Write ``value`` into ``frames[joint, row, column, :]``."""
+    frames[joint, row, column, 0], frames[joint, row, column, 1] = value[0], value[1]
+    frames[joint, row, column, 2], frames[joint, row, column, 3] = value[2], value[3]
+    frames[joint, row, column, 4], frames[joint, row, column, 5] = value[4], value[5]
+    frames[joint, row, column, 6], frames[joint, row, column, 7] = value[6], value[7]
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _cos_sin_lanes(q, j, turn):
+    """
+    Return (cos, sin) of every lane's joint j, as ``cos_sin`` gives them, as tuples.
+
+    The branch-free reduction for all lanes; where a lane is beyond its range (a joint
+    turned a million radians), ``cos_sin`` of each lane, through ``turn``'s first rows.
+    """
+    a, b = reduced_cos_sin(q[j, 0]), reduced_cos_sin(q[j, 1])
+    c, d = reduced_cos_sin(q[j, 2]), reduced_cos_sin(q[j, 3])
+    e, f = reduced_cos_sin(q[j, 4]), reduced_cos_sin(q[j, 5])
+    g, h = reduced_cos_sin(q[j, 6]), reduced_cos_sin(q[j, 7])
+    cosine = (a[0], b[0], c[0], d[0], e[0], f[0], g[0], h[0])
+    sine = (a[1], b[1], c[1], d[1], e[1], f[1], g[1], h[1])
+    far = False
+    for lane in range(LANES):
+        far = far or not abs(q[j, lane]) < REDUCED
+    if not far:
+        return cosine, sine
+    for lane in range(LANES):
+        turn[0, lane], turn[1, lane] = cos_sin(q[j, lane])
+    return load_row(turn, 0), load_row(turn, 1)
+
+
 @njit(cache=True, nogil=True, error_model='numpy', **kernel_cache.UNCOUNTED)
-def damped_steps(jacobian_rows, residual, damping_squared, gram, factor, solution, total,
-                 refused, delta):
+def damped_steps(jacobian_rows, residual, damping_squared, gram, factor, solution, refused,
+                 delta):
     """
     Write every lane's delta = J^T (J J^T + lambda^2 I)^-1 r (``_damped_step``'s Cholesky).
 
+    Each value of the eight lanes is a tuple (``simd``): vector instructions.
     ``refused[lane]`` says where Cholesky found the Gram matrix not positive definite:
     that lane's step is the single-goal one's (its SVD).
     """
     rows, length = jacobian_rows.shape[0], jacobian_rows.shape[1]
     for i in range(rows):
         for j in range(i + 1):
-            for lane in range(LANES):
-                gram[i, j, lane] = 0.0
+            total = ZEROS
             for k in range(length):
-                for lane in range(LANES):
-                    gram[i, j, lane] += jacobian_rows[i, k, lane] * jacobian_rows[j, k, lane]
-        for lane in range(LANES):
-            gram[i, i, lane] += damping_squared[lane]
+                total = plus_product(total, load_lanes(jacobian_rows, i, k),
+                                     load_lanes(jacobian_rows, j, k))
+            if i == j:
+                total = plus(total, load_vector(damping_squared))
+            store_lanes(gram, i, j, total)
     for lane in range(LANES):
         refused[lane] = False
     for row in range(rows):
         for column in range(row + 1):
-            for lane in range(LANES):
-                total[lane] = gram[row, column, lane]
+            total = load_lanes(gram, row, column)
             for k in range(column):
-                for lane in range(LANES):
-                    total[lane] -= factor[row, k, lane] * factor[column, k, lane]
+                total = minus_product(total, load_lanes(factor, row, k),
+                                      load_lanes(factor, column, k))
             if row == column:
                 for lane in range(LANES):
                     refused[lane] |= not total[lane] > 1e-300
-                    factor[row, row, lane] = math.sqrt(total[lane])
+                store_lanes(factor, row, row, square_root(total))
             else:
-                for lane in range(LANES):
-                    factor[row, column, lane] = total[lane] / factor[column, column, lane]
+                store_lanes(factor, row, column,
+                            quotient(total, load_lanes(factor, column, column)))
     for row in range(rows):
-        for lane in range(LANES):
-            total[lane] = residual[row, lane]
+        total = load_row(residual, row)
         for k in range(row):
-            for lane in range(LANES):
-                total[lane] -= factor[row, k, lane] * solution[k, lane]
-        for lane in range(LANES):
-            solution[row, lane] = total[lane] / factor[row, row, lane]
+            total = minus_product(total, load_lanes(factor, row, k), load_row(solution, k))
+        store_row(solution, row, quotient(total, load_lanes(factor, row, row)))
     for row in range(rows - 1, -1, -1):
-        for lane in range(LANES):
-            total[lane] = solution[row, lane]
+        total = load_row(solution, row)
         for k in range(row + 1, rows):
-            for lane in range(LANES):
-                total[lane] -= factor[k, row, lane] * solution[k, lane]
-        for lane in range(LANES):
-            solution[row, lane] = total[lane] / factor[row, row, lane]
+            total = minus_product(total, load_lanes(factor, k, row), load_row(solution, k))
+        store_row(solution, row, quotient(total, load_lanes(factor, row, row)))
     for k in range(length):
-        for lane in range(LANES):
-            delta[k, lane] = 0.0
+        total = ZEROS
         for i in range(rows):
-            for lane in range(LANES):
-                delta[k, lane] += jacobian_rows[i, k, lane] * solution[i, lane]
+            total = plus_product(total, load_lanes(jacobian_rows, i, k), load_row(solution, i))
+        store_row(delta, k, total)

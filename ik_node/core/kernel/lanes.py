@@ -72,7 +72,7 @@ def solve_lanes(chain, limits, collision, world, goal_positions, goal_quaternion
     turn = np.zeros((9, LANES))
     residual, evaluated = np.zeros((rows, LANES)), np.zeros((3, LANES))
     factors = (np.zeros((rows, rows, LANES)), np.zeros((rows, rows, LANES)),
-               np.zeros((rows, LANES)), np.empty(LANES))
+               np.zeros((rows, LANES)))
     refused, stepping = np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.bool_)
     single, released = np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.bool_)
     damping_squared, delta, costs = np.empty(LANES), np.zeros((dof, LANES)), np.empty(LANES)
