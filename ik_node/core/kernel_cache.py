@@ -48,8 +48,8 @@ UNCOUNTED = {'_nrt': False} if hasattr(CPUTargetOptions, '_nrt') else {}
 #: thread went from 46,000-52,000 to 67,000-74,000 goals a second with the SLP pass alone,
 #: and to 138,000 with the tuples (the speed bench's random-seed goals, 2026-12-25); the
 #: answers are the same bit for bit (the tests compare batches with single solves, and
-#: both with finite differences and forward kinematics). Part of the digest: the two compiles never share
-#: a cache.
+#: both with finite differences and forward kinematics). Part of the digest: the two
+#: compiles never share a cache.
 VECTORIZE = os.environ.get('IK_NODE_VECTORIZE', '1') != '0'
 
 
