@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ik_node</name>
-  <version>0.2.4</version>
+  <version>0.2.5</version>
   <description>
     Newton inverse kinematics for serial arms (planar link chains or URDF), with a choice of
     Jacobian inverse (lm, dls, pinv, svd, transpose), joint limits, seeded restarts and batch
