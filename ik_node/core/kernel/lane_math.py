@@ -30,11 +30,12 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
     ``evaluate`` of every lane: J, g - e, and (cost, position and orientation error).
 
     ``local_transform``, ``compose``, ``jacobian`` and ``log_map`` written out over the
-    lanes, on the arguments themselves: an array handed to a helper or named anew costs
-    an atomic reference count in and out, which cost more than these loops' arithmetic.
+    lanes. Compiled without reference counts (``kernel_cache.UNCOUNTED``): a joint's
+    frames named as a view, or an array handed to an inline helper, cost no atomic count.
 
     :param goal: (L,) each lane's goal, -1 for an idle lane (no log map)
-    :param turn: (9, L) scratch: each lane's Rodrigues rotation, then (cosine, sine)
+    :param turn: (9, L) scratch: cos and sin where a lane is far out, then each
+        lane's Rodrigues rotation
     :param local: (3, 4, L) scratch: each lane's T_j
     :param errors: (3, L) result: cost, position error and orientation error
     """
@@ -53,13 +54,13 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
             x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
             cosine, sine = _cos_sin_lanes(q, j, turn)
             versine = minus(broadcast(1.0), cosine)
-            xy, xz = scaled(scaled(versine, x), y), scaled(scaled(versine, x), z)
-            yz = scaled(scaled(versine, y), z)
-            store_row(turn, 0, plus(cosine, scaled(scaled(versine, x), x)))
+            versine_x, versine_y = scaled(versine, x), scaled(versine, y)
+            xy, xz, yz = scaled(versine_x, y), scaled(versine_x, z), scaled(versine_y, z)
+            store_row(turn, 0, plus(cosine, scaled(versine_x, x)))
             store_row(turn, 1, minus(xy, scaled(sine, z)))
             store_row(turn, 2, plus(xz, scaled(sine, y)))
             store_row(turn, 3, plus(xy, scaled(sine, z)))
-            store_row(turn, 4, plus(cosine, scaled(scaled(versine, y), y)))
+            store_row(turn, 4, plus(cosine, scaled(versine_y, y)))
             store_row(turn, 5, minus(yz, scaled(sine, x)))
             store_row(turn, 6, minus(xz, scaled(sine, y)))
             store_row(turn, 7, plus(yz, scaled(sine, x)))
@@ -75,40 +76,42 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
         if j == 0:
             for row in range(3):
                 for column in range(4):
-                    _store_frame(frames, 0, row, column, load_lanes(local, row, column))
+                    store_lanes(frames[0], row, column, load_lanes(local, row, column))
             continue
+        parent = frames[j - 1]
         for row in range(3):
             for column in range(4):
-                composed = dot(_frame(frames, j - 1, row, 0), load_lanes(local, 0, column),
-                               _frame(frames, j - 1, row, 1), load_lanes(local, 1, column),
-                               _frame(frames, j - 1, row, 2), load_lanes(local, 2, column))
+                composed = dot(load_lanes(parent, row, 0), load_lanes(local, 0, column),
+                               load_lanes(parent, row, 1), load_lanes(local, 1, column),
+                               load_lanes(parent, row, 2), load_lanes(local, 2, column))
                 if column == 3:
-                    composed = plus(composed, _frame(frames, j - 1, row, 3))
-                _store_frame(frames, j, row, column, composed)
-    last = dof - 1
+                    composed = plus(composed, load_lanes(parent, row, 3))
+                store_lanes(frames[j], row, column, composed)
+    last = frames[dof - 1]
     for row in range(3):
         for column in range(4):
-            at = weighted_sum(_frame(frames, last, row, 0), tool[0, column],
-                              _frame(frames, last, row, 1), tool[1, column],
-                              _frame(frames, last, row, 2), tool[2, column])
+            at = weighted_sum(load_lanes(last, row, 0), tool[0, column],
+                              load_lanes(last, row, 1), tool[1, column],
+                              load_lanes(last, row, 2), tool[2, column])
             if column == 3:
-                at = plus(at, _frame(frames, last, row, 3))
+                at = plus(at, load_lanes(last, row, 3))
             store_lanes(tip, row, column, at)
     for index in range(dof):
         a0, a1, a2 = axes[index, 0], axes[index, 1], axes[index, 2]
-        zx = weighted_sum(_frame(frames, index, 0, 0), a0, _frame(frames, index, 0, 1), a1,
-                          _frame(frames, index, 0, 2), a2)
-        zy = weighted_sum(_frame(frames, index, 1, 0), a0, _frame(frames, index, 1, 1), a1,
-                          _frame(frames, index, 1, 2), a2)
-        zz = weighted_sum(_frame(frames, index, 2, 0), a0, _frame(frames, index, 2, 1), a1,
-                          _frame(frames, index, 2, 2), a2)
+        frame = frames[index]
+        zx = weighted_sum(load_lanes(frame, 0, 0), a0, load_lanes(frame, 0, 1), a1,
+                          load_lanes(frame, 0, 2), a2)
+        zy = weighted_sum(load_lanes(frame, 1, 0), a0, load_lanes(frame, 1, 1), a1,
+                          load_lanes(frame, 1, 2), a2)
+        zz = weighted_sum(load_lanes(frame, 2, 0), a0, load_lanes(frame, 2, 1), a1,
+                          load_lanes(frame, 2, 2), a2)
         if prismatic[index]:
             lx, ly, lz = zx, zy, zz
             wx, wy, wz = ZEROS, ZEROS, ZEROS
         else:
-            dx = minus(load_lanes(tip, 0, 3), _frame(frames, index, 0, 3))
-            dy = minus(load_lanes(tip, 1, 3), _frame(frames, index, 1, 3))
-            dz = minus(load_lanes(tip, 2, 3), _frame(frames, index, 2, 3))
+            dx = minus(load_lanes(tip, 0, 3), load_lanes(frame, 0, 3))
+            dy = minus(load_lanes(tip, 1, 3), load_lanes(frame, 1, 3))
+            dz = minus(load_lanes(tip, 2, 3), load_lanes(frame, 2, 3))
             lx, ly = difference_of_products(zy, dz, zz, dy), difference_of_products(zz, dx, zx, dz)
             lz = difference_of_products(zx, dy, zy, dx)
             wx, wy, wz = zx, zy, zz
@@ -157,24 +160,6 @@ def evaluate_lanes(origins, axes, prismatic, tool, q, target, rotation, kind, we
         residual[5, lane] = z * weight
         errors[0, lane] = 0.5 * (squared + (weight * angle) ** 2)
         errors[2, lane] = angle
-
-
-@njit(cache=True, nogil=True, inline='always')
-def _frame(frames, joint, row, column):
-    """Return ``frames[joint, row, column, :]`` of the (dof, 3, 4, LANES) frames."""
-    return (frames[joint, row, column, 0], frames[joint, row, column, 1],
-            frames[joint, row, column, 2], frames[joint, row, column, 3],
-            frames[joint, row, column, 4], frames[joint, row, column, 5],
-            frames[joint, row, column, 6], frames[joint, row, column, 7])
-
-
-@njit(cache=True, nogil=True, inline='always')
-def _store_frame(frames, joint, row, column, value):
-    """Write ``value`` into ``frames[joint, row, column, :]``."""
-    frames[joint, row, column, 0], frames[joint, row, column, 1] = value[0], value[1]
-    frames[joint, row, column, 2], frames[joint, row, column, 3] = value[2], value[3]
-    frames[joint, row, column, 4], frames[joint, row, column, 5] = value[4], value[5]
-    frames[joint, row, column, 6], frames[joint, row, column, 7] = value[6], value[7]
 
 
 @njit(cache=True, nogil=True, inline='always')
